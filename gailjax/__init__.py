@@ -1,0 +1,56 @@
+"""gailjax: readable decision trees extracted from black-box RL policies, with batched JAX
+rollouts and vectorised fidelity."""
+
+from gailjax import algorithms, envs, metrics, policies, rollout, trees
+from gailjax.algorithms import Candidate, Extraction, behavioural_cloning
+from gailjax.envs import ENV_NAMES, EnvSpec, make
+from gailjax.metrics import (
+    ReturnStats,
+    TreeMetrics,
+    evaluate,
+    evaluate_policy_against_expert,
+    fidelity,
+    fidelity_batch,
+    fidelity_on_trajectories,
+)
+from gailjax.policies import Policy, controller, from_function
+from gailjax.rollout import Dataset, Trajectories, rollout_batch, to_dataset
+from gailjax.trees import TreeArrays, as_policy, compile_tree, fit, predict, predict_one, rules
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ENV_NAMES",
+    "Candidate",
+    "Dataset",
+    "EnvSpec",
+    "Extraction",
+    "Policy",
+    "ReturnStats",
+    "Trajectories",
+    "TreeArrays",
+    "TreeMetrics",
+    "algorithms",
+    "as_policy",
+    "behavioural_cloning",
+    "compile_tree",
+    "controller",
+    "envs",
+    "evaluate",
+    "evaluate_policy_against_expert",
+    "fidelity",
+    "fidelity_batch",
+    "fidelity_on_trajectories",
+    "fit",
+    "from_function",
+    "make",
+    "metrics",
+    "policies",
+    "predict",
+    "predict_one",
+    "rollout",
+    "rollout_batch",
+    "rules",
+    "to_dataset",
+    "trees",
+]

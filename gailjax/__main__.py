@@ -1,0 +1,5 @@
+import sys
+
+from gailjax.cli import main
+
+sys.exit(main())

@@ -1,0 +1,196 @@
+"""How good and how faithful a policy is: returns over episodes, and fidelity to an expert.
+
+Fidelity of a policy ``pi`` to an expert on states ``s_1..s_N`` with expert actions ``a_i``:
+
+    fidelity = (1/N) * sum_i [pi(s_i) == a_i]
+
+:func:`fidelity_batch` is the one jittable implementation; every algorithm, report and public
+helper below calls it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gailjax import envs as envs_lib
+from gailjax.envs import EnvSpec
+from gailjax.policies import Policy, check_action
+from gailjax.rollout import Trajectories, as_key, rollout
+from gailjax.trees import check_states
+
+
+class ReturnStats(NamedTuple):
+    """Episode returns of a policy: summary statistics and the raw returns."""
+
+    mean: float
+    std: float
+    min: float
+    max: float
+    n_episodes: int
+    returns: np.ndarray
+
+    def to_dict(self) -> dict:
+        return {
+            "mean": self.mean,
+            "std": self.std,
+            "min": self.min,
+            "max": self.max,
+            "n_episodes": self.n_episodes,
+        }
+
+    def __str__(self) -> str:
+        return f"{self.mean:.2f} +- {self.std:.2f} (min {self.min:g}, max {self.max:g}, n={self.n_episodes})"
+
+
+def return_stats(returns) -> ReturnStats:
+    r = np.asarray(returns, dtype=np.float64)
+    return ReturnStats(
+        mean=float(r.mean()),
+        std=float(r.std()),
+        min=float(r.min()),
+        max=float(r.max()),
+        n_episodes=int(r.size),
+        returns=r,
+    )
+
+
+def evaluate(env: str | EnvSpec, policy: Policy, key, n_episodes: int = 100) -> ReturnStats:
+    """Mean, std, min and max episode return of ``policy`` over ``n_episodes`` episodes."""
+    return return_stats(rollout(env, policy, key, n_episodes).returns)
+
+
+# --- fidelity -----------------------------------------------------------------------------------
+
+
+def policy_actions(policy: Policy, states: jax.Array, key: jax.Array) -> jax.Array:
+    """``policy``'s action for each of ``states [N, obs_dim]``; jittable."""
+    keys = jax.random.split(key, states.shape[0])
+    return jax.vmap(lambda s, k: check_action(policy.act(s, k), policy.name))(states, keys)
+
+
+def fidelity_batch(
+    policy: Policy,
+    states: jax.Array,
+    expert_actions: jax.Array,
+    mask: jax.Array | None = None,
+    key: jax.Array | None = None,
+) -> jax.Array:
+    """Fraction of (valid) states where ``policy`` picks the expert's action; jittable.
+
+    Args:
+      policy: the policy under test (usually a tree).
+      states: ``[..., obs_dim]`` states.
+      expert_actions: ``[...]`` the expert's actions in those states.
+      mask: optional ``[...]`` bool, which entries count (padded trajectories).
+      key: for stochastic policies; deterministic ones ignore it.
+    """
+    obs_dim = states.shape[-1]
+    flat_states = states.reshape(-1, obs_dim)
+    key = jax.random.key(0) if key is None else key
+    agree = policy_actions(policy, flat_states, key) == expert_actions.reshape(-1)
+    if mask is None:
+        return agree.mean()
+    weight = mask.reshape(-1).astype(jnp.float32)
+    return jnp.sum(agree * weight) / jnp.maximum(weight.sum(), 1.0)
+
+
+_fidelity_jit = jax.jit(fidelity_batch)
+
+
+def fidelity(policy: Policy, states, expert_actions, mask=None) -> float:
+    """Checked :func:`fidelity_batch`: vectorised over any number of states.
+
+    ``states`` ``[N, obs_dim]`` (or ``[E, T, obs_dim]`` with a ``mask``), ``expert_actions`` the
+    matching integer actions.
+    """
+    states_arr = np.asarray(states)
+    if states_arr.ndim < 2:
+        raise ValueError(f"states: expected shape [N, obs_dim], got {states_arr.shape}")
+    check_states(states_arr.reshape(-1, states_arr.shape[-1]), name="states", allow_inf=True)
+    actions_arr = np.asarray(expert_actions)
+    if actions_arr.shape != states_arr.shape[:-1]:
+        raise ValueError(
+            f"expert_actions: expected shape {states_arr.shape[:-1]} to match states "
+            f"{states_arr.shape}, got {actions_arr.shape}"
+        )
+    if mask is not None:
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != actions_arr.shape:
+            raise ValueError(f"mask: expected shape {actions_arr.shape}, got {mask.shape}")
+        if not mask.any():
+            raise ValueError("mask: no valid state to measure fidelity on")
+    elif actions_arr.size == 0:
+        raise ValueError("states: empty; fidelity needs at least one state")
+    return float(
+        _fidelity_jit(
+            policy,
+            jnp.asarray(states_arr, jnp.float32),
+            jnp.asarray(actions_arr, jnp.int32),
+            None if mask is None else jnp.asarray(mask),
+        )
+    )
+
+
+def fidelity_on_trajectories(policy: Policy, traj: Trajectories, labeller: Policy | None = None):
+    """Fidelity on the valid states of ``traj``.
+
+    With ``labeller=None`` the recorded actions are the expert's (expert trajectories); otherwise
+    every visited state is labelled by ``labeller`` (e.g. the expert on a tree's own states).
+    """
+    labels = traj.actions
+    if labeller is not None:
+        labels = _label_jit(labeller, traj.obs)
+    return fidelity(policy, traj.obs, labels, traj.mask)
+
+
+def _label(labeller: Policy, states: jax.Array) -> jax.Array:
+    flat = states.reshape(-1, states.shape[-1])
+    return policy_actions(labeller, flat, jax.random.key(0)).reshape(states.shape[:-1])
+
+
+_label_jit = jax.jit(_label)
+
+
+@dataclasses.dataclass(frozen=True)
+class TreeMetrics:
+    """Reward and fidelity of a tree, as the paper's evaluation protocol measures them."""
+
+    reward: ReturnStats
+    fidelity_expert_states: float  # on a shared test set of expert episodes
+    fidelity_own_states: float  # on the tree's own visited states, labelled by the expert
+
+    def to_dict(self) -> dict:
+        return {
+            "reward": self.reward.to_dict(),
+            "fidelity_expert_states": self.fidelity_expert_states,
+            "fidelity_own_states": self.fidelity_own_states,
+        }
+
+
+def evaluate_policy_against_expert(
+    env: str | EnvSpec,
+    policy: Policy,
+    expert: Policy,
+    key,
+    *,
+    n_episodes: int = 100,
+    expert_test_set: Trajectories | None = None,
+) -> TreeMetrics:
+    """Reward over ``n_episodes`` own episodes, fidelity on those own states (labelled by the
+    expert), and fidelity on ``expert_test_set`` (default: ``n_episodes`` fresh expert episodes).
+    """
+    env = envs_lib.make(env)
+    key_own, key_test = jax.random.split(as_key(key))
+    own = rollout(env, policy, key_own, n_episodes)
+    if expert_test_set is None:
+        expert_test_set = rollout(env, expert, key_test, n_episodes)
+    return TreeMetrics(
+        reward=return_stats(own.returns),
+        fidelity_expert_states=fidelity_on_trajectories(policy, expert_test_set),
+        fidelity_own_states=fidelity_on_trajectories(policy, own, labeller=expert),
+    )

@@ -1,0 +1,183 @@
+"""THE rollout: batched episodes of any policy, as one jitted ``vmap`` over episodes of a
+``lax.scan`` over time.
+
+Every algorithm, metric and benchmark rolls out through :func:`rollout_batch` (inside their own
+``jit``) or :func:`rollout` (the checked public entry). There is no second rollout loop.
+
+Recording convention: step ``t`` records ``obs[t] = s_t``, the observation in which ``actions[t]
+= a_t`` was chosen, the reward ``r_t`` of that transition, and ``next_obs[t] = s_{t+1}`` (the
+true next observation, never an auto-reset one). An episode ends at ``terminated or truncated``;
+after that, ``mask`` is False and the environment state is frozen.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gailjax import envs as envs_lib
+from gailjax.envs import EnvSpec
+from gailjax.policies import Policy, check_action
+
+
+class Trajectories(NamedTuple):
+    """A batch of episodes, padded to the environment's step limit ``T``."""
+
+    obs: jax.Array  # [E, T, obs_dim] s_t: the state in which actions[:, t] was taken
+    actions: jax.Array  # [E, T] int32 a_t
+    rewards: jax.Array  # [E, T] float32 r_t (0 where mask is False)
+    next_obs: jax.Array  # [E, T, obs_dim] s_{t+1}
+    terminated: jax.Array  # [E, T] bool: s_{t+1} is terminal (not a time-limit truncation)
+    mask: jax.Array  # [E, T] bool: step t happened
+    returns: jax.Array  # [E] sum of rewards
+    lengths: jax.Array  # [E] int32 number of steps
+
+    @property
+    def n_steps(self) -> int:
+        """Number of valid (state, action) pairs in the batch."""
+        return int(np.asarray(self.mask).sum())
+
+
+class Dataset(NamedTuple):
+    """Host-side (state, action) pairs, the valid steps of some trajectories."""
+
+    states: np.ndarray  # [N, obs_dim] float32
+    actions: np.ndarray  # [N] int32
+
+    def __len__(self) -> int:
+        return int(self.states.shape[0])
+
+
+def rollout_batch(env: EnvSpec, policy: Policy, key: jax.Array, n_episodes: int) -> Trajectories:
+    """Roll ``policy`` out for ``n_episodes`` independent episodes; pure and jittable.
+
+    ``n_episodes`` and the step limit are static; ``env.params`` and ``policy.params`` are
+    traced, so new tree or network parameters of the same shapes reuse the compiled code.
+    """
+    gym_env, params = env.env, env.params
+
+    def episode(key_episode):
+        key_reset, key_steps = jax.random.split(key_episode)
+        obs0, state0 = gym_env.reset_env(key_reset, params)
+        state0 = jax.tree.map(jnp.asarray, state0)
+
+        def step(carry, key_t):
+            obs, state, done = carry
+            key_act, key_env = jax.random.split(key_t)
+            action = check_action(policy.act(obs, key_act), policy.name)
+            next_obs, next_state, reward, terminated, _ = gym_env.step_env(
+                key_env, state, action, params
+            )
+            truncated = gym_env.is_truncated(next_state, params)
+            valid = jnp.logical_not(done)
+            # Freeze the episode once it is over: no auto-reset, no drifting physics.
+            state = jax.tree.map(lambda old, new: jnp.where(done, old, new), state, next_state)
+            next_obs = jnp.asarray(next_obs, jnp.float32)
+            record = (
+                obs,
+                action,
+                jnp.where(valid, reward, 0.0).astype(jnp.float32),
+                next_obs,
+                jnp.logical_and(valid, terminated),
+                valid,
+            )
+            done = done | terminated | truncated
+            obs = jnp.where(valid, next_obs, obs)
+            return (obs, state, done), record
+
+        carry0 = (jnp.asarray(obs0, jnp.float32), state0, jnp.asarray(False))
+        _, (obs, actions, rewards, next_obs, terminated, mask) = jax.lax.scan(
+            step, carry0, jax.random.split(key_steps, env.max_steps)
+        )
+        return obs, actions, rewards, next_obs, terminated, mask
+
+    obs, actions, rewards, next_obs, terminated, mask = jax.vmap(episode)(
+        jax.random.split(key, n_episodes)
+    )
+    return Trajectories(
+        obs=obs,
+        actions=actions,
+        rewards=rewards,
+        next_obs=next_obs,
+        terminated=terminated,
+        mask=mask,
+        returns=rewards.sum(axis=1),
+        lengths=mask.sum(axis=1).astype(jnp.int32),
+    )
+
+
+_rollout_jit = jax.jit(rollout_batch, static_argnames=("n_episodes",))
+
+
+def rollout(
+    env: str | EnvSpec,
+    policy: Policy,
+    key: jax.Array | int,
+    n_episodes: int,
+) -> Trajectories:
+    """Checked public entry to :func:`rollout_batch` (compiled once per env/policy kind/size).
+
+    Args:
+      env: an environment name or :class:`~gailjax.envs.EnvSpec`.
+      policy: a :class:`~gailjax.policies.Policy`.
+      key: a JAX PRNG key or an integer seed.
+      n_episodes: number of independent episodes (>= 1).
+    """
+    env = envs_lib.make(env)
+    if not isinstance(policy, Policy):
+        raise TypeError(
+            f"policy: expected a gailjax Policy, got {type(policy).__name__}; wrap a function "
+            "with gailjax.policies.from_function(fn) or a tree with gailjax.trees.as_policy(tree)"
+        )
+    n_episodes = _check_positive_int(n_episodes, "n_episodes")
+    traj = _rollout_jit(env, policy, as_key(key), n_episodes)
+    _check_actions_in_range(traj, env, policy)
+    return traj
+
+
+def to_dataset(
+    traj: Trajectories, pairing: Literal["state", "next_state"] = "state"
+) -> Dataset:
+    """The valid (state, action) pairs of ``traj`` as one host-side data set.
+
+    ``pairing="state"`` (default, correct) gives ``(s_t, a_t)``. ``pairing="next_state"``
+    reproduces the original GAIL-DT code's shifted pairs ``(s_{t+1}, a_t)``: the state AFTER
+    the action, paired with the action taken before it.
+    """
+    if pairing == "state":
+        states = traj.obs
+    elif pairing == "next_state":
+        states = traj.next_obs
+    else:
+        raise ValueError(f"pairing: expected 'state' or 'next_state', got {pairing!r}")
+    mask = np.asarray(traj.mask)
+    return Dataset(
+        states=np.asarray(states, dtype=np.float32)[mask],
+        actions=np.asarray(traj.actions, dtype=np.int32)[mask],
+    )
+
+
+def as_key(key: jax.Array | int) -> jax.Array:
+    """Accept a PRNG key or an integer seed."""
+    if isinstance(key, (int, np.integer)):
+        return jax.random.key(int(key))
+    return key
+
+
+def _check_positive_int(value, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name}: expected an integer >= 1, got {value!r}")
+    return int(value)
+
+
+def _check_actions_in_range(traj: Trajectories, env: EnvSpec, policy: Policy) -> None:
+    actions = np.asarray(traj.actions)[np.asarray(traj.mask)]
+    bad = (actions < 0) | (actions >= env.n_actions)
+    if bad.any():
+        raise ValueError(
+            f"policy {policy.name!r} chose action {int(actions[bad][0])}, outside "
+            f"{env.name}'s {env.n_actions} actions (0..{env.n_actions - 1})"
+        )

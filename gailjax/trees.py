@@ -1,0 +1,321 @@
+"""Decision trees: fit with scikit-learn, compile to fixed-shape JAX arrays, predict, read.
+
+The compiled :class:`TreeArrays` is padded to the node capacity of its *configured* maximum
+depth (``2**(depth+1) - 1`` nodes), so every refit of a depth-``d`` tree has the same shapes and
+reuses every compiled rollout and fidelity function.
+
+Exactness: scikit-learn casts inputs to float32 and sends a sample left iff
+``x[feature] <= threshold`` with a float64 threshold. We store, for each split, the largest
+float32 not above that threshold; for every float32 ``x`` (including +-inf) the comparison in
+float32 is then exactly scikit-learn's. Leaves hold ``classes_[argmax(value)]``, as
+``DecisionTreeClassifier.predict`` does. The tree is stored as a complete binary heap (a leaf
+above full depth is padded with filler splits), so prediction is ``depth`` steps of index
+arithmetic, ``node = 2 node + 1 + (x[f] > t)``, with no branches and no child pointers.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+from sklearn.tree import DecisionTreeClassifier
+
+from gailjax.policies import Policy
+
+PAPER_CCP_ALPHA = 0.013
+
+
+@struct.dataclass
+class TreeArrays:
+    """A decision tree of depth <= ``max_depth`` laid out as a complete binary heap.
+
+    Split ``i`` (``0 <= i < 2**d - 1``) has children ``2i+1`` (taken iff
+    ``x[feature[i]] <= threshold[i]``) and ``2i+2``; after exactly ``d`` steps a sample reaches
+    heap node ``h`` and is given ``leaf_action[h - (2**d - 1)]``. A scikit-learn leaf above depth
+    ``d`` is padded with filler splits (``is_split`` False) whose descendants all carry its action,
+    so the walk needs no branches and every tree of one depth has the same shapes.
+    """
+
+    feature: jax.Array  # [2**d - 1] int32
+    threshold: jax.Array  # [2**d - 1] float32
+    is_split: jax.Array  # [2**d - 1] bool: a real scikit-learn split (not filler)
+    leaf_action: jax.Array  # [2**d] int32
+    n_features: int = struct.field(pytree_node=False)
+
+    @property
+    def max_depth(self) -> int:
+        """The depth this tree was compiled for (static: from the array shape)."""
+        return int(self.leaf_action.shape[-1]).bit_length() - 1
+
+    @property
+    def n_leaves(self) -> int:
+        """Number of leaves of the scikit-learn tree."""
+        return int(np.asarray(self.is_split).sum()) + 1
+
+
+def capacity(max_depth: int) -> int:
+    """Node capacity of a binary tree of depth ``max_depth``: ``2**(max_depth+1) - 1``."""
+    return 2 ** (max_depth + 1) - 1
+
+
+# --- fitting ------------------------------------------------------------------------------------
+
+
+def fit(
+    states,
+    actions,
+    *,
+    max_depth: int,
+    ccp_alpha: float = PAPER_CCP_ALPHA,
+    sample_weight=None,
+    random_state: int = 0,
+) -> DecisionTreeClassifier:
+    """Fit a scikit-learn ``DecisionTreeClassifier`` on (state, action) pairs, with checks.
+
+    Args:
+      states: ``[N, obs_dim]`` finite floats.
+      actions: ``[N]`` integer actions.
+      max_depth: maximum depth (>= 1).
+      ccp_alpha: minimal cost-complexity pruning (the paper uses 0.013).
+      sample_weight: optional ``[N]`` non-negative weights, not all zero.
+      random_state: the seed for scikit-learn's feature permutation (ties between splits).
+    """
+    max_depth = check_depth(max_depth)
+    states = check_states(states, name="states")
+    if states.shape[0] == 0:
+        raise ValueError("states: the data set is empty; a tree needs at least one (state, action)")
+    actions = np.asarray(actions)
+    if actions.ndim != 1 or actions.shape[0] != states.shape[0]:
+        raise ValueError(
+            f"actions: expected shape ({states.shape[0]},) to match states {states.shape}, "
+            f"got {actions.shape}"
+        )
+    if not np.issubdtype(actions.dtype, np.integer):
+        if not np.all(np.isfinite(actions)) or np.any(actions != np.round(actions)):
+            raise ValueError(f"actions: expected integer action indices, got dtype {actions.dtype}")
+        actions = actions.astype(np.int64)
+    if sample_weight is not None:
+        sample_weight = np.asarray(sample_weight, dtype=np.float64)
+        if sample_weight.shape != actions.shape:
+            raise ValueError(
+                f"sample_weight: expected shape {actions.shape}, got {sample_weight.shape}"
+            )
+        if not np.all(np.isfinite(sample_weight)) or np.any(sample_weight < 0):
+            raise ValueError("sample_weight: weights must be finite and >= 0")
+        if sample_weight.sum() <= 0:
+            raise ValueError("sample_weight: all weights are zero; nothing to fit")
+    if not np.isfinite(ccp_alpha) or ccp_alpha < 0:
+        raise ValueError(f"ccp_alpha: expected a finite value >= 0, got {ccp_alpha}")
+    tree = DecisionTreeClassifier(
+        max_depth=max_depth, ccp_alpha=float(ccp_alpha), random_state=random_state
+    )
+    return tree.fit(states, actions, sample_weight=sample_weight)
+
+
+# --- compiling ----------------------------------------------------------------------------------
+
+
+def compile_tree(tree: DecisionTreeClassifier, max_depth: int | None = None) -> TreeArrays:
+    """Compile a fitted tree into :class:`TreeArrays` padded for ``max_depth``.
+
+    ``max_depth`` defaults to the estimator's ``max_depth`` parameter (not the depth it happened
+    to reach), so all refits of one configuration share shapes.
+    """
+    if not hasattr(tree, "tree_"):
+        raise ValueError("tree: expected a fitted sklearn DecisionTreeClassifier")
+    if max_depth is None:
+        max_depth = tree.max_depth if tree.max_depth is not None else max(tree.get_depth(), 1)
+    max_depth = check_depth(max_depth)
+    t = tree.tree_
+    if t.n_outputs != 1:
+        raise ValueError("tree: multi-output trees are not supported")
+    if t.max_depth > max_depth:
+        raise ValueError(f"max_depth: the tree has depth {t.max_depth} > {max_depth}")
+    n_splits, n_leaves = 2**max_depth - 1, 2**max_depth
+    feature = np.zeros(n_splits, np.int32)
+    threshold = np.zeros(n_splits, np.float32)
+    is_split = np.zeros(n_splits, bool)
+    leaf_action = np.zeros(n_leaves, np.int32)
+    node_action = np.asarray(tree.classes_)[np.argmax(t.value[:, 0, :], axis=1)]
+    node_threshold = float32_floor(t.threshold)
+
+    stack = [(0, 0, 0)]  # (sklearn node, heap index, level)
+    while stack:
+        node, heap, level = stack.pop()
+        if t.children_left[node] != -1:
+            feature[heap] = t.feature[node]
+            threshold[heap] = node_threshold[node]
+            is_split[heap] = True
+            stack.append((t.children_left[node], 2 * heap + 1, level + 1))
+            stack.append((t.children_right[node], 2 * heap + 2, level + 1))
+        else:
+            # Every heap leaf below this node carries its action: leaves at depth `max_depth`
+            # under heap node h are the contiguous range [h * 2**k + 2**k - 1, ...) (k levels down).
+            k = max_depth - level
+            first = heap * 2**k + 2**k - 1 - n_splits
+            leaf_action[first : first + 2**k] = node_action[node]
+    return TreeArrays(
+        feature=jnp.asarray(feature),
+        threshold=jnp.asarray(threshold),
+        is_split=jnp.asarray(is_split),
+        leaf_action=jnp.asarray(leaf_action),
+        n_features=int(tree.n_features_in_),
+    )
+
+
+def float32_floor(threshold) -> np.ndarray:
+    """The largest float32 not above each float64 threshold.
+
+    For float32 ``x``: ``x <= t64`` iff ``x <= float32_floor(t64)``.
+    """
+    t64 = np.asarray(threshold, dtype=np.float64)
+    t32 = t64.astype(np.float32)
+    too_big = t32.astype(np.float64) > t64
+    return np.where(too_big, np.nextafter(t32, np.float32(-np.inf)), t32).astype(np.float32)
+
+
+# --- predicting ---------------------------------------------------------------------------------
+
+
+def predict_one(tree: TreeArrays, obs: jax.Array) -> jax.Array:
+    """The tree's action for ONE observation ``[n_features]``; jittable, vmap it for batches."""
+    node = jnp.int32(0)
+    for _ in range(tree.max_depth):
+        go_right = obs[tree.feature[node]] > tree.threshold[node]
+        node = 2 * node + 1 + go_right.astype(jnp.int32)
+    return tree.leaf_action[node - (tree.leaf_action.shape[-1] - 1)]
+
+
+predict_batch = jax.vmap(predict_one, in_axes=(None, 0))
+"""The tree's actions for ``[N, n_features]`` observations; jittable."""
+
+_predict_batch_jit = jax.jit(predict_batch)
+
+
+def predict(tree: TreeArrays | DecisionTreeClassifier, states) -> np.ndarray:
+    """Checked batch prediction: exactly ``sklearn``'s ``predict`` on the same states.
+
+    ``states`` is one state ``[n_features]`` or a batch ``[N, n_features]``; +-inf is allowed
+    (it goes past every threshold), NaN is an error.
+    """
+    if isinstance(tree, DecisionTreeClassifier):
+        tree = compile_tree(tree)
+    if not isinstance(tree, TreeArrays):
+        raise TypeError(f"tree: expected TreeArrays or a fitted DecisionTreeClassifier, got "
+                        f"{type(tree).__name__}")
+    states = check_states(states, name="states", allow_inf=True, n_features=tree.n_features)
+    single = states.ndim == 1
+    batch = states[None] if single else states
+    out = np.asarray(_predict_batch_jit(tree, jnp.asarray(batch)))
+    return out[0] if single else out
+
+
+def _tree_act(tree: TreeArrays, obs: jax.Array, key: jax.Array) -> jax.Array:
+    del key
+    return predict_one(tree, obs)
+
+
+def as_policy(tree: TreeArrays | DecisionTreeClassifier, name: str = "tree") -> Policy:
+    """A compiled tree as a :class:`~gailjax.policies.Policy` (deterministic)."""
+    if isinstance(tree, DecisionTreeClassifier):
+        tree = compile_tree(tree)
+    return Policy(params=tree, act_fn=_tree_act, name=name)
+
+
+# --- reading ------------------------------------------------------------------------------------
+
+
+def rules(
+    tree: TreeArrays | DecisionTreeClassifier,
+    feature_names: Sequence[str] | None = None,
+    action_names: Sequence[str] | None = None,
+    *,
+    precision: int = 4,
+) -> str:
+    """The tree as nested ``if``/``else`` text with feature and action names."""
+    if isinstance(tree, DecisionTreeClassifier):
+        tree = compile_tree(tree)
+    feature = np.asarray(tree.feature)
+    threshold = np.asarray(tree.threshold)
+    is_split = np.asarray(tree.is_split)
+    leaf_action = np.asarray(tree.leaf_action)
+    n_splits = len(feature)
+    fnames = list(feature_names) if feature_names is not None else None
+    if fnames is not None and len(fnames) != tree.n_features:
+        raise ValueError(
+            f"feature_names: {len(fnames)} names for a tree on {tree.n_features} features"
+        )
+
+    def fname(i):
+        return fnames[i] if fnames is not None else f"x[{i}]"
+
+    def aname(a):
+        if action_names is not None and 0 <= a < len(action_names):
+            return f"{action_names[a]} (action {a})"
+        return f"action {a}"
+
+    lines: list[str] = []
+
+    def visit(heap: int, indent: int):
+        pad = "    " * indent
+        if heap >= n_splits or not is_split[heap]:
+            while heap < n_splits:  # filler: all leaves below carry the same action
+                heap = 2 * heap + 1
+            lines.append(f"{pad}{aname(int(leaf_action[heap - n_splits]))}")
+            return
+        name, t = fname(int(feature[heap])), f"{float(threshold[heap]):.{precision}g}"
+        lines.append(f"{pad}if {name} <= {t}:")
+        visit(2 * heap + 1, indent + 1)
+        lines.append(f"{pad}else:  # {name} > {t}")
+        visit(2 * heap + 2, indent + 1)
+
+    visit(0, 0)
+    return "\n".join(lines)
+
+
+# --- checks shared by the public API ------------------------------------------------------------
+
+
+def check_depth(max_depth) -> int:
+    if isinstance(max_depth, bool) or not isinstance(max_depth, (int, np.integer)):
+        raise ValueError(f"max_depth: expected an integer >= 1, got {max_depth!r}")
+    if max_depth < 1:
+        raise ValueError(f"max_depth: a tree needs depth >= 1, got {max_depth}")
+    if max_depth > 16:
+        raise ValueError(
+            f"max_depth: {max_depth} is too deep to compile (capacity 2**(d+1)-1 nodes); "
+            "use <= 16 (readable trees are depth 1-5)"
+        )
+    return int(max_depth)
+
+
+def check_states(
+    states, *, name: str, allow_inf: bool = False, n_features: int | None = None
+) -> np.ndarray:
+    """float32 ``[N, d]`` (or ``[d]``) states; NaN is always an error, +-inf unless allowed."""
+    arr = np.asarray(states)
+    if arr.dtype == object or not (
+        np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)
+    ):
+        raise TypeError(f"{name}: expected numeric states, got dtype {arr.dtype}")
+    if arr.ndim not in (1, 2):
+        raise ValueError(f"{name}: expected shape [N, n_features] or [n_features], got {arr.shape}")
+    if n_features is not None and arr.shape[-1] != n_features:
+        raise ValueError(
+            f"{name}: states have {arr.shape[-1]} features but the tree was fitted on {n_features}"
+        )
+    with np.errstate(over="ignore"):
+        arr = arr.astype(np.float32, copy=False)
+    if np.isnan(arr).any():  # fast check first; locate only on failure
+        nan_rows = np.isnan(arr.reshape(-1, arr.shape[-1])).any(axis=-1)
+        first = int(np.argmax(nan_rows))
+        raise ValueError(
+            f"{name}: contains NaN ({int(nan_rows.sum())} state(s), first at row {first}); "
+            "a NaN state has no place in a decision tree: clean or drop it first"
+        )
+    if not allow_inf and np.isinf(arr).any():
+        raise ValueError(f"{name}: contains +-inf (or values beyond float32 range)")
+    return arr
