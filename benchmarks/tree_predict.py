@@ -1,0 +1,209 @@
+"""Batch prediction: gailjax's compiled tree vs scikit-learn's ``DecisionTreeClassifier.predict``.
+
+A depth-``--depth`` tree is fitted on 4-feature data (CartPole-like states labelled by the
+closed-form CartPole controller, or Gaussian states with random labels), then ``--n`` float32
+states (default 1M) are classified three ways:
+
+(a) ``sklearn_tree.predict(states)`` on the float32 numpy array;
+(b) ``gailjax.trees.predict(tree_arrays, states)``: the checked public API, including its NaN
+    check and the host->device copy, returning a numpy array;
+(c) ``gailjax.trees._predict_batch_jit(tree_arrays, device_states)`` on a device-resident jax
+    array (the path used inside fidelity computations), with ``block_until_ready``.
+
+All three must give identical actions (checked before timing; the script exits with status 1 if
+they differ). Each timing is the median of ``--repeats`` calls after one warm-up call. This is a
+measurement script: the speed-ups are printed and recorded, not asserted.
+
+    python benchmarks/tree_predict.py              # defaults (1M states)
+    python benchmarks/tree_predict.py --n 100000   # quick
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gailjax import trees
+from gailjax.provenance import versions
+
+SCRIPT_NAME = Path(__file__).stem
+DEFAULT_OUT = Path(__file__).resolve().parent / "results" / f"{SCRIPT_NAME}.json"
+N_FEATURES = 4
+# Roughly the region CartPole-v1 visits before termination: x, x_dot, theta, theta_dot.
+CARTPOLE_HIGH = np.array([2.4, 3.0, 0.21, 3.5], dtype=np.float32)
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(
+        description=(
+            "Time gailjax's compiled decision-tree prediction (checked public API and the "
+            "jitted device path) against sklearn DecisionTreeClassifier.predict on the same "
+            "float32 states, after checking the outputs are identical."
+        ),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--n", type=int, default=1_000_000, help="number of states to classify")
+    p.add_argument("--depth", type=int, default=3, help="decision-tree max_depth")
+    p.add_argument("--data", choices=("cartpole", "random"), default="cartpole",
+                   help="cartpole: uniform states in CartPole's range labelled by the closed-form "
+                        "controller; random: standard-normal states with random binary labels")
+    p.add_argument("--fit-n", type=int, default=20_000, help="number of states the tree is fit on")
+    p.add_argument("--ccp-alpha", type=float, default=0.0,
+                   help="cost-complexity pruning (0 keeps the tree at full depth)")
+    p.add_argument("--repeats", type=int, default=15, help="timed calls per method (median)")
+    p.add_argument("--seed", type=int, default=0, help="seed for the data and the tree")
+    p.add_argument("--target", type=float, default=5.0,
+                   help="speed-up over sklearn that is reported as the target")
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="where to write the JSON results")
+    args = p.parse_args(argv)
+    for name in ("n", "fit_n", "repeats"):
+        if getattr(args, name) < 1:
+            p.error(f"--{name.replace('_', '-')} must be >= 1")
+    return args
+
+
+def machine_info() -> dict:
+    return {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "cpu_count": os.cpu_count(),
+        "jax_backend": jax.default_backend(),
+        "jax_devices": [str(d) for d in jax.devices()],
+        "versions": versions(),
+    }
+
+
+def make_data(kind: str, n: int, rng: np.random.Generator):
+    """``n`` float32 states with 4 features and integer labels."""
+    if kind == "cartpole":
+        states = rng.uniform(-CARTPOLE_HIGH, CARTPOLE_HIGH, size=(n, N_FEATURES))
+        states = states.astype(np.float32)
+        x, x_dot, theta, theta_dot = states.T
+        labels = (theta + 0.5 * theta_dot + 0.01 * x + 0.1 * x_dot > 0).astype(np.int32)
+    else:
+        states = rng.standard_normal((n, N_FEATURES), dtype=np.float32)
+        labels = rng.integers(0, 2, size=n, dtype=np.int32)
+    return states, labels
+
+
+def time_calls(fn, repeats: int) -> dict:
+    """One warm-up call, then ``repeats`` timed calls."""
+    t0 = time.perf_counter()
+    fn()
+    warmup = time.perf_counter() - t0
+    seconds = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        seconds.append(time.perf_counter() - t0)
+    return {"warmup_seconds": warmup, "seconds": seconds,
+            "median_seconds": statistics.median(seconds), "min_seconds": min(seconds)}
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    info = machine_info()
+    rng = np.random.default_rng(args.seed)
+    print(f"{SCRIPT_NAME}: n={args.n:,} float32 states x {N_FEATURES} features, "
+          f"depth-{args.depth} tree on {args.data} data, backend={info['jax_backend']}, "
+          f"{info['cpu_count']} CPUs", flush=True)
+
+    fit_states, fit_labels = make_data(args.data, args.fit_n, rng)
+    sk_tree = trees.fit(fit_states, fit_labels, max_depth=args.depth, ccp_alpha=args.ccp_alpha,
+                        random_state=args.seed)
+    tree_arrays = trees.compile_tree(sk_tree)
+    states, _ = make_data(args.data, args.n, rng)
+    assert states.dtype == np.float32 and states.flags.c_contiguous
+    device_states = jax.device_put(jnp.asarray(states))
+    jax.block_until_ready(device_states)
+    print(f"tree: depth {sk_tree.get_depth()}, {sk_tree.get_n_leaves()} leaves "
+          f"(compiled for depth {tree_arrays.max_depth})", flush=True)
+
+    # --- identical outputs (checked before any timing) ---
+    out_sklearn = np.asarray(sk_tree.predict(states))
+    out_public = trees.predict(tree_arrays, states)
+    out_device = np.asarray(jax.block_until_ready(trees._predict_batch_jit(tree_arrays,
+                                                                           device_states)))
+    mismatch_public = int((out_public != out_sklearn).sum())
+    mismatch_device = int((out_device != out_sklearn).sum())
+    identical = mismatch_public == 0 and mismatch_device == 0
+    action_counts = {int(a): int(c) for a, c in zip(*np.unique(out_sklearn, return_counts=True),
+                                                     strict=True)}
+    print(f"identical outputs: {identical} (mismatches: public API {mismatch_public}, "
+          f"device path {mismatch_device}; action counts {action_counts})", flush=True)
+
+    # --- timings ---
+    print("timing ...", flush=True)
+    t_sklearn = time_calls(lambda: sk_tree.predict(states), args.repeats)
+    t_public = time_calls(lambda: trees.predict(tree_arrays, states), args.repeats)
+    t_device = time_calls(
+        lambda: jax.block_until_ready(trees._predict_batch_jit(tree_arrays, device_states)),
+        args.repeats,
+    )
+
+    speedup_public = t_sklearn["median_seconds"] / t_public["median_seconds"]
+    speedup_device = t_sklearn["median_seconds"] / t_device["median_seconds"]
+    rows = [
+        ("(a) sklearn DecisionTreeClassifier.predict", t_sklearn, None),
+        ("(b) gailjax.trees.predict (checked, numpy in/out)", t_public, speedup_public),
+        ("(c) trees._predict_batch_jit (device array)", t_device, speedup_device),
+    ]
+    print()
+    print(f"{'method':<52} {'median ms':>10} {'min ms':>9} {'M states/s':>11} {'vs (a)':>8}")
+    print("-" * 94)
+    for name, t, speedup in rows:
+        rate = args.n / t["median_seconds"] / 1e6
+        sp = f"{speedup:>7.1f}x" if speedup is not None else f"{'1.0x':>8}"
+        print(f"{name:<52} {1e3 * t['median_seconds']:>10.2f} {1e3 * t['min_seconds']:>9.2f} "
+              f"{rate:>11.1f} {sp}")
+    print("-" * 94)
+    for label, sp in (("(b) public API", speedup_public), ("(c) device path", speedup_device)):
+        met = "MET" if sp >= args.target else "NOT MET"
+        print(f"speed-up {label} over sklearn: {sp:.1f}x  (target >= {args.target:g}x: {met})")
+
+    result = {
+        "benchmark": SCRIPT_NAME,
+        "timestamp_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        "argv": sys.argv[1:] if argv is None else list(argv),
+        "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
+        "machine": info,
+        "tree": {
+            "depth": int(sk_tree.get_depth()),
+            "n_leaves": int(sk_tree.get_n_leaves()),
+            "compiled_depth": tree_arrays.max_depth,
+            "rules": trees.rules(tree_arrays),
+        },
+        "identical_outputs": identical,
+        "mismatches": {"public_api": mismatch_public, "device_path": mismatch_device},
+        "action_counts": action_counts,
+        "sklearn_predict": t_sklearn,
+        "gailjax_predict_public": t_public,
+        "gailjax_predict_batch_jit_device": t_device,
+        "speedup_public_vs_sklearn": speedup_public,
+        "speedup_device_vs_sklearn": speedup_device,
+        "target_speedup": args.target,
+        "target_met_public": speedup_public >= args.target,
+        "target_met_device": speedup_device >= args.target,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    print(f"wrote {args.out}")
+    if not identical:
+        print("ERROR: gailjax and sklearn predictions differ", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

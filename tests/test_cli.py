@@ -1,0 +1,65 @@
+"""The command line, end to end on a tiny budget."""
+
+import json
+import pickle
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from gailjax import cli, trees
+
+
+def test_extract_end_to_end(tmp_path, capsys):
+    out = tmp_path / "run"
+    code = cli.main(["extract", "--env", "MountainCar-v0", "--depth", "2", "--n-expert-episodes", "2",
+                     "--n-eval-episodes", "5", "--seed", "3", "--out", str(out)])
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "if car velocity <= " in printed and "fidelity, expert states" in printed
+    results = json.loads((out / "results.json").read_text())
+    assert results["env"] == "MountainCar-v0" and results["config"]["depth"] == 2
+    assert results["config"]["seed"] == 3 and results["metrics"]["reward"]["n_episodes"] == 5
+    assert 0.0 <= results["metrics"]["fidelity_expert_states"] <= 1.0
+    assert results["versions"]["jax"] and results["versions"]["scikit-learn"]
+    tree = pickle.loads((out / "tree.pkl").read_bytes())
+    states = np.random.default_rng(0).normal(size=(500, 2)).astype(np.float32) * [0.5, 0.05]
+    np.testing.assert_array_equal(tree.predict(states), trees.predict(tree, states))
+    assert (out / "rules.txt").read_text().strip() == results["rules"]
+    assert f"{results['metrics']['reward']['mean']:.2f}" in printed
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["extract", "--depth", "0"], "--depth: a tree needs depth >= 1"),
+        (["extract", "--n-eval-episodes", "0"], "--n-eval-episodes: expected >= 1"),
+    ],
+)
+def test_extract_bad_arguments(argv, message, capsys, tmp_path):
+    assert cli.main([*argv, "--out", str(tmp_path)]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_unknown_env_is_rejected_with_choices(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["extract", "--env", "Pong"])
+    assert exit_info.value.code == 2
+    assert "CartPole-v1" in capsys.readouterr().err
+
+
+def test_help_is_complete():
+    for argv in (["--help"], ["extract", "--help"], ["envs", "--help"]):
+        run = subprocess.run([sys.executable, "-m", "gailjax", *argv], capture_output=True, text=True)
+        assert run.returncode == 0, run.stderr
+        assert "usage: gailjax" in run.stdout
+    run = subprocess.run([sys.executable, "-m", "gailjax", "extract", "--help"], capture_output=True, text=True)
+    for flag in ("--env", "--depth", "--seed", "--out", "--ccp-alpha", "--pairing"):
+        assert flag in run.stdout
+
+
+def test_envs_lists_names(capsys):
+    assert cli.main(["envs"]) == 0
+    text = capsys.readouterr().out
+    assert "pole angular velocity" in text and "Acrobot-v1" in text
