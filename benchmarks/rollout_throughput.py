@@ -37,8 +37,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gailjax import policies, rollout, trees
 from gailjax import envs as envs_lib
+from gailjax import policies, rollout, trees
 from gailjax.provenance import versions
 
 ENV_NAME = "CartPole-v1"
@@ -55,22 +55,50 @@ def parse_args(argv=None) -> argparse.Namespace:
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("--episodes", type=int, default=4096,
-                   help="episodes per JAX batch (E); each runs the full 500-step limit (T)")
-    p.add_argument("--classic-steps", type=int, default=5000,
-                   help="gymnasium steps per classic timing (resets on terminated/truncated)")
-    p.add_argument("--repeats", type=int, default=5,
-                   help="timed JAX calls after one warm-up call (median reported)")
-    p.add_argument("--classic-repeats", type=int, default=3,
-                   help="timed classic loops of --classic-steps each (median reported)")
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=4096,
+        help="episodes per JAX batch (E); each runs the full 500-step limit (T)",
+    )
+    p.add_argument(
+        "--classic-steps",
+        type=int,
+        default=5000,
+        help="gymnasium steps per classic timing (resets on terminated/truncated)",
+    )
+    p.add_argument(
+        "--repeats",
+        type=int,
+        default=5,
+        help="timed JAX calls after one warm-up call (median reported)",
+    )
+    p.add_argument(
+        "--classic-repeats",
+        type=int,
+        default=3,
+        help="timed classic loops of --classic-steps each (median reported)",
+    )
     p.add_argument("--depth", type=int, default=3, help="decision-tree max_depth")
-    p.add_argument("--ccp-alpha", type=float, default=trees.PAPER_CCP_ALPHA,
-                   help="cost-complexity pruning used when fitting the tree")
-    p.add_argument("--fit-episodes", type=int, default=8,
-                   help="controller episodes whose (state, action) pairs the tree is fitted on")
+    p.add_argument(
+        "--ccp-alpha",
+        type=float,
+        default=trees.PAPER_CCP_ALPHA,
+        help="cost-complexity pruning used when fitting the tree",
+    )
+    p.add_argument(
+        "--fit-episodes",
+        type=int,
+        default=8,
+        help="controller episodes whose (state, action) pairs the tree is fitted on",
+    )
     p.add_argument("--seed", type=int, default=0, help="base seed for all PRNG keys")
-    p.add_argument("--target", type=float, default=1000.0,
-                   help="speed-up over classic that is reported as the target")
+    p.add_argument(
+        "--target",
+        type=float,
+        default=1000.0,
+        help="speed-up over classic that is reported as the target",
+    )
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="where to write the JSON results")
     args = p.parse_args(argv)
     for name in ("episodes", "classic_steps", "repeats", "classic_repeats", "fit_episodes"):
@@ -105,8 +133,13 @@ def fit_tree(args):
     expert = policies.controller(ENV_NAME)
     traj = rollout.rollout(ENV_NAME, expert, args.seed, args.fit_episodes)
     data = rollout.to_dataset(traj)
-    sk_tree = trees.fit(data.states, data.actions, max_depth=args.depth, ccp_alpha=args.ccp_alpha,
-                        random_state=args.seed)
+    sk_tree = trees.fit(
+        data.states,
+        data.actions,
+        max_depth=args.depth,
+        ccp_alpha=args.ccp_alpha,
+        random_state=args.seed,
+    )
     return sk_tree, trees.compile_tree(sk_tree), len(data)
 
 
@@ -138,8 +171,9 @@ def bench_tree_rollout(args, compiled):
 
     keys = list(jax.random.split(jax.random.key(args.seed + 1), args.repeats + 1))
     warmup_s, seconds, valid = time_jax(run, keys, lambda traj: int(np.asarray(traj.mask).sum()))
-    return _summarise(warmup_s, seconds, valid, padded=args.episodes * env.max_steps,
-                      max_steps=env.max_steps)
+    return _summarise(
+        warmup_s, seconds, valid, padded=args.episodes * env.max_steps, max_steps=env.max_steps
+    )
 
 
 def make_raw_gymnax(n_episodes: int, variant: str = "random"):
@@ -260,12 +294,18 @@ def _summarise(warmup_s, seconds, valid, *, padded, max_steps):
 def main(argv=None) -> int:
     args = parse_args(argv)
     info = machine_info()
-    print(f"{SCRIPT_NAME}: {ENV_NAME}, depth-{args.depth} tree, E={args.episodes} episodes, "
-          f"backend={info['jax_backend']}, {info['cpu_count']} CPUs", flush=True)
+    print(
+        f"{SCRIPT_NAME}: {ENV_NAME}, depth-{args.depth} tree, E={args.episodes} episodes, "
+        f"backend={info['jax_backend']}, {info['cpu_count']} CPUs",
+        flush=True,
+    )
 
     sk_tree, compiled, n_fit = fit_tree(args)
-    print(f"tree: fitted on {n_fit} controller pairs, depth {sk_tree.get_depth()}, "
-          f"{sk_tree.get_n_leaves()} leaves", flush=True)
+    print(
+        f"tree: fitted on {n_fit} controller pairs, depth {sk_tree.get_depth()}, "
+        f"{sk_tree.get_n_leaves()} leaves",
+        flush=True,
+    )
 
     print("timing classic (gymnasium + sklearn predict per step) ...", flush=True)
     classic = bench_classic(args, sk_tree)
@@ -284,14 +324,34 @@ def main(argv=None) -> int:
 
     batch = f"{args.episodes}x{tree_res['max_steps']}"
     rows = [
-        ("classic: gymnasium + sklearn.predict/step", classic["steps_per_s"], None,
-         classic["median_seconds"], f"{args.classic_steps} steps"),
-        ("gailjax tree: jit(rollout_batch)", tree_res["steps_per_s"],
-         tree_res["padded_steps_per_s"], tree_res["median_seconds"], batch),
-        ("raw gymnax: random actions, auto-reset", raw["steps_per_s"], raw["padded_steps_per_s"],
-         raw["median_seconds"], batch),
-        ("(extra) raw gymnax: bare step_env, t%2", bare["steps_per_s"],
-         bare["padded_steps_per_s"], bare["median_seconds"], batch),
+        (
+            "classic: gymnasium + sklearn.predict/step",
+            classic["steps_per_s"],
+            None,
+            classic["median_seconds"],
+            f"{args.classic_steps} steps",
+        ),
+        (
+            "gailjax tree: jit(rollout_batch)",
+            tree_res["steps_per_s"],
+            tree_res["padded_steps_per_s"],
+            tree_res["median_seconds"],
+            batch,
+        ),
+        (
+            "raw gymnax: random actions, auto-reset",
+            raw["steps_per_s"],
+            raw["padded_steps_per_s"],
+            raw["median_seconds"],
+            batch,
+        ),
+        (
+            "(extra) raw gymnax: bare step_env, t%2",
+            bare["steps_per_s"],
+            bare["padded_steps_per_s"],
+            bare["median_seconds"],
+            batch,
+        ),
     ]
     print()
     print(f"{'workload':<44} {'valid steps/s':>15} {'padded steps/s':>15} {'median s':>10}  batch")
@@ -300,18 +360,26 @@ def main(argv=None) -> int:
         padded_txt = f"{padded_rate:>15,.0f}" if padded_rate is not None else f"{'-':>15}"
         print(f"{name:<44} {rate:>15,.0f} {padded_txt} {secs:>10.4f}  {size}")
     print("-" * 100)
-    print(f"tree rollout: mean episode length {tree_res['mean_episode_length']:.1f} / "
-          f"{tree_res['max_steps']} (valid {statistics.median(tree_res['valid_steps']):,.0f} of "
-          f"{tree_res['padded_steps']:,} padded steps); compile+first call "
-          f"{tree_res['warmup_compile_seconds']:.2f} s (excluded)")
+    print(
+        f"tree rollout: mean episode length {tree_res['mean_episode_length']:.1f} / "
+        f"{tree_res['max_steps']} (valid {statistics.median(tree_res['valid_steps']):,.0f} of "
+        f"{tree_res['padded_steps']:,} padded steps); compile+first call "
+        f"{tree_res['warmup_compile_seconds']:.2f} s (excluded)"
+    )
     print(f"classic: {classic['us_per_step']:.1f} us/step")
-    print(f"speed-up gailjax tree vs classic (valid steps/s): {speedup:,.0f}x  "
-          f"(target >= {args.target:,.0f}x: {'MET' if met else 'NOT MET'})")
-    print(f"tree rollout / raw gymnax random (valid steps/s): {tree_over_raw:.3f}  "
-          f"(padded steps/s: {tree_over_raw_padded:.3f})")
+    print(
+        f"speed-up gailjax tree vs classic (valid steps/s): {speedup:,.0f}x  "
+        f"(target >= {args.target:,.0f}x: {'MET' if met else 'NOT MET'})"
+    )
+    print(
+        f"tree rollout / raw gymnax random (valid steps/s): {tree_over_raw:.3f}  "
+        f"(padded steps/s: {tree_over_raw_padded:.3f})"
+    )
     print(f"tree rollout / bare gymnax step_env (padded steps/s): {tree_over_bare_padded:.3f}")
-    print("note: the random-action loop pays for per-step threefry draws (randint + auto-reset "
-          "uniform) that the deterministic tree rollout does not; the bare loop has neither.")
+    print(
+        "note: the random-action loop pays for per-step threefry draws (randint + auto-reset "
+        "uniform) that the deterministic tree rollout does not; the bare loop has neither."
+    )
 
     result = {
         "benchmark": SCRIPT_NAME,

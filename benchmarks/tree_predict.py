@@ -55,16 +55,28 @@ def parse_args(argv=None) -> argparse.Namespace:
     )
     p.add_argument("--n", type=int, default=1_000_000, help="number of states to classify")
     p.add_argument("--depth", type=int, default=3, help="decision-tree max_depth")
-    p.add_argument("--data", choices=("cartpole", "random"), default="cartpole",
-                   help="cartpole: uniform states in CartPole's range labelled by the closed-form "
-                        "controller; random: standard-normal states with random binary labels")
+    p.add_argument(
+        "--data",
+        choices=("cartpole", "random"),
+        default="cartpole",
+        help="cartpole: uniform states in CartPole's range labelled by the closed-form "
+        "controller; random: standard-normal states with random binary labels",
+    )
     p.add_argument("--fit-n", type=int, default=20_000, help="number of states the tree is fit on")
-    p.add_argument("--ccp-alpha", type=float, default=0.0,
-                   help="cost-complexity pruning (0 keeps the tree at full depth)")
+    p.add_argument(
+        "--ccp-alpha",
+        type=float,
+        default=0.0,
+        help="cost-complexity pruning (0 keeps the tree at full depth)",
+    )
     p.add_argument("--repeats", type=int, default=15, help="timed calls per method (median)")
     p.add_argument("--seed", type=int, default=0, help="seed for the data and the tree")
-    p.add_argument("--target", type=float, default=5.0,
-                   help="speed-up over sklearn that is reported as the target")
+    p.add_argument(
+        "--target",
+        type=float,
+        default=5.0,
+        help="speed-up over sklearn that is reported as the target",
+    )
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="where to write the JSON results")
     args = p.parse_args(argv)
     for name in ("n", "fit_n", "repeats"):
@@ -107,41 +119,61 @@ def time_calls(fn, repeats: int) -> dict:
         t0 = time.perf_counter()
         fn()
         seconds.append(time.perf_counter() - t0)
-    return {"warmup_seconds": warmup, "seconds": seconds,
-            "median_seconds": statistics.median(seconds), "min_seconds": min(seconds)}
+    return {
+        "warmup_seconds": warmup,
+        "seconds": seconds,
+        "median_seconds": statistics.median(seconds),
+        "min_seconds": min(seconds),
+    }
 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
     info = machine_info()
     rng = np.random.default_rng(args.seed)
-    print(f"{SCRIPT_NAME}: n={args.n:,} float32 states x {N_FEATURES} features, "
-          f"depth-{args.depth} tree on {args.data} data, backend={info['jax_backend']}, "
-          f"{info['cpu_count']} CPUs", flush=True)
+    print(
+        f"{SCRIPT_NAME}: n={args.n:,} float32 states x {N_FEATURES} features, "
+        f"depth-{args.depth} tree on {args.data} data, backend={info['jax_backend']}, "
+        f"{info['cpu_count']} CPUs",
+        flush=True,
+    )
 
     fit_states, fit_labels = make_data(args.data, args.fit_n, rng)
-    sk_tree = trees.fit(fit_states, fit_labels, max_depth=args.depth, ccp_alpha=args.ccp_alpha,
-                        random_state=args.seed)
+    sk_tree = trees.fit(
+        fit_states,
+        fit_labels,
+        max_depth=args.depth,
+        ccp_alpha=args.ccp_alpha,
+        random_state=args.seed,
+    )
     tree_arrays = trees.compile_tree(sk_tree)
     states, _ = make_data(args.data, args.n, rng)
     assert states.dtype == np.float32 and states.flags.c_contiguous
     device_states = jax.device_put(jnp.asarray(states))
     jax.block_until_ready(device_states)
-    print(f"tree: depth {sk_tree.get_depth()}, {sk_tree.get_n_leaves()} leaves "
-          f"(compiled for depth {tree_arrays.max_depth})", flush=True)
+    print(
+        f"tree: depth {sk_tree.get_depth()}, {sk_tree.get_n_leaves()} leaves "
+        f"(compiled for depth {tree_arrays.max_depth})",
+        flush=True,
+    )
 
     # --- identical outputs (checked before any timing) ---
     out_sklearn = np.asarray(sk_tree.predict(states))
     out_public = trees.predict(tree_arrays, states)
-    out_device = np.asarray(jax.block_until_ready(trees._predict_batch_jit(tree_arrays,
-                                                                           device_states)))
+    out_device = np.asarray(
+        jax.block_until_ready(trees._predict_batch_jit(tree_arrays, device_states))
+    )
     mismatch_public = int((out_public != out_sklearn).sum())
     mismatch_device = int((out_device != out_sklearn).sum())
     identical = mismatch_public == 0 and mismatch_device == 0
-    action_counts = {int(a): int(c) for a, c in zip(*np.unique(out_sklearn, return_counts=True),
-                                                     strict=True)}
-    print(f"identical outputs: {identical} (mismatches: public API {mismatch_public}, "
-          f"device path {mismatch_device}; action counts {action_counts})", flush=True)
+    action_counts = {
+        int(a): int(c) for a, c in zip(*np.unique(out_sklearn, return_counts=True), strict=True)
+    }
+    print(
+        f"identical outputs: {identical} (mismatches: public API {mismatch_public}, "
+        f"device path {mismatch_device}; action counts {action_counts})",
+        flush=True,
+    )
 
     # --- timings ---
     print("timing ...", flush=True)
@@ -165,8 +197,10 @@ def main(argv=None) -> int:
     for name, t, speedup in rows:
         rate = args.n / t["median_seconds"] / 1e6
         sp = f"{speedup:>7.1f}x" if speedup is not None else f"{'1.0x':>8}"
-        print(f"{name:<52} {1e3 * t['median_seconds']:>10.2f} {1e3 * t['min_seconds']:>9.2f} "
-              f"{rate:>11.1f} {sp}")
+        print(
+            f"{name:<52} {1e3 * t['median_seconds']:>10.2f} {1e3 * t['min_seconds']:>9.2f} "
+            f"{rate:>11.1f} {sp}"
+        )
     print("-" * 94)
     for label, sp in (("(b) public API", speedup_public), ("(c) device path", speedup_device)):
         met = "MET" if sp >= args.target else "NOT MET"

@@ -109,7 +109,9 @@ def cmd_extract(args) -> int:
         raise ValueError(f"--depth: a tree needs depth >= 1, got {args.depth}")
     for flag in ("n_expert_episodes", "n_eval_episodes"):
         if getattr(args, flag) < 1:
-            raise ValueError(f"--{flag.replace('_', '-')}: expected >= 1, got {getattr(args, flag)}")
+            raise ValueError(
+                f"--{flag.replace('_', '-')}: expected >= 1, got {getattr(args, flag)}"
+            )
     out = args.out or Path("runs") / f"{args.env}-{args.algo}-depth{args.depth}-seed{args.seed}"
     env = envs.make(args.env)
     expert = policies.controller(args.env)
@@ -135,8 +137,10 @@ def cmd_extract(args) -> int:
 
     rules = trees.rules(extraction.arrays, env.feature_names, env.action_names)
     print()
-    print(f"Decision tree ({args.algo}, depth <= {args.depth}, "
-          f"{extraction.arrays.n_leaves} leaves) for {env.name}:")
+    print(
+        f"Decision tree ({args.algo}, depth <= {args.depth}, "
+        f"{extraction.arrays.n_leaves} leaves) for {env.name}:"
+    )
     print(_indent(rules))
     print()
     print(f"reward (tree)            {tree_metrics.reward}")

@@ -44,7 +44,10 @@ class ReturnStats(NamedTuple):
         }
 
     def __str__(self) -> str:
-        return f"{self.mean:.2f} +- {self.std:.2f} (min {self.min:g}, max {self.max:g}, n={self.n_episodes})"
+        return (
+            f"{self.mean:.2f} +- {self.std:.2f} "
+            f"(min {self.min:g}, max {self.max:g}, n={self.n_episodes})"
+        )
 
 
 def return_stats(returns) -> ReturnStats:
@@ -64,7 +67,7 @@ def evaluate(env: str | EnvSpec, policy: Policy, key, n_episodes: int = 100) -> 
     return return_stats(rollout(env, policy, key, n_episodes).returns)
 
 
-# --- fidelity -----------------------------------------------------------------------------------
+# --- fidelity -------------------------------------------------------------------------------------
 
 
 def policy_actions(policy: Policy, states: jax.Array, key: jax.Array) -> jax.Array:
@@ -129,8 +132,8 @@ def fidelity(policy: Policy, states, expert_actions, mask=None) -> float:
     return float(
         _fidelity_jit(
             policy,
-            jnp.asarray(states_arr, jnp.float32),
-            jnp.asarray(actions_arr, jnp.int32),
+            states_arr.astype(np.float32, copy=False),
+            actions_arr.astype(np.int32, copy=False),
             None if mask is None else jnp.asarray(mask),
         )
     )

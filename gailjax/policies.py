@@ -69,7 +69,7 @@ def check_action(action: jax.Array, policy_name: str) -> jax.Array:
     return jnp.asarray(action, jnp.int32)
 
 
-# --- Built-in closed-form controllers -----------------------------------------------------------
+# --- Built-in closed-form controllers -------------------------------------------------------------
 # Simple, well-understood experts, so that every part of gailjax can be used and tested before
 # any network is trained. Returns measured by `gailjax.metrics.evaluate` (see tests).
 
@@ -109,8 +109,7 @@ def controller(env_name: str) -> Policy:
     """The built-in closed-form controller for a known environment, as a Policy."""
     if env_name not in _CONTROLLERS:
         raise ValueError(
-            f"env: no built-in controller for {env_name!r}; available for "
-            f"{', '.join(_CONTROLLERS)}"
+            f"env: no built-in controller for {env_name!r}; available for {', '.join(_CONTROLLERS)}"
         )
     fn = _CONTROLLERS[env_name]
     return from_function(fn, name=f"{env_name} controller")

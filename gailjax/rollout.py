@@ -138,9 +138,7 @@ def rollout(
     return traj
 
 
-def to_dataset(
-    traj: Trajectories, pairing: Literal["state", "next_state"] = "state"
-) -> Dataset:
+def to_dataset(traj: Trajectories, pairing: Literal["state", "next_state"] = "state") -> Dataset:
     """The valid (state, action) pairs of ``traj`` as one host-side data set.
 
     ``pairing="state"`` (default, correct) gives ``(s_t, a_t)``. ``pairing="next_state"``

@@ -61,7 +61,7 @@ def capacity(max_depth: int) -> int:
     return 2 ** (max_depth + 1) - 1
 
 
-# --- fitting ------------------------------------------------------------------------------------
+# --- fitting --------------------------------------------------------------------------------------
 
 
 def fit(
@@ -115,7 +115,7 @@ def fit(
     return tree.fit(states, actions, sample_weight=sample_weight)
 
 
-# --- compiling ----------------------------------------------------------------------------------
+# --- compiling ------------------------------------------------------------------------------------
 
 
 def compile_tree(tree: DecisionTreeClassifier, max_depth: int | None = None) -> TreeArrays:
@@ -177,7 +177,7 @@ def float32_floor(threshold) -> np.ndarray:
     return np.where(too_big, np.nextafter(t32, np.float32(-np.inf)), t32).astype(np.float32)
 
 
-# --- predicting ---------------------------------------------------------------------------------
+# --- predicting -----------------------------------------------------------------------------------
 
 
 def predict_one(tree: TreeArrays, obs: jax.Array) -> jax.Array:
@@ -204,12 +204,15 @@ def predict(tree: TreeArrays | DecisionTreeClassifier, states) -> np.ndarray:
     if isinstance(tree, DecisionTreeClassifier):
         tree = compile_tree(tree)
     if not isinstance(tree, TreeArrays):
-        raise TypeError(f"tree: expected TreeArrays or a fitted DecisionTreeClassifier, got "
-                        f"{type(tree).__name__}")
+        raise TypeError(
+            f"tree: expected TreeArrays or a fitted DecisionTreeClassifier, got "
+            f"{type(tree).__name__}"
+        )
     states = check_states(states, name="states", allow_inf=True, n_features=tree.n_features)
     single = states.ndim == 1
     batch = states[None] if single else states
-    out = np.asarray(_predict_batch_jit(tree, jnp.asarray(batch)))
+    # numpy straight into the jitted function: its own host transfer is the cheapest we measured
+    out = np.asarray(_predict_batch_jit(tree, batch))
     return out[0] if single else out
 
 
@@ -225,7 +228,7 @@ def as_policy(tree: TreeArrays | DecisionTreeClassifier, name: str = "tree") -> 
     return Policy(params=tree, act_fn=_tree_act, name=name)
 
 
-# --- reading ------------------------------------------------------------------------------------
+# --- reading --------------------------------------------------------------------------------------
 
 
 def rules(
@@ -276,7 +279,7 @@ def rules(
     return "\n".join(lines)
 
 
-# --- checks shared by the public API ------------------------------------------------------------
+# --- checks shared by the public API --------------------------------------------------------------
 
 
 def check_depth(max_depth) -> int:

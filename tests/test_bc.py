@@ -27,7 +27,9 @@ def test_bc_of_the_cartpole_controller_reaches_500():
     extraction = algorithms.behavioural_cloning(
         "CartPole-v1", expert, depth=3, n_expert_episodes=20, ccp_alpha=0.0
     )
-    m = metrics.evaluate_policy_against_expert("CartPole-v1", extraction.policy, expert, 2, n_episodes=100)
+    m = metrics.evaluate_policy_against_expert(
+        "CartPole-v1", extraction.policy, expert, 2, n_episodes=100
+    )
     assert m.reward.mean >= 490
     assert m.fidelity_expert_states > 0.9
     assert extraction.n_expert_pairs == 20 * 500
@@ -48,7 +50,9 @@ def test_bc_same_seed_same_tree():
 def test_bc_next_state_pairing_changes_the_data():
     expert = policies.controller("CartPole-v1")
     a = algorithms.behavioural_cloning("CartPole-v1", expert, depth=3, ccp_alpha=0.0)
-    b = algorithms.behavioural_cloning("CartPole-v1", expert, depth=3, ccp_alpha=0.0, pairing="next_state")
+    b = algorithms.behavioural_cloning(
+        "CartPole-v1", expert, depth=3, ccp_alpha=0.0, pairing="next_state"
+    )
     assert b.config["pairing"] == "next_state"
     assert not np.array_equal(a.tree.tree_.threshold, b.tree.tree_.threshold)
 

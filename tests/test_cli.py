@@ -13,8 +13,23 @@ from gailjax import cli, trees
 
 def test_extract_end_to_end(tmp_path, capsys):
     out = tmp_path / "run"
-    code = cli.main(["extract", "--env", "MountainCar-v0", "--depth", "2", "--n-expert-episodes", "2",
-                     "--n-eval-episodes", "5", "--seed", "3", "--out", str(out)])
+    code = cli.main(
+        [
+            "extract",
+            "--env",
+            "MountainCar-v0",
+            "--depth",
+            "2",
+            "--n-expert-episodes",
+            "2",
+            "--n-eval-episodes",
+            "5",
+            "--seed",
+            "3",
+            "--out",
+            str(out),
+        ]
+    )
     assert code == 0
     printed = capsys.readouterr().out
     assert "if car velocity <= " in printed and "fidelity, expert states" in printed
@@ -51,10 +66,14 @@ def test_unknown_env_is_rejected_with_choices(capsys):
 
 def test_help_is_complete():
     for argv in (["--help"], ["extract", "--help"], ["envs", "--help"]):
-        run = subprocess.run([sys.executable, "-m", "gailjax", *argv], capture_output=True, text=True)
+        run = subprocess.run(
+            [sys.executable, "-m", "gailjax", *argv], capture_output=True, text=True
+        )
         assert run.returncode == 0, run.stderr
         assert "usage: gailjax" in run.stdout
-    run = subprocess.run([sys.executable, "-m", "gailjax", "extract", "--help"], capture_output=True, text=True)
+    run = subprocess.run(
+        [sys.executable, "-m", "gailjax", "extract", "--help"], capture_output=True, text=True
+    )
     for flag in ("--env", "--depth", "--seed", "--out", "--ccp-alpha", "--pairing"):
         assert flag in run.stdout
 

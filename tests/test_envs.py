@@ -67,7 +67,11 @@ def _random_states(name, rng, n):
     if name == "MountainCar-v0":
         return np.stack([rng.uniform(-1.2, 0.6, n), rng.uniform(-0.07, 0.07, n)], axis=1)
     return np.concatenate(
-        [rng.uniform(-np.pi, np.pi, (n, 2)), rng.uniform(-4, 4, (n, 1)), rng.uniform(-9, 9, (n, 1))],
+        [
+            rng.uniform(-np.pi, np.pi, (n, 2)),
+            rng.uniform(-4, 4, (n, 1)),
+            rng.uniform(-9, 9, (n, 1)),
+        ],
         axis=1,
     )
 
@@ -78,9 +82,7 @@ def _gymnax_state(name, template, s):
         return template.replace(x=s[0], x_dot=s[1], theta=s[2], theta_dot=s[3])
     if name == "MountainCar-v0":
         return template.replace(position=s[0], velocity=s[1])
-    return template.replace(
-        joint_angle1=s[0], joint_angle2=s[1], velocity_1=s[2], velocity_2=s[3]
-    )
+    return template.replace(joint_angle1=s[0], joint_angle2=s[1], velocity_1=s[2], velocity_2=s[3])
 
 
 @pytest.mark.parametrize("name", envs.ENV_NAMES)
@@ -128,7 +130,9 @@ def test_numpy_twins_are_the_builtin_controllers(name):
     np.testing.assert_array_equal(jax_actions, np_actions)
 
 
-@pytest.mark.parametrize("name, n_ref", [("CartPole-v1", 20), ("MountainCar-v0", 100), ("Acrobot-v1", 100)])
+@pytest.mark.parametrize(
+    "name, n_ref", [("CartPole-v1", 20), ("MountainCar-v0", 100), ("Acrobot-v1", 100)]
+)
 def test_episode_returns_agree_statistically(name, n_ref):
     """A fixed controller scores the same in gymnax (batched) and gymnasium (stepped in Python)."""
     controller = NUMPY_CONTROLLERS[name]

@@ -35,7 +35,9 @@ def test_fidelity_vectorised_on_a_million_states_matches_numpy():
     states = rng.normal(size=(1_000_000, 4)).astype(np.float32)
     labels = (states[:, 1] + states[:, 3] > 0).astype(np.int32)
     expected = np.mean(tree.predict(states) == labels)
-    assert metrics.fidelity(trees.as_policy(tree), states, labels) == pytest.approx(expected, abs=1e-6)
+    assert metrics.fidelity(trees.as_policy(tree), states, labels) == pytest.approx(
+        expected, abs=1e-6
+    )
 
 
 def test_fidelity_on_trajectories_expert_and_own_states():
@@ -48,7 +50,9 @@ def test_fidelity_on_trajectories_expert_and_own_states():
     assert metrics.fidelity_on_trajectories(right, test_set) == pytest.approx(share_right, abs=1e-6)
     own = rollout.rollout("CartPole-v1", right, 0, 5)  # always right: the expert disagrees often
     own_fid = metrics.fidelity_on_trajectories(right, own, labeller=expert)
-    labels = np.asarray([int(expert.act(jnp.asarray(s), None)) for s in np.asarray(own.obs)[np.asarray(own.mask)]])
+    labels = np.asarray(
+        [int(expert.act(jnp.asarray(s), None)) for s in np.asarray(own.obs)[np.asarray(own.mask)]]
+    )
     assert own_fid == pytest.approx(labels.mean(), abs=1e-6)
 
 

@@ -145,9 +145,11 @@ def test_same_key_same_episodes_different_key_different_episodes():
 def test_refitted_trees_of_one_depth_compile_once():
     rng = np.random.default_rng(0)
     X = rng.normal(size=(400, 4)).astype(np.float32) * 0.1
-    make = lambda i: trees.as_policy(
-        trees.fit(X, (X[:, i % 4] > 0.01 * i).astype(int), max_depth=3, random_state=i)
-    )
+
+    def make(i):
+        labels = (X[:, i % 4] > 0.01 * i).astype(int)
+        return trees.as_policy(trees.fit(X, labels, max_depth=3, random_state=i))
+
     policies_ = [make(i) for i in range(9)]
     deeper = trees.as_policy(trees.fit(X, (X[:, 0] > 0).astype(int), max_depth=4))
     keys = [jax.random.key(i) for i in range(9)]
@@ -165,18 +167,22 @@ def test_refitted_trees_of_one_depth_compile_once():
     assert compiled[0] >= 1
 
 
-# --- bad input --------------------------------------------------------------------------------------
+# --- bad input ------------------------------------------------------------------------------------
 
 
 def test_policy_returning_a_vector_is_an_error():
     bad = policies.from_function(lambda obs: jnp.zeros(2, jnp.int32), name="vector policy")
-    with pytest.raises(ValueError, match=r"policy 'vector policy' returned an action of shape \(2,\)"):
+    with pytest.raises(
+        ValueError, match=r"policy 'vector policy' returned an action of shape \(2,\)"
+    ):
         rollout.rollout("CartPole-v1", bad, 0, 2)
 
 
 def test_policy_returning_floats_is_an_error():
     bad = policies.from_function(lambda obs: obs[0], name="float policy")
-    with pytest.raises(TypeError, match="policy 'float policy' returned an action of dtype float32"):
+    with pytest.raises(
+        TypeError, match="policy 'float policy' returned an action of dtype float32"
+    ):
         rollout.rollout("CartPole-v1", bad, 0, 2)
 
 

@@ -1,4 +1,4 @@
-"""gailjax.trees: the compiled predictor is exactly scikit-learn's, and the API checks its inputs."""
+"""gailjax.trees: the compiled predictor is exactly scikit-learn's; the API checks its input."""
 
 import jax
 import jax.numpy as jnp
@@ -10,7 +10,7 @@ from gailjax import envs, policies, rollout, trees
 
 
 def _sklearn_predict(tree, states32):
-    """scikit-learn's own traversal on float32 input, without its finiteness check (so +-inf too)."""
+    """scikit-learn's own traversal of float32 input, minus its finiteness check (so +-inf too)."""
     return tree.predict(np.ascontiguousarray(states32, dtype=np.float32), check_input=False)
 
 
@@ -54,8 +54,12 @@ def _edge_states(tree, obs_dim, rng):
     for node in splits:
         t64 = t.threshold[node]
         t32 = np.float32(t64)
-        for v in (t32, np.nextafter(t32, np.float32(np.inf)), np.nextafter(t32, np.float32(-np.inf)),
-                  trees.float32_floor(t64)):
+        for v in (
+            t32,
+            np.nextafter(t32, np.float32(np.inf)),
+            np.nextafter(t32, np.float32(-np.inf)),
+            trees.float32_floor(t64),
+        ):
             base = rng.normal(size=(8, obs_dim)).astype(np.float32)
             base[:, t.feature[node]] = v
             rows.append(base)
@@ -169,7 +173,7 @@ def test_rules_use_feature_and_action_names():
         trees.rules(tree, ["only", "two"], spec.action_names)
 
 
-# --- bad input --------------------------------------------------------------------------------------
+# --- bad input ------------------------------------------------------------------------------------
 
 
 def test_nan_state_is_an_error():
@@ -201,7 +205,9 @@ def test_empty_and_mismatched_data():
     with pytest.raises(ValueError, match="actions: expected integer"):
         trees.fit(np.zeros((2, 4)), [0.5, 1.0], max_depth=2)
     arrays = trees.compile_tree(trees.fit(np.eye(4), [0, 1, 0, 1], max_depth=2))
-    with pytest.raises(ValueError, match="states: states have 3 features but the tree was fitted on 4"):
+    with pytest.raises(
+        ValueError, match="states: states have 3 features but the tree was fitted on 4"
+    ):
         trees.predict(arrays, np.zeros((2, 3)))
 
 
