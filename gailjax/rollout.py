@@ -5,9 +5,9 @@ Every algorithm, metric and benchmark rolls out through :func:`rollout_batch` (i
 ``jit``) or :func:`rollout` (the checked public entry). There is no second rollout loop.
 
 Recording convention: step ``t`` records ``obs[t] = s_t``, the observation in which ``actions[t]
-= a_t`` was chosen, the reward ``r_t`` of that transition, and ``next_obs[t] = s_{t+1}`` (the
-true next observation, never an auto-reset one). An episode ends at ``terminated or truncated``;
-after that, ``mask`` is False and the environment state is frozen.
+= a_t`` was chosen, and the reward ``r_t`` of that transition; ``next_obs[t] = s_{t+1}`` (the true
+next observation, never an auto-reset one) is derived from them. An episode ends at
+``terminated or truncated``; after that, ``mask`` is False and the environment state is frozen.
 """
 
 from __future__ import annotations
@@ -29,11 +29,21 @@ class Trajectories(NamedTuple):
     obs: jax.Array  # [E, T, obs_dim] s_t: the state in which actions[:, t] was taken
     actions: jax.Array  # [E, T] int32 a_t
     rewards: jax.Array  # [E, T] float32 r_t (0 where mask is False)
-    next_obs: jax.Array  # [E, T, obs_dim] s_{t+1}
     terminated: jax.Array  # [E, T] bool: s_{t+1} is terminal (not a time-limit truncation)
     mask: jax.Array  # [E, T] bool: step t happened
+    final_obs: jax.Array  # [E, obs_dim] the observation after each episode's last step
     returns: jax.Array  # [E] sum of rewards
     lengths: jax.Array  # [E] int32 number of steps
+
+    @property
+    def next_obs(self) -> jax.Array:
+        """``[E, T, obs_dim]`` s_{t+1}, the observation each action led to.
+
+        Derived, not stored: after an episode ends its observation is frozen at the last one, so
+        ``s_{t+1} = obs[t+1]`` for every valid ``t`` except the last step of a full-length
+        episode, which is ``final_obs``.
+        """
+        return jnp.concatenate([self.obs[:, 1:], self.final_obs[:, None]], axis=1)
 
     @property
     def n_steps(self) -> int:
@@ -73,37 +83,36 @@ def rollout_batch(env: EnvSpec, policy: Policy, key: jax.Array, n_episodes: int)
             )
             truncated = gym_env.is_truncated(next_state, params)
             valid = jnp.logical_not(done)
-            # Freeze the episode once it is over: no auto-reset, no drifting physics.
-            state = jax.tree.map(lambda old, new: jnp.where(done, old, new), state, next_state)
-            next_obs = jnp.asarray(next_obs, jnp.float32)
             record = (
                 obs,
                 action,
-                jnp.where(valid, reward, 0.0).astype(jnp.float32),
-                next_obs,
+                jnp.where(valid, reward, 0.0),
                 jnp.logical_and(valid, terminated),
                 valid,
             )
+            # Freeze the episode once it is over: no auto-reset, no drifting physics, and the
+            # observation stays at the last one (which is what makes `next_obs` derivable).
+            state = jax.tree.map(lambda old, new: jnp.where(done, old, new), state, next_state)
+            obs = jnp.where(done, obs, next_obs)
             done = done | terminated | truncated
-            obs = jnp.where(valid, next_obs, obs)
             return (obs, state, done), record
 
-        carry0 = (jnp.asarray(obs0, jnp.float32), state0, jnp.asarray(False))
-        _, (obs, actions, rewards, next_obs, terminated, mask) = jax.lax.scan(
+        carry0 = (jnp.asarray(obs0), state0, jnp.asarray(False))
+        (final_obs, _, _), records = jax.lax.scan(
             step, carry0, jax.random.split(key_steps, env.max_steps)
         )
-        return obs, actions, rewards, next_obs, terminated, mask
+        return final_obs, records
 
-    obs, actions, rewards, next_obs, terminated, mask = jax.vmap(episode)(
+    final_obs, (obs, actions, rewards, terminated, mask) = jax.vmap(episode)(
         jax.random.split(key, n_episodes)
     )
     return Trajectories(
         obs=obs,
         actions=actions,
         rewards=rewards,
-        next_obs=next_obs,
         terminated=terminated,
         mask=mask,
+        final_obs=final_obs,
         returns=rewards.sum(axis=1),
         lengths=mask.sum(axis=1).astype(jnp.int32),
     )
