@@ -1,9 +1,10 @@
 """gailjax: readable decision trees extracted from black-box RL policies, with batched JAX
 rollouts and vectorised fidelity."""
 
-from gailjax import algorithms, envs, metrics, policies, rollout, trees
+from gailjax import algorithms, envs, experts, metrics, policies, rollout, trees
 from gailjax.algorithms import Candidate, Extraction, behavioural_cloning
 from gailjax.envs import ENV_NAMES, EnvSpec, make
+from gailjax.experts import zoo_expert
 from gailjax.metrics import (
     ReturnStats,
     TreeMetrics,
@@ -13,7 +14,15 @@ from gailjax.metrics import (
     fidelity_batch,
     fidelity_on_trajectories,
 )
-from gailjax.policies import Policy, controller, from_function
+from gailjax.policies import (
+    Expert,
+    Policy,
+    controller,
+    expert_from_flax,
+    expert_from_function,
+    expert_from_numpy,
+    from_function,
+)
 from gailjax.rollout import Dataset, Trajectories, rollout_batch, to_dataset
 from gailjax.trees import TreeArrays, as_policy, compile_tree, fit, predict, predict_one, rules
 
@@ -24,6 +33,7 @@ __all__ = [
     "Candidate",
     "Dataset",
     "EnvSpec",
+    "Expert",
     "Extraction",
     "Policy",
     "ReturnStats",
@@ -37,6 +47,10 @@ __all__ = [
     "controller",
     "envs",
     "evaluate",
+    "expert_from_flax",
+    "expert_from_function",
+    "expert_from_numpy",
+    "experts",
     "evaluate_policy_against_expert",
     "fidelity",
     "fidelity_batch",
@@ -53,4 +67,5 @@ __all__ = [
     "rules",
     "to_dataset",
     "trees",
+    "zoo_expert",
 ]

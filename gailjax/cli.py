@@ -12,9 +12,11 @@ from pathlib import Path
 from gailjax import __version__
 
 EPILOG = """examples:
-  gailjax extract                                   # CartPole-v1, BC, depth 3, seed 0
+  gailjax extract                                   # CartPole-v1 zoo DQN, BC, depth 3, seed 0
   gailjax extract --env MountainCar-v0 --depth 2 --out runs/mc
-  gailjax envs                                      # environments, features and actions
+  gailjax extract --expert my_expert.msgpack        # an expert from `gailjax train-expert`
+  gailjax train-expert --env Acrobot-v1 --seed 0 --out acrobot.msgpack
+  gailjax envs                                      # environments, features, actions, zoo
 """
 
 
@@ -47,9 +49,12 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--env", default="CartPole-v1", choices=ENV_NAMES, help="environment")
     ex.add_argument(
         "--expert",
-        default="controller",
-        choices=["controller"],
-        help="the policy to explain: 'controller' is the built-in closed-form controller",
+        default="zoo",
+        metavar="zoo|controller|FILE",
+        help=(
+            "the policy to explain: 'zoo' is the shipped DQN expert, 'controller' the built-in "
+            "closed-form controller, FILE a .msgpack expert written by `gailjax train-expert`"
+        ),
     )
     ex.add_argument("--algo", default="bc", choices=["bc"], help="extraction algorithm")
     ex.add_argument("--depth", type=int, default=3, help="maximum tree depth (>= 1)")
@@ -83,26 +88,81 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ex.set_defaults(func=cmd_extract)
 
-    ls = sub.add_parser("envs", help="list the built-in environments with features and actions")
+    tr = sub.add_parser(
+        "train-expert",
+        help="train a DQN expert (reproduces a zoo expert with its seed)",
+        description=(
+            "Train a double-DQN expert with the zoo's configuration for --env, evaluate it over "
+            "100 episodes, and write FILE (.msgpack parameters) and its .json metadata beside "
+            "it. With the zoo's seed (0) this reproduces the shipped expert."
+        ),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    tr.add_argument("--env", default="CartPole-v1", choices=ENV_NAMES, help="environment")
+    tr.add_argument(
+        "--seed", type=int, default=None, help="training seed (default: the zoo expert's seed)"
+    )
+    tr.add_argument("--out", type=Path, required=True, help="output .msgpack file")
+    tr.add_argument(
+        "--total-steps",
+        type=int,
+        default=None,
+        help="environment steps to train for (default: the zoo configuration's)",
+    )
+    tr.set_defaults(func=cmd_train_expert)
+
+    ls = sub.add_parser(
+        "envs", help="list the built-in environments, their features, actions and zoo experts"
+    )
     ls.set_defaults(func=cmd_envs)
     return parser
 
 
+def cmd_train_expert(args) -> int:
+    from gailjax.experts import zoo
+
+    if args.out.suffix != ".msgpack":
+        raise ValueError(f"--out: expert files end in .msgpack, got {str(args.out)!r}")
+    overrides = {}
+    if args.total_steps is not None:
+        if args.total_steps < 1:
+            raise ValueError(f"--total-steps: expected >= 1, got {args.total_steps}")
+        overrides["total_steps"] = args.total_steps
+    meta = zoo.train_and_save(args.env, args.out, args.seed, progress=True, **overrides)
+    ev = meta["evaluation"]
+    print(
+        f"{args.env}: trained in {meta['training']['seconds']:.1f} s; return over "
+        f"{ev['n_episodes']} episodes {ev['mean']:.2f} +- {ev['std']:.2f} "
+        f"(min {ev['min']:g}, max {ev['max']:g})"
+    )
+    print(f"wrote {args.out} and {zoo.metadata_path(args.out)}")
+    return 0
+
+
 def cmd_envs(args) -> int:
     from gailjax import envs
+    from gailjax.experts import zoo
 
     for name in envs.ENV_NAMES:
         spec = envs.make(name)
         print(f"{name}  (episodes up to {spec.max_steps} steps)")
         print(f"  features: {', '.join(spec.feature_names)}")
         print(f"  actions:  {', '.join(f'{i}={a}' for i, a in enumerate(spec.action_names))}")
+        path = zoo.zoo_path(name)
+        if path.exists():
+            ev = zoo.read_metadata(path)["evaluation"]
+            print(
+                f"  zoo expert: DQN, return {ev['mean']:.2f} +- {ev['std']:.2f} over "
+                f"{ev['n_episodes']} episodes"
+            )
     return 0
 
 
 def cmd_extract(args) -> int:
     import jax
 
-    from gailjax import algorithms, envs, metrics, policies, trees
+    from gailjax import algorithms, envs, metrics, trees
+    from gailjax.experts.zoo import resolve_expert
     from gailjax.provenance import versions
 
     if args.depth < 1:
@@ -114,7 +174,7 @@ def cmd_extract(args) -> int:
             )
     out = args.out or Path("runs") / f"{args.env}-{args.algo}-depth{args.depth}-seed{args.seed}"
     env = envs.make(args.env)
-    expert = policies.controller(args.env)
+    expert = resolve_expert(args.expert, env)
 
     started = time.perf_counter()
     _say(f"extracting a depth-{args.depth} tree from the {expert.name} with {args.algo} ...")
@@ -153,7 +213,7 @@ def cmd_extract(args) -> int:
     results = {
         "env": env.name,
         "algorithm": args.algo,
-        "expert": expert.name,
+        "expert": {"spec": args.expert, "name": expert.name},
         "config": {**extraction.config, "n_eval_episodes": args.n_eval_episodes},
         "metrics": {**tree_metrics.to_dict(), "expert_reward": expert_reward.to_dict()},
         "n_expert_pairs": extraction.n_expert_pairs,
@@ -193,7 +253,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return args.func(args)
-    except (ValueError, TypeError) as err:
+    except (ValueError, TypeError, FileNotFoundError) as err:
         print(f"gailjax {args.command}: error: {err}", file=sys.stderr)
         return 2
 

@@ -16,6 +16,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 
@@ -67,6 +68,221 @@ def check_action(action: jax.Array, policy_name: str) -> jax.Array:
             "integers (an index into the action space), e.g. jnp.argmax(q_values)"
         )
     return jnp.asarray(action, jnp.int32)
+
+
+# --- Experts: policies that also expose their action values --------------------------------------
+
+VALUE_KINDS = ("q_values", "logits", "probabilities")
+
+
+@dataclasses.dataclass(frozen=True)
+class _Greedy:
+    """``act_fn`` of an expert: the argmax of its action values (ties to the lowest index)."""
+
+    values_fn: Callable[[Any, jax.Array], jax.Array]
+
+    def __call__(self, params, obs, key):
+        del key
+        return jnp.argmax(self.values_fn(params, obs)).astype(jnp.int32)
+
+
+@struct.dataclass
+class Expert(Policy):
+    """A policy with action values: ``values_fn(params, obs) -> [n_actions]`` for one state.
+
+    ``kind`` says what the values are: ``"q_values"`` (a DQN), ``"logits"`` or
+    ``"probabilities"`` (a policy-gradient agent). The action is their argmax. Build experts with
+    :func:`expert_from_function`, :func:`expert_from_flax` or :func:`expert_from_numpy`.
+    """
+
+    values_fn: Callable[[Any, jax.Array], jax.Array] | None = struct.field(
+        pytree_node=False, default=None
+    )
+    kind: str = struct.field(pytree_node=False, default="q_values")
+    n_actions: int = struct.field(pytree_node=False, default=0)
+    obs_dim: int = struct.field(pytree_node=False, default=0)
+
+    def values(self, obs: jax.Array) -> jax.Array:
+        return self.values_fn(self.params, obs)
+
+    def action_probabilities(self, obs: jax.Array) -> jax.Array:
+        """``P(a|s)``: softmax of logits, the probabilities as given, or greedy one-hot for Q."""
+        values = self.values(obs)
+        if self.kind == "logits":
+            return jax.nn.softmax(values)
+        if self.kind == "probabilities":
+            return values
+        return jax.nn.one_hot(jnp.argmax(values), values.shape[-1])
+
+
+def _make_expert(values_fn, params, *, name, kind, obs_dim, n_actions, check=True) -> Expert:
+    if kind not in VALUE_KINDS:
+        raise ValueError(f"kind: expected one of {VALUE_KINDS}, got {kind!r}")
+    for arg, value in (("obs_dim", obs_dim), ("n_actions", n_actions)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+            raise ValueError(f"{arg}: expected an integer >= 1, got {value!r}")
+    expert = Expert(
+        params=params,
+        act_fn=_Greedy(values_fn),
+        name=name,
+        values_fn=values_fn,
+        kind=kind,
+        n_actions=int(n_actions),
+        obs_dim=int(obs_dim),
+    )
+    if check:
+        _probe(expert)
+    return expert
+
+
+def _probe(expert: Expert) -> None:
+    """Call the expert once on a small batch at the boundary: shapes and finiteness, named."""
+    probe = np.random.default_rng(0).uniform(-0.05, 0.05, (4, expert.obs_dim)).astype(np.float32)
+    if isinstance(expert.values_fn, _NumpyValues):
+        expert.values_fn.host(probe)  # on the host: its own errors, not a callback traceback
+    try:
+        values = jax.vmap(expert.values)(jnp.asarray(probe))
+    except Exception as err:  # the user's function failed on a correctly shaped batch
+        raise ValueError(
+            f"expert {expert.name!r}: calling it on observations of shape ({expert.obs_dim},) "
+            f"failed: {err}"
+        ) from err
+    if values.shape != (4, expert.n_actions):
+        raise ValueError(
+            f"expert {expert.name!r}: expected {expert.n_actions} action values per state "
+            f"(shape ({expert.n_actions},)), got shape {tuple(values.shape[1:])}"
+        )
+    if not bool(jnp.all(jnp.isfinite(values))):
+        raise ValueError(f"expert {expert.name!r}: returned non-finite action values {values[0]}")
+
+
+@dataclasses.dataclass(frozen=True)
+class _PlainValues:
+    fn: Callable[[jax.Array], jax.Array]
+
+    def __call__(self, params, obs):
+        del params
+        return jnp.asarray(self.fn(obs), jnp.float32)
+
+
+def expert_from_function(
+    fn: Callable[[jax.Array], jax.Array],
+    *,
+    obs_dim: int,
+    n_actions: int,
+    kind: str = "q_values",
+    name: str | None = None,
+) -> Expert:
+    """An expert from a pure, jittable JAX ``fn(obs[obs_dim]) -> values[n_actions]``."""
+    if not callable(fn):
+        raise TypeError(f"fn: expected a callable obs -> action values, got {type(fn).__name__}")
+    name = name or getattr(fn, "__name__", "expert")
+    return _make_expert(
+        _PlainValues(fn), (), name=name, kind=kind, obs_dim=obs_dim, n_actions=n_actions
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class _FlaxValues:
+    module: Any  # a flax.linen Module: hashable, compared by its fields
+
+    def __call__(self, params, obs):
+        return jnp.asarray(self.module.apply(params, obs), jnp.float32)
+
+
+def expert_from_flax(
+    module,
+    params,
+    *,
+    obs_dim: int,
+    n_actions: int,
+    kind: str = "q_values",
+    name: str | None = None,
+    check: bool = True,
+) -> Expert:
+    """An expert from a flax ``module`` and its ``params``: ``module.apply(params, obs)`` gives
+    the action values of one observation.
+
+    ``check=False`` skips the boundary probe (which runs the module on the host), for building
+    an expert from traced params inside ``jit``, e.g. to evaluate a network while training it.
+    """
+    if not hasattr(module, "apply"):
+        raise TypeError(f"module: expected a flax.linen Module, got {type(module).__name__}")
+    name = name or type(module).__name__
+    return _make_expert(
+        _FlaxValues(module),
+        params,
+        name=name,
+        kind=kind,
+        obs_dim=obs_dim,
+        n_actions=n_actions,
+        check=check,
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class _NumpyValues:
+    """A host function on a batch ``[B, obs_dim] -> [B, n_actions]``, called via pure_callback.
+
+    Under ``vmap`` the callback receives the whole batch at once (``vmap_method="expand_dims"``),
+    so a PyTorch or other model runs once per step for all episodes, not once per episode.
+    """
+
+    fn: Callable[[np.ndarray], np.ndarray]
+    obs_dim: int
+    n_actions: int
+    name: str
+
+    def host(self, obs: np.ndarray) -> np.ndarray:
+        batch = np.asarray(obs, np.float32).reshape(-1, self.obs_dim)
+        values = np.asarray(self.fn(batch), dtype=np.float32)
+        if values.shape != (batch.shape[0], self.n_actions):
+            raise ValueError(
+                f"expert {self.name!r}: for observations of shape {batch.shape} it returned "
+                f"shape {values.shape}; expected ({batch.shape[0]}, {self.n_actions})"
+            )
+        if not np.all(np.isfinite(values)):
+            raise ValueError(f"expert {self.name!r}: returned non-finite action values")
+        return values.reshape(*obs.shape[:-1], self.n_actions)
+
+    def __call__(self, params, obs):
+        del params
+        out = jax.ShapeDtypeStruct((self.n_actions,), jnp.float32)
+        return jax.pure_callback(self.host, out, obs, vmap_method="expand_dims")
+
+
+def expert_from_numpy(
+    fn: Callable[[np.ndarray], np.ndarray],
+    *,
+    obs_dim: int,
+    n_actions: int,
+    kind: str = "q_values",
+    name: str | None = None,
+) -> Expert:
+    """An expert from any host function on a batch: ``fn(obs[B, obs_dim]) -> values[B, n_actions]``
+    (numpy in, array-like out), e.g. a PyTorch model wrapped in ``torch.no_grad``."""
+    if not callable(fn):
+        raise TypeError(f"fn: expected a callable obs batch -> values, got {type(fn).__name__}")
+    name = name or getattr(fn, "__name__", "numpy expert")
+    values_fn = _NumpyValues(fn, int(obs_dim), int(n_actions), name)
+    return _make_expert(values_fn, (), name=name, kind=kind, obs_dim=obs_dim, n_actions=n_actions)
+
+
+def check_expert_for_env(expert: Policy, env) -> None:
+    """An expert's observation size and action count must match the environment's."""
+    if isinstance(expert, Expert):
+        if expert.obs_dim != env.obs_dim:
+            raise ValueError(
+                f"expert {expert.name!r} takes observations of size {expert.obs_dim}, but "
+                f"{env.name} gives size {env.obs_dim}"
+            )
+        if expert.n_actions != env.n_actions:
+            raise ValueError(
+                f"expert {expert.name!r} has {expert.n_actions} actions, but {env.name} has "
+                f"{env.n_actions}"
+            )
+    elif not isinstance(expert, Policy):
+        raise TypeError(f"expert: expected a gailjax Policy or Expert, got {type(expert).__name__}")
 
 
 # --- Built-in closed-form controllers -------------------------------------------------------------

@@ -65,7 +65,7 @@ def test_unknown_env_is_rejected_with_choices(capsys):
 
 
 def test_help_is_complete():
-    for argv in (["--help"], ["extract", "--help"], ["envs", "--help"]):
+    for argv in (["--help"], ["extract", "--help"], ["envs", "--help"], ["train-expert", "--help"]):
         run = subprocess.run(
             [sys.executable, "-m", "gailjax", *argv], capture_output=True, text=True
         )
@@ -82,3 +82,28 @@ def test_envs_lists_names(capsys):
     assert cli.main(["envs"]) == 0
     text = capsys.readouterr().out
     assert "pole angular velocity" in text and "Acrobot-v1" in text
+
+
+def test_train_expert_then_extract_from_it(tmp_path, capsys):
+    path = tmp_path / "cartpole.msgpack"
+    argv = ["train-expert", "--env", "CartPole-v1", "--seed", "1", "--total-steps", "4096"]
+    assert cli.main([*argv, "--out", str(path)]) == 0
+    assert path.exists() and path.with_suffix(".json").exists()
+    meta = json.loads(path.with_suffix(".json").read_text())
+    assert meta["training"]["seed"] == 1 and meta["training"]["config"]["total_steps"] == 4096
+    assert "trained in" in capsys.readouterr().out
+    out = tmp_path / "run"
+    argv = ["extract", "--expert", str(path), "--n-eval-episodes", "3", "--out", str(out)]
+    assert cli.main(argv) == 0
+    results = json.loads((out / "results.json").read_text())
+    assert results["expert"]["spec"] == str(path)
+
+
+def test_extract_expert_errors(tmp_path, capsys):
+    assert cli.main(["extract", "--expert", "model.pt", "--out", str(tmp_path)]) == 2
+    assert "expected 'zoo', 'controller' or a .msgpack" in capsys.readouterr().err
+    missing = tmp_path / "missing.msgpack"
+    assert cli.main(["extract", "--expert", str(missing), "--out", str(tmp_path)]) == 2
+    assert "no such file" in capsys.readouterr().err
+    assert cli.main(["train-expert", "--out", str(tmp_path / "x.bin")]) == 2
+    assert "--out: expert files end in .msgpack" in capsys.readouterr().err

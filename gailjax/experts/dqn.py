@@ -1,0 +1,338 @@
+"""A DQN trainer in JAX: the whole training loop is one jitted ``lax.scan``.
+
+Double DQN with a target network, a uniform replay buffer, a linear epsilon schedule, Huber
+loss, Adam with gradient clipping, and parallel environments. The TD target bootstraps through
+time-limit truncation but never through termination:
+
+    y = r + gamma * (1 - terminated) * Q_target(s', argmax_a Q_online(s', a))
+
+where ``s'`` is the true next observation (gymnax's ``final_observation``, not the auto-reset
+one). The greedy policy is evaluated ``n_evals`` times during training through the one
+rollout function, and the best evaluated parameters are kept (training curves of DQN are noisy;
+picking the best checkpoint is standard and makes the zoo reproducible).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import NamedTuple
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from tqdm.auto import tqdm
+
+from gailjax import envs as envs_lib
+from gailjax.envs import EnvSpec
+from gailjax.policies import Expert, expert_from_flax
+from gailjax.rollout import as_key, rollout_batch
+
+
+class QNetwork(nn.Module):
+    """MLP from one observation to Q-values, with a fixed input normalisation
+    ``(obs - obs_offset) / obs_scale`` (constants, not trained: part of the network's config)."""
+
+    n_actions: int
+    hidden: tuple[int, ...] = (64, 64)
+    obs_offset: tuple[float, ...] | None = None
+    obs_scale: tuple[float, ...] | None = None
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        x = jnp.asarray(obs, jnp.float32)
+        if self.obs_offset is not None:
+            x = x - jnp.asarray(self.obs_offset, jnp.float32)
+        if self.obs_scale is not None:
+            x = x / jnp.asarray(self.obs_scale, jnp.float32)
+        for width in self.hidden:
+            x = nn.relu(nn.Dense(width)(x))
+        return nn.Dense(self.n_actions)(x)
+
+
+@dataclasses.dataclass(frozen=True)
+class DQNConfig:
+    """Static DQN settings (all hashed into the compiled trainer)."""
+
+    total_steps: int = 200_000  # environment steps, all parallel environments together
+    n_envs: int = 16
+    hidden: tuple[int, ...] = (64, 64)
+    obs_offset: tuple[float, ...] | None = None
+    obs_scale: tuple[float, ...] | None = None
+    learning_rate: float = 5e-4
+    gamma: float = 0.99
+    buffer_size: int = 50_000
+    batch_size: int = 128
+    learning_starts: int = 5_000  # environment steps before the first update
+    updates_per_step: int = 1  # gradient updates per vector step (n_envs environment steps)
+    target_update_interval: int = 500  # gradient updates between hard target-network copies
+    eps_start: float = 1.0
+    eps_end: float = 0.05
+    eps_decay_fraction: float = 0.3  # of total_steps
+    # Temporally extended exploration (ez-greedy, Dabney et al. 2021): a random action, once
+    # drawn, is repeated for a duration drawn uniformly from 1..max_explore_repeat steps.
+    # 1 is plain epsilon-greedy; longer runs build momentum in MountainCar and Acrobot.
+    max_explore_repeat: int = 1
+    max_grad_norm: float = 10.0
+    n_evals: int = 20
+    eval_episodes: int = 32
+
+    def __post_init__(self):
+        for name in (
+            "total_steps",
+            "n_envs",
+            "buffer_size",
+            "batch_size",
+            "n_evals",
+            "eval_episodes",
+            "target_update_interval",
+            "updates_per_step",
+        ):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name}: expected >= 1, got {getattr(self, name)}")
+        if self.total_steps < self.n_envs * self.n_evals:
+            raise ValueError(
+                f"total_steps: {self.total_steps} is too few for {self.n_envs} environments and "
+                f"{self.n_evals} evaluations"
+            )
+        if not 0.0 < self.gamma <= 1.0:
+            raise ValueError(f"gamma: expected 0 < gamma <= 1, got {self.gamma}")
+
+    @property
+    def steps_per_eval(self) -> int:
+        """Vector steps between evaluations."""
+        return self.total_steps // (self.n_envs * self.n_evals)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+class Replay(NamedTuple):
+    obs: jax.Array
+    actions: jax.Array
+    rewards: jax.Array
+    next_obs: jax.Array
+    terminated: jax.Array
+    position: jax.Array  # next write index
+    size: jax.Array
+
+
+class DQNResult(NamedTuple):
+    expert: Expert
+    module: QNetwork
+    params: dict
+    eval_returns: np.ndarray  # [n_evals] mean greedy return at each evaluation
+    eval_env_steps: np.ndarray  # [n_evals] environment steps at each evaluation
+    best_eval_return: float
+    seconds: float
+
+
+def make_network(env: EnvSpec, config: DQNConfig) -> QNetwork:
+    return QNetwork(
+        n_actions=env.n_actions,
+        hidden=tuple(config.hidden),
+        obs_offset=config.obs_offset,
+        obs_scale=config.obs_scale,
+    )
+
+
+def network_expert(module: QNetwork, params, env: EnvSpec, *, name: str, check=True) -> Expert:
+    return expert_from_flax(
+        module,
+        params,
+        obs_dim=env.obs_dim,
+        n_actions=env.n_actions,
+        kind="q_values",
+        name=name,
+        check=check,
+    )
+
+
+def train(
+    env: str | EnvSpec, config: DQNConfig = DQNConfig(), seed: int = 0, *, progress: bool = False
+) -> DQNResult:
+    """Train a DQN expert on ``env``; the same seed and config give the same parameters.
+
+    ``progress=True`` shows a progress bar, one tick per evaluation.
+    """
+    env = envs_lib.make(env)
+    module = make_network(env, config)
+    started = time.perf_counter()
+    bar = tqdm(total=config.n_evals, desc=f"DQN {env.name}", unit="eval", disable=not progress)
+    _PROGRESS_BARS.append(bar)
+    try:
+        best_params, eval_returns = _train_jit(env, module, config, as_key(seed))
+        eval_returns = np.asarray(jax.block_until_ready(eval_returns))
+        jax.effects_barrier()
+    finally:
+        _PROGRESS_BARS.remove(bar)
+        bar.close()
+    seconds = time.perf_counter() - started
+    steps = (np.arange(config.n_evals) + 1) * config.steps_per_eval * config.n_envs
+    expert = network_expert(module, best_params, env, name=f"DQN {env.name} seed {seed}")
+    return DQNResult(
+        expert=expert,
+        module=module,
+        params=best_params,
+        eval_returns=eval_returns,
+        eval_env_steps=steps,
+        best_eval_return=float(eval_returns.max()),
+        seconds=seconds,
+    )
+
+
+def double_dqn_targets(rewards, terminated, next_q_online, next_q_target, gamma):
+    """``r + gamma (1 - terminated) Q_target(s', argmax_a Q_online(s', a))`` per transition.
+
+    Only termination cuts the bootstrap: a transition cut by the time limit (truncated, not
+    terminated) still bootstraps from ``s'``, since the task itself had not ended there.
+    """
+    next_action = jnp.argmax(next_q_online, axis=-1)
+    next_q = jnp.take_along_axis(next_q_target, next_action[..., None], axis=-1)[..., 0]
+    return rewards + gamma * (1.0 - jnp.asarray(terminated, jnp.float32)) * next_q
+
+
+def _train(env: EnvSpec, module: QNetwork, config: DQNConfig, key: jax.Array):
+    gym_env, env_params = env.env, env.params
+    key_init, key_reset, key_loop = jax.random.split(key, 3)
+    params = module.init(key_init, jnp.zeros(env.obs_dim, jnp.float32))
+    optimizer = optax.chain(
+        optax.clip_by_global_norm(config.max_grad_norm), optax.adam(config.learning_rate)
+    )
+    opt_state = optimizer.init(params)
+    obs, env_state = jax.vmap(gym_env.reset, in_axes=(0, None))(
+        jax.random.split(key_reset, config.n_envs), env_params
+    )
+    n = config.buffer_size
+    replay = Replay(
+        obs=jnp.zeros((n, env.obs_dim), jnp.float32),
+        actions=jnp.zeros(n, jnp.int32),
+        rewards=jnp.zeros(n, jnp.float32),
+        next_obs=jnp.zeros((n, env.obs_dim), jnp.float32),
+        terminated=jnp.zeros(n, bool),
+        position=jnp.int32(0),
+        size=jnp.int32(0),
+    )
+    q_batch = jax.vmap(module.apply, in_axes=(None, 0))
+    decay_steps = max(config.eps_decay_fraction * config.total_steps, 1.0)
+
+    def td_loss(p, target_p, batch):
+        obs_b, act_b, rew_b, next_b, term_b = batch
+        q = jnp.take_along_axis(q_batch(p, obs_b), act_b[:, None], axis=1)[:, 0]
+        target = double_dqn_targets(
+            rew_b, term_b, q_batch(p, next_b), q_batch(target_p, next_b), config.gamma
+        )
+        return optax.huber_loss(q, jax.lax.stop_gradient(target)).mean()
+
+    def update(carry, key_sample, rb: Replay):
+        p, target_p, o_state, n_updates = carry
+        idx = jax.random.randint(key_sample, (config.batch_size,), 0, jnp.maximum(rb.size, 1))
+        batch = (
+            rb.obs[idx],
+            rb.actions[idx],
+            rb.rewards[idx],
+            rb.next_obs[idx],
+            rb.terminated[idx].astype(jnp.float32),
+        )
+        grads = jax.grad(td_loss)(p, target_p, batch)
+        updates, o_state = optimizer.update(grads, o_state, p)
+        p = optax.apply_updates(p, updates)
+        n_updates = n_updates + 1
+        copy = n_updates % config.target_update_interval == 0
+        target_p = jax.tree.map(lambda t, q: jnp.where(copy, q, t), target_p, p)
+        return (p, target_p, o_state, n_updates), None
+
+    def vector_step(carry, step_key):
+        (p, target_p, o_state, n_updates, rb, obs, env_state, env_steps, explore_run) = carry
+        explore_action, explore_left = explore_run
+        key_eps, key_rand, key_len, key_env, key_upd = jax.random.split(step_key, 5)
+        eps = jnp.clip(
+            config.eps_start + (config.eps_end - config.eps_start) * env_steps / decay_steps,
+            config.eps_end,
+            config.eps_start,
+        )
+        greedy = jnp.argmax(q_batch(p, obs), axis=1).astype(jnp.int32)
+        new_run = (explore_left == 0) & (jax.random.uniform(key_eps, (config.n_envs,)) < eps)
+        random_action = jax.random.randint(key_rand, (config.n_envs,), 0, env.n_actions)
+        run_length = jax.random.randint(key_len, (config.n_envs,), 1, config.max_explore_repeat + 1)
+        explore_action = jnp.where(new_run, random_action, explore_action)
+        explore_left = jnp.where(new_run, run_length, explore_left)
+        action = jnp.where(explore_left > 0, explore_action, greedy)
+        explore_run = (explore_action, jnp.maximum(explore_left - 1, 0))
+        next_obs, env_state, reward, terminated, _, info = jax.vmap(
+            gym_env.step, in_axes=(0, 0, 0, None)
+        )(jax.random.split(key_env, config.n_envs), env_state, action, env_params)
+        write = (rb.position + jnp.arange(config.n_envs)) % n
+        rb = Replay(
+            obs=rb.obs.at[write].set(obs),
+            actions=rb.actions.at[write].set(action),
+            rewards=rb.rewards.at[write].set(reward.astype(jnp.float32)),
+            next_obs=rb.next_obs.at[write].set(info["final_observation"]),
+            terminated=rb.terminated.at[write].set(terminated),
+            position=(rb.position + config.n_envs) % n,
+            size=jnp.minimum(rb.size + config.n_envs, n),
+        )
+        env_steps = env_steps + config.n_envs
+
+        def learn(c):
+            keys = jax.random.split(key_upd, config.updates_per_step)
+            c, _ = jax.lax.scan(lambda c_, k: update(c_, k, rb), c, keys)
+            return c
+
+        p, target_p, o_state, n_updates = jax.lax.cond(
+            env_steps >= config.learning_starts,
+            learn,
+            lambda c: c,
+            (p, target_p, o_state, n_updates),
+        )
+        carry = (p, target_p, o_state, n_updates, rb, next_obs, env_state, env_steps, explore_run)
+        return carry, None
+
+    def chunk(carry, chunk_key):
+        train_carry, best_params, best_return = carry
+        key_steps, key_eval = jax.random.split(chunk_key)
+        train_carry, _ = jax.lax.scan(
+            vector_step, train_carry, jax.random.split(key_steps, config.steps_per_eval)
+        )
+        p = train_carry[0]
+        policy = network_expert(module, p, env, name="dqn (training)", check=False)
+        mean_return = rollout_batch(env, policy, key_eval, config.eval_episodes).returns.mean()
+        jax.debug.callback(_report_progress, mean_return)
+        better = mean_return >= best_return
+        best_params = jax.tree.map(lambda b, q: jnp.where(better, q, b), best_params, p)
+        best_return = jnp.where(better, mean_return, best_return)
+        return (train_carry, best_params, best_return), mean_return
+
+    explore_run = (jnp.zeros(config.n_envs, jnp.int32), jnp.zeros(config.n_envs, jnp.int32))
+    train_carry = (
+        params,
+        params,
+        opt_state,
+        jnp.int32(0),
+        replay,
+        obs,
+        env_state,
+        jnp.int32(0),
+        explore_run,
+    )
+    carry = (train_carry, params, jnp.float32(-jnp.inf))
+    (_, best_params, _), eval_returns = jax.lax.scan(
+        chunk, carry, jax.random.split(key_loop, config.n_evals)
+    )
+    return best_params, eval_returns
+
+
+# Progress is reported through one module-level host function (a fresh callback per call would
+# change the compiled function's identity and recompile the trainer every time).
+_PROGRESS_BARS: list = []
+
+
+def _report_progress(mean_return) -> None:
+    for bar in _PROGRESS_BARS:
+        bar.set_postfix_str(f"greedy return {float(mean_return):.1f}", refresh=False)
+        bar.update(1)
+
+
+_train_jit = jax.jit(_train, static_argnames=("module", "config"))

@@ -1,0 +1,217 @@
+"""The expert zoo: one trained DQN per environment, shipped inside the package.
+
+Each expert is two files: ``<env>.msgpack`` (the network's parameters, flax serialization) and
+``<env>.json`` (environment, network, training seed and config, and the return measured over
+100 episodes). ``gailjax train-expert --env E --seed S --out FILE`` writes the same pair, so
+any zoo expert can be reproduced and any user-trained one loaded the same way.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import flax.serialization
+import jax
+import jax.numpy as jnp
+
+from gailjax import envs as envs_lib
+from gailjax.envs import EnvSpec
+from gailjax.experts.dqn import DQNConfig, DQNResult, QNetwork, network_expert, train
+from gailjax.metrics import evaluate
+from gailjax.policies import Expert, check_expert_for_env, controller
+from gailjax.provenance import versions
+
+ZOO_DIR = Path(__file__).resolve().parent / "zoo"
+FORMAT = "gailjax-dqn-expert/1"
+EVAL_EPISODES = 100
+EVAL_SEED = 2024  # the evaluation recorded in the metadata; tests re-evaluate on other seeds
+PRECISE_EVAL_EPISODES = 1000  # recorded too: Acrobot and MountainCar returns are noisy
+
+# The configurations and seeds the shipped experts were trained with.
+ZOO_CONFIGS: dict[str, tuple[DQNConfig, int]] = {
+    "CartPole-v1": (
+        DQNConfig(
+            total_steps=400_000,
+            updates_per_step=2,
+            buffer_size=100_000,
+            learning_rate=2.5e-4,
+            target_update_interval=250,
+            hidden=(128, 128),
+            eps_decay_fraction=0.1,
+            n_evals=40,
+            eval_episodes=32,
+        ),
+        0,
+    ),
+    "MountainCar-v0": (
+        DQNConfig(
+            total_steps=300_000,
+            updates_per_step=4,
+            buffer_size=50_000,
+            learning_rate=1e-3,
+            target_update_interval=500,
+            obs_offset=(-0.3, 0.0),
+            obs_scale=(0.9, 0.07),
+            n_evals=25,
+            max_explore_repeat=30,
+            learning_starts=2000,
+        ),
+        0,
+    ),
+    "Acrobot-v1": (
+        DQNConfig(
+            total_steps=400_000,
+            updates_per_step=4,
+            buffer_size=100_000,
+            learning_rate=5e-4,
+            target_update_interval=500,
+            obs_scale=(1.0, 1.0, 1.0, 1.0, 3.0, 6.0),
+            n_evals=40,
+            eval_episodes=128,
+            max_explore_repeat=10,
+            learning_starts=2000,
+        ),
+        # of seeds 0 and 1, the better over 1000 validation episodes (-77.1 vs -78.5)
+        1,
+    ),
+}
+
+
+def zoo_config(env_name: str) -> tuple[DQNConfig, int]:
+    if env_name not in ZOO_CONFIGS:
+        raise ValueError(
+            f"env: no zoo expert for {env_name!r}; the zoo has {', '.join(ZOO_CONFIGS)}"
+        )
+    return ZOO_CONFIGS[env_name]
+
+
+def zoo_path(env_name: str) -> Path:
+    zoo_config(env_name)
+    return ZOO_DIR / f"{env_name}.msgpack"
+
+
+def zoo_expert(env_name: str) -> Expert:
+    """The shipped DQN expert for ``env_name``."""
+    return load(zoo_path(env_name))
+
+
+def metadata_path(path: str | Path) -> Path:
+    return Path(path).with_suffix(".json")
+
+
+def save(path: str | Path, env: EnvSpec, result: DQNResult, config: DQNConfig, seed: int) -> dict:
+    """Evaluate ``result``'s expert over 100 episodes and write ``path`` + its metadata JSON."""
+    path = Path(path)
+    if path.suffix != ".msgpack":
+        raise ValueError(f"out: expert files end in .msgpack, got {path.name!r}")
+    stats = evaluate(env, result.expert, EVAL_SEED, EVAL_EPISODES)
+    precise = evaluate(env, result.expert, EVAL_SEED + 1, PRECISE_EVAL_EPISODES)
+    module = result.module
+    meta = {
+        "format": FORMAT,
+        "env": env.name,
+        "network": {
+            "type": "QNetwork",
+            "n_actions": module.n_actions,
+            "hidden": list(module.hidden),
+            "obs_offset": None if module.obs_offset is None else list(module.obs_offset),
+            "obs_scale": None if module.obs_scale is None else list(module.obs_scale),
+        },
+        "training": {
+            "algorithm": "double DQN",
+            "seed": seed,
+            "config": config.to_dict(),
+            "seconds": result.seconds,
+            "eval_env_steps": result.eval_env_steps.tolist(),
+            "eval_returns": result.eval_returns.tolist(),
+        },
+        "evaluation": {"seed": EVAL_SEED, **stats.to_dict()},
+        "evaluation_precise": {"seed": EVAL_SEED + 1, **precise.to_dict()},
+        "versions": versions(),
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    _write_atomic(path, flax.serialization.to_bytes(result.params))
+    _write_atomic(metadata_path(path), (json.dumps(meta, indent=2) + "\n").encode())
+    return meta
+
+
+def read_metadata(path: str | Path) -> dict:
+    meta_file = metadata_path(path)
+    if not meta_file.exists():
+        raise FileNotFoundError(
+            f"expert: {meta_file} is missing; an expert is a .msgpack file with its .json "
+            "metadata beside it (as written by `gailjax train-expert`)"
+        )
+    meta = json.loads(meta_file.read_text())
+    if meta.get("format") != FORMAT:
+        raise ValueError(f"expert: {meta_file} is not a gailjax expert (format {FORMAT!r})")
+    return meta
+
+
+def load(path: str | Path) -> Expert:
+    """Load an expert written by :func:`save` (or ``gailjax train-expert``)."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"expert: no such file {path}")
+    meta = read_metadata(path)
+    env = envs_lib.make(meta["env"])
+    net = meta["network"]
+    module = QNetwork(
+        n_actions=int(net["n_actions"]),
+        hidden=tuple(net["hidden"]),
+        obs_offset=None if net["obs_offset"] is None else tuple(net["obs_offset"]),
+        obs_scale=None if net["obs_scale"] is None else tuple(net["obs_scale"]),
+    )
+    template = module.init(jax.random.key(0), jnp.zeros(env.obs_dim, jnp.float32))
+    try:
+        params = flax.serialization.from_bytes(template, path.read_bytes())
+    except (ValueError, KeyError) as err:
+        raise ValueError(f"expert: {path} does not match its metadata's network: {err}") from err
+    name = f"DQN expert {meta['env']} (seed {meta['training']['seed']})"
+    return network_expert(module, params, env, name=name)
+
+
+def resolve_expert(spec: str, env: str | EnvSpec):
+    """``"zoo"`` (the shipped DQN), ``"controller"`` (closed-form) or a ``.msgpack`` path."""
+    env = envs_lib.make(env)
+    if spec == "zoo":
+        return zoo_expert(env.name)
+    if spec == "controller":
+        return controller(env.name)
+    path = Path(spec)
+    if path.suffix != ".msgpack":
+        raise ValueError(
+            f"expert: expected 'zoo', 'controller' or a .msgpack file written by "
+            f"`gailjax train-expert`, got {spec!r}"
+        )
+    meta = read_metadata(path) if path.exists() else None
+    if meta is not None and meta["env"] != env.name:
+        raise ValueError(f"expert: {path} was trained on {meta['env']}, not {env.name}")
+    expert = load(path)
+    check_expert_for_env(expert, env)
+    return expert
+
+
+def train_and_save(
+    env_name: str,
+    path: str | Path,
+    seed: int | None = None,
+    *,
+    progress: bool = False,
+    **overrides,
+) -> dict:
+    """Train ``env_name``'s zoo configuration (optionally another seed or settings) and save."""
+    env = envs_lib.make(env_name)
+    config, zoo_seed = zoo_config(env.name)
+    if overrides:
+        config = DQNConfig(**{**config.to_dict(), **overrides})
+    seed = zoo_seed if seed is None else seed
+    result = train(env, config, seed, progress=progress)
+    return save(path, env, result, config, seed)
+
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(data)
+    tmp.replace(path)
