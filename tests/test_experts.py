@@ -233,3 +233,12 @@ def test_resolve_expert_errors(tmp_path):
     with pytest.raises(FileNotFoundError, match="lone.json is missing"):
         zoo.resolve_expert(str(lone), "CartPole-v1")
     assert zoo.resolve_expert("controller", "CartPole-v1").name == "CartPole-v1 controller"
+
+
+@pytest.mark.slow
+def test_train_expert_reproduces_the_zoo_bit_for_bit(tmp_path):
+    """`gailjax train-expert` with the zoo seed gives the shipped parameters (same software and
+    CPU kind; XLA may round differently elsewhere, hence not in the default run)."""
+    path = tmp_path / "mc.msgpack"
+    zoo.train_and_save("MountainCar-v0", path)
+    assert path.read_bytes() == zoo.zoo_path("MountainCar-v0").read_bytes()
