@@ -106,13 +106,11 @@ class Expert(Policy):
         return self.values_fn(self.params, obs)
 
     def action_probabilities(self, obs: jax.Array) -> jax.Array:
-        """``P(a|s)``: softmax of logits, the probabilities as given, or greedy one-hot for Q."""
+        """``P(a|s)``: the probabilities as given, or the softmax of logits or Q-values."""
         values = self.values(obs)
-        if self.kind == "logits":
-            return jax.nn.softmax(values)
         if self.kind == "probabilities":
             return values
-        return jax.nn.one_hot(jnp.argmax(values), values.shape[-1])
+        return jax.nn.softmax(values)
 
 
 def _make_expert(values_fn, params, *, name, kind, obs_dim, n_actions, check=True) -> Expert:

@@ -147,23 +147,76 @@ def rollout(
     return traj
 
 
+def paired_states(traj: Trajectories, pairing: Literal["state", "next_state"] = "state"):
+    """The states each action is paired with: ``s_t`` (``"state"``, correct) or ``s_{t+1}``
+    (``"next_state"``, the original GAIL-DT code's shift: the state AFTER the action)."""
+    if pairing == "state":
+        return traj.obs
+    if pairing == "next_state":
+        return traj.next_obs
+    raise ValueError(f"pairing: expected 'state' or 'next_state', got {pairing!r}")
+
+
 def to_dataset(traj: Trajectories, pairing: Literal["state", "next_state"] = "state") -> Dataset:
     """The valid (state, action) pairs of ``traj`` as one host-side data set.
 
     ``pairing="state"`` (default, correct) gives ``(s_t, a_t)``. ``pairing="next_state"``
-    reproduces the original GAIL-DT code's shifted pairs ``(s_{t+1}, a_t)``: the state AFTER
-    the action, paired with the action taken before it.
+    reproduces the original GAIL-DT code's shifted pairs ``(s_{t+1}, a_t)``.
     """
-    if pairing == "state":
-        states = traj.obs
-    elif pairing == "next_state":
-        states = traj.next_obs
-    else:
-        raise ValueError(f"pairing: expected 'state' or 'next_state', got {pairing!r}")
+    states = paired_states(traj, pairing)
     mask = np.asarray(traj.mask)
     return Dataset(
         states=np.asarray(states, dtype=np.float32)[mask],
         actions=np.asarray(traj.actions, dtype=np.int32)[mask],
+    )
+
+
+class PairBuffer(NamedTuple):
+    """(state, action) pairs in a fixed-capacity buffer: rows ``[0, count)`` are valid.
+
+    The jittable counterpart of :class:`Dataset`, for data sets that grow inside a loop
+    without changing shape (and so without recompiling).
+    """
+
+    states: jax.Array  # [capacity, obs_dim]
+    actions: jax.Array  # [capacity] int32
+    count: jax.Array  # int32 scalar
+
+    @property
+    def capacity(self) -> int:
+        return int(self.actions.shape[0])
+
+    @property
+    def valid(self) -> jax.Array:
+        return jnp.arange(self.capacity) < self.count
+
+    def to_dataset(self) -> Dataset:
+        n = int(self.count)
+        return Dataset(
+            states=np.asarray(self.states[:n], np.float32),
+            actions=np.asarray(self.actions[:n], np.int32),
+        )
+
+
+def empty_buffer(capacity: int, obs_dim: int) -> PairBuffer:
+    return PairBuffer(
+        states=jnp.zeros((capacity, obs_dim), jnp.float32),
+        actions=jnp.zeros(capacity, jnp.int32),
+        count=jnp.int32(0),
+    )
+
+
+def append_pairs(buffer: PairBuffer, states, actions, mask) -> PairBuffer:
+    """Append the ``mask``-ed pairs (any leading shape, e.g. ``[E, T]``) in row-major order,
+    i.e. episode after episode; pairs beyond the capacity are dropped. Jittable."""
+    flat_mask = mask.reshape(-1)
+    flat_states = states.reshape(-1, states.shape[-1])
+    position = buffer.count + jnp.cumsum(flat_mask) - 1
+    target = jnp.where(flat_mask, position, buffer.capacity)  # out of range: dropped
+    return PairBuffer(
+        states=buffer.states.at[target].set(flat_states, mode="drop"),
+        actions=buffer.actions.at[target].set(actions.reshape(-1), mode="drop"),
+        count=jnp.minimum(buffer.count + flat_mask.sum(), buffer.capacity).astype(jnp.int32),
     )
 
 

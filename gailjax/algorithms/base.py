@@ -37,6 +37,7 @@ class Extraction:
     candidates: tuple[Candidate, ...]
     n_expert_pairs: int  # size of the expert data set at the end (the paper's column G)
     config: dict[str, Any]
+    history: tuple[dict[str, Any], ...] = ()  # per-epoch/iteration diagnostics, if any
 
     @property
     def policy(self) -> Policy:

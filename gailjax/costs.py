@@ -1,0 +1,74 @@
+"""Action costs: how much it matters, in state ``s``, to take the expert's action.
+
+Three definitions, by name, all computed from an :class:`~gailjax.policies.Expert`'s values:
+
+- ``"viper"`` (VIPER, Bastani et al. 2018): ``c(s) = max_a Q(s, a) - min_a Q(s, a)``. Always
+  >= 0 and well defined; the default.
+- ``"paper_text"`` (the GAIL-DT paper's text): ``c(s) = P(a_E | s) - min_a P(a | s)`` with ``P``
+  the expert's action probabilities (softmax of Q-values or logits) and ``a_E`` its action.
+- ``"paper_code"`` (the GAIL-DT paper's code): ``c(s) = (max_a Q - min_a Q) / sum_a Q`` on raw
+  Q-values. It is negative wherever the Q-values sum below zero (every MountainCar and Acrobot
+  state of a DQN: all rewards there are -1) and unbounded where they sum to nearly zero. gailjax
+  computes it as written (the discriminator sees it raw); where it is a sampling weight, see
+  :func:`sampling_weights`.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from gailjax.policies import Expert, Policy
+
+COST_FORMULAS = ("viper", "paper_text", "paper_code")
+
+
+def action_cost(expert: Expert, obs: jax.Array, formula: str = "viper") -> jax.Array:
+    """``c(s)`` for ONE observation; jittable (``formula`` static)."""
+    if formula == "viper":
+        q = expert.values(obs)
+        return q.max() - q.min()
+    if formula == "paper_code":
+        q = expert.values(obs)
+        return (q.max() - q.min()) / q.sum()
+    if formula == "paper_text":
+        p = expert.action_probabilities(obs)
+        return p.max() - p.min()  # the expert's action is its most probable one
+    raise ValueError(f"cost: expected one of {COST_FORMULAS}, got {formula!r}")
+
+
+def action_costs(expert: Expert, states: jax.Array, formula: str = "viper") -> jax.Array:
+    """``c(s)`` for a batch ``[N, obs_dim]``."""
+    return jax.vmap(lambda s: action_cost(expert, s, formula))(states)
+
+
+def sampling_weights(costs: jax.Array, valid: jax.Array) -> jax.Array:
+    """Weights proportional to the cost over the valid rows, for drawing with replacement.
+
+    Non-positive or non-finite costs get weight 0 (they cannot be probabilities); if no valid row
+    has a positive cost (e.g. ``paper_code`` on MountainCar), every valid row gets equal weight.
+    """
+    usable = valid & jnp.isfinite(costs) & (costs > 0)
+    weights = jnp.where(usable, costs, 0.0)
+    return jnp.where(weights.sum() > 0, weights, valid.astype(costs.dtype))
+
+
+def draw_with_replacement(key: jax.Array, weights: jax.Array, n_draws: int) -> jax.Array:
+    """``n_draws`` indices drawn i.i.d. with ``P(i) = weights[i] / sum(weights)``; jittable.
+
+    Inverse-CDF sampling: O((n + n_draws) log n), where ``jax.random.categorical`` would draw a
+    Gumbel variate for every (draw, item) pair. Zero-weight items are never drawn.
+    """
+    cdf = jnp.cumsum(weights)
+    u = jax.random.uniform(key, (n_draws,), dtype=cdf.dtype) * cdf[-1]
+    return jnp.minimum(jnp.searchsorted(cdf, u, side="right"), weights.shape[0] - 1)
+
+
+def check_expert_has_values(expert: Policy, why: str) -> Expert:
+    if not isinstance(expert, Expert):
+        raise ValueError(
+            f"expert: {why} needs the expert's action values, but {expert.name!r} is a plain "
+            "Policy; wrap it with gailjax.expert_from_function / expert_from_flax / "
+            "expert_from_numpy"
+        )
+    return expert
