@@ -30,19 +30,23 @@ LEARNING_RATE = 1e-3
 class DiscriminatorNet(nn.Module):
     hidden: int = 32
     leaky_slope: float = 0.05
-    dropout_rate: float = 0.2
 
     @nn.compact
-    def __call__(self, x: jax.Array, *, training: bool) -> jax.Array:
-        """Logit of ``D(x)`` for one row or a batch."""
+    def __call__(self, x: jax.Array, dropout_keep: jax.Array | None = None) -> jax.Array:
+        """Logit of ``D(x)`` for one row or a batch. ``dropout_keep`` (bool, the shape of the
+        hidden layer) applies inverted dropout, as ``Dropout(0.2)`` does in training."""
         x = nn.relu(nn.Dense(self.hidden)(x))
         x = nn.leaky_relu(nn.Dense(self.hidden)(x), negative_slope=self.leaky_slope)
-        x = nn.Dropout(self.dropout_rate, deterministic=not training)(x)
+        if dropout_keep is not None:
+            x = jnp.where(dropout_keep, x / (1.0 - DROPOUT_RATE), 0.0)
         return nn.Dense(1)(x)[..., 0]
 
 
+DROPOUT_RATE = 0.2
 NET = DiscriminatorNet()
 OPTIMIZER = optax.adam(LEARNING_RATE)
+# Rows per gradient chunk: the cost of a training step follows the valid rows, not the buffer.
+CHUNK_ROWS = 256
 
 
 class DiscState(NamedTuple):
@@ -58,18 +62,62 @@ class DiscMetrics(NamedTuple):
 
 def init(key: jax.Array, input_dim: int) -> DiscState:
     """A fresh discriminator for inputs of ``input_dim`` features."""
-    params = NET.init(key, jnp.zeros((1, input_dim), jnp.float32), training=False)
+    params = NET.init(key, jnp.zeros((1, input_dim), jnp.float32))
     return DiscState(params=params, opt_state=OPTIMIZER.init(params))
 
 
+def dropout_keep_mask(seed: jax.Array, first_row: jax.Array, shape: tuple[int, int]) -> jax.Array:
+    """Bernoulli(0.8) keep-mask for rows ``first_row ..`` of a hidden layer; jittable.
+
+    A counter-based hash (murmur3's 32-bit finaliser over (row, unit pair) mixed with the seed)
+    instead of threefry: dropout needs independent-looking coin flips, not cryptographic
+    strength, and threefry for every hidden unit of every row at every step cost three
+    quarters of the discriminator's training time. Each 32-bit hash gives two units a 16-bit
+    uniform each, kept iff >= 13107 (P(keep) = 52429/65536 = 0.800003). ``seed`` is
+    ``uint32[2]``, fresh each step. ``shape[1]`` must be even.
+    """
+    half = shape[1] // 2
+    rows = (first_row.astype(jnp.uint32) + jnp.arange(shape[0], dtype=jnp.uint32))[:, None]
+    counter = rows * jnp.uint32(half) + jnp.arange(half, dtype=jnp.uint32)[None, :]
+    bits = _fmix32((counter ^ seed[1]) * jnp.uint32(0x9E3779B1) + seed[0])
+    halves = jnp.concatenate([bits & jnp.uint32(0xFFFF), bits >> 16], axis=1)
+    return halves >= jnp.uint32(int(round(DROPOUT_RATE * 2**16)))
+
+
+def _fmix32(x: jax.Array) -> jax.Array:
+    x = x ^ (x >> 16)
+    x = x * jnp.uint32(0x85EBCA6B)
+    x = x ^ (x >> 13)
+    x = x * jnp.uint32(0xC2B2AE35)
+    return x ^ (x >> 16)
+
+
 def bce_loss(params, expert_x, expert_mask, gen_x, gen_mask, key) -> jax.Array:
-    """The masked BCE above, with dropout drawn from ``key``."""
-    key_e, key_g = jax.random.split(key)
-    logit_e = NET.apply(params, expert_x, training=True, rngs={"dropout": key_e})
-    logit_g = NET.apply(params, gen_x, training=True, rngs={"dropout": key_g})
+    """The masked BCE above on the whole batch, with dropout drawn from ``key`` (reference
+    implementation; :func:`train` computes the same gradient chunk by chunk)."""
+    seeds = jax.random.bits(key, (2, 2), jnp.uint32)
+    return _chunk_loss(
+        params,
+        expert_x,
+        expert_mask,
+        gen_x,
+        gen_mask,
+        seeds,
+        jnp.int32(0),
+        jnp.maximum(expert_mask.sum(), 1),
+        jnp.maximum(gen_mask.sum(), 1),
+    )
+
+
+def _chunk_loss(params, expert_x, expert_mask, gen_x, gen_mask, seeds, first_row, n_e, n_g):
+    hidden = (expert_x.shape[0], NET.hidden)
+    keep_e = dropout_keep_mask(seeds[0], first_row, hidden)
+    keep_g = dropout_keep_mask(seeds[1], first_row, hidden)
+    logit_e = NET.apply(params, expert_x, keep_e)
+    logit_g = NET.apply(params, gen_x, keep_g)
     loss_e = optax.sigmoid_binary_cross_entropy(logit_e, jnp.ones_like(logit_e))
     loss_g = optax.sigmoid_binary_cross_entropy(logit_g, jnp.zeros_like(logit_g))
-    return _masked_mean(loss_e, expert_mask) + _masked_mean(loss_g, gen_mask)
+    return jnp.sum(loss_e * expert_mask) / n_e + jnp.sum(loss_g * gen_mask) / n_g
 
 
 def train(
@@ -81,13 +129,51 @@ def train(
     key: jax.Array,
     steps: int,
 ) -> tuple[DiscState, DiscMetrics]:
-    """``steps`` full-batch Adam steps (one ``lax.scan``); jittable with ``steps`` static."""
+    """``steps`` full-batch Adam steps (one ``lax.scan``); jittable with ``steps`` static.
+
+    Each step's gradient is the exact full-batch gradient, summed over chunks of
+    :data:`CHUNK_ROWS` rows; only the chunks up to the last valid row are visited (a dynamic
+    trip count), so a half-empty buffer costs half as much, with no recompilation.
+    """
+    rows = expert_x.shape[0]
+    n_chunks_total = -(-rows // CHUNK_ROWS)
+    pad = n_chunks_total * CHUNK_ROWS - rows
+
+    def padded(a):
+        return jnp.pad(a, [(0, pad)] + [(0, 0)] * (a.ndim - 1))
+
+    expert_x, gen_x = padded(expert_x), padded(gen_x)
+    expert_w, gen_w = padded(expert_mask).astype(jnp.float32), padded(gen_mask).astype(jnp.float32)
+    n_e, n_g = jnp.maximum(expert_w.sum(), 1.0), jnp.maximum(gen_w.sum(), 1.0)
+    last_row = jnp.max(jnp.where((expert_w > 0) | (gen_w > 0), jnp.arange(rows + pad), -1))
+    n_chunks = (last_row + CHUNK_ROWS) // CHUNK_ROWS  # chunks holding any valid row
 
     def step(carry, key_step):
         params, opt_state = carry
-        loss, grads = jax.value_and_grad(bce_loss)(
-            params, expert_x, expert_mask, gen_x, gen_mask, key_step
-        )
+        seeds = jax.random.bits(key_step, (2, 2), jnp.uint32)
+
+        def add_chunk(i, acc):
+            loss, grads = acc
+            start = i * CHUNK_ROWS
+
+            def rows_of(a):
+                return jax.lax.dynamic_slice_in_dim(a, start, CHUNK_ROWS)
+
+            chunk_loss, chunk_grads = jax.value_and_grad(_chunk_loss)(
+                params,
+                rows_of(expert_x),
+                rows_of(expert_w),
+                rows_of(gen_x),
+                rows_of(gen_w),
+                seeds,
+                start,
+                n_e,
+                n_g,
+            )
+            return loss + chunk_loss, jax.tree.map(jnp.add, grads, chunk_grads)
+
+        zero = (jnp.float32(0.0), jax.tree.map(jnp.zeros_like, params))
+        loss, grads = jax.lax.fori_loop(0, n_chunks, add_chunk, zero)
         updates, opt_state = OPTIMIZER.update(grads, opt_state, params)
         return (optax.apply_updates(params, updates), opt_state), loss
 
@@ -96,18 +182,11 @@ def train(
     )
     p_e = prob_expert(params, expert_x)
     p_g = prob_expert(params, gen_x)
-    correct = _masked_mean((p_e > 0.5).astype(jnp.float32), expert_mask) + _masked_mean(
-        (p_g < 0.5).astype(jnp.float32), gen_mask
-    )
+    correct = jnp.sum((p_e > 0.5) * expert_w) / n_e + jnp.sum((p_g < 0.5) * gen_w) / n_g
     metrics = DiscMetrics(loss_first=losses[0], loss_last=losses[-1], accuracy=correct / 2)
     return DiscState(params, opt_state), metrics
 
 
 def prob_expert(params, x: jax.Array) -> jax.Array:
     """``D(x)``: the probability that each row is expert data (dropout off)."""
-    return jax.nn.sigmoid(NET.apply(params, x, training=False))
-
-
-def _masked_mean(values: jax.Array, mask: jax.Array) -> jax.Array:
-    weight = mask.astype(jnp.float32)
-    return jnp.sum(values * weight) / jnp.maximum(weight.sum(), 1.0)
+    return jax.nn.sigmoid(NET.apply(params, x))

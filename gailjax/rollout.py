@@ -191,10 +191,10 @@ class PairBuffer(NamedTuple):
         return jnp.arange(self.capacity) < self.count
 
     def to_dataset(self) -> Dataset:
-        n = int(self.count)
+        n = int(self.count)  # sliced on the host: a device slice would compile per size
         return Dataset(
-            states=np.asarray(self.states[:n], np.float32),
-            actions=np.asarray(self.actions[:n], np.int32),
+            states=np.asarray(self.states, np.float32)[:n],
+            actions=np.asarray(self.actions, np.int32)[:n],
         )
 
 

@@ -34,7 +34,12 @@ def test_jax_function_expert():
         metrics.policy_actions(expert, states, jax.random.key(0)), jnp.argmax(values, axis=1)
     )
     controller = policies.controller("CartPole-v1")
-    assert metrics.fidelity(expert, states, metrics.policy_actions(controller, states, jax.random.key(0))) == 1.0
+    assert (
+        metrics.fidelity(
+            expert, states, metrics.policy_actions(controller, states, jax.random.key(0))
+        )
+        == 1.0
+    )
     assert metrics.evaluate("CartPole-v1", expert, 0, 10).mean == 500.0
 
 

@@ -9,6 +9,7 @@ from sklearn.tree import DecisionTreeClassifier
 
 from gailjax.metrics import ReturnStats
 from gailjax.policies import Policy
+from gailjax.rollout import Dataset
 from gailjax.trees import TreeArrays, as_policy
 
 
@@ -38,6 +39,7 @@ class Extraction:
     n_expert_pairs: int  # size of the expert data set at the end (the paper's column G)
     config: dict[str, Any]
     history: tuple[dict[str, Any], ...] = ()  # per-epoch/iteration diagnostics, if any
+    expert_data: Dataset | None = None  # the final expert data set (state, expert action)
 
     @property
     def policy(self) -> Policy:

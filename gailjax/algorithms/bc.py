@@ -51,4 +51,5 @@ def behavioural_cloning(
             "pairing": pairing,
             "seed": seed,
         },
+        expert_data=data,
     )

@@ -101,6 +101,35 @@ class GAILConfig:
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
+    @property
+    def epoch_spec(self) -> EpochSpec:
+        """The settings the jitted epoch functions depend on (and are compiled for)."""
+        return EpochSpec(
+            disc_steps=self.disc_steps,
+            n_extra_episodes=self.n_extra_episodes,
+            own_generator_trajectories=self.own_generator_trajectories,
+            sample_with_cost=self.sample_with_cost,
+            discriminate_with_cost=self.discriminate_with_cost,
+            cost=self.cost,
+            pairing=self.pairing,
+            generator_chunk=self.generator_chunk,
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class EpochSpec:
+    """Static part of a GAIL epoch: runs that differ only in epochs, depth, evaluation or
+    pruning share compiled code."""
+
+    disc_steps: int
+    n_extra_episodes: int
+    own_generator_trajectories: bool
+    sample_with_cost: bool
+    discriminate_with_cost: bool
+    cost: str
+    pairing: str
+    generator_chunk: int
+
 
 def gail(
     env: str | EnvSpec,
@@ -149,7 +178,7 @@ def gail(
             stopped_early = True
             break
         disc_state, pool_states, pool_actions, keep, info = _select_jit(
-            env, expert, arrays, disc_state, data, key_select, config
+            env, expert, arrays, disc_state, data, key_select, config.epoch_spec
         )
         keep = np.asarray(keep)
         record = {
@@ -170,7 +199,7 @@ def gail(
             arrays = trees.compile_tree(tree, config.depth)
         label = f"epoch {epoch}"
         if config.access_to_expert:
-            data = _aggregate_jit(env, expert, arrays, data, key_aggregate, config)
+            data = _aggregate_jit(env, expert, arrays, data, key_aggregate, config.epoch_spec)
         history.append(record)
     if not stopped_early:
         key_final = jax.random.fold_in(key_epochs, config.epochs + 1)
@@ -194,6 +223,7 @@ def gail(
             "expert_reward": expert_stats.to_dict(),
         },
         history=tuple(history),
+        expert_data=data.to_dataset(),
     )
 
 
@@ -209,7 +239,7 @@ def _starting_tree(env: EnvSpec, key, config: GAILConfig, seed: int):
     )
 
 
-def _features(expert, states, actions, config: GAILConfig):
+def _features(expert, states, actions, config: EpochSpec):
     """Discriminator inputs ``[s, a (, c(s))]``, the action as its integer index."""
     parts = [states, actions[:, None].astype(jnp.float32)]
     if config.discriminate_with_cost:
@@ -217,7 +247,7 @@ def _features(expert, states, actions, config: GAILConfig):
     return jnp.concatenate(parts, axis=1)
 
 
-def _generator_pairs(env, arrays, data: PairBuffer, key, config: GAILConfig):
+def _generator_pairs(env, arrays, data: PairBuffer, key, config: EpochSpec):
     """tau_G: T's own rollouts until N pairs (episode after episode), or (s, T(s)) on tau_E."""
     tree_policy = trees.as_policy(arrays)
     if not config.own_generator_trajectories:
@@ -240,7 +270,7 @@ def _generator_pairs(env, arrays, data: PairBuffer, key, config: GAILConfig):
     return buffer.states, buffer.actions
 
 
-def _select(env, expert, arrays, disc_state, data: PairBuffer, key, config: GAILConfig):
+def _select(env, expert, arrays, disc_state, data: PairBuffer, key, config: EpochSpec):
     """Steps 2-4: generator pairs, discriminator training, cost sampling, acceptance."""
     key_gen, key_train, key_draw, key_accept = jax.random.split(key, 4)
     n = data.count
@@ -288,7 +318,7 @@ def _select(env, expert, arrays, disc_state, data: PairBuffer, key, config: GAIL
     return disc_state, pool_states, pool_actions, keep, info
 
 
-def _aggregate(env, expert, arrays, data: PairBuffer, key, config: GAILConfig) -> PairBuffer:
+def _aggregate(env, expert, arrays, data: PairBuffer, key, config: EpochSpec) -> PairBuffer:
     """Step 6: every state the tree visits in ``n_extra_episodes``, labelled by the expert."""
     traj = rollout_batch(env, trees.as_policy(arrays), key, config.n_extra_episodes)
     labels = policy_actions(expert, traj.obs.reshape(-1, env.obs_dim), key)

@@ -1,0 +1,295 @@
+"""GAIL with decision trees: each option does what it says, deterministically, compiled once."""
+
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+from gailjax import costs, discriminator, envs, metrics, policies, rollout, trees
+from gailjax.algorithms import GAILConfig, gail
+from gailjax.diagnostics import count_compilations
+from gailjax.experts import zoo
+
+gail_module = sys.modules["gailjax.algorithms.gail"]
+ALL_ON = dict(
+    own_generator_trajectories=True,
+    access_to_expert=True,
+    sample_with_cost=True,
+    discriminate_with_cost=True,
+)
+SMALL = dict(depth=2, epochs=3, disc_steps=25, n_eval_episodes=8)
+
+
+@pytest.fixture(scope="module")
+def cartpole_expert():
+    return zoo.zoo_expert("CartPole-v1")
+
+
+def _same_tree(a, b):
+    return all(
+        np.array_equal(x, y)
+        for x, y in zip(jax.tree.leaves(a.arrays), jax.tree.leaves(b.arrays), strict=True)
+    )
+
+
+def test_same_seed_same_tree(cartpole_expert):
+    config = GAILConfig(**SMALL, **ALL_ON)
+    a = gail("CartPole-v1", cartpole_expert, config, seed=1)
+    b = gail("CartPole-v1", cartpole_expert, config, seed=1)
+    assert _same_tree(a, b)
+    np.testing.assert_array_equal(a.tree.tree_.threshold, b.tree.tree_.threshold)
+    assert [c.reward.mean for c in a.candidates] == [c.reward.mean for c in b.candidates]
+    assert a.n_expert_pairs == b.n_expert_pairs
+    c = gail("CartPole-v1", cartpole_expert, config, seed=2)
+    assert [x.reward.mean for x in a.candidates] != [x.reward.mean for x in c.candidates]
+
+
+def test_follow_the_leader_returns_the_best_candidate(cartpole_expert):
+    ex = gail("CartPole-v1", cartpole_expert, GAILConfig(**SMALL, early_stop=False), seed=0)
+    assert ex.candidates[0].label == "start"  # the starting tree competes too
+    assert len(ex.candidates) == SMALL["epochs"] + 1
+    means = [c.reward.mean for c in ex.candidates]
+    best = ex.candidates[int(np.argmax(means))]
+    assert ex.config["selected"] == best.label and ex.tree is best.tree
+    assert max(means) > means[0]  # it learned something over the near-random start
+
+
+def test_early_stop_when_the_tree_matches_the_expert():
+    # an expert that a depth-1 tree represents exactly: the first refit matches it
+    expert = policies.expert_from_function(
+        lambda o: jnp.stack([-o[3], o[3]]), obs_dim=4, n_actions=2, name="pole velocity"
+    )
+    ex = gail(
+        "CartPole-v1",
+        expert,
+        GAILConfig(depth=1, epochs=6, disc_steps=50, n_eval_episodes=20, n_expert_episodes=5),
+        seed=0,
+    )
+    assert ex.config["stopped_early"]
+    assert len(ex.candidates) < 7
+    last = ex.candidates[-1].reward
+    assert (
+        last.mean >= ex.config["expert_reward"]["mean"]
+        and last.std <= ex.config["expert_reward"]["std"]
+    )
+
+
+def test_access_to_expert_adds_exactly_the_visited_states_labelled_by_the_expert(cartpole_expert):
+    env = envs.make("CartPole-v1")
+    spec = GAILConfig(**SMALL, access_to_expert=True, n_extra_episodes=2).epoch_spec
+    start = rollout.rollout(env, cartpole_expert, 0, 1)
+    data = rollout.append_pairs(rollout.empty_buffer(3000, 4), start.obs, start.actions, start.mask)
+    weak = trees.compile_tree(
+        trees.fit(
+            np.asarray(start.obs[0, :20]),
+            np.asarray(start.actions[0, :20]) * 0 + np.arange(20) % 2,
+            max_depth=2,
+        )
+    )
+    key = jax.random.key(5)
+    grown = gail_module._aggregate_jit(env, cartpole_expert, weak, data, key, spec)
+    visited = rollout.rollout_batch(env, trees.as_policy(weak), key, 2)
+    mask = np.asarray(visited.mask)
+    n0, n_new = int(data.count), int(mask.sum())
+    assert int(grown.count) == n0 + n_new
+    np.testing.assert_array_equal(grown.states[:n0], data.states[:n0])
+    # the same episodes (two compiled programs may round the last float32 bit differently)
+    np.testing.assert_allclose(
+        grown.states[n0 : n0 + n_new], np.asarray(visited.obs)[mask], rtol=1e-5, atol=1e-6
+    )
+    assert not np.asarray(grown.valid)[n0 + n_new :].any()
+    new_states = jnp.asarray(grown.states[n0 : n0 + n_new])
+    expert_labels = metrics.policy_actions(cartpole_expert, new_states, key)
+    np.testing.assert_array_equal(grown.actions[n0 : n0 + n_new], expert_labels)
+    assert not np.array_equal(expert_labels, np.asarray(visited.actions)[mask])  # not the tree's
+
+
+def test_expert_set_grows_only_with_access_to_expert(cartpole_expert):
+    off = gail("CartPole-v1", cartpole_expert, GAILConfig(**SMALL), seed=0)
+    on = gail("CartPole-v1", cartpole_expert, GAILConfig(**SMALL, access_to_expert=True), seed=0)
+    assert off.n_expert_pairs == 500  # one expert episode of CartPole
+    assert on.n_expert_pairs > 500
+    sizes = [h["n_expert_pairs"] for h in on.history]
+    assert sizes == sorted(sizes) and sizes[0] == 500
+
+
+def test_sample_with_cost_draws_with_replacement_proportional_to_cost():
+    weights = jnp.array([0.0, 1.0, 3.0, 0.0, 6.0])
+    draws = np.asarray(costs.draw_with_replacement(jax.random.key(0), weights, 200_000))
+    freq = np.bincount(draws, minlength=5) / draws.size
+    np.testing.assert_allclose(freq, [0, 0.1, 0.3, 0, 0.6], atol=0.005)
+    # invalid, negative and non-finite costs never weigh; all-zero falls back to uniform
+    w = costs.sampling_weights(
+        jnp.array([2.0, -1.0, jnp.nan, 1.0]), jnp.array([True, True, True, False])
+    )
+    np.testing.assert_array_equal(w, [2.0, 0.0, 0.0, 0.0])
+    w = costs.sampling_weights(jnp.array([-2.0, -1.0, 3.0]), jnp.array([True, True, False]))
+    np.testing.assert_array_equal(w, [1.0, 1.0, 0.0])
+
+
+def test_sample_with_cost_pool_is_a_weighted_resample(cartpole_expert):
+    env = envs.make("CartPole-v1")
+    start = rollout.rollout(env, cartpole_expert, 0, 1)
+    data = rollout.append_pairs(rollout.empty_buffer(1000, 4), start.obs, start.actions, start.mask)
+    tree = trees.compile_tree(
+        trees.fit(np.asarray(start.obs[0]), np.asarray(start.actions[0]), max_depth=2)
+    )
+    state = discriminator.init(jax.random.key(0), 5)
+    spec = GAILConfig(**SMALL, sample_with_cost=True).epoch_spec
+    _, pool_states, _, keep, _ = gail_module._select_jit(
+        env, cartpole_expert, tree, state, data, jax.random.key(1), spec
+    )
+    pool_states = np.asarray(pool_states)[:1000]  # the 2N = 1000 draws
+    unique = np.unique(pool_states, axis=0)
+    assert len(unique) < 1000  # with replacement: duplicates
+    c = np.asarray(costs.action_costs(cartpole_expert, jnp.asarray(pool_states)))
+    c_all = np.asarray(costs.action_costs(cartpole_expert, data.states[:500]))
+    assert c.mean() > c_all.mean()  # high-cost states are over-represented
+    assert not np.asarray(keep)[1000:].any()  # nothing beyond the 2N draws is kept
+
+
+def test_discriminate_with_cost_adds_the_cost_for_expert_and_generator_states(cartpole_expert):
+    states = jnp.asarray(np.random.default_rng(0).normal(size=(50, 4)) * 0.1, jnp.float32)
+    actions = jnp.arange(50, dtype=jnp.int32) % 2
+    spec_on = GAILConfig(discriminate_with_cost=True, cost="viper").epoch_spec
+    spec_off = GAILConfig().epoch_spec
+    x = gail_module._features(cartpole_expert, states, actions, spec_on)
+    assert x.shape == (50, 6)
+    np.testing.assert_array_equal(x[:, :4], states)
+    np.testing.assert_array_equal(x[:, 4], actions)
+    np.testing.assert_allclose(x[:, 5], costs.action_costs(cartpole_expert, states, "viper"))
+    assert gail_module._features(cartpole_expert, states, actions, spec_off).shape == (50, 5)
+    # the same function builds both sides in _select, so generator rows carry c(s) as well
+    q = jax.vmap(cartpole_expert.values)(states)
+    np.testing.assert_allclose(x[:, 5], q.max(1) - q.min(1), rtol=1e-6)
+
+
+def test_cost_formulas_by_hand():
+    expert = policies.expert_from_function(
+        lambda o: jnp.array([1.0, 3.0, 6.0]) * o[0], obs_dim=1, n_actions=3
+    )
+    s = jnp.array([2.0])
+    assert float(costs.action_cost(expert, s, "viper")) == pytest.approx(12 - 2)
+    assert float(costs.action_cost(expert, s, "paper_code")) == pytest.approx((12 - 2) / 20)
+    p = jax.nn.softmax(jnp.array([2.0, 6.0, 12.0]))
+    assert float(costs.action_cost(expert, s, "paper_text")) == pytest.approx(
+        float(p.max() - p.min())
+    )
+    negative = jnp.array([-1.0])  # Q-values below zero: the paper's code formula turns negative
+    assert float(costs.action_cost(expert, negative, "paper_code")) < 0
+
+
+def test_discriminator_separates_a_separable_case():
+    rng = np.random.default_rng(0)
+    expert_x = jnp.asarray(rng.normal(2.0, 0.5, size=(300, 3)), jnp.float32)
+    gen_x = jnp.asarray(rng.normal(-2.0, 0.5, size=(300, 3)), jnp.float32)
+    mask = jnp.ones(300, bool)
+    state = discriminator.init(jax.random.key(0), 3)
+    state, m = jax.jit(discriminator.train, static_argnames="steps")(
+        state, expert_x, mask, gen_x, mask, jax.random.key(1), steps=200
+    )
+    assert float(m.accuracy) > 0.99 and float(m.loss_last) < 0.1 < float(m.loss_first)
+    assert float(discriminator.prob_expert(state.params, expert_x).min()) > 0.9
+    assert float(discriminator.prob_expert(state.params, gen_x).max()) < 0.1
+
+
+def test_discriminator_loss_is_optax_bce_and_chunks_give_the_full_batch_gradient():
+    rng = np.random.default_rng(1)
+    rows = 700  # three chunks of 256, the last partly padding
+    ex = jnp.asarray(rng.normal(size=(rows, 5)), jnp.float32)
+    gx = jnp.asarray(rng.normal(size=(rows, 5)), jnp.float32)
+    mask = jnp.arange(rows) < 600
+    state = discriminator.init(jax.random.key(0), 5)
+    # no dropout: the loss is optax's sigmoid BCE, expert = 1, generator = 0, masked means
+    le = discriminator.NET.apply(state.params, ex)
+    lg = discriminator.NET.apply(state.params, gx)
+    expected = (
+        optax.sigmoid_binary_cross_entropy(le[:600], 1.0).mean()
+        + optax.sigmoid_binary_cross_entropy(lg[:600], 0.0).mean()
+    )
+    via_probs = (
+        -jnp.log(discriminator.prob_expert(state.params, ex[:600])).mean()
+        - jnp.log(1 - discriminator.prob_expert(state.params, gx[:600])).mean()
+    )
+    np.testing.assert_allclose(expected, via_probs, rtol=1e-5)
+    # one chunked training step == one Adam step on the full-batch gradient (same dropout masks)
+    key = jax.random.key(3)
+    new_state, _ = discriminator.train(state, ex, mask, gx, mask, key, steps=1)
+    grads = jax.grad(discriminator.bce_loss)(
+        state.params, ex, mask, gx, mask, jax.random.split(key, 1)[0]
+    )
+    updates, _ = discriminator.OPTIMIZER.update(grads, state.opt_state, state.params)
+    manual = optax.apply_updates(state.params, updates)
+    for a, b in zip(jax.tree.leaves(new_state.params), jax.tree.leaves(manual), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
+
+
+def test_dropout_mask_keeps_80_percent_independently():
+    keep = np.asarray(
+        discriminator.dropout_keep_mask(jnp.array([7, 11], jnp.uint32), jnp.int32(0), (20000, 32))
+    )
+    assert abs(keep.mean() - 0.8) < 0.005
+    assert np.all(np.abs(keep.mean(axis=0) - 0.8) < 0.02)
+    other = np.asarray(
+        discriminator.dropout_keep_mask(jnp.array([7, 12], jnp.uint32), jnp.int32(0), (20000, 32))
+    )
+    assert abs(np.corrcoef(keep.ravel(), other.ravel())[0, 1]) < 0.01
+    shifted = np.asarray(
+        discriminator.dropout_keep_mask(jnp.array([7, 11], jnp.uint32), jnp.int32(100), (50, 32))
+    )
+    np.testing.assert_array_equal(shifted, keep[100:150])  # a row's mask depends on its index only
+
+
+def test_next_state_pairing_really_shifts_the_pairs(cartpole_expert):
+    config = dict(depth=2, epochs=1, disc_steps=5, n_eval_episodes=4)
+    s = gail(
+        "CartPole-v1", cartpole_expert, GAILConfig(**config, pairing="state"), seed=0
+    ).expert_data
+    n = gail(
+        "CartPole-v1", cartpole_expert, GAILConfig(**config, pairing="next_state"), seed=0
+    ).expert_data
+    # the same expert episode; next_state pairs each action with the state it led to
+    np.testing.assert_array_equal(n.states[:-1], s.states[1:])
+    np.testing.assert_array_equal(n.actions, s.actions)
+    assert not np.array_equal(n.states, s.states)
+
+
+def test_later_epochs_and_runs_compile_nothing(cartpole_expert):
+    options = dict(
+        own_generator_trajectories=True, sample_with_cost=True, discriminate_with_cost=True
+    )
+    gail(
+        "CartPole-v1",
+        cartpole_expert,
+        GAILConfig(depth=2, epochs=1, disc_steps=10, n_eval_episodes=5, **options),
+        seed=0,
+    )
+    with count_compilations() as compiled:
+        gail(
+            "CartPole-v1",
+            cartpole_expert,
+            GAILConfig(depth=2, epochs=6, disc_steps=10, n_eval_episodes=5, **options),
+            seed=1,
+        )
+    assert compiled[0] == 0
+    config = GAILConfig(depth=2, epochs=4, disc_steps=10, n_eval_episodes=5, **ALL_ON)
+    gail("CartPole-v1", cartpole_expert, config, seed=0)
+    with count_compilations() as compiled:
+        gail("CartPole-v1", cartpole_expert, config, seed=3)
+    assert compiled[0] == 0
+
+
+def test_bad_inputs(cartpole_expert):
+    with pytest.raises(ValueError, match="max_depth"):
+        GAILConfig(depth=0)
+    with pytest.raises(ValueError, match="cost: expected one of"):
+        GAILConfig(cost="q-gap")
+    with pytest.raises(ValueError, match="epochs"):
+        GAILConfig(epochs=0)
+    with pytest.raises(ValueError, match="needs the expert's action values"):
+        gail("CartPole-v1", policies.controller("CartPole-v1"), GAILConfig(sample_with_cost=True))
+    with pytest.raises(ValueError, match="takes observations of size 4, but MountainCar-v0"):
+        gail("MountainCar-v0", cartpole_expert, GAILConfig())
