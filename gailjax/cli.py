@@ -14,6 +14,7 @@ from gailjax import __version__
 EPILOG = """examples:
   gailjax extract                                   # CartPole-v1 zoo DQN, BC, depth 3, seed 0
   gailjax extract --env MountainCar-v0 --depth 2 --out runs/mc
+  gailjax extract --algo gail --all-options         # the paper's GAIL, all four options
   gailjax extract --expert my_expert.msgpack        # an expert from `gailjax train-expert`
   gailjax train-expert --env Acrobot-v1 --seed 0 --out acrobot.msgpack
   gailjax envs                                      # environments, features, actions, zoo
@@ -56,7 +57,12 @@ def build_parser() -> argparse.ArgumentParser:
             "closed-form controller, FILE a .msgpack expert written by `gailjax train-expert`"
         ),
     )
-    ex.add_argument("--algo", default="bc", choices=["bc"], help="extraction algorithm")
+    ex.add_argument(
+        "--algo",
+        default="bc",
+        choices=["bc", "gail"],
+        help="extraction algorithm: behavioural cloning, or GAIL (the paper's Algorithm 1)",
+    )
     ex.add_argument("--depth", type=int, default=3, help="maximum tree depth (>= 1)")
     ex.add_argument("--seed", type=int, default=0, help="random seed (same seed, same tree)")
     ex.add_argument(
@@ -65,8 +71,8 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument(
         "--n-expert-episodes",
         type=int,
-        default=10,
-        help="expert episodes the tree is fitted on (the paper's BC baseline used 1)",
+        default=None,
+        help="expert episodes to learn from (default: 10 for bc, 1 for gail as in the paper)",
     )
     ex.add_argument(
         "--n-eval-episodes",
@@ -85,6 +91,57 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         default=None,
         help="output folder (default: runs/<env>-<algo>-depth<D>-seed<S>)",
+    )
+    g = ex.add_argument_group("GAIL options (with --algo gail; defaults are the paper's)")
+    g.add_argument("--epochs", type=int, default=10, help="GAIL epochs")
+    g.add_argument("--disc-steps", type=int, default=500, help="discriminator steps per epoch")
+    g.add_argument(
+        "--n-extra-episodes",
+        type=int,
+        default=1,
+        help="tree episodes labelled by the expert per epoch (with --access-to-expert)",
+    )
+    g.add_argument(
+        "--selection-episodes",
+        type=int,
+        default=50,
+        help="episodes per epoch to evaluate each tree for early stopping and selection",
+    )
+    g.add_argument(
+        "--own-generator-trajectories",
+        action="store_true",
+        help="generator pairs from the tree's own rollouts, not (s, T(s)) on expert states",
+    )
+    g.add_argument(
+        "--access-to-expert",
+        action="store_true",
+        help="add the tree's visited states, labelled by the expert, each epoch (DAgger step)",
+    )
+    g.add_argument(
+        "--sample-with-cost",
+        action="store_true",
+        help="resample the pool with replacement, probability proportional to the action cost",
+    )
+    g.add_argument(
+        "--discriminate-with-cost",
+        action="store_true",
+        help="give the discriminator the action cost as an extra feature",
+    )
+    g.add_argument(
+        "--all-options",
+        action="store_true",
+        help="all four options above (the paper's best configuration)",
+    )
+    g.add_argument(
+        "--cost",
+        default="viper",
+        choices=["viper", "paper_text", "paper_code"],
+        help="action cost: max Q - min Q (viper), the paper's text or the paper's code formula",
+    )
+    g.add_argument(
+        "--no-early-stop",
+        action="store_true",
+        help="run every epoch even when a tree matches the expert's return",
     )
     ex.set_defaults(func=cmd_extract)
 
@@ -161,13 +218,18 @@ def cmd_envs(args) -> int:
 def cmd_extract(args) -> int:
     import jax
 
-    from gailjax import algorithms, envs, metrics, trees
+    from gailjax import envs, metrics, trees
     from gailjax.experts.zoo import resolve_expert
     from gailjax.provenance import versions
 
     if args.depth < 1:
         raise ValueError(f"--depth: a tree needs depth >= 1, got {args.depth}")
-    for flag in ("n_expert_episodes", "n_eval_episodes"):
+    if args.n_expert_episodes is None:
+        args.n_expert_episodes = 10 if args.algo == "bc" else 1
+    flags = ["n_expert_episodes", "n_eval_episodes"]
+    if args.algo == "gail":
+        flags += ["epochs", "disc_steps", "n_extra_episodes", "selection_episodes"]
+    for flag in flags:
         if getattr(args, flag) < 1:
             raise ValueError(
                 f"--{flag.replace('_', '-')}: expected >= 1, got {getattr(args, flag)}"
@@ -178,15 +240,7 @@ def cmd_extract(args) -> int:
 
     started = time.perf_counter()
     _say(f"extracting a depth-{args.depth} tree from the {expert.name} with {args.algo} ...")
-    extraction = algorithms.behavioural_cloning(
-        env,
-        expert,
-        depth=args.depth,
-        n_expert_episodes=args.n_expert_episodes,
-        ccp_alpha=args.ccp_alpha,
-        pairing=args.pairing,
-        seed=args.seed,
-    )
+    extraction = _run_algorithm(args, env, expert)
     _say(f"evaluating over {args.n_eval_episodes} episodes ...")
     key_eval = jax.random.fold_in(jax.random.key(args.seed), 1)
     expert_reward = metrics.evaluate(env, expert, key_eval, args.n_eval_episodes)
@@ -207,7 +261,11 @@ def cmd_extract(args) -> int:
     print(f"reward (expert)          {expert_reward}")
     print(f"fidelity, expert states  {tree_metrics.fidelity_expert_states:.2%}")
     print(f"fidelity, tree's states  {tree_metrics.fidelity_own_states:.2%}")
-    print(f"expert pairs fitted on   {extraction.n_expert_pairs}")
+    print(f"expert pairs (final)     {extraction.n_expert_pairs}")
+    if extraction.algorithm == "gail":
+        chosen = extraction.config["selected"]
+        trail = ", ".join(f"{c.label}: {c.reward.mean:.1f}" for c in extraction.candidates)
+        print(f"selected tree            {chosen} (selection returns: {trail})")
 
     out.mkdir(parents=True, exist_ok=True)
     results = {
@@ -217,6 +275,11 @@ def cmd_extract(args) -> int:
         "config": {**extraction.config, "n_eval_episodes": args.n_eval_episodes},
         "metrics": {**tree_metrics.to_dict(), "expert_reward": expert_reward.to_dict()},
         "n_expert_pairs": extraction.n_expert_pairs,
+        "candidates": [
+            {"label": c.label, "reward": None if c.reward is None else c.reward.to_dict()}
+            for c in extraction.candidates
+        ],
+        "history": list(extraction.history),
         "n_leaves": extraction.arrays.n_leaves,
         "feature_names": list(env.feature_names),
         "action_names": list(env.action_names),
@@ -229,6 +292,39 @@ def cmd_extract(args) -> int:
     _write_atomic(out / "rules.txt", (rules + "\n").encode())
     print(f"\nwrote {out}/results.json, tree.pkl (scikit-learn) and rules.txt in {elapsed:.1f} s")
     return 0
+
+
+def _run_algorithm(args, env, expert):
+    from gailjax import algorithms
+
+    if args.algo == "bc":
+        return algorithms.behavioural_cloning(
+            env,
+            expert,
+            depth=args.depth,
+            n_expert_episodes=args.n_expert_episodes,
+            ccp_alpha=args.ccp_alpha,
+            pairing=args.pairing,
+            seed=args.seed,
+        )
+    every = args.all_options
+    config = algorithms.GAILConfig(
+        depth=args.depth,
+        epochs=args.epochs,
+        disc_steps=args.disc_steps,
+        n_expert_episodes=args.n_expert_episodes,
+        n_extra_episodes=args.n_extra_episodes,
+        n_eval_episodes=args.selection_episodes,
+        own_generator_trajectories=every or args.own_generator_trajectories,
+        access_to_expert=every or args.access_to_expert,
+        sample_with_cost=every or args.sample_with_cost,
+        discriminate_with_cost=every or args.discriminate_with_cost,
+        cost=args.cost,
+        pairing=args.pairing,
+        ccp_alpha=args.ccp_alpha,
+        early_stop=not args.no_early_stop,
+    )
+    return algorithms.gail(env, expert, config, seed=args.seed)
 
 
 def _write_atomic(path: Path, data: bytes) -> None:

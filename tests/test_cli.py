@@ -107,3 +107,43 @@ def test_extract_expert_errors(tmp_path, capsys):
     assert "no such file" in capsys.readouterr().err
     assert cli.main(["train-expert", "--out", str(tmp_path / "x.bin")]) == 2
     assert "--out: expert files end in .msgpack" in capsys.readouterr().err
+
+
+def test_extract_gail_end_to_end(tmp_path, capsys):
+    out = tmp_path / "gail"
+    argv = [
+        "extract",
+        "--algo",
+        "gail",
+        "--all-options",
+        "--epochs",
+        "2",
+        "--disc-steps",
+        "10",
+        "--selection-episodes",
+        "4",
+        "--n-eval-episodes",
+        "4",
+        "--depth",
+        "2",
+        "--out",
+        str(out),
+    ]
+    assert cli.main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "selected tree" in printed
+    results = json.loads((out / "results.json").read_text())
+    config = results["config"]
+    assert results["algorithm"] == "gail" and config["epochs"] == 2 and config["disc_steps"] == 10
+    assert config["own_generator_trajectories"] and config["access_to_expert"]
+    assert config["sample_with_cost"] and config["discriminate_with_cost"]
+    assert config["n_expert_episodes"] == 1  # the paper's default for GAIL
+    assert [c["label"] for c in results["candidates"]][0] == "start"
+    assert len(results["history"]) >= 1 and "disc_loss_last" in results["history"][0]
+    tree = pickle.loads((out / "tree.pkl").read_bytes())
+    assert tree.max_depth == 2
+
+
+def test_extract_gail_bad_option(tmp_path, capsys):
+    assert cli.main(["extract", "--algo", "gail", "--epochs", "0", "--out", str(tmp_path)]) == 2
+    assert "--epochs: expected >= 1" in capsys.readouterr().err
