@@ -2,7 +2,7 @@
 rollouts and vectorised fidelity."""
 
 from gailjax import algorithms, envs, experts, metrics, policies, rollout, trees
-from gailjax.algorithms import Candidate, Extraction, behavioural_cloning
+from gailjax.algorithms import Candidate, Extraction, GAILConfig, behavioural_cloning, gail
 from gailjax.envs import ENV_NAMES, EnvSpec, make
 from gailjax.experts import zoo_expert
 from gailjax.metrics import (
@@ -35,6 +35,7 @@ __all__ = [
     "EnvSpec",
     "Expert",
     "Extraction",
+    "GAILConfig",
     "Policy",
     "ReturnStats",
     "Trajectories",
@@ -56,6 +57,7 @@ __all__ = [
     "fidelity_batch",
     "fidelity_on_trajectories",
     "fit",
+    "gail",
     "from_function",
     "make",
     "metrics",

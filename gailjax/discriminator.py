@@ -110,14 +110,19 @@ def bce_loss(params, expert_x, expert_mask, gen_x, gen_mask, key) -> jax.Array:
 
 
 def _chunk_loss(params, expert_x, expert_mask, gen_x, gen_mask, seeds, first_row, n_e, n_g):
-    hidden = (expert_x.shape[0], NET.hidden)
-    keep_e = dropout_keep_mask(seeds[0], first_row, hidden)
-    keep_g = dropout_keep_mask(seeds[1], first_row, hidden)
-    logit_e = NET.apply(params, expert_x, keep_e)
-    logit_g = NET.apply(params, gen_x, keep_g)
-    loss_e = optax.sigmoid_binary_cross_entropy(logit_e, jnp.ones_like(logit_e))
-    loss_g = optax.sigmoid_binary_cross_entropy(logit_g, jnp.zeros_like(logit_g))
-    return jnp.sum(loss_e * expert_mask) / n_e + jnp.sum(loss_g * gen_mask) / n_g
+    # expert and generator rows through the network as ONE batch: half the matmul calls
+    rows = expert_x.shape[0]
+    hidden = (rows, NET.hidden)
+    keep = jnp.concatenate(
+        [
+            dropout_keep_mask(seeds[0], first_row, hidden),
+            dropout_keep_mask(seeds[1], first_row, hidden),
+        ]
+    )
+    logits = NET.apply(params, jnp.concatenate([expert_x, gen_x]), keep)
+    labels = jnp.concatenate([jnp.ones(rows), jnp.zeros(rows)])
+    weights = jnp.concatenate([expert_mask / n_e, gen_mask / n_g])
+    return jnp.sum(optax.sigmoid_binary_cross_entropy(logits, labels) * weights)
 
 
 def train(
