@@ -159,6 +159,12 @@ def _label(labeller: Policy, states: jax.Array) -> jax.Array:
 _label_jit = jax.jit(_label)
 
 
+def label_states(labeller: Policy, states) -> jax.Array:
+    """``labeller``'s action in each of ``states [..., obs_dim]`` (e.g. the expert relabelling
+    a tree's visited states); one jitted call."""
+    return _label_jit(labeller, jnp.asarray(states, jnp.float32))
+
+
 @dataclasses.dataclass(frozen=True)
 class TreeMetrics:
     """Reward and fidelity of a tree, as the paper's evaluation protocol measures them."""

@@ -70,6 +70,32 @@ def check_action(action: jax.Array, policy_name: str) -> jax.Array:
     return jnp.asarray(action, jnp.int32)
 
 
+@dataclasses.dataclass(frozen=True)
+class _MixtureAct:
+    """``act_fn`` of ``beta * first + (1 - beta) * second``: a fresh coin per step."""
+
+    first: Callable
+    second: Callable
+
+    def __call__(self, params, obs, key):
+        first_params, second_params, beta = params
+        key_coin, key_first, key_second = jax.random.split(key, 3)
+        a_first = self.first(first_params, obs, key_first)
+        a_second = self.second(second_params, obs, key_second)
+        return jnp.where(jax.random.uniform(key_coin) < beta, a_first, a_second)
+
+
+def mixture(first: Policy, second: Policy, beta) -> Policy:
+    """The policy that, at every step, acts as ``first`` with probability ``beta`` and as
+    ``second`` otherwise (DAgger's ``beta_i E + (1 - beta_i) T``). ``beta`` is traced: a new
+    value never recompiles."""
+    return Policy(
+        params=(first.params, second.params, jnp.float32(beta)),
+        act_fn=_MixtureAct(first.act_fn, second.act_fn),
+        name=f"mixture({first.name}, {second.name})",
+    )
+
+
 # --- Experts: policies that also expose their action values --------------------------------------
 
 VALUE_KINDS = ("q_values", "logits", "probabilities")

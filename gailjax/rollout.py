@@ -12,7 +12,7 @@ next observation, never an auto-reset one) is derived from them. An episode ends
 
 from __future__ import annotations
 
-from typing import Literal, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -34,6 +34,7 @@ class Trajectories(NamedTuple):
     final_obs: jax.Array  # [E, obs_dim] the observation after each episode's last step
     returns: jax.Array  # [E] sum of rewards
     lengths: jax.Array  # [E] int32 number of steps
+    env_states: Any = None  # with record_states=True: the env state pytree at each s_t, [E, T, ...]
 
     @property
     def next_obs(self) -> jax.Array:
@@ -61,17 +62,39 @@ class Dataset(NamedTuple):
         return int(self.states.shape[0])
 
 
-def rollout_batch(env: EnvSpec, policy: Policy, key: jax.Array, n_episodes: int) -> Trajectories:
+class Start(NamedTuple):
+    """Where episodes begin instead of a reset: one entry per episode."""
+
+    obs: jax.Array  # [E, obs_dim]
+    env_state: Any  # the env state pytree, leaves [E, ...]
+    done: jax.Array  # [E] bool: already over (the episode records nothing)
+
+
+def rollout_batch(
+    env: EnvSpec,
+    policy: Policy,
+    key: jax.Array,
+    n_episodes: int,
+    start: Start | None = None,
+    record_states: bool = False,
+) -> Trajectories:
     """Roll ``policy`` out for ``n_episodes`` independent episodes; pure and jittable.
 
-    ``n_episodes`` and the step limit are static; ``env.params`` and ``policy.params`` are
-    traced, so new tree or network parameters of the same shapes reuse the compiled code.
+    ``n_episodes``, ``record_states`` and the step limit are static; ``env.params`` and
+    ``policy.params`` are traced, so new tree or network parameters of the same shapes reuse
+    the compiled code. ``start`` continues episodes from given states (e.g. to branch from a
+    copied mid-episode state); the time limit still counts from the state's own ``time``.
+    ``record_states`` also returns the environment state in which each action was taken.
     """
     gym_env, params = env.env, env.params
 
-    def episode(key_episode):
+    def episode(key_episode, start_obs, start_state, start_done):
         key_reset, key_steps = jax.random.split(key_episode)
-        obs0, state0 = gym_env.reset_env(key_reset, params)
+        if start_obs is None:
+            obs0, state0 = gym_env.reset_env(key_reset, params)
+            done0 = jnp.asarray(False)
+        else:
+            obs0, state0, done0 = start_obs, start_state, start_done
         state0 = jax.tree.map(jnp.asarray, state0)
 
         def step(carry, key_t):
@@ -89,6 +112,7 @@ def rollout_batch(env: EnvSpec, policy: Policy, key: jax.Array, n_episodes: int)
                 jnp.where(valid, reward, 0.0),
                 jnp.logical_and(valid, terminated),
                 valid,
+                state if record_states else None,
             )
             # Freeze the episode once it is over: no auto-reset, no drifting physics, and the
             # observation stays at the last one (which is what makes `next_obs` derivable).
@@ -97,15 +121,18 @@ def rollout_batch(env: EnvSpec, policy: Policy, key: jax.Array, n_episodes: int)
             done = done | terminated | truncated
             return (obs, state, done), record
 
-        carry0 = (jnp.asarray(obs0), state0, jnp.asarray(False))
+        carry0 = (jnp.asarray(obs0, jnp.float32), state0, done0)
         (final_obs, _, _), records = jax.lax.scan(
             step, carry0, jax.random.split(key_steps, env.max_steps)
         )
         return final_obs, records
 
-    final_obs, (obs, actions, rewards, terminated, mask) = jax.vmap(episode)(
-        jax.random.split(key, n_episodes)
-    )
+    keys = jax.random.split(key, n_episodes)
+    if start is None:
+        final_obs, records = jax.vmap(lambda k: episode(k, None, None, None))(keys)
+    else:
+        final_obs, records = jax.vmap(episode)(keys, start.obs, start.env_state, start.done)
+    obs, actions, rewards, terminated, mask, env_states = records
     return Trajectories(
         obs=obs,
         actions=actions,
@@ -115,10 +142,11 @@ def rollout_batch(env: EnvSpec, policy: Policy, key: jax.Array, n_episodes: int)
         final_obs=final_obs,
         returns=rewards.sum(axis=1),
         lengths=mask.sum(axis=1).astype(jnp.int32),
+        env_states=env_states,
     )
 
 
-_rollout_jit = jax.jit(rollout_batch, static_argnames=("n_episodes",))
+_rollout_jit = jax.jit(rollout_batch, static_argnames=("n_episodes", "record_states"))
 
 
 def rollout(
@@ -126,6 +154,8 @@ def rollout(
     policy: Policy,
     key: jax.Array | int,
     n_episodes: int,
+    *,
+    record_states: bool = False,
 ) -> Trajectories:
     """Checked public entry to :func:`rollout_batch` (compiled once per env/policy kind/size).
 
@@ -142,7 +172,7 @@ def rollout(
             "with gailjax.policies.from_function(fn) or a tree with gailjax.trees.as_policy(tree)"
         )
     n_episodes = _check_positive_int(n_episodes, "n_episodes")
-    traj = _rollout_jit(env, policy, as_key(key), n_episodes)
+    traj = _rollout_jit(env, policy, as_key(key), n_episodes, record_states=record_states)
     _check_actions_in_range(traj, env, policy)
     return traj
 

@@ -1,0 +1,146 @@
+"""AggreVaTe (Ross & Bagnell 2014) for decision trees, with Monte-Carlo cost-to-go.
+
+Iteration ``i`` rolls in with ``beta_i E + (1 - beta_i) T`` (DAgger's schedules, ``beta_0 = 1``)
+for ``n_rollins`` episodes and picks one time ``t`` uniformly in each episode. From each
+``s_t`` it tries every action ``a`` and then follows the expert to the end of the episode:
+
+    Q(s_t, a) = r(s_t, a) + (return of the expert from the next state)
+
+and adds ``(s_t, argmax_a Q, weight = max_a Q - min_a Q)`` to the data set; the tree is refit
+with those sample weights. In JAX the branch is cheap: the environment state is a pytree, so
+the state at ``t`` is copied once per action and all branches of all episodes run as ONE
+batched call of the one rollout function. The best tree by mean return is returned.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gailjax import envs as envs_lib
+from gailjax import trees
+from gailjax.algorithms.base import Candidate, Extraction
+from gailjax.algorithms.dagger import beta_schedule
+from gailjax.envs import EnvSpec
+from gailjax.metrics import evaluate, label_states
+from gailjax.policies import Policy, check_expert_for_env, mixture
+from gailjax.rollout import Dataset, Start, _check_positive_int, as_key, rollout, rollout_batch
+
+
+def branch_returns(env: EnvSpec, expert: Policy, obs, env_states, key) -> jax.Array:
+    """``Q[b, a]``: the return of taking action ``a`` in state ``b`` and then following
+    ``expert`` to the end of the episode (undiscounted, time limit included); jittable.
+
+    ``obs`` is ``[B, obs_dim]``, ``env_states`` a pytree with leaves ``[B, ...]``.
+    """
+    n_states, n_actions = obs.shape[0], env.n_actions
+    copies = jax.tree.map(lambda x: jnp.repeat(x, n_actions, axis=0), env_states)
+    actions = jnp.tile(jnp.arange(n_actions, dtype=jnp.int32), n_states)
+    key_first, key_rest = jax.random.split(key)
+    next_obs, next_state, reward, terminated, _ = jax.vmap(
+        env.env.step_env, in_axes=(0, 0, 0, None)
+    )(jax.random.split(key_first, n_states * n_actions), copies, actions, env.params)
+    truncated = jax.vmap(env.env.is_truncated, in_axes=(0, None))(next_state, env.params)
+    start = Start(obs=next_obs, env_state=next_state, done=terminated | truncated)
+    rest = rollout_batch(env, expert, key_rest, n_states * n_actions, start=start)
+    return (reward + rest.returns).reshape(n_states, n_actions)
+
+
+_branch_jit = jax.jit(branch_returns)
+
+
+def _at_times(env_states, t: np.ndarray):
+    """Each episode's env state at its own time ``t[e]`` (leaves ``[E, T, ...] -> [E, ...]``)."""
+    rows = np.arange(t.shape[0])
+    return jax.tree.map(lambda leaf: leaf[rows, t], env_states)
+
+
+def aggrevate(
+    env: str | EnvSpec,
+    expert: Policy,
+    *,
+    depth: int = 3,
+    iterations: int = 10,
+    n_rollins: int = 256,
+    beta_schedule_name: str = "exponential",
+    beta: float = 0.0,
+    decay: float = 0.5,
+    ccp_alpha: float = trees.PAPER_CCP_ALPHA,
+    n_eval_episodes: int = 50,
+    seed: int = 0,
+) -> Extraction:
+    """AggreVaTe: ``iterations`` rounds of ``n_rollins`` branched states each."""
+    env = envs_lib.make(env)
+    check_expert_for_env(expert, env)
+    depth = trees.check_depth(depth)
+    iterations = _check_positive_int(iterations, "iterations")
+    n_rollins = _check_positive_int(n_rollins, "n_rollins")
+    n_eval_episodes = _check_positive_int(n_eval_episodes, "n_eval_episodes")
+    beta_schedule(beta_schedule_name, 1, iterations, beta, decay)
+    key = as_key(seed)
+    states, labels, weights, candidates, history = [], [], [], [], []
+    tree_policy = None
+    for i in range(iterations):
+        key_roll, key_t, key_branch, key_eval = jax.random.split(jax.random.fold_in(key, i), 4)
+        beta_i = beta_schedule(beta_schedule_name, i, iterations, beta, decay)
+        policy = expert if tree_policy is None else mixture(expert, tree_policy, beta_i)
+        traj = rollout(env, policy, key_roll, n_rollins, record_states=True)
+        lengths = np.asarray(traj.lengths)
+        t = np.floor(np.asarray(jax.random.uniform(key_t, (n_rollins,))) * lengths).astype(int)
+        s_t = _at_times(traj.env_states, t)
+        obs_t = np.asarray(traj.obs)[np.arange(n_rollins), t]
+        q = np.asarray(_branch_jit(env, expert, jnp.asarray(obs_t), s_t, key_branch))
+        # where actions tie (the expert recovers from either), prefer the expert's own choice
+        expert_choice = np.asarray(label_states(expert, obs_t))
+        tie_break = 1e-3 * (np.arange(env.n_actions)[None, :] == expert_choice[:, None])
+        states.append(obs_t)
+        labels.append((q + tie_break).argmax(axis=1))
+        weights.append(q.max(axis=1) - q.min(axis=1))
+        all_w = np.concatenate(weights)
+        data = Dataset(np.concatenate(states), np.concatenate(labels).astype(np.int32))
+        tree = trees.fit(
+            data.states,
+            data.actions,
+            max_depth=depth,
+            ccp_alpha=ccp_alpha,
+            # all-equal outcomes everywhere carry no preference: then weigh states equally
+            sample_weight=all_w if all_w.sum() > 0 else None,
+            random_state=seed,
+        )
+        arrays = trees.compile_tree(tree, depth)
+        tree_policy = trees.as_policy(arrays)
+        stats = evaluate(env, tree_policy, key_eval, n_eval_episodes)
+        candidates.append(Candidate(f"iteration {i + 1}", tree, arrays, stats))
+        history.append(
+            {
+                "iteration": i + 1,
+                "beta": beta_i,
+                "n_pairs": len(data),
+                "mean_weight": float(all_w.mean()),
+                "reward": stats.mean,
+            }
+        )
+    best = max(range(len(candidates)), key=lambda j: (candidates[j].reward.mean, -j))
+    return Extraction(
+        algorithm="aggrevate",
+        env_name=env.name,
+        tree=candidates[best].tree,
+        arrays=candidates[best].arrays,
+        candidates=tuple(candidates),
+        n_expert_pairs=len(data),
+        config={
+            "depth": depth,
+            "iterations": iterations,
+            "n_rollins": n_rollins,
+            "beta_schedule": beta_schedule_name,
+            "beta": beta,
+            "decay": decay,
+            "ccp_alpha": ccp_alpha,
+            "n_eval_episodes": n_eval_episodes,
+            "seed": seed,
+            "selected": candidates[best].label,
+        },
+        history=tuple(history),
+        expert_data=data,
+    )

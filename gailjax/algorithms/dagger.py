@@ -1,0 +1,112 @@
+"""DAgger (Ross et al. 2011) for decision trees.
+
+Iteration ``i`` rolls out the mixture ``beta_i E + (1 - beta_i) T_i`` (a fresh coin per step),
+labels every visited state with the expert's action, adds the pairs to the data set, and refits
+the tree on all of it. ``beta_0 = 1`` (the first iteration is the expert alone), then
+
+    constant:     beta_i = beta                 (beta = 0: the tree alone after the first batch)
+    linear:       beta_i = max(0, 1 - i / iterations)
+    exponential:  beta_i = decay ** i
+
+Every refitted tree is evaluated; the one with the best mean return is returned.
+"""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+
+from gailjax import envs as envs_lib
+from gailjax import trees
+from gailjax.algorithms.base import Candidate, Extraction
+from gailjax.envs import EnvSpec
+from gailjax.metrics import evaluate, label_states
+from gailjax.policies import Policy, check_expert_for_env, mixture
+from gailjax.rollout import Dataset, _check_positive_int, as_key, rollout
+
+BETA_SCHEDULES = ("constant", "linear", "exponential")
+
+
+def beta_schedule(schedule: str, iteration: int, iterations: int, beta: float, decay: float):
+    """``beta_i`` of the schedules above (``beta_0 = 1`` always)."""
+    if schedule not in BETA_SCHEDULES:
+        raise ValueError(f"beta_schedule: expected one of {BETA_SCHEDULES}, got {schedule!r}")
+    if iteration == 0:
+        return 1.0
+    if schedule == "constant":
+        return beta
+    if schedule == "linear":
+        return max(0.0, 1.0 - iteration / iterations)
+    return decay**iteration
+
+
+def dagger(
+    env: str | EnvSpec,
+    expert: Policy,
+    *,
+    depth: int = 3,
+    iterations: int = 10,
+    n_episodes: int = 10,
+    beta_schedule_name: str = "exponential",
+    beta: float = 0.0,
+    decay: float = 0.5,
+    ccp_alpha: float = trees.PAPER_CCP_ALPHA,
+    n_eval_episodes: int = 50,
+    seed: int = 0,
+) -> Extraction:
+    """DAgger: ``iterations`` rounds of ``n_episodes`` mixture episodes each."""
+    env = envs_lib.make(env)
+    check_expert_for_env(expert, env)
+    depth = trees.check_depth(depth)
+    iterations = _check_positive_int(iterations, "iterations")
+    n_episodes = _check_positive_int(n_episodes, "n_episodes")
+    n_eval_episodes = _check_positive_int(n_eval_episodes, "n_eval_episodes")
+    beta_schedule(beta_schedule_name, 1, iterations, beta, decay)  # validates the name
+    if not 0.0 <= beta <= 1.0 or not 0.0 <= decay <= 1.0:
+        raise ValueError(f"beta and decay must be in [0, 1], got beta={beta}, decay={decay}")
+    key = as_key(seed)
+    states, labels, candidates, history = [], [], [], []
+    tree_policy = None
+    for i in range(iterations):
+        key_roll, key_eval = jax.random.split(jax.random.fold_in(key, i))
+        beta_i = beta_schedule(beta_schedule_name, i, iterations, beta, decay)
+        policy = expert if tree_policy is None else mixture(expert, tree_policy, beta_i)
+        traj = rollout(env, policy, key_roll, n_episodes)
+        mask = np.asarray(traj.mask)
+        visited = np.asarray(traj.obs)[mask]
+        states.append(visited)
+        labels.append(np.asarray(label_states(expert, traj.obs))[mask])
+        data = Dataset(np.concatenate(states), np.concatenate(labels))
+        tree = trees.fit(
+            data.states, data.actions, max_depth=depth, ccp_alpha=ccp_alpha, random_state=seed
+        )
+        arrays = trees.compile_tree(tree, depth)
+        tree_policy = trees.as_policy(arrays)
+        stats = evaluate(env, tree_policy, key_eval, n_eval_episodes)
+        candidates.append(Candidate(f"iteration {i + 1}", tree, arrays, stats))
+        history.append(
+            {"iteration": i + 1, "beta": beta_i, "n_pairs": len(data), "reward": stats.mean}
+        )
+    best = max(range(len(candidates)), key=lambda j: (candidates[j].reward.mean, -j))
+    return Extraction(
+        algorithm="dagger",
+        env_name=env.name,
+        tree=candidates[best].tree,
+        arrays=candidates[best].arrays,
+        candidates=tuple(candidates),
+        n_expert_pairs=len(data),
+        config={
+            "depth": depth,
+            "iterations": iterations,
+            "n_episodes": n_episodes,
+            "beta_schedule": beta_schedule_name,
+            "beta": beta,
+            "decay": decay,
+            "ccp_alpha": ccp_alpha,
+            "n_eval_episodes": n_eval_episodes,
+            "seed": seed,
+            "selected": candidates[best].label,
+        },
+        history=tuple(history),
+        expert_data=data,
+    )
