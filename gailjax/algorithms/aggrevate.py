@@ -6,10 +6,16 @@ for ``n_rollins`` episodes and picks one time ``t`` uniformly in each episode. F
 
     Q(s_t, a) = r(s_t, a) + (return of the expert from the next state)
 
-and adds ``(s_t, argmax_a Q, weight = max_a Q - min_a Q)`` to the data set; the tree is refit
-with those sample weights. In JAX the branch is cheap: the environment state is a pytree, so
-the state at ``t`` is copied once per action and all branches of all episodes run as ONE
-batched call of the one rollout function. The best tree by mean return is returned.
+and adds ``(s_t, argmax_a Q, weight = max_a Q - min_a Q + min_weight)`` to the data set; the
+tree is refit with those sample weights. Where the actions tie (a good expert recovers from
+either), the label is the expert's own action; ``min_weight`` (default 1: a tie counts like a
+one-reward difference) keeps those states in the fit. With the textbook ``min_weight=0`` they
+weigh nothing, and on CartPole the tree then learns only from the rare states near failure and
+collapses (measured: returns of 9-40 after the first iteration).
+
+In JAX the branch is cheap: the environment state is a pytree, so the state at ``t`` is copied
+once per action and all branches of all episodes run as ONE batched call of the one rollout
+function. The best tree by mean return is returned.
 """
 
 from __future__ import annotations
@@ -66,11 +72,14 @@ def aggrevate(
     beta_schedule_name: str = "exponential",
     beta: float = 0.0,
     decay: float = 0.5,
+    min_weight: float = 1.0,
     ccp_alpha: float = trees.PAPER_CCP_ALPHA,
     n_eval_episodes: int = 50,
     seed: int = 0,
 ) -> Extraction:
     """AggreVaTe: ``iterations`` rounds of ``n_rollins`` branched states each."""
+    if not np.isfinite(min_weight) or min_weight < 0:
+        raise ValueError(f"min_weight: expected a finite value >= 0, got {min_weight}")
     env = envs_lib.make(env)
     check_expert_for_env(expert, env)
     depth = trees.check_depth(depth)
@@ -96,7 +105,7 @@ def aggrevate(
         tie_break = 1e-3 * (np.arange(env.n_actions)[None, :] == expert_choice[:, None])
         states.append(obs_t)
         labels.append((q + tie_break).argmax(axis=1))
-        weights.append(q.max(axis=1) - q.min(axis=1))
+        weights.append(q.max(axis=1) - q.min(axis=1) + min_weight)
         all_w = np.concatenate(weights)
         data = Dataset(np.concatenate(states), np.concatenate(labels).astype(np.int32))
         tree = trees.fit(
