@@ -15,6 +15,7 @@ EPILOG = """examples:
   gailjax extract                                   # CartPole-v1 zoo DQN, BC, depth 3, seed 0
   gailjax extract --env MountainCar-v0 --depth 2 --out runs/mc
   gailjax extract --algo gail --all-options         # the paper's GAIL, all four options
+  gailjax extract --algo viper --env Acrobot-v1     # VIPER on the same zoo expert
   gailjax extract --expert my_expert.msgpack        # an expert from `gailjax train-expert`
   gailjax train-expert --env Acrobot-v1 --seed 0 --out acrobot.msgpack
   gailjax envs                                      # environments, features, actions, zoo
@@ -60,8 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument(
         "--algo",
         default="bc",
-        choices=["bc", "gail"],
-        help="extraction algorithm: behavioural cloning, or GAIL (the paper's Algorithm 1)",
+        choices=["bc", "gail", "dagger", "viper", "aggrevate"],
+        help="extraction algorithm: behavioural cloning, GAIL (the paper's Algorithm 1), "
+        "DAgger, VIPER or AggreVaTe",
     )
     ex.add_argument("--depth", type=int, default=3, help="maximum tree depth (>= 1)")
     ex.add_argument("--seed", type=int, default=0, help="random seed (same seed, same tree)")
@@ -105,7 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--selection-episodes",
         type=int,
         default=50,
-        help="episodes per epoch to evaluate each tree for early stopping and selection",
+        help="episodes to evaluate each candidate tree for selection (and GAIL's early stop)",
     )
     g.add_argument(
         "--own-generator-trajectories",
@@ -142,6 +144,28 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-early-stop",
         action="store_true",
         help="run every epoch even when a tree matches the expert's return",
+    )
+    d = ex.add_argument_group("DAgger / VIPER / AggreVaTe options")
+    d.add_argument("--iterations", type=int, default=10, help="rounds of data collection")
+    d.add_argument(
+        "--episodes-per-iteration",
+        type=int,
+        default=10,
+        help="DAgger's episodes per round, VIPER's n_batch",
+    )
+    d.add_argument(
+        "--beta-schedule",
+        default="exponential",
+        choices=["constant", "linear", "exponential"],
+        help="DAgger / AggreVaTe mixture schedule (beta_0 = 1)",
+    )
+    d.add_argument("--beta", type=float, default=0.0, help="beta of the constant schedule")
+    d.add_argument("--decay", type=float, default=0.5, help="beta_i = decay**i (exponential)")
+    d.add_argument(
+        "--sample-budget", type=int, default=20_000, help="VIPER's resample size per round"
+    )
+    d.add_argument(
+        "--n-rollins", type=int, default=256, help="AggreVaTe's branched states per round"
     )
     ex.set_defaults(func=cmd_extract)
 
@@ -229,6 +253,14 @@ def cmd_extract(args) -> int:
     flags = ["n_expert_episodes", "n_eval_episodes"]
     if args.algo == "gail":
         flags += ["epochs", "disc_steps", "n_extra_episodes", "selection_episodes"]
+    if args.algo in ("dagger", "viper", "aggrevate"):
+        flags += [
+            "iterations",
+            "episodes_per_iteration",
+            "selection_episodes",
+            "sample_budget",
+            "n_rollins",
+        ]
     for flag in flags:
         if getattr(args, flag) < 1:
             raise ValueError(
@@ -262,7 +294,7 @@ def cmd_extract(args) -> int:
     print(f"fidelity, expert states  {tree_metrics.fidelity_expert_states:.2%}")
     print(f"fidelity, tree's states  {tree_metrics.fidelity_own_states:.2%}")
     print(f"expert pairs (final)     {extraction.n_expert_pairs}")
-    if extraction.algorithm == "gail":
+    if extraction.algorithm != "bc":
         chosen = extraction.config["selected"]
         trail = ", ".join(f"{c.label}: {c.reward.mean:.1f}" for c in extraction.candidates)
         print(f"selected tree            {chosen} (selection returns: {trail})")
@@ -307,6 +339,28 @@ def _run_algorithm(args, env, expert):
             pairing=args.pairing,
             seed=args.seed,
         )
+    family = dict(
+        depth=args.depth,
+        iterations=args.iterations,
+        ccp_alpha=args.ccp_alpha,
+        n_eval_episodes=args.selection_episodes,
+        seed=args.seed,
+    )
+    schedule = dict(beta_schedule_name=args.beta_schedule, beta=args.beta, decay=args.decay)
+    if args.algo == "dagger":
+        return algorithms.dagger(
+            env, expert, n_episodes=args.episodes_per_iteration, **schedule, **family
+        )
+    if args.algo == "viper":
+        return algorithms.viper(
+            env,
+            expert,
+            n_batch=args.episodes_per_iteration,
+            sample_budget=args.sample_budget,
+            **family,
+        )
+    if args.algo == "aggrevate":
+        return algorithms.aggrevate(env, expert, n_rollins=args.n_rollins, **schedule, **family)
     every = args.all_options
     config = algorithms.GAILConfig(
         depth=args.depth,

@@ -147,3 +147,34 @@ def test_extract_gail_end_to_end(tmp_path, capsys):
 def test_extract_gail_bad_option(tmp_path, capsys):
     assert cli.main(["extract", "--algo", "gail", "--epochs", "0", "--out", str(tmp_path)]) == 2
     assert "--epochs: expected >= 1" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("algo", ["dagger", "viper", "aggrevate"])
+def test_extract_dagger_family_end_to_end(algo, tmp_path, capsys):
+    out = tmp_path / algo
+    argv = [
+        "extract",
+        "--algo",
+        algo,
+        "--iterations",
+        "2",
+        "--episodes-per-iteration",
+        "1",
+        "--n-rollins",
+        "16",
+        "--sample-budget",
+        "500",
+        "--selection-episodes",
+        "3",
+        "--n-eval-episodes",
+        "3",
+        "--depth",
+        "2",
+        "--out",
+        str(out),
+    ]
+    assert cli.main(argv) == 0
+    assert "selected tree" in capsys.readouterr().out
+    results = json.loads((out / "results.json").read_text())
+    assert results["algorithm"] == algo and results["config"]["iterations"] == 2
+    assert len(results["candidates"]) == 2
