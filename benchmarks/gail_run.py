@@ -26,8 +26,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import time
 from pathlib import Path
 
@@ -38,7 +36,7 @@ import numpy as np
 from gailjax import costs, envs, metrics
 from gailjax.algorithms import GAILConfig, gail
 from gailjax.experts import zoo
-from gailjax.provenance import versions
+from gailjax.provenance import machine_info
 from gailjax.rollout import rollout
 from gailjax.trees import PAPER_CCP_ALPHA, fit
 
@@ -325,12 +323,7 @@ def main(argv=None) -> int:
                 f"{target_r:>6} / {target_f:.1%}"
             )
 
-    info = {
-        "platform": platform.platform(),
-        "cpu_count": os.cpu_count(),
-        "jax_backend": jax.default_backend(),
-        "versions": versions(),
-    }
+    info = machine_info()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(
         json.dumps({"machine": info, "speed": speed, "quality": table}, indent=2) + "\n"

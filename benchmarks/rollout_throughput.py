@@ -23,12 +23,9 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import json
-import os
-import platform
 import statistics
 import sys
 import time
-from importlib import metadata
 from pathlib import Path
 
 import gymnasium
@@ -39,7 +36,7 @@ import numpy as np
 
 from gailjax import envs as envs_lib
 from gailjax import policies, rollout, trees
-from gailjax.provenance import versions
+from gailjax.provenance import machine_info
 
 ENV_NAME = "CartPole-v1"
 SCRIPT_NAME = Path(__file__).stem
@@ -105,24 +102,6 @@ def parse_args(argv=None) -> argparse.Namespace:
         if getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1")
     return args
-
-
-def machine_info() -> dict:
-    return {
-        "platform": platform.platform(),
-        "processor": platform.processor() or platform.machine(),
-        "cpu_count": os.cpu_count(),
-        "jax_backend": jax.default_backend(),
-        "jax_devices": [str(d) for d in jax.devices()],
-        "versions": {**versions(), "gymnasium": _version("gymnasium")},
-    }
-
-
-def _version(package: str) -> str:
-    try:
-        return metadata.version(package)
-    except metadata.PackageNotFoundError:
-        return "not installed"
 
 
 # --- the tree under test -------------------------------------------------------------------------

@@ -12,16 +12,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import time
 from pathlib import Path
 
-import jax
-
 from gailjax import envs, metrics
 from gailjax.experts import dqn, zoo
-from gailjax.provenance import versions
+from gailjax.provenance import machine_info
 
 TARGET_SECONDS = 60.0
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "train_experts.json"
@@ -66,12 +62,7 @@ def main(argv=None) -> int:
         ret = f"{r['return']['mean']:.2f} +- {r['return']['std']:.2f}"
         ok = "yes" if r["seconds"] <= TARGET_SECONDS else "NO"
         print(f"{r['env']:<16} {r['seconds']:>8.1f} {r['env_steps_per_s']:>12,.0f} {ret:>26}  {ok}")
-    info = {
-        "platform": platform.platform(),
-        "cpu_count": os.cpu_count(),
-        "jax_backend": jax.default_backend(),
-        "versions": versions(),
-    }
+    info = machine_info()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"machine": info, "rows": rows}, indent=2) + "\n")
     print(f"wrote {args.out}")

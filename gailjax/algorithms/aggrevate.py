@@ -26,7 +26,7 @@ import numpy as np
 
 from gailjax import envs as envs_lib
 from gailjax import trees
-from gailjax.algorithms.base import Candidate, Extraction
+from gailjax.algorithms.base import Candidate, Extraction, extraction_from_candidates
 from gailjax.algorithms.dagger import beta_schedule
 from gailjax.envs import EnvSpec
 from gailjax.metrics import evaluate, label_states
@@ -130,14 +130,10 @@ def aggrevate(
                 "reward": stats.mean,
             }
         )
-    best = max(range(len(candidates)), key=lambda j: (candidates[j].reward.mean, -j))
-    return Extraction(
-        algorithm="aggrevate",
-        env_name=env.name,
-        tree=candidates[best].tree,
-        arrays=candidates[best].arrays,
-        candidates=tuple(candidates),
-        n_expert_pairs=len(data),
+    return extraction_from_candidates(
+        "aggrevate",
+        env.name,
+        candidates,
         config={
             "depth": depth,
             "iterations": iterations,
@@ -148,8 +144,7 @@ def aggrevate(
             "ccp_alpha": ccp_alpha,
             "n_eval_episodes": n_eval_episodes,
             "seed": seed,
-            "selected": candidates[best].label,
         },
-        history=tuple(history),
         expert_data=data,
+        history=history,
     )

@@ -44,3 +44,36 @@ class Extraction:
     @property
     def policy(self) -> Policy:
         return as_policy(self.arrays, name=f"{self.algorithm} tree")
+
+
+def best_candidate(candidates) -> int:
+    """Index of the candidate with the highest mean evaluation return (the earliest on ties):
+    Follow-The-Leader over every tree an algorithm produced."""
+    return max(range(len(candidates)), key=lambda i: (candidates[i].reward.mean, -i))
+
+
+def extraction_from_candidates(
+    algorithm: str,
+    env_name: str,
+    candidates,
+    *,
+    config: dict[str, Any],
+    expert_data: Dataset,
+    history=(),
+    best: int | None = None,
+) -> Extraction:
+    """The :class:`Extraction` that returns candidate ``best`` (default: the best by reward)."""
+    candidates = tuple(candidates)
+    best = best_candidate(candidates) if best is None else best
+    chosen = candidates[best]
+    return Extraction(
+        algorithm=algorithm,
+        env_name=env_name,
+        tree=chosen.tree,
+        arrays=chosen.arrays,
+        candidates=candidates,
+        n_expert_pairs=len(expert_data),
+        config={**config, "selected": chosen.label},
+        history=tuple(history),
+        expert_data=expert_data,
+    )

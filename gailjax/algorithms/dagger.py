@@ -18,7 +18,7 @@ import numpy as np
 
 from gailjax import envs as envs_lib
 from gailjax import trees
-from gailjax.algorithms.base import Candidate, Extraction
+from gailjax.algorithms.base import Candidate, Extraction, extraction_from_candidates
 from gailjax.envs import EnvSpec
 from gailjax.metrics import evaluate, label_states
 from gailjax.policies import Policy, check_expert_for_env, mixture
@@ -87,14 +87,10 @@ def dagger(
         history.append(
             {"iteration": i + 1, "beta": beta_i, "n_pairs": len(data), "reward": stats.mean}
         )
-    best = max(range(len(candidates)), key=lambda j: (candidates[j].reward.mean, -j))
-    return Extraction(
-        algorithm="dagger",
-        env_name=env.name,
-        tree=candidates[best].tree,
-        arrays=candidates[best].arrays,
-        candidates=tuple(candidates),
-        n_expert_pairs=len(data),
+    return extraction_from_candidates(
+        "dagger",
+        env.name,
+        candidates,
         config={
             "depth": depth,
             "iterations": iterations,
@@ -105,8 +101,7 @@ def dagger(
             "ccp_alpha": ccp_alpha,
             "n_eval_episodes": n_eval_episodes,
             "seed": seed,
-            "selected": candidates[best].label,
         },
-        history=tuple(history),
         expert_data=data,
+        history=history,
     )

@@ -36,7 +36,7 @@ from gailjax import costs as costs_lib
 from gailjax import discriminator as disc
 from gailjax import envs as envs_lib
 from gailjax import trees
-from gailjax.algorithms.base import Candidate, Extraction
+from gailjax.algorithms.base import Candidate, Extraction, extraction_from_candidates
 from gailjax.envs import EnvSpec
 from gailjax.metrics import evaluate, policy_actions
 from gailjax.policies import Policy, check_expert_for_env
@@ -206,24 +206,18 @@ def gail(
         stats = evaluate(env, trees.as_policy(arrays), key_final, config.n_eval_episodes)
         candidates.append(Candidate(label=label, tree=tree, arrays=arrays, reward=stats))
 
-    best = max(range(len(candidates)), key=lambda i: (candidates[i].reward.mean, -i))
-    chosen = candidates[best]
-    return Extraction(
-        algorithm="gail",
-        env_name=env.name,
-        tree=chosen.tree,
-        arrays=chosen.arrays,
-        candidates=tuple(candidates),
-        n_expert_pairs=int(data.count),
+    return extraction_from_candidates(
+        "gail",
+        env.name,
+        candidates,
         config={
             **config.to_dict(),
             "seed": seed,
-            "selected": chosen.label,
             "stopped_early": stopped_early,
             "expert_reward": expert_stats.to_dict(),
         },
-        history=tuple(history),
         expert_data=data.to_dataset(),
+        history=history,
     )
 
 

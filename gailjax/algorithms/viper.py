@@ -23,7 +23,7 @@ import numpy as np
 from gailjax import costs as costs_lib
 from gailjax import envs as envs_lib
 from gailjax import trees
-from gailjax.algorithms.base import Candidate, Extraction
+from gailjax.algorithms.base import Candidate, Extraction, extraction_from_candidates
 from gailjax.envs import EnvSpec
 from gailjax.metrics import evaluate, label_states
 from gailjax.policies import Policy, check_expert_for_env
@@ -127,13 +127,10 @@ def viper(
         for i in range(iterations)
     )
     data = Dataset(np.concatenate(states), np.concatenate(labels))
-    return Extraction(
-        algorithm="viper",
-        env_name=env.name,
-        tree=fitted[best],
-        arrays=arrays_list[best],
-        candidates=candidates,
-        n_expert_pairs=len(data),
+    return extraction_from_candidates(
+        "viper",
+        env.name,
+        candidates,
         config={
             "depth": depth,
             "iterations": iterations,
@@ -142,8 +139,8 @@ def viper(
             "ccp_alpha": ccp_alpha,
             "n_eval_episodes": n_eval_episodes,
             "seed": seed,
-            "selected": candidates[best].label,
         },
-        history=tuple(history),
         expert_data=data,
+        history=history,
+        best=best,  # by successive halving, not by the last evaluation alone
     )

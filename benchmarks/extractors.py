@@ -1,0 +1,153 @@
+"""Every extractor on the SAME zoo expert, seeds and evaluation: the comparison the paper could
+not make (its rows came from different people and different experts).
+
+For each environment and algorithm: the best tree over ``--depths`` and ``--seeds`` by the
+algorithm's own selection, then evaluated on ``--episodes`` fresh episodes (mean, 95% interval)
+with fidelity on 100 expert episodes and on the tree's own states. Not asserted.
+
+    python benchmarks/extractors.py                          # depth 3, seed 0, 500 episodes
+    python benchmarks/extractors.py --depths 1,2,3 --seeds 0,1
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from gailjax import envs, metrics
+from gailjax.algorithms import GAILConfig, aggrevate, behavioural_cloning, dagger, gail, viper
+from gailjax.experts import zoo
+from gailjax.provenance import machine_info
+from gailjax.rollout import rollout
+
+DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "extractors.json"
+PUBLISHED_VIPER = {  # the sibling study's VIPER row (depth <= 3): return, fidelity
+    "CartPole-v1": (500.0, 0.628),
+    "MountainCar-v0": (-111.2, 0.971),
+    "Acrobot-v1": (-84.3, 0.821),
+}
+ALGORITHMS = {
+    "bc": lambda env, e, d, s: behavioural_cloning(env, e, depth=d, n_expert_episodes=10, seed=s),
+    "gail": lambda env, e, d, s: gail(
+        env,
+        e,
+        GAILConfig(
+            depth=d,
+            own_generator_trajectories=True,
+            access_to_expert=True,
+            sample_with_cost=True,
+            discriminate_with_cost=True,
+        ),
+        seed=s,
+    ),
+    "dagger": lambda env, e, d, s: dagger(env, e, depth=d, seed=s),
+    "viper": lambda env, e, d, s: viper(env, e, depth=d, seed=s),
+    "aggrevate": lambda env, e, d, s: aggrevate(env, e, depth=d, seed=s),
+}
+
+
+def selection_score(extraction):
+    rewards = [c.reward.mean for c in extraction.candidates if c.reward is not None]
+    return max(rewards) if rewards else float("-inf")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(
+        description="BC, GAIL, DAgger, VIPER and AggreVaTe on the same zoo experts.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument("--envs", default="all", help="comma-separated, or 'all'")
+    parser.add_argument("--algorithms", default=",".join(ALGORITHMS))
+    parser.add_argument("--depths", default="3")
+    parser.add_argument("--seeds", default="0")
+    parser.add_argument("--episodes", type=int, default=500, help="evaluation episodes (>= 500)")
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    args = parser.parse_args(argv)
+    names = list(envs.ENV_NAMES) if args.envs == "all" else args.envs.split(",")
+    algos = args.algorithms.split(",")
+    depths = [int(d) for d in args.depths.split(",")]
+    seeds = [int(s) for s in args.seeds.split(",")]
+
+    rows = []
+    for name in names:
+        expert = zoo.zoo_expert(name)
+        test_set = rollout(name, expert, jax.random.key(123), 100)
+        expert_stats = metrics.evaluate(name, expert, jax.random.key(9), args.episodes)
+        for algo in algos:
+            started = time.perf_counter()
+            best = None
+            for depth in depths:
+                for seed in seeds:
+                    ex = ALGORITHMS[algo](name, expert, depth, seed)
+                    bc_score = None
+                    if algo == "bc":  # BC has no selection step: score it by a short evaluation
+                        bc_score = metrics.evaluate(name, ex.policy, 1000 + seed, 50).mean
+                    score = bc_score if bc_score is not None else selection_score(ex)
+                    if best is None or score > best[0]:
+                        best = (score, depth, seed, ex)
+            seconds = time.perf_counter() - started
+            _, depth, seed, ex = best
+            m = metrics.evaluate_policy_against_expert(
+                name,
+                ex.policy,
+                expert,
+                jax.random.key(7),
+                n_episodes=args.episodes,
+                expert_test_set=test_set,
+            )
+            rows.append(
+                {
+                    "env": name,
+                    "algorithm": algo,
+                    "depth": depth,
+                    "seed": seed,
+                    "return_mean": m.reward.mean,
+                    "return_std": m.reward.std,
+                    "return_ci95": 1.96 * m.reward.std / np.sqrt(m.reward.n_episodes),
+                    "n_episodes": m.reward.n_episodes,
+                    "fidelity_expert_states": m.fidelity_expert_states,
+                    "fidelity_own_states": m.fidelity_own_states,
+                    "n_leaves": ex.arrays.n_leaves,
+                    "seconds": seconds,
+                    "expert_return": expert_stats.mean,
+                }
+            )
+            r = rows[-1]
+            print(
+                f"{name:<15} {algo:<10} depth {depth}  {r['return_mean']:8.2f} +- "
+                f"{r['return_ci95']:5.2f}  fidelity {r['fidelity_expert_states']:6.1%}  "
+                f"own {r['fidelity_own_states']:6.1%}  ({seconds:.0f} s)",
+                flush=True,
+            )
+
+    print(
+        "\n| env | algorithm | depth | return (95% CI) | fidelity | own-state fidelity | "
+        "published VIPER |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    for r in rows:
+        pr, pf = PUBLISHED_VIPER[r["env"]]
+        print(
+            f"| {r['env']} | {r['algorithm']} | {r['depth']} | {r['return_mean']:.2f} ± "
+            f"{r['return_ci95']:.2f} | {r['fidelity_expert_states']:.1%} | "
+            f"{r['fidelity_own_states']:.1%} | {pr} / {pf:.1%} |"
+        )
+    info = machine_info()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(
+        json.dumps(
+            {"machine": info, "args": vars(args) | {"out": str(args.out)}, "rows": rows}, indent=2
+        )
+        + "\n"
+    )
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
