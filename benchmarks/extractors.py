@@ -52,8 +52,9 @@ ALGORITHMS = {
 
 
 def selection_score(extraction):
-    rewards = [c.reward.mean for c in extraction.candidates if c.reward is not None]
-    return max(rewards) if rewards else float("-inf")
+    """The algorithm's own score of the tree it selected (for VIPER: its last halving round)."""
+    chosen = next(c for c in extraction.candidates if c.label == extraction.config["selected"])
+    return chosen.reward.mean
 
 
 def main(argv=None) -> int:
