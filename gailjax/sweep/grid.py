@@ -1,0 +1,80 @@
+"""Grids of runs: env x depth x options x seeds x algorithm, with the paper's as a preset."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+
+from gailjax.envs import ENV_NAMES
+
+OPTION_NAMES = (
+    "own_generator_trajectories",
+    "access_to_expert",
+    "sample_with_cost",
+    "discriminate_with_cost",
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSpec:
+    """One run of a sweep: serialisable, hashable, and named by a stable key."""
+
+    algorithm: str  # "gail", "bc", ...
+    env: str
+    depth: int
+    run: int  # the paper's "run": a fresh one-episode expert trajectory each
+    options: tuple[bool, bool, bool, bool] = (False, False, False, False)  # GAIL's four flags
+    replicate: int = 0  # BC baselines: several trees per (env, depth, run)
+
+    @property
+    def seed(self) -> int:
+        """The run's seed: the same run index gives the same expert data to GAIL and BC."""
+        return 1000 * self.run + self.replicate
+
+    @property
+    def key(self) -> str:
+        flags = "".join("1" if o else "0" for o in self.options)
+        return f"{self.algorithm}/{self.env}/d{self.depth}/o{flags}/run{self.run}/r{self.replicate}"
+
+    def to_dict(self) -> dict:
+        out = dataclasses.asdict(self)
+        out["options"] = dict(zip(OPTION_NAMES, self.options, strict=True))
+        out["seed"] = self.seed
+        out["key"] = self.key
+        return out
+
+    @classmethod
+    def from_dict(cls, d: dict) -> RunSpec:
+        options = d["options"]
+        if isinstance(options, dict):
+            options = tuple(bool(options[name]) for name in OPTION_NAMES)
+        return cls(
+            algorithm=d["algorithm"],
+            env=d["env"],
+            depth=int(d["depth"]),
+            run=int(d["run"]),
+            options=tuple(options),
+            replicate=int(d.get("replicate", 0)),
+        )
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), sort_keys=True)
+
+
+def paper_grid(
+    envs=ENV_NAMES, depths=(1, 2, 3), runs=(0, 1), bc_replicates: int = 3
+) -> list[RunSpec]:
+    """The paper's grid: every env x depth {1,2,3} x all 16 option combinations x 2 runs
+    (288 GAIL runs), plus the BC baselines (3 trees per env, depth and run: 54)."""
+    specs = [
+        RunSpec("gail", env, depth, run, tuple(options))
+        for env, depth, run in itertools.product(envs, depths, runs)
+        for options in itertools.product((False, True), repeat=4)
+    ]
+    specs += [
+        RunSpec("bc", env, depth, run, replicate=r)
+        for env, depth, run in itertools.product(envs, depths, runs)
+        for r in range(bc_replicates)
+    ]
+    return specs

@@ -1,0 +1,138 @@
+"""Sweep groundwork: the paper's grid, a store that survives kill -9, the tables' arithmetic."""
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+
+from gailjax.sweep import RunSpec, Store, comparison_table, mean_ci95, paper_grid, paper_table
+from gailjax.sweep.tables import to_csv, to_markdown
+
+
+def test_paper_grid_has_288_gail_runs_and_the_bc_baselines():
+    grid = paper_grid()
+    gail = [s for s in grid if s.algorithm == "gail"]
+    bc = [s for s in grid if s.algorithm == "bc"]
+    assert len(gail) == 3 * 3 * 16 * 2 == 288
+    assert len(bc) == 3 * 3 * 2 * 3
+    assert len({s.key for s in grid}) == len(grid)  # keys are unique
+    assert len({s.options for s in gail}) == 16
+    spec = gail[5]
+    assert RunSpec.from_dict(json.loads(spec.to_json())) == spec
+
+
+def test_store_round_trip_dedup_and_torn_line(tmp_path):
+    store = Store(tmp_path)
+    store.append({"key": "a", "v": 1})
+    store.append({"key": "b", "v": 2})
+    store.append({"key": "a", "v": 3})  # a duplicate key: the first row wins
+    with open(store.path, "ab") as f:
+        f.write(b'{"key": "c", "v": ')  # a writer killed mid-line
+    assert [r["v"] for r in store.rows()] == [1, 2]
+    assert store.finished_keys() == {"a", "b"}
+    store.append({"key": "c", "v": 4})  # the torn tail is cut off first
+    assert [r["v"] for r in store.rows()] == [1, 2, 4]
+    assert store.path.read_bytes().endswith(b"\n")
+    with pytest.raises(ValueError, match="key"):
+        store.append({"v": 5})
+
+
+WRITER = textwrap.dedent(
+    """
+    import sys, time
+    from gailjax.sweep import Store
+    store = Store(sys.argv[1])
+    done = store.finished_keys()
+    for i in range(int(sys.argv[2])):
+        key = f"run{i}"
+        if key in done:
+            continue
+        store.append({"key": key, "payload": "x" * 5000, "i": i})
+        time.sleep(0.002)
+    print("finished", flush=True)
+    """
+)
+
+
+def test_kill_9_mid_sweep_then_resume_loses_and_duplicates_nothing(tmp_path):
+    script = tmp_path / "writer.py"
+    script.write_text(WRITER)
+    proc = subprocess.Popen([sys.executable, str(script), str(tmp_path), "400"])
+    store = Store(tmp_path)
+    deadline = time.time() + 30
+    while time.time() < deadline and len(store.rows()) < 40:
+        time.sleep(0.01)
+    os.kill(proc.pid, signal.SIGKILL)  # a real signal to a real process, mid-sweep
+    proc.wait()
+    partial = store.rows()
+    assert 40 <= len(partial) < 400
+    run = subprocess.run(
+        [sys.executable, str(script), str(tmp_path), "400"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert run.returncode == 0 and "finished" in run.stdout
+    rows = store.rows()
+    assert [r["i"] for r in rows] == list(range(400))  # nothing lost, nothing twice, in order
+    assert all(r["payload"] == "x" * 5000 for r in rows)  # nothing corrupt
+    lines = store.path.read_bytes().split(b"\n")
+    assert lines[-1] == b"" and len(lines) - 1 == 400
+
+
+def test_ci95_against_a_hand_computation():
+    mean, half = mean_ci95([1.0, 2.0, 3.0, 4.0])
+    # mean 2.5, s = sqrt(5/3) = 1.29099, t_{0.975, 3} = 3.18245
+    assert mean == 2.5
+    assert half == pytest.approx(3.182446 * 1.290994 / 2.0, rel=1e-5)
+    assert math.isnan(mean_ci95([7.0])[1])
+    with pytest.raises(ValueError, match="no values"):
+        mean_ci95([])
+
+
+def _row(algorithm, depth, run, options, reward, fidelity, replicate=0):
+    spec = RunSpec(algorithm, "CartPole-v1", depth, run, options, replicate)
+    metrics = {
+        "reward_mean": reward,
+        "reward_std": 1.0,
+        "fidelity": fidelity,
+        "n_expert_pairs": 500,
+        "expert_reward_mean": 500.0,
+        "expert_reward_std": 0.0,
+    }
+    return {"key": spec.key, "config": spec.to_dict(), "metrics": metrics}
+
+
+def test_paper_table_sorts_by_gail_reward_then_fidelity_and_averages_bc():
+    on, off = (True, False, False, False), (False, False, False, False)
+    rows = [
+        _row("gail", 1, 0, off, 100.0, 0.5),
+        _row("gail", 1, 0, on, 300.0, 0.6),
+        _row("gail", 2, 0, off, 300.0, 0.9),
+        _row("bc", 1, 0, off, 10.0, 0.2, replicate=0),
+        _row("bc", 1, 0, off, 20.0, 0.4, replicate=1),
+    ]
+    table = paper_table(rows, "CartPole-v1")
+    assert [(r["L"], r["O"]) for r in table] == [(300.0, 0.9), (300.0, 0.6), (100.0, 0.5)]
+    depth1 = [r for r in table if r["B"] == 1]
+    assert all(r["J"] == 15.0 and r["N"] == pytest.approx(0.3) for r in depth1)
+    assert table[1]["C"] is True and table[0]["C"] is False
+    assert math.isnan(table[0]["J"])  # no BC baseline at depth 2
+    md = to_markdown(table)
+    assert md.splitlines()[0].startswith("| A | B | C |") and "TRUE" in md
+    assert to_csv(table).splitlines()[0].startswith("A,B,C,D,E,F,G,H,I,J,K,L,M,N,O")
+
+
+def test_comparison_table_intervals():
+    rows = [_row("gail", 1, r, (False,) * 4, v, 0.5) for r, v in enumerate([1.0, 2.0, 3.0, 4.0])]
+    (entry,) = comparison_table(rows)
+    assert entry["n"] == 4 and entry["mean"] == 2.5
+    assert entry["ci95"] == pytest.approx(mean_ci95([1, 2, 3, 4])[1])
+    assert np.isfinite(entry["ci95"])
