@@ -141,27 +141,13 @@ def test_comparison_table_intervals():
 def test_runner_fills_the_store_and_resumes(tmp_path):
     from gailjax.sweep.runner import run_grid
 
-    grid = [
-        s for s in paper_grid(envs=("MountainCar-v0",), depths=(1,), runs=(0,), bc_replicates=1)
-    ]
+    grid = paper_grid(envs=("MountainCar-v0",), depths=(1,), runs=(0,), bc_replicates=1)
     grid = [s for s in grid if s.algorithm == "bc" or s.options in ((False,) * 4, (True,) * 4)]
     store = Store(tmp_path)
-    settings = dict(epochs=2, disc_steps=10, n_eval_episodes=5)
-    assert (
-        run_grid(
-            grid[:2],
-            store,
-            n_eval_episodes=5,
-            progress=False,
-            **{k: v for k, v in settings.items() if k != "n_eval_episodes"},
-        )
-        == 2
-    )
-    assert (
-        run_grid(grid, store, n_eval_episodes=5, progress=False, epochs=2, disc_steps=10)
-        == len(grid) - 2
-    )
-    assert run_grid(grid, store, n_eval_episodes=5, progress=False) == 0  # all finished
+    fast = dict(n_eval_episodes=5, progress=False, epochs=2, disc_steps=10)
+    assert run_grid(grid[:2], store, **fast) == 2
+    assert run_grid(grid, store, **fast) == len(grid) - 2  # resumes: only the rest runs
+    assert run_grid(grid, store, **fast) == 0  # all finished
     rows = store.rows()
     assert sorted(r["key"] for r in rows) == sorted(s.key for s in grid)
     for r in rows:
