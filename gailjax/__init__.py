@@ -13,6 +13,7 @@ from gailjax.metrics import (
     fidelity,
     fidelity_batch,
     fidelity_on_trajectories,
+    trajectory_similarity,
 )
 from gailjax.policies import (
     Expert,
@@ -68,6 +69,7 @@ __all__ = [
     "rollout_batch",
     "rules",
     "to_dataset",
+    "trajectory_similarity",
     "trees",
     "zoo_expert",
 ]

@@ -1,4 +1,5 @@
-"""The ``gailjax`` command line: ``gailjax extract`` (the main job) and ``gailjax envs``."""
+"""The ``gailjax`` command line: ``gailjax extract`` (the main job), ``gailjax report``,
+``gailjax train-expert`` and ``gailjax envs``."""
 
 from __future__ import annotations
 
@@ -17,6 +18,8 @@ EPILOG = """examples:
   gailjax extract --algo gail --all-options         # the paper's GAIL, all four options
   gailjax extract --algo viper --env Acrobot-v1     # VIPER on the same zoo expert
   gailjax extract --expert my_expert.msgpack        # an expert from `gailjax train-expert`
+  gailjax extract --env MountainCar-v0 --report     # also write the insight report (HTML)
+  gailjax report runs/CartPole-v1-bc-depth3-seed0   # the report of an earlier extract
   gailjax train-expert --env Acrobot-v1 --seed 0 --out acrobot.msgpack
   gailjax envs                                      # environments, features, actions, zoo
 """
@@ -167,7 +170,52 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument(
         "--n-rollins", type=int, default=256, help="AggreVaTe's branched states per round"
     )
+    ex.add_argument(
+        "--report",
+        action="store_true",
+        help="also write the insight report (rules with per-leaf statistics, tree diagram, "
+        "state-action and trajectory plots, report.md, self-contained report.html) into "
+        "--out/report, as `gailjax report --out` would",
+    )
     ex.set_defaults(func=cmd_extract)
+
+    rp = sub.add_parser(
+        "report",
+        help="write the insight report of an extracted tree (Markdown + self-contained HTML)",
+        description=(
+            "Read results.json and tree.pkl written by `gailjax extract` into RESULTS_DIR, "
+            "resolve the same expert, and write the insight report into RESULTS_DIR/report: "
+            "rules.md (the tree as if/else with per-leaf statistics on the expert's states), "
+            "tree.png, state_action.png, trajectories.png, metrics.json (reward, fidelity on "
+            "expert and own states, trajectory similarity, number of leaves), report.md and a "
+            "self-contained report.html. With the extract's seed and episode count (the "
+            "defaults) the numbers repeat the extract's."
+        ),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    rp.add_argument(
+        "results_dir",
+        type=Path,
+        metavar="RESULTS_DIR",
+        help="an output folder of `gailjax extract`",
+    )
+    rp.add_argument(
+        "--out", type=Path, default=None, help="report folder (default: RESULTS_DIR/report)"
+    )
+    rp.add_argument(
+        "--n-episodes",
+        type=int,
+        default=None,
+        help="expert and tree episodes to evaluate and plot (default: the extract's "
+        "--n-eval-episodes)",
+    )
+    rp.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="seed of the evaluation episodes (default: the extract's --seed)",
+    )
+    rp.set_defaults(func=cmd_report)
 
     tr = sub.add_parser(
         "train-expert",
@@ -240,11 +288,10 @@ def cmd_envs(args) -> int:
 
 
 def cmd_extract(args) -> int:
-    import jax
-
     from gailjax import envs, metrics, trees
     from gailjax.experts.zoo import resolve_expert
     from gailjax.provenance import versions
+    from gailjax.rollout import rollout
 
     if args.depth < 1:
         raise ValueError(f"--depth: a tree needs depth >= 1, got {args.depth}")
@@ -274,11 +321,21 @@ def cmd_extract(args) -> int:
     _say(f"extracting a depth-{args.depth} tree from the {expert.name} with {args.algo} ...")
     extraction = _run_algorithm(args, env, expert)
     _say(f"evaluating over {args.n_eval_episodes} episodes ...")
-    key_eval = jax.random.fold_in(jax.random.key(args.seed), 1)
-    expert_reward = metrics.evaluate(env, expert, key_eval, args.n_eval_episodes)
+    key_eval = evaluation_key(args.seed)
+    # One set of expert episodes serves the expert's reward, the fidelity test set and the
+    # trajectory similarity; the tree's episodes for the similarity share their start states.
+    expert_traj = rollout(env, expert, key_eval, args.n_eval_episodes)
+    tree_traj = rollout(env, extraction.policy, key_eval, args.n_eval_episodes)
+    expert_reward = metrics.return_stats(expert_traj.returns)
     tree_metrics = metrics.evaluate_policy_against_expert(
-        env, extraction.policy, expert, key_eval, n_episodes=args.n_eval_episodes
+        env,
+        extraction.policy,
+        expert,
+        key_eval,
+        n_episodes=args.n_eval_episodes,
+        expert_test_set=expert_traj,
     )
+    similarity = metrics.trajectory_similarity(expert_traj, tree_traj)
     elapsed = time.perf_counter() - started
 
     rules = trees.rules(extraction.arrays, env.feature_names, env.action_names)
@@ -293,6 +350,10 @@ def cmd_extract(args) -> int:
     print(f"reward (expert)          {expert_reward}")
     print(f"fidelity, expert states  {tree_metrics.fidelity_expert_states:.2%}")
     print(f"fidelity, tree's states  {tree_metrics.fidelity_own_states:.2%}")
+    print(
+        f"trajectory similarity    {similarity['mean']:.4g} (mean per-feature Wasserstein-1 "
+        "distance, expert vs tree states; 0 = same)"
+    )
     print(f"expert pairs (final)     {extraction.n_expert_pairs}")
     if extraction.algorithm != "bc":
         chosen = extraction.config["selected"]
@@ -305,7 +366,12 @@ def cmd_extract(args) -> int:
         "algorithm": args.algo,
         "expert": {"spec": args.expert, "name": expert.name},
         "config": {**extraction.config, "n_eval_episodes": args.n_eval_episodes},
-        "metrics": {**tree_metrics.to_dict(), "expert_reward": expert_reward.to_dict()},
+        "metrics": {
+            **tree_metrics.to_dict(),
+            "expert_reward": expert_reward.to_dict(),
+            "trajectory_similarity": similarity["mean"],
+            "trajectory_similarity_per_feature": similarity["per_feature"],
+        },
         "n_expert_pairs": extraction.n_expert_pairs,
         "candidates": [
             {"label": c.label, "reward": None if c.reward is None else c.reward.to_dict()}
@@ -323,7 +389,59 @@ def cmd_extract(args) -> int:
     _write_atomic(out / "tree.pkl", pickle.dumps(extraction.tree))
     _write_atomic(out / "rules.txt", (rules + "\n").encode())
     print(f"\nwrote {out}/results.json, tree.pkl (scikit-learn) and rules.txt in {elapsed:.1f} s")
+    if args.report:
+        _write_report(results, extraction.tree, env, expert, out / "report", args.seed)
     return 0
+
+
+def evaluation_key(seed: int):
+    """The key of `gailjax extract`'s evaluation episodes (and so of its report's)."""
+    import jax
+
+    return jax.random.fold_in(jax.random.key(seed), 1)
+
+
+def cmd_report(args) -> int:
+    from gailjax import envs
+    from gailjax.experts.zoo import resolve_expert
+
+    results_path = args.results_dir / "results.json"
+    tree_path = args.results_dir / "tree.pkl"
+    for path in (results_path, tree_path):
+        if not path.exists():
+            raise FileNotFoundError(
+                f"RESULTS_DIR: {path} not found; point at an output folder of `gailjax extract`"
+            )
+    results = json.loads(results_path.read_text())
+    tree = pickle.loads(tree_path.read_bytes())
+    env = envs.make(results["env"])
+    expert = resolve_expert(results["expert"]["spec"], env)
+    if args.n_episodes is not None:
+        if args.n_episodes < 1:
+            raise ValueError(f"--n-episodes: expected >= 1, got {args.n_episodes}")
+        results["config"]["n_eval_episodes"] = args.n_episodes
+    seed = results["config"]["seed"] if args.seed is None else args.seed
+    _write_report(results, tree, env, expert, args.out or args.results_dir / "report", seed)
+    return 0
+
+
+def _write_report(results: dict, tree, env, expert, out: Path, seed: int) -> None:
+    """The one report path of `extract --report` and `report`: same inputs, same files."""
+    from gailjax.report import write_report_for_tree
+
+    n_episodes = results["config"]["n_eval_episodes"]
+    _say(f"writing the report over {n_episodes} episodes ...")
+    page = write_report_for_tree(
+        tree,
+        env,
+        expert,
+        {"expert_spec": results["expert"]["spec"], **results["config"], "evaluation_seed": seed},
+        out,
+        algorithm=results["algorithm"],
+        key=evaluation_key(seed),
+        n_episodes=n_episodes,
+    )
+    print(f"wrote the report to {out}/ (open {page})")
 
 
 def _run_algorithm(args, env, expert):

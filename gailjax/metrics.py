@@ -6,6 +6,9 @@ Fidelity of a policy ``pi`` to an expert on states ``s_1..s_N`` with expert acti
 
 :func:`fidelity_batch` is the one jittable implementation; every algorithm, report and public
 helper below calls it.
+
+:func:`trajectory_similarity` compares where two policies go: the per-feature Wasserstein-1
+distance between the states an expert and a tree visit.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from scipy import stats
 
 from gailjax import envs as envs_lib
 from gailjax.envs import EnvSpec
@@ -203,3 +207,50 @@ def evaluate_policy_against_expert(
         fidelity_expert_states=fidelity_on_trajectories(policy, expert_test_set),
         fidelity_own_states=fidelity_on_trajectories(policy, own, labeller=expert),
     )
+
+
+# --- trajectory similarity ------------------------------------------------------------------------
+
+
+def trajectory_similarity(expert_traj: Trajectories, tree_traj: Trajectories) -> dict:
+    """How far apart the expert's and the tree's visited-state distributions are, per feature.
+
+    For each feature ``j``, with ``P_j`` the distribution of ``s[j]`` over the expert's valid steps
+    (``mask`` True) and ``Q_j`` the same over the tree's, the 1-D Wasserstein-1 distance is
+
+        W_j = integral |F_P(x) - F_Q(x)| dx = integral_0^1 |F_P^-1(u) - F_Q^-1(u)| du
+
+    (``F`` the empirical CDFs, ``F^-1`` the quantile functions), in the feature's own units. It is
+    0 for identical distributions and equals ``c`` when one is the other shifted by ``c``.
+
+    Returns ``{"per_feature": [W_0, ..., W_{d-1}], "mean": mean_j W_j}``. Episodes need not be
+    paired, but rolling both out with the same key (same reset states) compares like with like.
+    """
+    expert_states = _valid_states(expert_traj, "expert_traj")
+    tree_states = _valid_states(tree_traj, "tree_traj")
+    if expert_states.shape[1] != tree_states.shape[1]:
+        raise ValueError(
+            f"tree_traj: states have {tree_states.shape[1]} features, expert_traj "
+            f"{expert_states.shape[1]}"
+        )
+    per_feature = [
+        float(stats.wasserstein_distance(expert_states[:, j], tree_states[:, j]))
+        for j in range(expert_states.shape[1])
+    ]
+    return {"per_feature": per_feature, "mean": float(np.mean(per_feature))}
+
+
+def _valid_states(traj: Trajectories, name: str) -> np.ndarray:
+    obs = np.asarray(traj.obs, dtype=np.float64)
+    mask = np.asarray(traj.mask, dtype=bool)
+    if obs.ndim != 3 or mask.shape != obs.shape[:2]:
+        raise ValueError(
+            f"{name}: expected obs [E, T, obs_dim] and mask [E, T], got {obs.shape} and "
+            f"{mask.shape}"
+        )
+    states = obs[mask]
+    if states.shape[0] == 0:
+        raise ValueError(f"{name}: no valid step (mask is all False)")
+    if not np.all(np.isfinite(states)):
+        raise ValueError(f"{name}: visited states contain NaN or +-inf")
+    return states

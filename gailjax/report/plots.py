@@ -1,0 +1,268 @@
+"""The report's figures: the tree, states coloured by action, and expert vs tree trajectories.
+
+Figures are drawn on matplotlib's Agg canvas, so they render without a display.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # headless: the report is written to files, never shown
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.colors import ListedColormap, to_rgb  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
+from matplotlib.patches import Patch  # noqa: E402
+from sklearn.tree import DecisionTreeClassifier, plot_tree  # noqa: E402
+
+from gailjax import trees  # noqa: E402
+from gailjax.envs import EnvSpec  # noqa: E402
+from gailjax.rollout import Trajectories  # noqa: E402
+from gailjax.trees import TreeArrays  # noqa: E402
+
+DPI = 110
+EPISODE_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple")
+
+
+def action_colours(n_actions: int) -> list:
+    # Set2 is readable for colour-blind readers and stays distinct from the black markers.
+    palette = plt.get_cmap("Set2" if n_actions <= 8 else "tab20").colors
+    return [palette[a % len(palette)] for a in range(n_actions)]
+
+
+def _save(fig, path: Path) -> Path:
+    fig.savefig(path, dpi=DPI, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def plot_tree_diagram(tree: DecisionTreeClassifier, env: EnvSpec, title: str, path: Path) -> Path:
+    """The tree as boxes: each split's condition, samples, and the class (action) it predicts."""
+    n_leaves = tree.get_n_leaves()
+    depth = max(tree.get_depth(), 1)
+    fig, ax = plt.subplots(figsize=(max(7.0, 3.2 * n_leaves), 1.9 * (depth + 1) + 0.8))
+    class_names = [env.action_names[int(c)] for c in tree.classes_]
+    plot_tree(
+        tree,
+        feature_names=list(env.feature_names),
+        class_names=class_names,
+        filled=True,
+        rounded=True,
+        impurity=False,
+        proportion=True,
+        precision=4,
+        fontsize=11,
+        ax=ax,
+    )
+    _recolour_boxes(ax, class_names, [action_colours(env.n_actions)[int(c)] for c in tree.classes_])
+    ax.set_title(
+        f"{title}\nsamples: share of the training pairs reaching a node; value: their share of "
+        f"each action [{', '.join(class_names)}]; left branch: condition True",
+        fontsize=12,
+    )
+    return _save(fig, path)
+
+
+def _recolour_boxes(ax, class_names, colours) -> None:
+    """Give each node box its action's colour (the one every other figure uses), paler where the
+    node is mixed, as ``plot_tree(filled=True)`` does with its own palette."""
+    for text in ax.texts:
+        body = text.get_text()
+        patch = text.get_bbox_patch()
+        match = re.search(r"class = (.+)$", body, flags=re.MULTILINE)
+        shares = re.search(r"value = \[([^\]]+)\]", body)
+        if patch is None or match is None or match.group(1) not in class_names:
+            continue
+        colour = np.asarray(to_rgb(colours[class_names.index(match.group(1))]))
+        purity = 1.0
+        if shares is not None and len(class_names) > 1:
+            top = max(float(v) for v in shares.group(1).split(","))
+            purity = (top - 1 / len(class_names)) / (1 - 1 / len(class_names))
+        patch.set_facecolor(1 - (0.25 + 0.75 * purity) * (1 - colour))
+
+
+def feature_pair(arrays: TreeArrays, n_features: int) -> tuple[int, int]:
+    """The two features the tree splits on most (ties: the earlier feature); a tree using one
+    feature is paired with the lowest other feature."""
+    if n_features < 2:
+        raise ValueError("state-action plots need at least two features")
+    used = np.asarray(arrays.feature)[np.asarray(arrays.is_split)]
+    counts = np.bincount(used, minlength=n_features) if used.size else np.zeros(n_features, int)
+    # ties: the feature split on nearer the root (heap order is breadth first) comes first
+    split_features = np.where(np.asarray(arrays.is_split), np.asarray(arrays.feature), -1)
+    first_use = [
+        int(np.argmax(split_features == j)) if (split_features == j).any() else len(used) + j
+        for j in range(n_features)
+    ]
+    order = sorted(range(n_features), key=lambda j: (-counts[j], first_use[j], j))
+    first, second = order[0], order[1]
+    return tuple(sorted((first, second)))
+
+
+def _observation_box(env: EnvSpec, states: np.ndarray, i: int, j: int):
+    """The observation space's bounds on features i, j; the data range where they are
+    unbounded (or absurdly wide)."""
+    low = high = None
+    try:
+        space = env.env.observation_space(env.params)
+        low, high = np.asarray(space.low, np.float64), np.asarray(space.high, np.float64)
+    except (AttributeError, NotImplementedError, TypeError):
+        pass
+    box = []
+    for f in (i, j):
+        lo, hi = float(states[:, f].min()), float(states[:, f].max())
+        pad = 0.05 * (hi - lo or 1.0)
+        if low is not None and np.isfinite(low[f]) and np.isfinite(high[f]) and high[f] < 1e6:
+            box.append((float(low[f]), float(high[f])))
+        else:
+            box.append((lo - pad, hi + pad))
+    return box
+
+
+def plot_state_action(
+    arrays: TreeArrays, env: EnvSpec, expert_traj: Trajectories, path: Path
+) -> Path:
+    """Expert-visited states coloured by the expert's and by the tree's action, disagreements
+    as black crosses; for 2-D observations also the tree's decision regions over the whole
+    observation box with expert trajectories on top."""
+    mask = np.asarray(expert_traj.mask)
+    states = np.asarray(expert_traj.obs, np.float32)[mask]
+    expert_actions = np.asarray(expert_traj.actions)[mask]
+    tree_actions = trees.predict(arrays, states)
+    disagree = tree_actions != expert_actions
+    i, j = feature_pair(arrays, env.obs_dim)
+    colours = action_colours(env.n_actions)
+    regions = env.obs_dim == 2
+    n_panels = 3 if regions else 2
+    fig, axes = plt.subplots(1, n_panels, figsize=(6.2 * n_panels, 5.4), squeeze=False)
+    axes = axes[0]
+    point_colours = np.asarray(colours)
+
+    axes[0].scatter(
+        states[:, i], states[:, j], c=point_colours[expert_actions], s=4, rasterized=True
+    )
+    axes[0].set_title("expert's action on its own states")
+    axes[1].scatter(states[:, i], states[:, j], c=point_colours[tree_actions], s=4, rasterized=True)
+    axes[1].scatter(
+        states[disagree, i],
+        states[disagree, j],
+        marker="x",
+        c="black",
+        s=10,
+        linewidths=0.7,
+        alpha=0.6,
+        rasterized=True,
+    )
+    axes[1].set_title(
+        f"tree's action on the expert's states\n"
+        f"({int(disagree.sum())} of {len(states)} states disagree)"
+    )
+    action_handles = [
+        Patch(color=colours[a], label=f"{name} (action {a})")
+        for a, name in enumerate(env.action_names)
+    ]
+    cross = Line2D(
+        [], [], marker="x", color="black", linestyle="none", label="tree disagrees with expert"
+    )
+    axes[0].legend(handles=action_handles, loc="best", fontsize=9, title="expert's action")
+    axes[1].legend(handles=[*action_handles, cross], loc="best", fontsize=9, title="tree's action")
+
+    if regions:
+        (x_lo, x_hi), (y_lo, y_hi) = _observation_box(env, states, i, j)
+        gx, gy = np.meshgrid(np.linspace(x_lo, x_hi, 400), np.linspace(y_lo, y_hi, 300))
+        grid = np.stack([gx.ravel(), gy.ravel()], axis=1).astype(np.float32)
+        predicted = trees.predict(arrays, grid).reshape(gx.shape)
+        ax = axes[2]
+        ax.pcolormesh(
+            gx,
+            gy,
+            predicted,
+            cmap=ListedColormap(colours),
+            vmin=-0.5,
+            vmax=env.n_actions - 0.5,
+            shading="auto",
+            alpha=0.55,
+            rasterized=True,
+        )
+        obs = np.asarray(expert_traj.obs)
+        for e in range(obs.shape[0]):
+            valid = mask[e]
+            ax.plot(obs[e, valid, i], obs[e, valid, j], color="black", lw=0.5, alpha=0.35)
+        ax.set_xlim(x_lo, x_hi)
+        ax.set_ylim(y_lo, y_hi)
+        ax.set_title("tree's decision regions over the observation box\nexpert trajectories on top")
+        trajectory = Line2D([], [], color="black", lw=1, label="expert trajectory")
+        ax.legend(handles=[*action_handles, trajectory], loc="best", fontsize=9)
+
+    for ax in axes:
+        ax.set_xlabel(env.feature_names[i])
+        ax.set_ylabel(env.feature_names[j])
+        ax.grid(alpha=0.25)
+    fig.suptitle(f"{env.name}: states visited by the expert ({expert_traj.obs.shape[0]} episodes)")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_trajectories(
+    env: EnvSpec,
+    expert_traj: Trajectories,
+    tree_traj: Trajectories,
+    per_feature_distance: Sequence[float],
+    path: Path,
+    *,
+    n_shown: int = 3,
+) -> Path:
+    """Expert and tree episodes from the same start states, feature by feature over time, and
+    the per-feature Wasserstein distances between their visited states."""
+    n_shown = min(n_shown, expert_traj.obs.shape[0], len(EPISODE_COLOURS))
+    n_panels = env.obs_dim + 1
+    n_cols = 2
+    n_rows = -(-n_panels // n_cols)
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(13, 3.3 * n_rows), squeeze=False)
+    flat = axes.ravel()
+    expert_obs, tree_obs = np.asarray(expert_traj.obs), np.asarray(tree_traj.obs)
+    expert_mask, tree_mask = np.asarray(expert_traj.mask), np.asarray(tree_traj.mask)
+    for f, name in enumerate(env.feature_names):
+        ax = flat[f]
+        for e in range(n_shown):
+            colour = EPISODE_COLOURS[e]
+            t_expert = np.flatnonzero(expert_mask[e])
+            t_tree = np.flatnonzero(tree_mask[e])
+            ax.plot(t_expert, expert_obs[e, t_expert, f], color=colour, lw=1.4)
+            ax.plot(t_tree, tree_obs[e, t_tree, f], color=colour, lw=1.4, ls="--")
+        ax.set_title(name)
+        ax.set_xlabel("time step")
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.25)
+    handles = [
+        Line2D([], [], color="black", lw=1.4, label="expert"),
+        Line2D([], [], color="black", lw=1.4, ls="--", label="tree"),
+        *[
+            Line2D([], [], color=EPISODE_COLOURS[e], lw=3, label=f"start state {e + 1}")
+            for e in range(n_shown)
+        ],
+    ]
+    flat[0].legend(handles=handles, fontsize=8, loc="best")
+
+    ax = flat[env.obs_dim]
+    positions = np.arange(env.obs_dim)
+    ax.bar(positions, per_feature_distance, color="tab:gray")
+    ax.set_xticks(positions, env.feature_names, rotation=25, ha="right", fontsize=9)
+    ax.set_ylabel("Wasserstein-1 distance\n(in the feature's units)")
+    ax.set_title(
+        f"expert vs tree visited states, {expert_traj.obs.shape[0]} episodes each\n"
+        f"mean {float(np.mean(per_feature_distance)):.4g}"
+    )
+    ax.grid(alpha=0.25, axis="y")
+    for extra in flat[n_panels:]:
+        extra.set_visible(False)
+    fig.suptitle(
+        f"{env.name}: {n_shown} expert and tree episodes from the same start states", fontsize=13
+    )
+    fig.tight_layout()
+    return _save(fig, path)

@@ -1,0 +1,380 @@
+"""The report folder: evaluate a tree against its expert once, then write every file from those
+numbers (rules.md, tree.png, state_action.png, trajectories.png, metrics.json, report.md,
+report.html).
+
+Evaluation protocol, with ``key`` and ``n_episodes``: ``n_episodes`` expert episodes and
+``n_episodes`` tree episodes rolled out with the same key (so from the same reset states) give
+the trajectory similarity, the expert's reward, the expert states for fidelity, the leaf
+statistics and the plots; the tree's reward and fidelity on its own states come from
+:func:`gailjax.metrics.evaluate_policy_against_expert` on that expert test set. ``gailjax
+extract`` measures the same way, so a report with the extract's key repeats its numbers.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from sklearn.tree import DecisionTreeClassifier
+
+from gailjax import envs as envs_lib
+from gailjax import metrics as metrics_lib
+from gailjax import trees
+from gailjax.policies import Policy
+from gailjax.report import leaf_stats as leaves_lib
+from gailjax.report import plots
+from gailjax.rollout import as_key, rollout
+
+SIGNIFICANT_DIGITS = 6
+FIGURES = ("tree.png", "state_action.png", "trajectories.png")
+
+
+def number(value: float) -> float:
+    """A metric as it is stored and shown: rounded to 6 significant digits, so the text in
+    report.md parses back to exactly the value in metrics.json."""
+    return float(f"{float(value):.{SIGNIFICANT_DIGITS}g}")
+
+
+def show(value) -> str:
+    """How a stored metric is printed in report.md / report.html."""
+    if value is None:
+        return "n/a"
+    if isinstance(value, int):
+        return str(value)
+    return f"{value:.{SIGNIFICANT_DIGITS}g}"
+
+
+def write_report(extraction, env, expert: Policy, out_dir, *, key=0, n_episodes: int = 100) -> Path:
+    """Write the insight report of ``extraction`` (an :class:`~gailjax.algorithms.Extraction`)
+    into ``out_dir``; returns the path of report.html."""
+    return write_report_for_tree(
+        extraction.tree,
+        env,
+        expert,
+        extraction.config,
+        out_dir,
+        algorithm=extraction.algorithm,
+        key=key,
+        n_episodes=n_episodes,
+    )
+
+
+def write_report_for_tree(
+    tree: DecisionTreeClassifier,
+    env,
+    expert: Policy,
+    config: Mapping[str, Any],
+    out_dir,
+    *,
+    algorithm: str = "tree",
+    key=0,
+    n_episodes: int = 100,
+) -> Path:
+    """Write the insight report of a fitted scikit-learn ``tree`` explaining ``expert`` on
+    ``env`` into ``out_dir`` (created if needed); returns the path of report.html.
+
+    Args:
+      tree: a fitted ``DecisionTreeClassifier`` (e.g. ``Extraction.tree`` or a ``tree.pkl``).
+      env: an environment name or :class:`~gailjax.envs.EnvSpec`.
+      expert: the policy the tree explains.
+      config: how the tree was made (shown in the report as given).
+      algorithm: the extraction algorithm's name.
+      key: PRNG key or integer seed of the evaluation episodes.
+      n_episodes: expert episodes and tree episodes to evaluate and plot (>= 1).
+    """
+    env = envs_lib.make(env)
+    if not isinstance(tree, DecisionTreeClassifier) or not hasattr(tree, "tree_"):
+        raise TypeError(f"tree: expected a fitted DecisionTreeClassifier, got {type(tree)}")
+    if isinstance(n_episodes, bool) or not isinstance(n_episodes, int) or n_episodes < 1:
+        raise ValueError(f"n_episodes: expected an integer >= 1, got {n_episodes!r}")
+    if tree.n_features_in_ != env.obs_dim:
+        raise ValueError(
+            f"tree: fitted on {tree.n_features_in_} features, {env.name} has {env.obs_dim}"
+        )
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    arrays = trees.compile_tree(tree)
+    policy = trees.as_policy(arrays, name=f"{algorithm} tree")
+
+    key = as_key(key)
+    expert_traj = rollout(env, expert, key, n_episodes)
+    tree_traj = rollout(env, policy, key, n_episodes)  # same key: the same start states
+    tree_metrics = metrics_lib.evaluate_policy_against_expert(
+        env, policy, expert, key, n_episodes=n_episodes, expert_test_set=expert_traj
+    )
+    similarity = metrics_lib.trajectory_similarity(expert_traj, tree_traj)
+    expert_reward = metrics_lib.return_stats(expert_traj.returns)
+
+    leaf_list = leaves_lib.leaves(arrays, env.feature_names)
+    mask = np.asarray(expert_traj.mask)
+    expert_states = np.asarray(expert_traj.obs, np.float32)[mask]
+    expert_actions = np.asarray(expert_traj.actions)[mask]
+    leaf_stats = leaves_lib.leaf_statistics(arrays, leaf_list, expert_states, expert_actions)
+
+    def reward_dict(stats):
+        return {k: number(getattr(stats, k)) for k in ("mean", "std", "min", "max")}
+
+    numbers = {
+        "n_episodes": n_episodes,
+        "reward": reward_dict(tree_metrics.reward),
+        "expert_reward": reward_dict(expert_reward),
+        "fidelity_expert_states": number(tree_metrics.fidelity_expert_states),
+        "fidelity_own_states": number(tree_metrics.fidelity_own_states),
+        "trajectory_similarity": number(similarity["mean"]),
+        "trajectory_similarity_per_feature": [number(w) for w in similarity["per_feature"]],
+        "n_leaves": arrays.n_leaves,
+        "n_expert_states": int(expert_states.shape[0]),
+        "leaves": [
+            {
+                "leaf": s["leaf"],
+                "action": s["action"],
+                "n_states": s["n_states"],
+                "share": number(s["share"]),
+                "agreement": None if s["agreement"] is None else number(s["agreement"]),
+            }
+            for s in leaf_stats
+        ],
+    }
+    (out_dir / "metrics.json").write_text(json.dumps(numbers, indent=2) + "\n")
+
+    title = f"{algorithm} tree for {env.name} ({arrays.n_leaves} leaves)"
+    rules_text = leaves_lib.annotated_rules(arrays, env.feature_names, env.action_names)
+    (out_dir / "rules.md").write_text(_rules_markdown(title, rules_text, leaf_list, numbers, env))
+    plots.plot_tree_diagram(tree, env, title, out_dir / "tree.png")
+    plots.plot_state_action(arrays, env, expert_traj, out_dir / "state_action.png")
+    plots.plot_trajectories(
+        env,
+        expert_traj,
+        tree_traj,
+        numbers["trajectory_similarity_per_feature"],
+        out_dir / "trajectories.png",
+    )
+
+    settings = {
+        "environment": env.name,
+        "algorithm": algorithm,
+        "expert": expert.name,
+        **{str(k): v for k, v in config.items()},
+    }
+    sections = _sections(title, settings, rules_text, leaf_list, numbers, env)
+    (out_dir / "report.md").write_text(_render_markdown(sections))
+    html_path = out_dir / "report.html"
+    html_path.write_text(_render_html(sections, out_dir))
+    return html_path
+
+
+# --- content: one list of sections, rendered to Markdown and to HTML ------------------------------
+
+
+def _numbers_rows(numbers: dict, env) -> list[tuple[str, str]]:
+    reward, expert_reward = numbers["reward"], numbers["expert_reward"]
+    rows = [
+        ("evaluation episodes (expert and tree each)", show(numbers["n_episodes"])),
+        *[(f"tree reward {k}", show(reward[k])) for k in ("mean", "std", "min", "max")],
+        *[(f"expert reward {k}", show(expert_reward[k])) for k in ("mean", "std", "min", "max")],
+        ("fidelity on expert states (fraction)", show(numbers["fidelity_expert_states"])),
+        ("fidelity on the tree's own states (fraction)", show(numbers["fidelity_own_states"])),
+        (
+            "trajectory similarity: mean Wasserstein-1 distance",
+            show(numbers["trajectory_similarity"]),
+        ),
+        *[
+            (f"Wasserstein-1 distance, {name}", show(w))
+            for name, w in zip(
+                env.feature_names, numbers["trajectory_similarity_per_feature"], strict=True
+            )
+        ],
+        ("number of leaves", show(numbers["n_leaves"])),
+        ("expert states (valid steps)", show(numbers["n_expert_states"])),
+    ]
+    return rows
+
+
+def _leaf_rows(leaf_list, numbers: dict, env) -> list[tuple[str, ...]]:
+    rows = []
+    for leaf, stats in zip(leaf_list, numbers["leaves"], strict=True):
+        rule = " and ".join(leaf.conditions) or "always"
+        rows.append(
+            (
+                show(stats["leaf"]),
+                rule,
+                env.action_names[leaf.action],
+                show(stats["n_states"]),
+                show(stats["share"]),
+                show(stats["agreement"]),
+            )
+        )
+    return rows
+
+
+LEAF_HEADER = (
+    "leaf",
+    "when",
+    "tree's action",
+    "expert states",
+    "share of expert states",
+    "expert agrees (fraction)",
+)
+
+
+def _rules_markdown(title, rules_text, leaf_list, numbers, env) -> str:
+    lines = [
+        f"# Rules of the {title}",
+        "",
+        "Read from the top: a state takes the first branch whose condition holds, otherwise the "
+        "`else` branch, until it reaches an action.",
+        "",
+        "```text",
+        rules_text,
+        "```",
+        "",
+        "## In words",
+        "",
+    ]
+    for leaf, stats in zip(leaf_list, numbers["leaves"], strict=True):
+        when = " and ".join(leaf.conditions) or "in every state"
+        agree = (
+            "no expert state reaches it"
+            if stats["agreement"] is None
+            else "the expert chose the same action in a fraction "
+            f"{show(stats['agreement'])} of them"
+        )
+        lines.append(
+            f"- Leaf {show(stats['leaf'])}: when {when}, the tree chooses "
+            f"**{env.action_names[leaf.action]}**. {show(stats['n_states'])} of the expert's "
+            f"{show(numbers['n_expert_states'])} states reach it; {agree}."
+        )
+    lines += [
+        "",
+        f"## Leaves on the expert's states ({show(numbers['n_episodes'])} expert episodes)",
+        "",
+        _md_table(LEAF_HEADER, _leaf_rows(leaf_list, numbers, env)),
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _sections(title, settings, rules_text, leaf_list, numbers, env) -> list[tuple]:
+    """(kind, heading, payload) triples shared by the Markdown and HTML renderers."""
+    return [
+        ("title", f"Insight report: {title}", None),
+        (
+            "table",
+            "Configuration",
+            (("setting", "value"), [(k, _setting(v)) for k, v in settings.items()]),
+        ),
+        ("table", "Results", (("measure", "value"), _numbers_rows(numbers, env))),
+        ("code", "Rules", rules_text),
+        (
+            "table",
+            "Leaves on the expert's states",
+            (LEAF_HEADER, _leaf_rows(leaf_list, numbers, env)),
+        ),
+        ("image", "Tree", "tree.png"),
+        ("image", "States and actions", "state_action.png"),
+        ("image", "Expert and tree trajectories", "trajectories.png"),
+        (
+            "text",
+            "How these are measured",
+            "Reward: the tree's episode returns. Fidelity on expert states: the fraction of the "
+            "expert's (state, action) pairs where the tree picks the expert's action; on the "
+            "tree's own states: the same on states the tree visits, labelled by the expert. "
+            "Trajectory similarity: per feature, the Wasserstein-1 distance between the "
+            "distributions of states the expert and the tree visit from the same start states "
+            "(0 when identical; in the feature's units), and its mean over features.",
+        ),
+    ]
+
+
+def _setting(value) -> str:
+    if isinstance(value, (dict, list, tuple)):
+        return json.dumps(value)
+    return str(value)
+
+
+def _md_table(header, rows) -> str:
+    def cell(text):
+        return str(text).replace("|", "\\|")
+
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(cell(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def _render_markdown(sections) -> str:
+    out = []
+    for kind, heading, payload in sections:
+        if kind == "title":
+            out += [f"# {heading}", ""]
+            continue
+        out += [f"## {heading}", ""]
+        if kind == "table":
+            out += [_md_table(*payload), ""]
+        elif kind == "code":
+            out += ["```text", payload, "```", ""]
+        elif kind == "image":
+            out += [f"![{heading}]({payload})", ""]
+        else:
+            out += [payload, ""]
+    return "\n".join(out)
+
+
+STYLE = """
+body { font-family: system-ui, sans-serif; max-width: 1200px; margin: 2em auto; padding: 0 1em;
+       color: #222; }
+table { border-collapse: collapse; margin: 0.5em 0 1.5em; }
+th, td { border: 1px solid #ccc; padding: 0.3em 0.7em; text-align: left; }
+th { background: #f3f3f3; }
+td.num { text-align: right; font-variant-numeric: tabular-nums; }
+pre { background: #f7f7f7; padding: 1em; overflow-x: auto; }
+img { max-width: 100%; border: 1px solid #eee; }
+"""
+
+
+def _render_html(sections, image_dir: Path) -> str:
+    e = html.escape
+    body = []
+    title = ""
+    for kind, heading, payload in sections:
+        if kind == "title":
+            title = heading
+            body.append(f"<h1>{e(heading)}</h1>")
+            continue
+        body.append(f"<h2>{e(heading)}</h2>")
+        if kind == "table":
+            header, rows = payload
+            body.append("<table><thead><tr>" + "".join(f"<th>{e(h)}</th>" for h in header))
+            body.append("</tr></thead><tbody>")
+            for row in rows:
+                cells = "".join(
+                    f'<td class="num">{e(c)}</td>' if _is_number(c) else f"<td>{e(c)}</td>"
+                    for c in row
+                )
+                body.append(f"<tr>{cells}</tr>")
+            body.append("</tbody></table>")
+        elif kind == "code":
+            body.append(f"<pre>{e(payload)}</pre>")
+        elif kind == "image":
+            data = base64.b64encode((image_dir / payload).read_bytes()).decode("ascii")
+            body.append(f'<img alt="{e(heading)}" src="data:image/png;base64,{data}">')
+        else:
+            body.append(f"<p>{e(payload)}</p>")
+    return (
+        '<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
+        f"<title>{e(title)}</title>\n<style>{STYLE}</style>\n</head>\n<body>\n"
+        + "\n".join(body)
+        + "\n</body>\n</html>\n"
+    )
+
+
+def _is_number(text) -> bool:
+    try:
+        float(text)
+    except (TypeError, ValueError):
+        return False
+    return True

@@ -1,0 +1,220 @@
+"""The insight report: files, numbers, leaf statistics, trajectory similarity, the CLI."""
+
+import json
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from matplotlib import image as mpimg
+
+import gailjax as gj
+from gailjax import cli, metrics, trees
+from gailjax.report import heap_leaf_index, leaf_statistics, leaves, write_report
+from gailjax.rollout import rollout
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+N_EPISODES = 5
+
+
+@pytest.fixture(scope="module", params=["MountainCar-v0", "CartPole-v1"])
+def report_dir(request, tmp_path_factory):
+    name = request.param
+    env, expert = gj.make(name), gj.zoo_expert(name)
+    extraction = gj.behavioural_cloning(env, expert, depth=2, n_expert_episodes=2)
+    out = tmp_path_factory.mktemp(name)
+    page = write_report(extraction, env, expert, out, key=7, n_episodes=N_EPISODES)
+    return out, page, env, expert, extraction
+
+
+def _table_rows(markdown: str, heading: str) -> list[list[str]]:
+    section = markdown.split(f"## {heading}\n", 1)[1].split("\n## ", 1)[0]
+    rows = [line.strip("|").split(" | ") for line in section.splitlines() if line.startswith("|")]
+    return [[cell.strip() for cell in row] for row in rows[2:]]  # skip header and rule
+
+
+def test_files_are_valid_png_and_html(report_dir):
+    out, page, env, _, _ = report_dir
+    assert page == out / "report.html"
+    for name in ("rules.md", "report.md", "metrics.json", "report.html"):
+        assert (out / name).stat().st_size > 0
+    for name in ("tree.png", "state_action.png", "trajectories.png"):
+        data = (out / name).read_bytes()
+        assert data[:8] == PNG_SIGNATURE
+        pixels = mpimg.imread(out / name)
+        assert pixels.ndim == 3 and pixels.shape[0] > 200 and pixels.shape[1] > 400
+    text = page.read_text()
+    assert text.startswith("<!DOCTYPE html>") and "<html" in text and "</html>" in text
+    assert text.count("data:image/png;base64,") == 3
+    assert 'src="tree.png"' not in text  # self-contained
+    numbers = json.loads((out / "metrics.json").read_text())
+    for value in (numbers["fidelity_expert_states"], numbers["trajectory_similarity"]):
+        assert f"{value:.6g}" in text
+    assert env.feature_names[0] in text
+
+
+def test_every_number_in_report_md_is_in_metrics_json(report_dir):
+    out, _, env, _, extraction = report_dir
+    numbers = json.loads((out / "metrics.json").read_text())
+    assert set(numbers) >= {
+        "reward",
+        "fidelity_expert_states",
+        "fidelity_own_states",
+        "trajectory_similarity",
+        "n_leaves",
+    }
+    assert set(numbers["reward"]) == {"mean", "std", "min", "max"}
+    assert numbers["n_leaves"] == extraction.arrays.n_leaves
+    md = (out / "report.md").read_text()
+    shown = dict(_table_rows(md, "Results"))
+    expected = {
+        "evaluation episodes (expert and tree each)": N_EPISODES,
+        "fidelity on expert states (fraction)": numbers["fidelity_expert_states"],
+        "fidelity on the tree's own states (fraction)": numbers["fidelity_own_states"],
+        "trajectory similarity: mean Wasserstein-1 distance": numbers["trajectory_similarity"],
+        "number of leaves": numbers["n_leaves"],
+        "expert states (valid steps)": numbers["n_expert_states"],
+        **{f"tree reward {k}": v for k, v in numbers["reward"].items()},
+        **{f"expert reward {k}": v for k, v in numbers["expert_reward"].items()},
+        **{
+            f"Wasserstein-1 distance, {name}": w
+            for name, w in zip(
+                env.feature_names, numbers["trajectory_similarity_per_feature"], strict=True
+            )
+        },
+    }
+    assert set(shown) == set(expected)
+    for label, value in expected.items():
+        assert float(shown[label]) == value, label
+    for row, stats in zip(
+        _table_rows(md, "Leaves on the expert's states"), numbers["leaves"], strict=True
+    ):
+        assert int(row[0]) == stats["leaf"] and int(row[3]) == stats["n_states"]
+        assert float(row[4]) == stats["share"]
+        assert (
+            row[5] == "n/a" if stats["agreement"] is None else float(row[5]) == stats["agreement"]
+        )
+    # the rules' thresholds are the tree's, the config is shown as given
+    assert trees.rules(extraction.arrays, env.feature_names, env.action_names).splitlines()[0] in md
+    assert "| depth | 2 |" in md and f"| environment | {env.name} |" in md
+
+
+def test_report_numbers_follow_the_evaluation_protocol(report_dir):
+    out, _, env, expert, extraction = report_dir
+    numbers = json.loads((out / "metrics.json").read_text())
+    expert_traj = rollout(env, expert, 7, N_EPISODES)
+    tree_traj = rollout(env, extraction.policy, 7, N_EPISODES)
+    ref = metrics.evaluate_policy_against_expert(
+        env, extraction.policy, expert, 7, n_episodes=N_EPISODES, expert_test_set=expert_traj
+    )
+    similarity = metrics.trajectory_similarity(expert_traj, tree_traj)
+    assert numbers["reward"]["mean"] == pytest.approx(ref.reward.mean, rel=1e-5)
+    assert numbers["fidelity_expert_states"] == pytest.approx(ref.fidelity_expert_states, rel=1e-5)
+    assert numbers["fidelity_own_states"] == pytest.approx(ref.fidelity_own_states, rel=1e-5)
+    assert numbers["trajectory_similarity"] == pytest.approx(similarity["mean"], rel=1e-5)
+    # leaf statistics cover every valid expert state once, and their agreement is the fidelity
+    assert sum(s["n_states"] for s in numbers["leaves"]) == expert_traj.n_steps
+    assert numbers["n_expert_states"] == expert_traj.n_steps
+    agree = sum(s["agreement"] * s["n_states"] for s in numbers["leaves"] if s["n_states"])
+    assert agree / expert_traj.n_steps == pytest.approx(ref.fidelity_expert_states, abs=1e-4)
+
+
+def test_leaf_index_matches_predict_and_counts_sum():
+    env, expert = gj.make("Acrobot-v1"), gj.zoo_expert("Acrobot-v1")
+    extraction = gj.behavioural_cloning(env, expert, depth=2, n_expert_episodes=2)
+    traj = rollout(env, expert, 3, 4)
+    mask = np.asarray(traj.mask)
+    states = np.asarray(traj.obs)[mask]
+    arrays = extraction.arrays
+    heap = heap_leaf_index(arrays, states)
+    np.testing.assert_array_equal(
+        np.asarray(arrays.leaf_action)[heap], trees.predict(arrays, states)
+    )
+    leaf_list = leaves(arrays, env.feature_names)
+    assert len(leaf_list) == arrays.n_leaves
+    stats = leaf_statistics(arrays, leaf_list, states, np.asarray(traj.actions)[mask])
+    assert sum(s["n_states"] for s in stats) == int(mask.sum())
+    assert set(heap) <= {leaf.heap_leaf for leaf in leaf_list}
+
+
+def test_leaf_index_of_a_shallow_leaf_is_unique():
+    # depth-1 scikit-learn tree compiled for depth 3: filler splits must not scatter the leaf
+    states = np.array([[0.0, 0.0], [1.0, 5.0], [2.0, -5.0], [3.0, 1.0]], np.float32)
+    tree = trees.fit(states, [0, 0, 1, 1], max_depth=1, ccp_alpha=0.0)
+    arrays = trees.compile_tree(tree, max_depth=3)
+    leaf_list = leaves(arrays, ["a", "b"])
+    assert [leaf.conditions for leaf in leaf_list] == [("a <= 1.5",), ("a > 1.5",)]
+    stats = leaf_statistics(arrays, leaf_list, states, [0, 1, 1, 1])
+    assert [s["n_states"] for s in stats] == [2, 2]
+    assert [s["agreement"] for s in stats] == [0.5, 1.0]
+
+
+def test_trajectory_similarity_zero_then_growing_with_shift():
+    env, expert = gj.make("CartPole-v1"), gj.zoo_expert("CartPole-v1")
+    traj = rollout(env, expert, 0, 3)
+    same = metrics.trajectory_similarity(traj, traj)
+    assert same["mean"] == 0.0 and same["per_feature"] == [0.0] * env.obs_dim
+    small = metrics.trajectory_similarity(traj, traj._replace(obs=traj.obs + 0.1))
+    large = metrics.trajectory_similarity(traj, traj._replace(obs=traj.obs + 0.5))
+    assert 0.0 < small["mean"] < large["mean"]
+    assert small["mean"] == pytest.approx(0.1, rel=1e-4)
+    assert large["per_feature"] == pytest.approx([0.5] * env.obs_dim, rel=1e-4)
+    # padded steps (mask False) do not count
+    garbage = traj._replace(obs=np.where(np.asarray(traj.mask)[..., None], traj.obs, 1e3))
+    assert metrics.trajectory_similarity(traj, garbage)["mean"] == 0.0
+    with pytest.raises(ValueError, match="no valid step"):
+        metrics.trajectory_similarity(traj, traj._replace(mask=np.zeros_like(traj.mask)))
+
+
+def test_cli_extract_report_and_report(tmp_path, capsys):
+    out = tmp_path / "run"
+    argv = ["extract", "--env", "CartPole-v1", "--depth", "2", "--n-expert-episodes", "2"]
+    assert cli.main([*argv, "--n-eval-episodes", "3", "--out", str(out), "--report"]) == 0
+    printed = capsys.readouterr().out
+    assert "trajectory similarity" in printed
+    results = json.loads((out / "results.json").read_text())
+    similarity = results["metrics"]["trajectory_similarity"]
+    assert similarity > 0 and f"{similarity:.4g}" in printed
+    first = json.loads((out / "report" / "metrics.json").read_text())
+    assert first["trajectory_similarity"] == pytest.approx(similarity, rel=1e-5)
+    assert first["reward"]["mean"] == pytest.approx(results["metrics"]["reward"]["mean"], rel=1e-5)
+    assert first["fidelity_expert_states"] == pytest.approx(
+        results["metrics"]["fidelity_expert_states"], rel=1e-5
+    )
+    (out / "report" / "metrics.json").unlink()
+    assert cli.main(["report", str(out)]) == 0
+    again = json.loads((out / "report" / "metrics.json").read_text())
+    assert again == first  # both paths share one report writer and one evaluation
+    assert (out / "report" / "report.html").read_text().count("data:image/png;base64,") == 3
+
+
+def test_cli_report_errors(tmp_path, capsys):
+    assert cli.main(["report", str(tmp_path)]) == 2
+    assert "results.json not found" in capsys.readouterr().err
+
+
+def test_report_help():
+    def help_of(*argv):
+        run = subprocess.run(
+            [sys.executable, "-m", "gailjax", *argv, "--help"], capture_output=True, text=True
+        )
+        assert run.returncode == 0, run.stderr
+        return run.stdout
+
+    text = help_of("report")
+    for flag in ("RESULTS_DIR", "--out", "--n-episodes", "--seed", "report.html"):
+        assert flag in text
+    assert "--report" in help_of("extract")
+
+
+def test_rules_md_has_leaf_statistics(report_dir):
+    out, _, env, _, extraction = report_dir
+    rules_md = (out / "rules.md").read_text()
+    assert "# leaf 1" in rules_md and "## In words" in rules_md
+    numbers = json.loads((out / "metrics.json").read_text())
+    for stats in numbers["leaves"]:
+        assert re.search(rf"Leaf {stats['leaf']}: when .*\*\*", rules_md)
+    for name in env.action_names:
+        if name in trees.rules(extraction.arrays, env.feature_names, env.action_names):
+            assert name in rules_md
