@@ -50,6 +50,12 @@ def run_one(spec: RunSpec, expert, test_set, n_eval_episodes: int = 100, **gail_
         n_episodes=n_eval_episodes,
         expert_test_set=test_set,
     )
+    # where the tree goes vs where the expert goes, from the same reset states
+    key_traj = jax.random.fold_in(key, 1)
+    similarity = metrics.trajectory_similarity(
+        rollout(spec.env, expert, key_traj, n_eval_episodes),
+        rollout(spec.env, extraction.policy, key_traj, n_eval_episodes),
+    )
     if expert_reward is None:
         expert_reward = metrics.evaluate(spec.env, expert, jax.random.key(7), n_eval_episodes)
         expert_reward = expert_reward.to_dict()
@@ -64,6 +70,7 @@ def run_one(spec: RunSpec, expert, test_set, n_eval_episodes: int = 100, **gail_
             "fidelity_own_states": m.fidelity_own_states,
             "n_expert_pairs": extraction.n_expert_pairs,
             "n_leaves": extraction.arrays.n_leaves,
+            "trajectory_similarity": similarity["mean"],
             "expert_reward_mean": expert_reward["mean"],
             "expert_reward_std": expert_reward["std"],
         },
