@@ -156,5 +156,6 @@ def test_runner_fills_the_store_and_resumes(tmp_path):
             0.0 <= r["metrics"]["fidelity"] <= 1.0
             and r["seed"] == RunSpec.from_dict(r["config"]).seed
         )
+        assert r["metrics"]["trajectory_similarity"] >= 0.0
     table = paper_table(rows, "MountainCar-v0")
     assert len(table) == 2 and not math.isnan(table[0]["J"])
