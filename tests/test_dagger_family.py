@@ -155,5 +155,9 @@ def test_bad_inputs(expert):
         dagger("CartPole-v1", expert, beta=1.5)
     with pytest.raises(ValueError, match="max_depth"):
         aggrevate("CartPole-v1", expert, depth=0)
+    with pytest.raises(ValueError, match="beta and decay"):
+        aggrevate("CartPole-v1", expert, decay=2.0)
+    with pytest.raises(ValueError, match="min_weight"):
+        aggrevate("CartPole-v1", expert, min_weight=-1.0)
     with pytest.raises(ValueError, match="takes observations of size 4"):
         aggrevate("Acrobot-v1", expert)

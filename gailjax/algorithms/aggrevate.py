@@ -27,7 +27,7 @@ import numpy as np
 from gailjax import envs as envs_lib
 from gailjax import trees
 from gailjax.algorithms.base import Candidate, Extraction, extraction_from_candidates
-from gailjax.algorithms.dagger import beta_schedule
+from gailjax.algorithms.dagger import beta_schedule, check_schedule
 from gailjax.envs import EnvSpec
 from gailjax.metrics import evaluate, label_states
 from gailjax.policies import Policy, check_expert_for_env, mixture
@@ -86,7 +86,7 @@ def aggrevate(
     iterations = _check_positive_int(iterations, "iterations")
     n_rollins = _check_positive_int(n_rollins, "n_rollins")
     n_eval_episodes = _check_positive_int(n_eval_episodes, "n_eval_episodes")
-    beta_schedule(beta_schedule_name, 1, iterations, beta, decay)
+    check_schedule(beta_schedule_name, beta, decay)
     key = as_key(seed)
     states, labels, weights, candidates, history = [], [], [], [], []
     tree_policy = None

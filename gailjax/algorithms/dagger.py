@@ -40,6 +40,14 @@ def beta_schedule(schedule: str, iteration: int, iterations: int, beta: float, d
     return decay**iteration
 
 
+def check_schedule(schedule: str, beta: float, decay: float) -> None:
+    """The schedule's name, ``beta`` and ``decay`` (both in [0, 1]), checked at the boundary."""
+    if schedule not in BETA_SCHEDULES:
+        raise ValueError(f"beta_schedule: expected one of {BETA_SCHEDULES}, got {schedule!r}")
+    if not 0.0 <= beta <= 1.0 or not 0.0 <= decay <= 1.0:
+        raise ValueError(f"beta and decay must be in [0, 1], got beta={beta}, decay={decay}")
+
+
 def dagger(
     env: str | EnvSpec,
     expert: Policy,
@@ -61,9 +69,7 @@ def dagger(
     iterations = _check_positive_int(iterations, "iterations")
     n_episodes = _check_positive_int(n_episodes, "n_episodes")
     n_eval_episodes = _check_positive_int(n_eval_episodes, "n_eval_episodes")
-    beta_schedule(beta_schedule_name, 1, iterations, beta, decay)  # validates the name
-    if not 0.0 <= beta <= 1.0 or not 0.0 <= decay <= 1.0:
-        raise ValueError(f"beta and decay must be in [0, 1], got beta={beta}, decay={decay}")
+    check_schedule(beta_schedule_name, beta, decay)
     key = as_key(seed)
     states, labels, candidates, history = [], [], [], []
     tree_policy = None
