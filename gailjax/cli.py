@@ -21,6 +21,8 @@ EPILOG = """examples:
   gailjax extract --env MountainCar-v0 --report     # also write the insight report (HTML)
   gailjax report runs/CartPole-v1-bc-depth3-seed0   # the report of an earlier extract
   gailjax train-expert --env Acrobot-v1 --seed 0 --out acrobot.msgpack
+  gailjax sweep --preset paper --out runs/paper      # the paper's grid, resumable
+  gailjax tables runs/paper                         # rebuild its tables
   gailjax envs                                      # environments, features, actions, zoo
 """
 
@@ -240,11 +242,76 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tr.set_defaults(func=cmd_train_expert)
 
+    sw = sub.add_parser(
+        "sweep",
+        help="run a grid of extractions into a resumable store, then print the paper's tables",
+        description=(
+            "Run every configuration of a grid (a preset or a TOML file) into DIR/runs.jsonl, one "
+            "durable row per finished run. Running the same command again skips what is "
+            "finished, so a killed sweep resumes where it stopped. Then writes and prints the "
+            "tables (see `gailjax tables`). This runner goes one configuration at a time."
+        ),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    which = sw.add_mutually_exclusive_group(required=True)
+    which.add_argument("--preset", choices=["paper", "smoke"], help="a built-in grid")
+    which.add_argument("--grid", type=Path, help="a TOML grid file (see gailjax/sweep/config.py)")
+    sw.add_argument("--out", type=Path, required=True, help="the store's folder (DIR)")
+    sw.set_defaults(func=cmd_sweep)
+
+    tb = sub.add_parser(
+        "tables",
+        help="rebuild the paper's tables from a sweep's store",
+        description=(
+            "From DIR/runs.jsonl: per environment, the paper's Tables 8-10 (columns A-O, sorted "
+            "by GAIL reward then GAIL fidelity), and the comparison of algorithms (mean and 95%% "
+            "interval over runs); written as Markdown and CSV into DIR/tables/ and printed."
+        ),
+    )
+    tb.add_argument("dir", type=Path, metavar="DIR", help="a folder written by `gailjax sweep`")
+    tb.set_defaults(func=cmd_tables)
+
     ls = sub.add_parser(
         "envs", help="list the built-in environments, their features, actions and zoo experts"
     )
     ls.set_defaults(func=cmd_envs)
     return parser
+
+
+def cmd_sweep(args) -> int:
+    from gailjax.sweep import Store
+    from gailjax.sweep.config import grid_from_file, preset
+    from gailjax.sweep.runner import run_grid
+
+    specs, settings = preset(args.preset) if args.preset else grid_from_file(args.grid)
+    store = Store(args.out)
+    done = len(store.finished_keys() & {s.key for s in specs})
+    _say(f"sweep: {len(specs)} runs, {done} already finished in {store.path}")
+    ran = run_grid(specs, store, n_eval_episodes=settings["n_eval_episodes"], **settings["gail"])
+    _say(f"sweep: ran {ran} runs")
+    return cmd_tables(argparse.Namespace(dir=args.out))
+
+
+def cmd_tables(args) -> int:
+    from gailjax.sweep import Store, comparison_table, paper_table
+    from gailjax.sweep.tables import to_csv, to_markdown
+
+    rows = Store(args.dir).rows()
+    if not rows:
+        raise ValueError(f"DIR: no finished runs in {Store(args.dir).path}")
+    out = args.dir / "tables"
+    out.mkdir(parents=True, exist_ok=True)
+    envs_seen = sorted({r["config"]["env"] for r in rows})
+    tables = {f"paper_{env}": paper_table(rows, env) for env in envs_seen}
+    tables["comparison_reward"] = comparison_table(rows, "reward_mean")
+    tables["comparison_fidelity"] = comparison_table(rows, "fidelity")
+    for name, table in tables.items():
+        _write_atomic(out / f"{name}.md", to_markdown(table).encode())
+        _write_atomic(out / f"{name}.csv", to_csv(table).encode())
+        print(f"\n## {name}\n")
+        print(to_markdown(table), end="")
+    print(f"\nwrote {len(tables)} tables (Markdown and CSV) into {out}")
+    return 0
 
 
 def cmd_train_expert(args) -> int:

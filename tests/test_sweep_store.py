@@ -159,3 +159,45 @@ def test_runner_fills_the_store_and_resumes(tmp_path):
         assert r["metrics"]["trajectory_similarity"] >= 0.0
     table = paper_table(rows, "MountainCar-v0")
     assert len(table) == 2 and not math.isnan(table[0]["J"])
+
+
+def test_cli_sweep_grid_file_resume_and_tables(tmp_path, capsys):
+    from gailjax import cli
+
+    grid = tmp_path / "grid.toml"
+    grid.write_text(
+        'envs = ["MountainCar-v0"]\ndepths = [1]\nruns = [0]\noptions = [[false, false, false, false]]\n'
+        "bc_replicates = 1\nn_eval_episodes = 5\n[gail]\nepochs = 2\ndisc_steps = 10\n"
+    )
+    out = tmp_path / "sweep"
+    assert cli.main(["sweep", "--grid", str(grid), "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert "ran 2 runs" in captured.err and "## paper_MountainCar-v0" in captured.out
+    assert cli.main(["sweep", "--grid", str(grid), "--out", str(out)]) == 0  # resume: nothing left
+    assert "ran 0 runs" in capsys.readouterr().err
+    assert len(Store(out).rows()) == 2
+    assert cli.main(["tables", str(out)]) == 0
+    csv_text = (out / "tables" / "paper_MountainCar-v0.csv").read_text()
+    assert csv_text.splitlines()[0] == "A,B,C,D,E,F,G,H,I,J,K,L,M,N,O"
+    assert (out / "tables" / "comparison_reward.md").exists()
+
+
+def test_grid_file_errors(tmp_path, capsys):
+    from gailjax import cli
+    from gailjax.sweep.config import grid_from_file
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text('envs = ["Pong"]\n')
+    with pytest.raises(ValueError, match="unknown environment 'Pong'"):
+        grid_from_file(bad)
+    bad.write_text("depht = [1]\n")
+    with pytest.raises(ValueError, match="unknown keys \\['depht'\\]"):
+        grid_from_file(bad)
+    bad.write_text("[gail]\ndepth = 2\n")
+    with pytest.raises(ValueError, match="cannot set \\['depth'\\]"):
+        grid_from_file(bad)
+    bad.write_text("[gail]\nepoch = 2\n")
+    with pytest.raises(ValueError, match="\\[gail\\]"):
+        grid_from_file(bad)
+    assert cli.main(["tables", str(tmp_path / "empty")]) == 2
+    assert "no finished runs" in capsys.readouterr().err
