@@ -17,13 +17,13 @@ import time
 from pathlib import Path
 
 import jax
-import numpy as np
 
 from gailjax import envs, metrics
 from gailjax.algorithms import GAILConfig, aggrevate, behavioural_cloning, dagger, gail, viper
 from gailjax.experts import zoo
 from gailjax.provenance import machine_info
 from gailjax.rollout import rollout
+from gailjax.sweep.tables import mean_ci95
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "extractors.json"
 PUBLISHED_VIPER = {  # the sibling study's VIPER row (depth <= 3): return, fidelity
@@ -109,7 +109,7 @@ def main(argv=None) -> int:
                     "seed": seed,
                     "return_mean": m.reward.mean,
                     "return_std": m.reward.std,
-                    "return_ci95": 1.96 * m.reward.std / np.sqrt(m.reward.n_episodes),
+                    "return_ci95": mean_ci95(m.reward.returns)[1],
                     "n_episodes": m.reward.n_episodes,
                     "fidelity_expert_states": m.fidelity_expert_states,
                     "fidelity_own_states": m.fidelity_own_states,

@@ -38,6 +38,7 @@ from gailjax.algorithms import GAILConfig, gail
 from gailjax.experts import zoo
 from gailjax.provenance import machine_info
 from gailjax.rollout import rollout
+from gailjax.sweep.tables import mean_ci95
 from gailjax.trees import PAPER_CCP_ALPHA, fit
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "gail_run.json"
@@ -221,10 +222,12 @@ def quality(name, expert, seeds, n_episodes):
                 best = (score, depth, seed, ex)
     _, depth, seed, ex = best
     key = jax.random.key(10_000 + seed)
-    m = metrics.evaluate_policy_against_expert(name, ex.policy, expert, key, n_episodes=n_episodes)
     test_set = rollout(name, expert, jax.random.fold_in(key, 1), 100)
-    fid = metrics.fidelity_on_trajectories(ex.policy, test_set)
-    half_width = 1.96 * m.reward.std / np.sqrt(m.reward.n_episodes)
+    m = metrics.evaluate_policy_against_expert(
+        name, ex.policy, expert, key, n_episodes=n_episodes, expert_test_set=test_set
+    )
+    fid = m.fidelity_expert_states
+    _, half_width = mean_ci95(m.reward.returns)
     return {
         "env": name,
         "depth": depth,

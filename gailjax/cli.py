@@ -225,7 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
         description=(
             "Train a double-DQN expert with the zoo's configuration for --env, evaluate it over "
             "100 episodes, and write FILE (.msgpack parameters) and its .json metadata beside "
-            "it. With the zoo's seed (0) this reproduces the shipped expert."
+            "it. With the zoo's seed (the default) this reproduces the shipped expert."
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
