@@ -18,6 +18,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from gailjax.hashing import uniform_at
 from gailjax.policies import Expert, Policy
 
 COST_FORMULAS = ("viper", "paper_text", "paper_code")
@@ -57,10 +58,12 @@ def draw_with_replacement(key: jax.Array, weights: jax.Array, n_draws: int) -> j
     """``n_draws`` indices drawn i.i.d. with ``P(i) = weights[i] / sum(weights)``; jittable.
 
     Inverse-CDF sampling: O((n + n_draws) log n), where ``jax.random.categorical`` would draw a
-    Gumbel variate for every (draw, item) pair. Zero-weight items are never drawn.
+    Gumbel variate for every (draw, item) pair. Zero-weight items are never drawn. Draw ``j``
+    depends only on the key, ``j`` and the weights in order (not on ``n_draws`` or on
+    zero-weight padding), so a run gives the same draws in a larger buffer.
     """
     cdf = jnp.cumsum(weights)
-    u = jax.random.uniform(key, (n_draws,), dtype=cdf.dtype) * cdf[-1]
+    u = uniform_at(key, jnp.arange(n_draws)).astype(cdf.dtype) * cdf[-1]
     return jnp.minimum(jnp.searchsorted(cdf, u, side="right"), weights.shape[0] - 1)
 
 

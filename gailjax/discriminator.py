@@ -17,12 +17,15 @@ Dropout is active only in training. Pure functions: :func:`init`, :func:`train`,
 
 from __future__ import annotations
 
+import functools
 from typing import Any, NamedTuple
 
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import optax
+
+from gailjax.hashing import hash_bits
 
 LEARNING_RATE = 1e-3
 
@@ -46,7 +49,9 @@ DROPOUT_RATE = 0.2
 NET = DiscriminatorNet()
 OPTIMIZER = optax.adam(LEARNING_RATE)
 # Rows per gradient chunk: the cost of a training step follows the valid rows, not the buffer.
+# Short chunks for small buffers, long ones (fewer, larger matmuls) for large buffers.
 CHUNK_ROWS = 256
+LONG_CHUNK_ROWS = 2048
 
 
 class DiscState(NamedTuple):
@@ -79,17 +84,9 @@ def dropout_keep_mask(seed: jax.Array, first_row: jax.Array, shape: tuple[int, i
     half = shape[1] // 2
     rows = (first_row.astype(jnp.uint32) + jnp.arange(shape[0], dtype=jnp.uint32))[:, None]
     counter = rows * jnp.uint32(half) + jnp.arange(half, dtype=jnp.uint32)[None, :]
-    bits = _fmix32((counter ^ seed[1]) * jnp.uint32(0x9E3779B1) + seed[0])
+    bits = hash_bits(seed, counter)
     halves = jnp.concatenate([bits & jnp.uint32(0xFFFF), bits >> 16], axis=1)
     return halves >= jnp.uint32(int(round(DROPOUT_RATE * 2**16)))
-
-
-def _fmix32(x: jax.Array) -> jax.Array:
-    x = x ^ (x >> 16)
-    x = x * jnp.uint32(0x85EBCA6B)
-    x = x ^ (x >> 13)
-    x = x * jnp.uint32(0xC2B2AE35)
-    return x ^ (x >> 16)
 
 
 def bce_loss(params, expert_x, expert_mask, gen_x, gen_mask, key) -> jax.Array:
@@ -125,6 +122,13 @@ def _chunk_loss(params, expert_x, expert_mask, gen_x, gen_mask, seeds, first_row
     return jnp.sum(optax.sigmoid_binary_cross_entropy(logits, labels) * weights)
 
 
+def chunk_rows_for(capacity: int) -> int:
+    """Rows per gradient chunk for buffers of ``capacity`` rows: long chunks (fewer, larger
+    matrix products: ~2x the FLOP rate on CPU) when the buffer can hold many rows, short ones
+    when it cannot, so a small data set is not padded far beyond its size."""
+    return LONG_CHUNK_ROWS if capacity >= 2 * LONG_CHUNK_ROWS else CHUNK_ROWS
+
+
 def train(
     state: DiscState,
     expert_x: jax.Array,
@@ -133,63 +137,118 @@ def train(
     gen_mask: jax.Array,
     key: jax.Array,
     steps: int,
+    chunk_rows: int | None = None,
 ) -> tuple[DiscState, DiscMetrics]:
-    """``steps`` full-batch Adam steps (one ``lax.scan``); jittable with ``steps`` static.
+    """``steps`` full-batch Adam steps for ONE discriminator; :func:`train_group` with G = 1."""
+    expand = functools.partial(jax.tree.map, lambda a: a[None])
+    state_g, metrics = train_group(
+        expand(state),
+        expert_x[None],
+        expert_mask[None],
+        gen_x[None],
+        gen_mask[None],
+        key[None],
+        steps,
+        chunk_rows,
+    )
+    return jax.tree.map(lambda a: a[0], state_g), jax.tree.map(lambda a: a[0], metrics)
 
-    Each step's gradient is the exact full-batch gradient, summed over chunks of
-    :data:`CHUNK_ROWS` rows; only the chunks up to the last valid row are visited (a dynamic
-    trip count), so a half-empty buffer costs half as much, with no recompilation.
+
+def train_group(
+    state: DiscState,
+    expert_x: jax.Array,
+    expert_mask: jax.Array,
+    gen_x: jax.Array,
+    gen_mask: jax.Array,
+    key: jax.Array,
+    steps: int,
+    chunk_rows: int | None = None,
+) -> tuple[DiscState, DiscMetrics]:
+    """``steps`` full-batch Adam steps for G independent discriminators in lockstep; jittable
+    with ``steps`` and ``chunk_rows`` static.
+
+    Everything carries a leading group axis: ``state`` (stacked pytrees), ``expert_x`` and
+    ``gen_x`` ``[G, R, d]``, the masks ``[G, R]`` and ``key`` ``[G]``. Discriminator ``g`` sees
+    only its own rows and keys, so its result does not depend on the others.
+
+    Each step's gradient is the exact full-batch gradient, summed over chunks: long ones of
+    ``chunk_rows`` rows (default :func:`chunk_rows_for` the buffer) while at least half of one
+    remains, then :data:`CHUNK_ROWS`-row ones. Only chunks up to the group's last valid row are
+    visited (dynamic trip counts, shared by the group), so a half-empty buffer costs about
+    half as much, with no recompilation. Chunks past a member's own last row add exact zeros.
     """
-    rows = expert_x.shape[0]
-    n_chunks_total = -(-rows // CHUNK_ROWS)
-    pad = n_chunks_total * CHUNK_ROWS - rows
+    n_group, rows = expert_x.shape[:2]
+    long = chunk_rows_for(rows) if chunk_rows is None else int(chunk_rows)
+    short = min(CHUNK_ROWS, long)
+    pad = -(-rows // long) * long - rows + long  # room for a last long chunk past the data
 
     def padded(a):
-        return jnp.pad(a, [(0, pad)] + [(0, 0)] * (a.ndim - 1))
+        return jnp.pad(a, [(0, 0), (0, pad)] + [(0, 0)] * (a.ndim - 2))
 
     expert_x, gen_x = padded(expert_x), padded(gen_x)
     expert_w, gen_w = padded(expert_mask).astype(jnp.float32), padded(gen_mask).astype(jnp.float32)
-    n_e, n_g = jnp.maximum(expert_w.sum(), 1.0), jnp.maximum(gen_w.sum(), 1.0)
-    last_row = jnp.max(jnp.where((expert_w > 0) | (gen_w > 0), jnp.arange(rows + pad), -1))
-    n_chunks = (last_row + CHUNK_ROWS) // CHUNK_ROWS  # chunks holding any valid row
+    n_e, n_g = jnp.maximum(expert_w.sum(1), 1.0), jnp.maximum(gen_w.sum(1), 1.0)
+    any_valid = (expert_w > 0) | (gen_w > 0)
+    index = jnp.arange(rows + pad)[None, :]
+    needed = 1 + jnp.max(jnp.where(any_valid, index, -1))
+    # skip leading rows no member trains on (GAIL's held-out 20%), in whole short chunks
+    first = jnp.min(jnp.where(any_valid, index, rows + pad))
+    first = first // short * short
+    # long chunks while at least half a long chunk remains, then short ones for the rest
+    round_up = long - 1 if short == long else long // 2
+    n_long = jnp.maximum(needed - first + round_up, 0) // long
+    n_short = jnp.maximum(needed - first - n_long * long + short - 1, 0) // short
+    chunk_grad = jax.vmap(jax.value_and_grad(_chunk_loss), in_axes=(0, 0, 0, 0, 0, 0, None, 0, 0))
 
     def step(carry, key_step):
         params, opt_state = carry
-        seeds = jax.random.bits(key_step, (2, 2), jnp.uint32)
+        seeds = jax.vmap(lambda k: jax.random.bits(k, (2, 2), jnp.uint32))(key_step)
 
-        def add_chunk(i, acc):
-            loss, grads = acc
-            start = i * CHUNK_ROWS
+        def add_chunk(size, offset):
+            def add(i, acc):
+                loss, grads = acc
+                start = offset + i * size
 
-            def rows_of(a):
-                return jax.lax.dynamic_slice_in_dim(a, start, CHUNK_ROWS)
+                def rows_of(a):
+                    return jax.lax.dynamic_slice_in_dim(a, start, size, axis=1)
 
-            chunk_loss, chunk_grads = jax.value_and_grad(_chunk_loss)(
-                params,
-                rows_of(expert_x),
-                rows_of(expert_w),
-                rows_of(gen_x),
-                rows_of(gen_w),
-                seeds,
-                start,
-                n_e,
-                n_g,
-            )
-            return loss + chunk_loss, jax.tree.map(jnp.add, grads, chunk_grads)
+                chunk_loss, chunk_grads = chunk_grad(
+                    params,
+                    rows_of(expert_x),
+                    rows_of(expert_w),
+                    rows_of(gen_x),
+                    rows_of(gen_w),
+                    seeds,
+                    start,
+                    n_e,
+                    n_g,
+                )
+                return loss + chunk_loss, jax.tree.map(jnp.add, grads, chunk_grads)
 
-        zero = (jnp.float32(0.0), jax.tree.map(jnp.zeros_like, params))
-        loss, grads = jax.lax.fori_loop(0, n_chunks, add_chunk, zero)
-        updates, opt_state = OPTIMIZER.update(grads, opt_state, params)
+            return add
+
+        zero = (jnp.zeros(n_group), jax.tree.map(jnp.zeros_like, params))
+        acc = jax.lax.fori_loop(0, n_long, add_chunk(long, first), zero)
+        if short < long:
+            acc = jax.lax.fori_loop(0, n_short, add_chunk(short, first + n_long * long), acc)
+        loss, grads = acc
+        updates, opt_state = jax.vmap(OPTIMIZER.update)(grads, opt_state, params)
         return (optax.apply_updates(params, updates), opt_state), loss
 
-    (params, opt_state), losses = jax.lax.scan(
-        step, (state.params, state.opt_state), jax.random.split(key, steps)
-    )
-    p_e = prob_expert(params, expert_x)
-    p_g = prob_expert(params, gen_x)
-    correct = jnp.sum((p_e > 0.5) * expert_w) / n_e + jnp.sum((p_g < 0.5) * gen_w) / n_g
+    step_keys = jax.vmap(lambda k: jax.random.split(k, steps), out_axes=1)(key)  # [steps, G]
+    (params, opt_state), losses = jax.lax.scan(step, (state.params, state.opt_state), step_keys)
+    p_e = jax.vmap(prob_expert)(params, expert_x)
+    p_g = jax.vmap(prob_expert)(params, gen_x)
+    correct = jnp.sum((p_e > 0.5) * expert_w, 1) / n_e + jnp.sum((p_g < 0.5) * gen_w, 1) / n_g
     metrics = DiscMetrics(loss_first=losses[0], loss_last=losses[-1], accuracy=correct / 2)
     return DiscState(params, opt_state), metrics
+
+
+def flops_per_row_step(input_dim: int, hidden: int = 32) -> int:
+    """Multiply-add FLOPs of one training row through one step: forward (2 per
+    multiply-add) plus backward (4: the gradients of inputs and of weights)."""
+    macs = input_dim * hidden + hidden * hidden + hidden
+    return 6 * macs
 
 
 def prob_expert(params, x: jax.Array) -> jax.Array:

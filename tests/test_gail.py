@@ -57,29 +57,33 @@ def test_follow_the_leader_returns_the_best_candidate(cartpole_expert):
     assert max(means) > means[0]  # it learned something over the near-random start
 
 
-def test_early_stop_when_the_tree_matches_the_expert():
-    # an expert that a depth-1 tree represents exactly: the first refit matches it
+def test_early_stop_exactly_when_a_tree_matches_the_expert():
+    # an expert that a depth-1 tree represents almost exactly: refits come close to it
     expert = policies.expert_from_function(
         lambda o: jnp.stack([-o[3], o[3]]), obs_dim=4, n_actions=2, name="pole velocity"
     )
-    ex = gail(
-        "CartPole-v1",
-        expert,
-        GAILConfig(depth=1, epochs=6, disc_steps=50, n_eval_episodes=20, n_expert_episodes=5),
-        seed=0,
-    )
-    assert ex.config["stopped_early"]
-    assert len(ex.candidates) < 7
-    last = ex.candidates[-1].reward
-    assert (
-        last.mean >= ex.config["expert_reward"]["mean"]
-        and last.std <= ex.config["expert_reward"]["std"]
-    )
+    config = GAILConfig(depth=1, epochs=4, disc_steps=20, n_eval_episodes=20, n_expert_episodes=5)
+    runs = gail_module.gail_group("CartPole-v1", expert, [(config, s) for s in range(6)])
+    for ex in runs:
+        target = ex.config["expert_reward"]
+        matches = [
+            c.reward.mean >= target["mean"] and c.reward.std <= target["std"] for c in ex.candidates
+        ]
+        # the rule: stop at the first candidate that matches the expert, and only then
+        assert ex.config["stopped_early"] == any(matches)
+        if any(matches):
+            assert matches.index(True) == len(ex.candidates) - 1
+            assert len(ex.history) == len(ex.candidates) - 1
+        else:
+            assert len(ex.candidates) == config.epochs + 1
+    assert any(ex.config["stopped_early"] for ex in runs)
+    assert not all(ex.config["stopped_early"] for ex in runs)
 
 
 def test_access_to_expert_adds_exactly_the_visited_states_labelled_by_the_expert(cartpole_expert):
     env = envs.make("CartPole-v1")
-    spec = GAILConfig(**SMALL, access_to_expert=True, n_extra_episodes=2).epoch_spec
+    config = GAILConfig(**SMALL, access_to_expert=True, n_extra_episodes=2)
+    spec = gail_module.GroupSpec.of([config], 3000)
     start = rollout.rollout(env, cartpole_expert, 0, 1)
     data = rollout.append_pairs(rollout.empty_buffer(3000, 4), start.obs, start.actions, start.mask)
     weak = trees.compile_tree(
@@ -137,12 +141,20 @@ def test_sample_with_cost_pool_is_a_weighted_resample(cartpole_expert):
     tree = trees.compile_tree(
         trees.fit(np.asarray(start.obs[0]), np.asarray(start.actions[0]), max_depth=2)
     )
-    state = discriminator.init(jax.random.key(0), 5)
-    spec = GAILConfig(**SMALL, sample_with_cost=True).epoch_spec
-    _, pool_states, _, keep, _ = gail_module._select_jit(
-        env, cartpole_expert, tree, state, data, jax.random.key(1), spec
+    config = GAILConfig(**SMALL, sample_with_cost=True)
+    one = gail_module._stack  # a group of one member
+    _, pool_states, _, keep, _ = gail_module._select_group_jit(
+        env,
+        cartpole_expert,
+        one([tree]),
+        one([discriminator.init(jax.random.key(0), 6)]),
+        one([data]),
+        jax.random.key(1)[None],
+        gail_module.Flags.of([config]),
+        jnp.array([True]),
+        gail_module.GroupSpec.of([config], 1000),
     )
-    pool_states = np.asarray(pool_states)[:1000]  # the 2N = 1000 draws
+    pool_states, keep = np.asarray(pool_states)[0, :1000], np.asarray(keep)[0]  # the 2N draws
     unique = np.unique(pool_states, axis=0)
     assert len(unique) < 1000  # with replacement: duplicates
     c = np.asarray(costs.action_costs(cartpole_expert, jnp.asarray(pool_states)))
@@ -154,15 +166,21 @@ def test_sample_with_cost_pool_is_a_weighted_resample(cartpole_expert):
 def test_discriminate_with_cost_adds_the_cost_for_expert_and_generator_states(cartpole_expert):
     states = jnp.asarray(np.random.default_rng(0).normal(size=(50, 4)) * 0.1, jnp.float32)
     actions = jnp.arange(50, dtype=jnp.int32) % 2
-    spec_on = GAILConfig(discriminate_with_cost=True, cost="viper").epoch_spec
-    spec_off = GAILConfig().epoch_spec
-    x = gail_module._features(cartpole_expert, states, actions, spec_on)
+    spec = gail_module.GroupSpec.of([GAILConfig(discriminate_with_cost=True, cost="viper")], 500)
+    x = gail_module._features(cartpole_expert, states, actions, True, spec)
     assert x.shape == (50, 6)
     np.testing.assert_array_equal(x[:, :4], states)
     np.testing.assert_array_equal(x[:, 4], actions)
     np.testing.assert_allclose(x[:, 5], costs.action_costs(cartpole_expert, states, "viper"))
-    assert gail_module._features(cartpole_expert, states, actions, spec_off).shape == (50, 5)
-    # the same function builds both sides in _select, so generator rows carry c(s) as well
+    # without the option (in a group where others use it), the cost column is exactly zero
+    off = gail_module._features(cartpole_expert, states, actions, False, spec)
+    np.testing.assert_array_equal(off[:, :5], x[:, :5])
+    assert not np.asarray(off[:, 5]).any()
+    spec_no_cost = gail_module.GroupSpec.of([GAILConfig()], 500)
+    np.testing.assert_array_equal(
+        gail_module._features(cartpole_expert, states, actions, False, spec_no_cost), off
+    )
+    # the same function builds both sides in _prepare, so generator rows carry c(s) as well
     q = jax.vmap(cartpole_expert.values)(states)
     np.testing.assert_allclose(x[:, 5], q.max(1) - q.min(1), rtol=1e-6)
 
@@ -293,3 +311,54 @@ def test_bad_inputs(cartpole_expert):
         gail("CartPole-v1", policies.controller("CartPole-v1"), GAILConfig(sample_with_cost=True))
     with pytest.raises(ValueError, match="takes observations of size 4, but MountainCar-v0"):
         gail("MountainCar-v0", cartpole_expert, GAILConfig())
+
+
+@pytest.mark.parametrize(
+    "rows, valid, chunk_rows",
+    [(700, (0, 600), None), (3000, (300, 2600), 2048), (3000, (700, 1900), 1024)],
+)
+def test_group_training_gives_each_member_its_full_batch_gradient(rows, valid, chunk_rows):
+    # members with different valid ranges (long and short chunks, leading rows skipped): one
+    # lockstep step is, for each member, one Adam step on its own full-batch gradient
+    rng = np.random.default_rng(2)
+    n_group = 3
+    ex = jnp.asarray(rng.normal(size=(n_group, rows, 5)), jnp.float32)
+    gx = jnp.asarray(rng.normal(size=(n_group, rows, 5)) + 0.3, jnp.float32)
+    idx = np.arange(rows)
+    ends = [valid[1], valid[1] // 2, 0]  # the last member has no data at all
+    masks = jnp.asarray(np.stack([(idx >= valid[0]) & (idx < e) for e in ends]))
+    states = [discriminator.init(jax.random.key(i), 5) for i in range(n_group)]
+    keys = jax.random.split(jax.random.key(4), n_group)
+    group, _ = discriminator.train_group(
+        gail_module._stack(states), ex, masks, gx, masks, keys, 1, chunk_rows
+    )
+    for m in range(n_group):
+        grads = jax.grad(discriminator.bce_loss)(
+            states[m].params, ex[m], masks[m], gx[m], masks[m], jax.random.split(keys[m], 1)[0]
+        )
+        updates, _ = discriminator.OPTIMIZER.update(grads, states[m].opt_state, states[m].params)
+        manual = optax.apply_updates(states[m].params, updates)
+        got = jax.tree.map(lambda a, m=m: a[m], group.params)
+        for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(manual), strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
+
+
+def test_a_lockstep_group_gives_each_member_its_own_run(cartpole_expert):
+    # mixed depths and options in one group; each member as if it had run alone
+    members = [
+        (GAILConfig(**{**SMALL, "depth": 1}), 0),
+        (GAILConfig(**SMALL, **ALL_ON), 1),
+        (GAILConfig(**SMALL, own_generator_trajectories=True, sample_with_cost=True), 1),
+    ]
+    together = gail_module.gail_group("CartPole-v1", cartpole_expert, members)
+    for (config, seed), ex in zip(members, together, strict=True):
+        alone = gail("CartPole-v1", cartpole_expert, config, seed=seed)
+        assert [c.label for c in ex.candidates] == [c.label for c in alone.candidates]
+        assert ex.n_expert_pairs == alone.n_expert_pairs
+        assert ex.arrays.max_depth == config.depth
+        assert [h["n_kept"] for h in ex.history] == [h["n_kept"] for h in alone.history]
+        assert _same_tree(ex, alone)
+    with pytest.raises(ValueError, match="must share 'epochs'"):
+        gail_module.gail_group(
+            "CartPole-v1", cartpole_expert, [(GAILConfig(epochs=2), 0), (GAILConfig(epochs=3), 0)]
+        )

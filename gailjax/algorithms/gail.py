@@ -18,15 +18,20 @@ set held out from discriminator training):
 The tree returned is the candidate with the highest mean evaluation return over all epochs,
 the starting tree included (Follow-The-Leader).
 
-Everything but the scikit-learn fit runs in two jitted functions per epoch (:func:`_select` for
-steps 2-4, :func:`_aggregate` for step 6), over fixed-capacity buffers: after the first epoch,
-nothing recompiles, in this run or any later one of the same shapes.
+Lockstep: :func:`gail_group` runs several configurations together (one run is a group of
+one). Per epoch, everything but the scikit-learn fits runs in three jitted calls for the whole
+group: a batched evaluation rollout, :func:`_select_group` (steps 2-4, with the G
+discriminators trained side by side) and :func:`_aggregate_group` (step 6). The options are
+traced booleans and the buffers have fixed capacity, so after the first epoch nothing
+recompiles, in this run or any later one of the same shapes. Random draws that index rows are
+counter-based (:mod:`gailjax.hashing`), so a run gives the same tree alone or in a group.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import warnings
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -38,7 +43,8 @@ from gailjax import envs as envs_lib
 from gailjax import trees
 from gailjax.algorithms.base import Candidate, Extraction, extraction_from_candidates
 from gailjax.envs import EnvSpec
-from gailjax.metrics import evaluate, policy_actions
+from gailjax.hashing import uniform_at
+from gailjax.metrics import evaluate, policy_actions, return_stats
 from gailjax.policies import Policy, check_expert_for_env
 from gailjax.rollout import (
     PairBuffer,
@@ -101,34 +107,73 @@ class GAILConfig:
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
-    @property
-    def epoch_spec(self) -> EpochSpec:
-        """The settings the jitted epoch functions depend on (and are compiled for)."""
-        return EpochSpec(
-            disc_steps=self.disc_steps,
-            n_extra_episodes=self.n_extra_episodes,
-            own_generator_trajectories=self.own_generator_trajectories,
-            sample_with_cost=self.sample_with_cost,
-            discriminate_with_cost=self.discriminate_with_cost,
-            cost=self.cost,
-            pairing=self.pairing,
-            generator_chunk=self.generator_chunk,
-        )
+
+# the settings every member of a lockstep group shares (they fix shapes and compiled code)
+SHARED_FIELDS = (
+    "epochs",
+    "disc_steps",
+    "n_expert_episodes",
+    "n_extra_episodes",
+    "n_eval_episodes",
+    "cost",
+    "pairing",
+    "generator_chunk",
+)
+FLAG_FIELDS = (
+    "own_generator_trajectories",
+    "access_to_expert",
+    "sample_with_cost",
+    "discriminate_with_cost",
+)
+
+
+class Flags(NamedTuple):
+    """The four options of each member of a group, as traced booleans ``[G]``: configurations
+    that differ only in options share one compiled program."""
+
+    own_generator: jax.Array
+    access: jax.Array
+    sample_with_cost: jax.Array
+    discriminate_with_cost: jax.Array
+
+    @classmethod
+    def of(cls, configs) -> Flags:
+        return cls(*(jnp.array([bool(getattr(c, f)) for c in configs]) for f in FLAG_FIELDS))
 
 
 @dataclasses.dataclass(frozen=True)
-class EpochSpec:
-    """Static part of a GAIL epoch: runs that differ only in epochs, depth, evaluation or
-    pruning share compiled code."""
+class GroupSpec:
+    """Static part of a lockstep GAIL epoch: what the compiled programs depend on."""
 
     disc_steps: int
     n_extra_episodes: int
-    own_generator_trajectories: bool
-    sample_with_cost: bool
-    discriminate_with_cost: bool
     cost: str
     pairing: str
     generator_chunk: int
+    any_own_generator: bool  # compile the own-rollout generator at all
+    any_cost: bool  # compute c(s) at all (it needs the expert's values)
+    chunk_rows: int  # discriminator gradient chunk
+
+    @classmethod
+    def of(cls, configs, capacity: int) -> GroupSpec:
+        first = configs[0]
+        return cls(
+            disc_steps=first.disc_steps,
+            n_extra_episodes=first.n_extra_episodes,
+            cost=first.cost,
+            pairing=first.pairing,
+            generator_chunk=first.generator_chunk,
+            any_own_generator=any(c.own_generator_trajectories for c in configs),
+            any_cost=any(c.uses_cost for c in configs),
+            chunk_rows=disc.chunk_rows_for(capacity),
+        )
+
+
+def disc_input_dim(obs_dim: int) -> int:
+    """Discriminator inputs ``[s, a, c]``: the cost column is 0 unless
+    ``discriminate_with_cost``, so every run has the same network (and the same initial
+    weights for a seed) whatever its options."""
+    return obs_dim + 2
 
 
 def gail(
@@ -137,88 +182,203 @@ def gail(
     config: GAILConfig = GAILConfig(),
     seed: int = 0,
 ) -> Extraction:
-    """Extract a decision tree from ``expert`` with GAIL (Algorithm 1); deterministic per seed."""
+    """Extract a decision tree from ``expert`` with GAIL (Algorithm 1); deterministic per seed.
+
+    One run is a lockstep group of one: :func:`gail_group` with ``[(config, seed)]``.
+    """
+    return gail_group(env, expert, [(config, seed)])[0]
+
+
+def gail_group(
+    env: str | EnvSpec,
+    expert: Policy,
+    members,
+    *,
+    pad_depth: int | None = None,
+) -> list[Extraction]:
+    """Run several GAIL configurations in lockstep; one :class:`Extraction` per member.
+
+    ``members`` is a sequence of ``(GAILConfig, seed)``. They must agree on
+    :data:`SHARED_FIELDS` (these fix the shapes); depth, pruning, early stopping and the four
+    options may differ. Each epoch runs as ONE batched evaluation rollout, ONE jitted
+    selection (generator pairs, G discriminators trained side by side, sampling, acceptance)
+    and ONE jitted aggregation for the whole group; the host then refits the members' trees.
+    Each member uses only its own seed's random keys, so its result does not depend on the
+    other members (up to float rounding in batched matrix products). A member that stops
+    early is frozen while the others go on. Trees are compiled padded to ``pad_depth``
+    (default: the deepest member), so groups of mixed depths share compiled code.
+    """
     env = envs_lib.make(env)
-    if not isinstance(config, GAILConfig):
-        raise TypeError(f"config: expected a GAILConfig, got {type(config).__name__}")
+    members = [(c, int(s)) for c, s in members]
+    configs = [c for c, _ in members]
+    _check_group(configs)
     check_expert_for_env(expert, env)
-    if config.uses_cost:
+    if any(c.uses_cost for c in configs):
         costs_lib.check_expert_has_values(expert, "sample_with_cost / discriminate_with_cost")
-    key = as_key(seed)
-    key_expert_eval, key_data, key_start, key_disc, key_epochs = jax.random.split(key, 5)
+    first = configs[0]
+    n_members = len(members)
+    pad_depth = max(c.depth for c in configs) if pad_depth is None else int(pad_depth)
+    if pad_depth < max(c.depth for c in configs):
+        raise ValueError(f"pad_depth: {pad_depth} is below the deepest member's depth")
+    capacity = max(c.expert_capacity(env.max_steps) for c in configs)
+    spec = GroupSpec.of(configs, capacity)
+    flags = Flags.of(configs)
 
-    expert_stats = evaluate(env, expert, key_expert_eval, config.n_eval_episodes)
-    capacity = config.expert_capacity(env.max_steps)
-    traj = rollout(env, expert, key_data, config.n_expert_episodes)
-    data = append_pairs(
-        empty_buffer(capacity, env.obs_dim),
-        paired_states(traj, config.pairing),
-        traj.actions,
-        traj.mask,
-    )
-    if config.uses_cost and config.cost == "paper_code":
-        _warn_about_paper_code_costs(expert, data, env)
-
-    tree = _starting_tree(env, key_start, config, seed)
-    arrays = trees.compile_tree(tree, config.depth)
-    input_dim = env.obs_dim + 1 + int(config.discriminate_with_cost)
-    disc_state = disc.init(key_disc, input_dim)
-
-    candidates: list[Candidate] = []
-    history: list[dict] = []
-    stopped_early = False
-    label = "start"
-    for epoch in range(1, config.epochs + 1):
-        key_eval, key_select, key_aggregate = jax.random.split(
-            jax.random.fold_in(key_epochs, epoch), 3
+    keys = [jax.random.split(as_key(seed), 5) for _, seed in members]
+    key_epochs = [k[4] for k in keys]
+    # expert evaluation and the initial expert data depend only on the seed: once per seed
+    expert_stats, initial = {}, {}
+    for config, seed in members:
+        if seed in expert_stats:
+            continue
+        key_expert_eval, key_data = keys[[s for _, s in members].index(seed)][:2]
+        expert_stats[seed] = evaluate(env, expert, key_expert_eval, first.n_eval_episodes)
+        traj = rollout(env, expert, key_data, first.n_expert_episodes)
+        initial[seed] = append_pairs(
+            empty_buffer(capacity, env.obs_dim),
+            paired_states(traj, first.pairing),
+            traj.actions,
+            traj.mask,
         )
-        stats = evaluate(env, trees.as_policy(arrays), key_eval, config.n_eval_episodes)
-        candidates.append(Candidate(label=label, tree=tree, arrays=arrays, reward=stats))
-        if config.early_stop and stats.mean >= expert_stats.mean and stats.std <= expert_stats.std:
-            stopped_early = True
-            break
-        disc_state, pool_states, pool_actions, keep, info = _select_jit(
-            env, expert, arrays, disc_state, data, key_select, config.epoch_spec
-        )
-        keep = np.asarray(keep)
-        record = {
-            "epoch": epoch,
-            "reward_before": stats.mean,
-            "n_expert_pairs": int(data.count),
-            "n_kept": int(keep.sum()),
-            **{k: float(v) for k, v in info.items()},
-        }
-        if keep.any():
-            tree = trees.fit(
-                np.asarray(pool_states)[keep],
-                np.asarray(pool_actions)[keep],
-                max_depth=config.depth,
-                ccp_alpha=config.ccp_alpha,
-                random_state=seed,
+        if config.uses_cost and config.cost == "paper_code":
+            _warn_about_paper_code_costs(expert, initial[seed], env)
+    data = _stack([initial[seed] for _, seed in members])
+
+    member_trees = [
+        _starting_tree(env, k[2], c, seed) for (c, seed), k in zip(members, keys, strict=True)
+    ]
+    padded = [trees.compile_tree(t, pad_depth) for t in member_trees]
+    disc_state = _stack([disc.init(k[3], disc_input_dim(env.obs_dim)) for k in keys])
+
+    candidates: list[list[Candidate]] = [[] for _ in members]
+    history: list[list[dict]] = [[] for _ in members]
+    stopped = [False] * n_members
+    labels = ["start"] * n_members
+    for epoch in range(1, first.epochs + 1):
+        epoch_keys = [jax.random.split(jax.random.fold_in(k, epoch), 3) for k in key_epochs]
+        arrays = _stack(padded)
+        returns = np.asarray(
+            _tree_returns_jit(
+                env, arrays, jnp.stack([k[0] for k in epoch_keys]), first.n_eval_episodes
             )
-            arrays = trees.compile_tree(tree, config.depth)
-        label = f"epoch {epoch}"
-        if config.access_to_expert:
-            data = _aggregate_jit(env, expert, arrays, data, key_aggregate, config.epoch_spec)
-        history.append(record)
-    if not stopped_early:
-        key_final = jax.random.fold_in(key_epochs, config.epochs + 1)
-        stats = evaluate(env, trees.as_policy(arrays), key_final, config.n_eval_episodes)
-        candidates.append(Candidate(label=label, tree=tree, arrays=arrays, reward=stats))
+        )
+        for m, (config, _) in enumerate(members):
+            if stopped[m]:
+                continue
+            stats = return_stats(returns[m])
+            candidates[m].append(_candidate(labels[m], member_trees[m], config, stats))
+            target = expert_stats[members[m][1]]
+            if config.early_stop and stats.mean >= target.mean and stats.std <= target.std:
+                stopped[m] = True
+        active_list = [not s for s in stopped]
+        if not any(active_list):
+            break
+        active = jnp.array(active_list)
+        disc_state, pool_states, pool_actions, keep, info = _select_group_jit(
+            env,
+            expert,
+            arrays,
+            disc_state,
+            data,
+            jnp.stack([k[1] for k in epoch_keys]),
+            flags,
+            active,
+            spec,
+        )
+        keep, pool_states, pool_actions = map(np.asarray, (keep, pool_states, pool_actions))
+        info = {k: np.asarray(v) for k, v in info.items()}
+        counts = np.asarray(data.count)
+        for m, (config, seed) in enumerate(members):
+            if not active_list[m]:
+                continue
+            history[m].append(
+                {
+                    "epoch": epoch,
+                    "reward_before": candidates[m][-1].reward.mean,
+                    "n_expert_pairs": int(counts[m]),
+                    "n_kept": int(keep[m].sum()),
+                    **{k: v[m].item() for k, v in info.items()},
+                }
+            )
+            if keep[m].any():
+                member_trees[m] = trees.fit(
+                    pool_states[m][keep[m]],
+                    pool_actions[m][keep[m]],
+                    max_depth=config.depth,
+                    ccp_alpha=config.ccp_alpha,
+                    random_state=seed,
+                )
+                padded[m] = trees.compile_tree(member_trees[m], pad_depth)
+            labels[m] = f"epoch {epoch}"
+        grow = flags.access & active
+        if bool(grow.any()):
+            data = _aggregate_group_jit(
+                env,
+                expert,
+                _stack(padded),
+                data,
+                jnp.stack([k[2] for k in epoch_keys]),
+                grow,
+                spec,
+            )
 
-    return extraction_from_candidates(
-        "gail",
-        env.name,
-        candidates,
-        config={
-            **config.to_dict(),
-            "seed": seed,
-            "stopped_early": stopped_early,
-            "expert_reward": expert_stats.to_dict(),
-        },
-        expert_data=data.to_dataset(),
-        history=history,
+    if not all(stopped):
+        final_keys = jnp.stack([jax.random.fold_in(k, first.epochs + 1) for k in key_epochs])
+        returns = np.asarray(
+            _tree_returns_jit(env, _stack(padded), final_keys, first.n_eval_episodes)
+        )
+        for m, (config, _) in enumerate(members):
+            if not stopped[m]:
+                stats = return_stats(returns[m])
+                candidates[m].append(_candidate(labels[m], member_trees[m], config, stats))
+
+    data_host = jax.tree.map(np.asarray, data)
+    results = []
+    for m, (config, seed) in enumerate(members):
+        member_data = PairBuffer(
+            data_host.states[m], data_host.actions[m], data_host.count[m]
+        ).to_dataset()
+        results.append(
+            extraction_from_candidates(
+                "gail",
+                env.name,
+                candidates[m],
+                config={
+                    **config.to_dict(),
+                    "seed": seed,
+                    "stopped_early": stopped[m],
+                    "expert_reward": expert_stats[seed].to_dict(),
+                },
+                expert_data=member_data,
+                history=history[m],
+            )
+        )
+    return results
+
+
+def _check_group(configs) -> None:
+    if not configs:
+        raise ValueError("members: expected at least one (GAILConfig, seed) pair, got none")
+    for c in configs:
+        if not isinstance(c, GAILConfig):
+            raise TypeError(f"config: expected a GAILConfig, got {type(c).__name__}")
+    for field in SHARED_FIELDS:
+        values = {getattr(c, field) for c in configs}
+        if len(values) > 1:
+            raise ValueError(
+                f"members: a lockstep group must share {field!r}, got {sorted(values, key=str)}; "
+                "run configurations that differ in it as separate groups"
+            )
+
+
+def _candidate(label, tree, config: GAILConfig, stats) -> Candidate:
+    return Candidate(
+        label=label, tree=tree, arrays=trees.compile_tree(tree, config.depth), reward=stats
     )
+
+
+def _stack(items):
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *items)
 
 
 def _starting_tree(env: EnvSpec, key, config: GAILConfig, seed: int):
@@ -233,95 +393,168 @@ def _starting_tree(env: EnvSpec, key, config: GAILConfig, seed: int):
     )
 
 
-def _features(expert, states, actions, config: EpochSpec):
-    """Discriminator inputs ``[s, a (, c(s))]``, the action as its integer index."""
-    parts = [states, actions[:, None].astype(jnp.float32)]
-    if config.discriminate_with_cost:
-        parts.append(costs_lib.action_costs(expert, states, config.cost)[:, None])
+def _tree_returns(env, arrays, keys, n_episodes: int):
+    """Episode returns ``[G, n_episodes]`` of G stacked trees: one batched rollout."""
+
+    def returns(tree_arrays, key):
+        return rollout_batch(env, trees.as_policy(tree_arrays), key, n_episodes).returns
+
+    return jax.vmap(returns)(arrays, keys)
+
+
+_tree_returns_jit = jax.jit(_tree_returns, static_argnames=("n_episodes",))
+
+
+def _features(expert, states, actions, with_cost, spec: GroupSpec):
+    """Discriminator inputs ``[s, a, c]``, the action as its integer index; ``c = c(s)`` where
+    ``with_cost`` (a traced bool), else 0."""
+    if spec.any_cost:
+        c = costs_lib.action_costs(expert, states, spec.cost)
+        cost = jnp.where(with_cost, c, 0.0)
+    else:
+        cost = jnp.zeros(states.shape[0], jnp.float32)
+    parts = [states, actions[:, None].astype(jnp.float32), cost[:, None]]
     return jnp.concatenate(parts, axis=1)
 
 
-def _generator_pairs(env, arrays, data: PairBuffer, key, config: EpochSpec):
-    """tau_G: T's own rollouts until N pairs (episode after episode), or (s, T(s)) on tau_E."""
+def _generator_pairs(env, arrays, data: PairBuffer, key, own_generator, spec: GroupSpec):
+    """tau_G: T's own rollouts until N pairs (episode after episode) where ``own_generator``,
+    else ``(s, T(s))`` on the states of tau_E."""
+    on_expert_states = trees.predict_batch(arrays, data.states)
+    if not spec.any_own_generator:
+        return data.states, on_expert_states
     tree_policy = trees.as_policy(arrays)
-    if not config.own_generator_trajectories:
-        return data.states, trees.predict_batch(arrays, data.states)
 
     def collecting(carry):
         buffer, _ = carry
-        return buffer.count < data.count
+        return own_generator & (buffer.count < data.count)
 
     def collect(carry):
         buffer, key_loop = carry
         key_loop, key_roll = jax.random.split(key_loop)
-        traj = rollout_batch(env, tree_policy, key_roll, config.generator_chunk)
-        states = paired_states(traj, config.pairing)
+        traj = rollout_batch(env, tree_policy, key_roll, spec.generator_chunk)
+        states = paired_states(traj, spec.pairing)
         return append_pairs(buffer, states, traj.actions, traj.mask), key_loop
 
     buffer, _ = jax.lax.while_loop(
         collecting, collect, (empty_buffer(data.capacity, env.obs_dim), key)
     )
-    return buffer.states, buffer.actions
+    states = jnp.where(own_generator, buffer.states, data.states)
+    return states, jnp.where(own_generator, buffer.actions, on_expert_states)
 
 
-def _select(env, expert, arrays, disc_state, data: PairBuffer, key, config: EpochSpec):
-    """Steps 2-4: generator pairs, discriminator training, cost sampling, acceptance."""
-    key_gen, key_train, key_draw, key_accept = jax.random.split(key, 4)
+def _prepare(env, expert, arrays, data: PairBuffer, key, flags: Flags, spec: GroupSpec):
+    """Step 2 for one member: generator pairs and both sides' discriminator inputs."""
     n = data.count
     n_val = (n // 5).astype(jnp.int32)  # floor(0.2 N): held out, only reported
     rows = jnp.arange(data.capacity)
     valid = rows < n
+    gen_states, gen_actions = _generator_pairs(env, arrays, data, key, flags.own_generator, spec)
+    expert_x = _features(expert, data.states, data.actions, flags.discriminate_with_cost, spec)
+    gen_x = _features(expert, gen_states, gen_actions, flags.discriminate_with_cost, spec)
     train_rows = valid & (rows >= n_val)
     val_rows = valid & (rows < n_val)
+    return gen_states, gen_actions, expert_x, gen_x, train_rows, val_rows
 
-    gen_states, gen_actions = _generator_pairs(env, arrays, data, key_gen, config)
-    expert_x = _features(expert, data.states, data.actions, config)
-    gen_x = _features(expert, gen_states, gen_actions, config)
-    disc_state, disc_metrics = disc.train(
-        disc_state, expert_x, train_rows, gen_x, train_rows, key_train, config.disc_steps
-    )
 
+def _accept(expert, params, data, gen, key, sample_with_cost, spec: GroupSpec):
+    """Step 4 for one member: the pool, cost sampling, and acceptance with probability D(x)."""
+    gen_states, gen_actions, expert_x, gen_x, _, val_rows = gen
+    key_draw, key_expert, key_gen, key_drawn = jax.random.split(key, 4)
+    n = data.count
+    rows = jnp.arange(data.capacity)
+    valid = rows < n
+    # acceptance coins by row (counter-based): the same for a run in any buffer size
+    coins = jnp.concatenate([uniform_at(key_expert, rows), uniform_at(key_gen, rows)])
     pool_states = jnp.concatenate([data.states, gen_states])
     pool_actions = jnp.concatenate([data.actions, gen_actions])
     pool_x = jnp.concatenate([expert_x, gen_x])
     pool_valid = jnp.concatenate([valid, valid])
-    if config.sample_with_cost:
+    if spec.any_cost:
         weights = costs_lib.sampling_weights(
-            costs_lib.action_costs(expert, pool_states, config.cost), pool_valid
+            costs_lib.action_costs(expert, pool_states, spec.cost), pool_valid
         )
         draws = costs_lib.draw_with_replacement(key_draw, weights, pool_states.shape[0])
-        pool_states, pool_actions, pool_x = pool_states[draws], pool_actions[draws], pool_x[draws]
-        pool_valid = jnp.arange(pool_states.shape[0]) < 2 * n  # 2N draws with replacement
-    p_expert = disc.prob_expert(disc_state.params, pool_x)
-    keep = pool_valid & (jax.random.uniform(key_accept, p_expert.shape) < p_expert)
+        pool_states = jnp.where(sample_with_cost, pool_states[draws], pool_states)
+        pool_actions = jnp.where(sample_with_cost, pool_actions[draws], pool_actions)
+        pool_x = jnp.where(sample_with_cost, pool_x[draws], pool_x)
+        draw_index = jnp.arange(pool_states.shape[0])
+        pool_valid = jnp.where(sample_with_cost, draw_index < 2 * n, pool_valid)  # 2N draws
+        coins = jnp.where(sample_with_cost, uniform_at(key_drawn, draw_index), coins)
+    p_expert = disc.prob_expert(params, pool_x)
+    keep = pool_valid & (coins < p_expert)
 
-    def held_out_accuracy():
-        p_e = disc.prob_expert(disc_state.params, expert_x)
-        p_g = disc.prob_expert(disc_state.params, gen_x)
-        w = val_rows.astype(jnp.float32)
-        correct = jnp.sum(w * (p_e > 0.5)) + jnp.sum(w * (p_g < 0.5))
-        return correct / jnp.maximum(2 * w.sum(), 1.0)
+    p_e = disc.prob_expert(params, expert_x)
+    p_g = disc.prob_expert(params, gen_x)
+    w = val_rows.astype(jnp.float32)
+    correct = jnp.sum(w * (p_e > 0.5)) + jnp.sum(w * (p_g < 0.5))
+    info = {
+        "disc_heldout_accuracy": correct / jnp.maximum(2 * w.sum(), 1.0),
+        "mean_p_expert": jnp.sum(p_expert * pool_valid) / jnp.maximum(pool_valid.sum(), 1),
+    }
+    return pool_states, pool_actions, keep, info
 
+
+def _select_group(env, expert, arrays, disc_state, data, keys, flags, active, spec: GroupSpec):
+    """Steps 2-4 for a whole group: generator pairs, G discriminators trained side by side,
+    cost sampling, acceptance. Members not ``active`` (stopped early) keep their state."""
+    split = jax.vmap(lambda k: jax.random.split(k, 3))(keys)
+    key_gen, key_train, key_accept = split[:, 0], split[:, 1], split[:, 2]
+    gen = jax.vmap(lambda a, d, k, f: _prepare(env, expert, a, d, k, f, spec))(
+        arrays, data, key_gen, flags
+    )
+    _, _, expert_x, gen_x, train_rows, _ = gen
+    train_rows = train_rows & active[:, None]
+    trained, disc_metrics = disc.train_group(
+        disc_state,
+        expert_x,
+        train_rows,
+        gen_x,
+        train_rows,
+        key_train,
+        spec.disc_steps,
+        spec.chunk_rows,
+    )
+    disc_state = _where_member(active, trained, disc_state)
+    pool_states, pool_actions, keep, info = jax.vmap(
+        lambda p, d, g, k, s: _accept(expert, p, d, g, k, s, spec)
+    )(disc_state.params, data, gen, key_accept, flags.sample_with_cost)
     info = {
         "disc_loss_first": disc_metrics.loss_first,
         "disc_loss_last": disc_metrics.loss_last,
         "disc_train_accuracy": disc_metrics.accuracy,
-        "disc_heldout_accuracy": held_out_accuracy(),
-        "mean_p_expert": jnp.sum(p_expert * pool_valid) / jnp.maximum(pool_valid.sum(), 1),
+        "disc_train_rows": 2 * train_rows.sum(1),  # expert + generator rows per step
+        **info,
     }
-    return disc_state, pool_states, pool_actions, keep, info
+    return disc_state, pool_states, pool_actions, keep & active[:, None], info
 
 
-def _aggregate(env, expert, arrays, data: PairBuffer, key, config: EpochSpec) -> PairBuffer:
+def _where_member(which, new, old):
+    """Per member (leading axis): ``new`` where ``which``, else ``old``."""
+
+    def pick(a, b):
+        return jnp.where(which.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
+
+    return jax.tree.map(pick, new, old)
+
+
+def _aggregate(env, expert, arrays, data: PairBuffer, key, spec: GroupSpec) -> PairBuffer:
     """Step 6: every state the tree visits in ``n_extra_episodes``, labelled by the expert."""
-    traj = rollout_batch(env, trees.as_policy(arrays), key, config.n_extra_episodes)
+    traj = rollout_batch(env, trees.as_policy(arrays), key, spec.n_extra_episodes)
     labels = policy_actions(expert, traj.obs.reshape(-1, env.obs_dim), key)
     labels = labels.reshape(traj.actions.shape)
-    return append_pairs(data, paired_states(traj, config.pairing), labels, traj.mask)
+    return append_pairs(data, paired_states(traj, spec.pairing), labels, traj.mask)
 
 
-_select_jit = jax.jit(_select, static_argnames=("config",))
-_aggregate_jit = jax.jit(_aggregate, static_argnames=("config",))
+def _aggregate_group(env, expert, arrays, data, keys, grow, spec: GroupSpec):
+    """Step 6 for the members where ``grow`` (access to the expert, still running)."""
+    grown = jax.vmap(lambda a, d, k: _aggregate(env, expert, a, d, k, spec))(arrays, data, keys)
+    return _where_member(grow, grown, data)
+
+
+_select_group_jit = jax.jit(_select_group, static_argnames=("spec",))
+_aggregate_jit = jax.jit(_aggregate, static_argnames=("spec",))
+_aggregate_group_jit = jax.jit(_aggregate_group, static_argnames=("spec",))
 
 
 def _warn_about_paper_code_costs(expert, data: PairBuffer, env: EnvSpec) -> None:
