@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import pickle
 import sys
 import time
@@ -249,7 +250,9 @@ def build_parser() -> argparse.ArgumentParser:
             "Run every configuration of a grid (a preset or a TOML file) into DIR/runs.jsonl, one "
             "durable row per finished run. Running the same command again skips what is "
             "finished, so a killed sweep resumes where it stopped. Then writes and prints the "
-            "tables (see `gailjax tables`). This runner goes one configuration at a time."
+            "tables (see `gailjax tables`). GAIL runs that share an environment, a depth and "
+            "access_to_expert advance in lockstep, --group-size at a time; groups run in "
+            "--workers processes."
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
@@ -257,6 +260,18 @@ def build_parser() -> argparse.ArgumentParser:
     which.add_argument("--preset", choices=["paper", "smoke"], help="a built-in grid")
     which.add_argument("--grid", type=Path, help="a TOML grid file (see gailjax/sweep/config.py)")
     sw.add_argument("--out", type=Path, required=True, help="the store's folder (DIR)")
+    sw.add_argument(
+        "--workers",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="worker processes, one compute thread each (1: run in this process)",
+    )
+    sw.add_argument("--group-size", type=int, default=16, help="GAIL runs per lockstep group")
+    sw.add_argument(
+        "--sequential",
+        action="store_true",
+        help="the reference runner: one configuration at a time (same results, slower)",
+    )
     sw.set_defaults(func=cmd_sweep)
 
     tb = sub.add_parser(
@@ -287,7 +302,19 @@ def cmd_sweep(args) -> int:
     store = Store(args.out)
     done = len(store.finished_keys() & {s.key for s in specs})
     _say(f"sweep: {len(specs)} runs, {done} already finished in {store.path}")
-    ran = run_grid(specs, store, n_eval_episodes=settings["n_eval_episodes"], **settings["gail"])
+    if args.workers < 1:
+        raise ValueError(f"--workers: expected >= 1, got {args.workers}")
+    if args.group_size < 1:
+        raise ValueError(f"--group-size: expected >= 1, got {args.group_size}")
+    ran = run_grid(
+        specs,
+        store,
+        n_eval_episodes=settings["n_eval_episodes"],
+        workers=args.workers,
+        group_size=args.group_size,
+        lockstep=not args.sequential,
+        **settings["gail"],
+    )
     _say(f"sweep: ran {ran} runs")
     return cmd_tables(argparse.Namespace(dir=args.out))
 

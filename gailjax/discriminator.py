@@ -52,6 +52,7 @@ OPTIMIZER = optax.adam(LEARNING_RATE)
 # Short chunks for small buffers, long ones (fewer, larger matmuls) for large buffers.
 CHUNK_ROWS = 256
 LONG_CHUNK_ROWS = 2048
+TAIL_ROWS = (256, 512, 768, 1024, 1536)  # sizes of the one last chunk after the long ones
 
 
 class DiscState(NamedTuple):
@@ -123,10 +124,10 @@ def _chunk_loss(params, expert_x, expert_mask, gen_x, gen_mask, seeds, first_row
 
 
 def chunk_rows_for(capacity: int) -> int:
-    """Rows per gradient chunk for buffers of ``capacity`` rows: long chunks (fewer, larger
-    matrix products: ~2x the FLOP rate on CPU) when the buffer can hold many rows, short ones
-    when it cannot, so a small data set is not padded far beyond its size."""
-    return LONG_CHUNK_ROWS if capacity >= 2 * LONG_CHUNK_ROWS else CHUNK_ROWS
+    """Rows per long gradient chunk for buffers of ``capacity`` rows: 2048 (on CPU, fewer and
+    larger matrix products run at about twice the FLOP rate of 256-row ones; much larger ones
+    fall out of cache), or the buffer rounded up to 256 rows if smaller."""
+    return min(LONG_CHUNK_ROWS, -(-capacity // CHUNK_ROWS) * CHUNK_ROWS)
 
 
 def train(
@@ -171,16 +172,17 @@ def train_group(
     ``gen_x`` ``[G, R, d]``, the masks ``[G, R]`` and ``key`` ``[G]``. Discriminator ``g`` sees
     only its own rows and keys, so its result does not depend on the others.
 
-    Each step's gradient is the exact full-batch gradient, summed over chunks: long ones of
-    ``chunk_rows`` rows (default :func:`chunk_rows_for` the buffer) while at least half of one
-    remains, then :data:`CHUNK_ROWS`-row ones. Only chunks up to the group's last valid row are
-    visited (dynamic trip counts, shared by the group), so a half-empty buffer costs about
-    half as much, with no recompilation. Chunks past a member's own last row add exact zeros.
+    Each step's gradient is the exact full-batch gradient, summed over chunks: as many of
+    ``chunk_rows`` rows (default :func:`chunk_rows_for` the buffer) as fit, then one tail chunk
+    of the smallest of :data:`TAIL_ROWS` that covers the rest. Only rows from the group's first
+    to its last valid row are visited (dynamic trip count and tail size, shared by the group),
+    so a half-empty buffer costs about half as much, with no recompilation. Rows outside a
+    member's own valid rows add exact zeros.
     """
     n_group, rows = expert_x.shape[:2]
     long = chunk_rows_for(rows) if chunk_rows is None else int(chunk_rows)
-    short = min(CHUNK_ROWS, long)
-    pad = -(-rows // long) * long - rows + long  # room for a last long chunk past the data
+    tails = tuple(t for t in TAIL_ROWS if t < long) + (long,)
+    pad = -(-rows // long) * long - rows + long  # room for a last chunk past the data
 
     def padded(a):
         return jnp.pad(a, [(0, 0), (0, pad)] + [(0, 0)] * (a.ndim - 2))
@@ -191,46 +193,44 @@ def train_group(
     any_valid = (expert_w > 0) | (gen_w > 0)
     index = jnp.arange(rows + pad)[None, :]
     needed = 1 + jnp.max(jnp.where(any_valid, index, -1))
-    # skip leading rows no member trains on (GAIL's held-out 20%), in whole short chunks
-    first = jnp.min(jnp.where(any_valid, index, rows + pad))
-    first = first // short * short
-    # long chunks while at least half a long chunk remains, then short ones for the rest
-    round_up = long - 1 if short == long else long // 2
-    n_long = jnp.maximum(needed - first + round_up, 0) // long
-    n_short = jnp.maximum(needed - first - n_long * long + short - 1, 0) // short
+    # skip leading rows no member trains on (GAIL's held-out 20%), in whole tail units
+    first = jnp.min(jnp.where(any_valid, index, rows + pad)) // tails[0] * tails[0]
+    span = jnp.maximum(needed - first, 0)
+    # as many long chunks as fit, then ONE tail chunk: the smallest size that covers the rest
+    # (each chunk has a fixed cost per member and matmul, so fewer, larger chunks are faster)
+    n_long = span // long
+    rest = span - n_long * long
+    tail_branch = jnp.where(rest > 0, 1 + jnp.searchsorted(jnp.array(tails), rest), 0)
+    tail_start = first + n_long * long
     chunk_grad = jax.vmap(jax.value_and_grad(_chunk_loss), in_axes=(0, 0, 0, 0, 0, 0, None, 0, 0))
 
     def step(carry, key_step):
         params, opt_state = carry
         seeds = jax.vmap(lambda k: jax.random.bits(k, (2, 2), jnp.uint32))(key_step)
 
-        def add_chunk(size, offset):
-            def add(i, acc):
-                loss, grads = acc
-                start = offset + i * size
+        def add_rows(start, size, acc):
+            loss, grads = acc
 
-                def rows_of(a):
-                    return jax.lax.dynamic_slice_in_dim(a, start, size, axis=1)
+            def rows_of(a):
+                return jax.lax.dynamic_slice_in_dim(a, start, size, axis=1)
 
-                chunk_loss, chunk_grads = chunk_grad(
-                    params,
-                    rows_of(expert_x),
-                    rows_of(expert_w),
-                    rows_of(gen_x),
-                    rows_of(gen_w),
-                    seeds,
-                    start,
-                    n_e,
-                    n_g,
-                )
-                return loss + chunk_loss, jax.tree.map(jnp.add, grads, chunk_grads)
-
-            return add
+            chunk_loss, chunk_grads = chunk_grad(
+                params,
+                rows_of(expert_x),
+                rows_of(expert_w),
+                rows_of(gen_x),
+                rows_of(gen_w),
+                seeds,
+                start,
+                n_e,
+                n_g,
+            )
+            return loss + chunk_loss, jax.tree.map(jnp.add, grads, chunk_grads)
 
         zero = (jnp.zeros(n_group), jax.tree.map(jnp.zeros_like, params))
-        acc = jax.lax.fori_loop(0, n_long, add_chunk(long, first), zero)
-        if short < long:
-            acc = jax.lax.fori_loop(0, n_short, add_chunk(short, first + n_long * long), acc)
+        acc = jax.lax.fori_loop(0, n_long, lambda i, a: add_rows(first + i * long, long, a), zero)
+        branches = [lambda a: a] + [functools.partial(add_rows, tail_start, t) for t in tails]
+        acc = jax.lax.switch(tail_branch, branches, acc)
         loss, grads = acc
         updates, opt_state = jax.vmap(OPTIMIZER.update)(grads, opt_state, params)
         return (optax.apply_updates(params, updates), opt_state), loss

@@ -1,102 +1,348 @@
-"""Run a grid into a store, one configuration after another, resumable.
+"""Run a grid into a store: configurations in lockstep groups, resumable, across worker processes.
 
-This is the reference runner: correct, resumable, and the baseline that lockstep batching
-(many configurations advancing together) has to match row for row. Evaluation follows the
-paper's protocol: one shared test set of 100 expert episodes per environment for fidelity, and
-the selected tree's return over ``n_eval_episodes`` own episodes.
+A grid is cut into :class:`GroupTask` s: GAIL runs that share an environment, a depth and
+``access_to_expert`` (so their buffers and data sizes match) advance together through
+:func:`gailjax.algorithms.gail.gail_group`, 16 at a time by default; the BC baselines of an
+environment form one task. A task is self-contained and serialisable (:meth:`GroupTask.to_dict`
+/ :meth:`GroupTask.from_dict`, plain JSON): :func:`run_task` needs nothing else and returns the
+store rows, so tasks can run in worker processes here (``workers``) or on any engine that moves
+JSON around.
+
+Evaluation follows the paper's protocol: one shared test set of 100 expert episodes per
+environment for fidelity, and the selected tree's return over ``n_eval_episodes`` own episodes,
+with the trajectory similarity between expert and tree episodes from the same reset states. All
+of a task's trees are evaluated in one batched call.
+
+``lockstep=False`` gives the reference runner: the same code with groups of one, one
+configuration after another.
 """
 
 from __future__ import annotations
 
+import concurrent.futures
+import dataclasses
+import multiprocessing
+import os
 import time
+from collections import defaultdict
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 from tqdm.auto import tqdm
 
-from gailjax import metrics
-from gailjax.algorithms import GAILConfig, behavioural_cloning, gail
+from gailjax import metrics, trees
+from gailjax.algorithms import GAILConfig, behavioural_cloning
+from gailjax.algorithms.gail import gail_group
+from gailjax.envs import make
 from gailjax.experts.zoo import zoo_expert
 from gailjax.provenance import versions
-from gailjax.rollout import rollout
+from gailjax.rollout import rollout, rollout_batch
 from gailjax.sweep.grid import OPTION_NAMES, RunSpec
 from gailjax.sweep.store import Store
 
 TEST_SET_SEED = 31_337
+GROUP_SIZE = 16
+# one compute thread per worker: at these matrix sizes XLA gains little from a second thread,
+# and two single-threaded workers do nearly twice the work of one two-threaded process
+WORKER_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 
 
-def run_one(spec: RunSpec, expert, test_set, n_eval_episodes: int = 100, **gail_settings) -> dict:
-    """Extract and evaluate one run; returns the store row (config, seed, metrics, versions)."""
+@dataclasses.dataclass(frozen=True)
+class GroupTask:
+    """Runs that advance in lockstep, with every setting they need: a unit of work."""
+
+    algorithm: str  # "gail" or "bc"
+    env: str
+    specs: tuple[RunSpec, ...]
+    n_eval_episodes: int = 100
+    gail_settings: tuple[tuple[str, object], ...] = ()  # GAILConfig fields, sorted by name
+    pad_depth: int = 3  # trees are compiled padded to this depth (shared compiled code)
+
+    @property
+    def key(self) -> str:
+        return f"{self.specs[0].key}+{len(self.specs) - 1}"
+
+    def to_dict(self) -> dict:
+        return {
+            "algorithm": self.algorithm,
+            "env": self.env,
+            "specs": [s.to_dict() for s in self.specs],
+            "n_eval_episodes": self.n_eval_episodes,
+            "gail_settings": dict(self.gail_settings),
+            "pad_depth": self.pad_depth,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> GroupTask:
+        return cls(
+            algorithm=d["algorithm"],
+            env=d["env"],
+            specs=tuple(RunSpec.from_dict(s) for s in d["specs"]),
+            n_eval_episodes=int(d["n_eval_episodes"]),
+            gail_settings=tuple(sorted(d["gail_settings"].items())),
+            pad_depth=int(d["pad_depth"]),
+        )
+
+    def cost_estimate(self) -> float:
+        """Relative work, for scheduling the largest tasks first: expert-data size times runs."""
+        if self.algorithm == "bc":
+            return 0.1 * len(self.specs)
+        access = self.specs[0].options[OPTION_NAMES.index("access_to_expert")]
+        steps = make(self.env).max_steps
+        return len(self.specs) * steps * (6.0 if access else 1.0)
+
+
+def plan(
+    specs,
+    *,
+    n_eval_episodes: int = 100,
+    group_size: int = GROUP_SIZE,
+    lockstep: bool = True,
+    **gail_settings,
+) -> list[GroupTask]:
+    """Cut ``specs`` into tasks, largest first. ``lockstep=False``: one run per task."""
+    if group_size < 1:
+        raise ValueError(f"group_size: expected >= 1, got {group_size}")
+    GAILConfig(**gail_settings)  # unknown or invalid settings fail here, not in a worker
+    size = group_size if lockstep else 1
+    settings = tuple(sorted(gail_settings.items()))
+    pad_depth = max((s.depth for s in specs), default=1)
+    buckets: dict[tuple, list[RunSpec]] = defaultdict(list)
+    for spec in specs:
+        if spec.algorithm == "gail":
+            access = spec.options[OPTION_NAMES.index("access_to_expert")]
+            buckets[("gail", spec.env, spec.depth, access)].append(spec)
+        elif spec.algorithm == "bc":
+            buckets[("bc", spec.env)].append(spec)
+        else:
+            raise ValueError(f"algorithm: the sweep runs 'gail' and 'bc', got {spec.algorithm!r}")
+    tasks = [
+        GroupTask(
+            algorithm=key[0],
+            env=key[1],
+            specs=tuple(members[i : i + size]),
+            n_eval_episodes=n_eval_episodes,
+            gail_settings=settings,
+            pad_depth=pad_depth,
+        )
+        for key, members in buckets.items()
+        for i in range(0, len(members), size)
+    ]
+    return sorted(tasks, key=lambda t: -t.cost_estimate())
+
+
+# --- one task -------------------------------------------------------------------------------------
+
+_EXPERTS: dict[str, object] = {}
+_TEST_SETS: dict[str, object] = {}
+
+
+def _expert_and_test_set(env: str):
+    """The zoo expert and the shared 100-episode expert test set of ``env`` (once per process)."""
+    if env not in _EXPERTS:
+        _EXPERTS[env] = zoo_expert(env)
+        _TEST_SETS[env] = rollout(env, _EXPERTS[env], jax.random.key(TEST_SET_SEED), 100)
+    return _EXPERTS[env], _TEST_SETS[env]
+
+
+def run_task(task: GroupTask | dict) -> list[dict]:
+    """Extract and evaluate every run of ``task``; returns the store rows, in the task's order."""
+    if isinstance(task, dict):
+        task = GroupTask.from_dict(task)
     started = time.perf_counter()
-    if spec.algorithm == "gail":
-        config = GAILConfig(
-            depth=spec.depth, **dict(zip(OPTION_NAMES, spec.options, strict=True)), **gail_settings
-        )
-        extraction = gail(spec.env, expert, config, seed=spec.seed)
-        expert_reward = extraction.config["expert_reward"]
-    elif spec.algorithm == "bc":
-        # the same run index as GAIL: the same one-episode expert trajectory
-        extraction = behavioural_cloning(
-            spec.env, expert, depth=spec.depth, n_expert_episodes=1, seed=1000 * spec.run
-        )
-        expert_reward = None
+    expert, test_set = _expert_and_test_set(task.env)
+    if task.algorithm == "gail":
+        members = [
+            (
+                GAILConfig(
+                    depth=s.depth,
+                    **dict(zip(OPTION_NAMES, s.options, strict=True)),
+                    **dict(task.gail_settings),
+                ),
+                s.seed,
+            )
+            for s in task.specs
+        ]
+        extractions = gail_group(task.env, expert, members, pad_depth=task.pad_depth)
+        expert_rewards = [ex.config["expert_reward"] for ex in extractions]
     else:
-        raise ValueError(f"algorithm: the sweep runs 'gail' and 'bc', got {spec.algorithm!r}")
-    key = jax.random.fold_in(jax.random.key(spec.seed), 99)
-    m = metrics.evaluate_policy_against_expert(
-        spec.env,
-        extraction.policy,
+        # the same run index as GAIL: the same one-episode expert trajectory
+        extractions = [
+            behavioural_cloning(
+                task.env, expert, depth=s.depth, n_expert_episodes=1, seed=1000 * s.run
+            )
+            for s in task.specs
+        ]
+        stats = metrics.evaluate(task.env, expert, jax.random.key(7), task.n_eval_episodes)
+        expert_rewards = [stats.to_dict()] * len(task.specs)
+    evaluations = evaluate_group(
+        task.env,
         expert,
-        key,
-        n_episodes=n_eval_episodes,
-        expert_test_set=test_set,
+        [ex.tree for ex in extractions],
+        [s.seed for s in task.specs],
+        test_set,
+        task.n_eval_episodes,
+        task.pad_depth,
     )
-    # where the tree goes vs where the expert goes, from the same reset states
-    key_traj = jax.random.fold_in(key, 1)
-    similarity = metrics.trajectory_similarity(
-        rollout(spec.env, expert, key_traj, n_eval_episodes),
-        rollout(spec.env, extraction.policy, key_traj, n_eval_episodes),
+    seconds = (time.perf_counter() - started) / len(task.specs)
+    run_versions = versions()
+    rows = []
+    for spec, ex, ev, expert_reward in zip(
+        task.specs, extractions, evaluations, expert_rewards, strict=True
+    ):
+        rows.append(
+            {
+                "key": spec.key,
+                "config": spec.to_dict(),
+                "seed": spec.seed,
+                "metrics": {
+                    **ev,
+                    "n_expert_pairs": ex.n_expert_pairs,
+                    "n_leaves": ex.arrays.n_leaves,
+                    "expert_reward_mean": expert_reward["mean"],
+                    "expert_reward_std": expert_reward["std"],
+                },
+                "disc_flops": _disc_flops(ex, make(task.env).obs_dim),
+                "seconds": seconds,  # the run's share of its task's wall time
+                "group": {"key": task.key, "size": len(task.specs)},
+                "versions": run_versions,
+            }
+        )
+    return rows
+
+
+def _disc_flops(extraction, obs_dim: int) -> float:
+    """Discriminator training FLOPs of a GAIL run: rows x steps x FLOPs per row and step."""
+    from gailjax import discriminator
+    from gailjax.algorithms.gail import disc_input_dim
+
+    if extraction.algorithm != "gail":
+        return 0.0
+    rows = sum(h["disc_train_rows"] for h in extraction.history)
+    per_row = discriminator.flops_per_row_step(disc_input_dim(obs_dim))
+    return float(rows * extraction.config["disc_steps"] * per_row)
+
+
+def evaluate_group(env, expert, tree_list, seeds, test_set, n_episodes: int, pad_depth: int):
+    """The paper's evaluation of several trees in one batched call; one dict per tree.
+
+    For a tree with seed ``s`` (key ``k = fold_in(key(s), 99)``): its return over
+    ``n_episodes`` own episodes (key ``split(k)[0]``), its fidelity on the expert test set and
+    on those own states labelled by the expert, and the trajectory similarity between
+    ``n_episodes`` expert and tree episodes from the same reset states (key ``fold_in(k, 1)``).
+    """
+    env = make(env)
+    keys = [jax.random.fold_in(jax.random.key(s), 99) for s in seeds]
+    own_keys = jnp.stack([jax.random.split(k)[0] for k in keys])
+    traj_keys = [jax.random.fold_in(k, 1) for k in keys]
+    arrays = jax.tree.map(
+        lambda *xs: jnp.stack(xs), *[trees.compile_tree(t, pad_depth) for t in tree_list]
     )
-    if expert_reward is None:
-        expert_reward = metrics.evaluate(spec.env, expert, jax.random.key(7), n_eval_episodes)
-        expert_reward = expert_reward.to_dict()
-    return {
-        "key": spec.key,
-        "config": spec.to_dict(),
-        "seed": spec.seed,
-        "metrics": {
-            "reward_mean": m.reward.mean,
-            "reward_std": m.reward.std,
-            "fidelity": m.fidelity_expert_states,
-            "fidelity_own_states": m.fidelity_own_states,
-            "n_expert_pairs": extraction.n_expert_pairs,
-            "n_leaves": extraction.arrays.n_leaves,
-            "trajectory_similarity": similarity["mean"],
-            "expert_reward_mean": expert_reward["mean"],
-            "expert_reward_std": expert_reward["std"],
-        },
-        "seconds": time.perf_counter() - started,
-        "versions": versions(),
-    }
+    out = _evaluate_trees_jit(
+        env, expert, arrays, own_keys, jnp.stack(traj_keys), test_set, n_episodes
+    )
+    returns, fid_expert, fid_own, tree_obs, tree_mask = map(np.asarray, out)
+    expert_episodes = {}
+    results = []
+    for m, seed in enumerate(seeds):
+        if seed not in expert_episodes:  # expert episodes depend only on the seed
+            expert_episodes[seed] = rollout(env, expert, traj_keys[m], n_episodes)
+        tree_traj = expert_episodes[seed]._replace(obs=tree_obs[m], mask=tree_mask[m])
+        reward = metrics.return_stats(returns[m])
+        results.append(
+            {
+                "reward_mean": reward.mean,
+                "reward_std": reward.std,
+                "fidelity": float(fid_expert[m]),
+                "fidelity_own_states": float(fid_own[m]),
+                "trajectory_similarity": metrics.trajectory_similarity(
+                    expert_episodes[seed], tree_traj
+                )["mean"],
+            }
+        )
+    return results
+
+
+def _evaluate_trees(env, expert, arrays, own_keys, traj_keys, test_set, n_episodes: int):
+    def one(tree_arrays, key_own, key_traj):
+        policy = trees.as_policy(tree_arrays)
+        own = rollout_batch(env, policy, key_own, n_episodes)
+        fid_expert = metrics.fidelity_batch(policy, test_set.obs, test_set.actions, test_set.mask)
+        labels = metrics.policy_actions(
+            expert, own.obs.reshape(-1, env.obs_dim), jax.random.key(0)
+        ).reshape(own.actions.shape)
+        fid_own = metrics.fidelity_batch(policy, own.obs, labels, own.mask)
+        traj = rollout_batch(env, policy, key_traj, n_episodes)
+        return own.returns, fid_expert, fid_own, traj.obs, traj.mask
+
+    return jax.vmap(one)(arrays, own_keys, traj_keys)
+
+
+_evaluate_trees_jit = jax.jit(_evaluate_trees, static_argnames=("n_episodes",))
+
+
+# --- a whole grid ---------------------------------------------------------------------------------
+
+
+def _worker_init() -> None:
+    if "XLA_FLAGS" not in os.environ:
+        os.environ["XLA_FLAGS"] = WORKER_XLA_FLAGS
 
 
 def run_grid(
-    specs, store: Store, *, n_eval_episodes: int = 100, progress: bool = True, **gail_settings
+    specs,
+    store: Store,
+    *,
+    n_eval_episodes: int = 100,
+    workers: int = 1,
+    group_size: int = GROUP_SIZE,
+    lockstep: bool = True,
+    progress: bool = True,
+    **gail_settings,
 ) -> int:
-    """Run every spec not yet in ``store``; returns how many ran. Safe to kill and rerun."""
+    """Run every spec not yet in ``store``; returns how many ran. Safe to kill and rerun.
+
+    Each finished task's rows are appended (fsync'd) as soon as it returns, by this process
+    only. ``workers > 1`` runs tasks in that many spawned processes, one compute thread each.
+    """
+    if workers < 1:
+        raise ValueError(f"workers: expected >= 1, got {workers}")
     finished = store.finished_keys()
     todo = [s for s in specs if s.key not in finished]
-    experts, test_sets = {}, {}
-    bar = tqdm(total=len(specs), initial=len(specs) - len(todo), unit="run", disable=not progress)
-    for spec in todo:
-        if spec.env not in experts:
-            experts[spec.env] = zoo_expert(spec.env)
-            test_sets[spec.env] = rollout(
-                spec.env, experts[spec.env], jax.random.key(TEST_SET_SEED), 100
-            )
-        row = run_one(
-            spec, experts[spec.env], test_sets[spec.env], n_eval_episodes, **gail_settings
-        )
-        store.append(row)
-        bar.update(1)
-    bar.close()
+    tasks = plan(
+        todo,
+        n_eval_episodes=n_eval_episodes,
+        group_size=group_size,
+        lockstep=lockstep,
+        **gail_settings,
+    )
+    bar = tqdm(
+        total=len(specs),
+        initial=len(specs) - len(todo),
+        unit="run",
+        disable=not progress,
+        smoothing=0.0,
+        desc="sweep",
+    )
+
+    def finish(rows):
+        for row in rows:
+            store.append(row)
+        bar.update(len(rows))
+
+    try:
+        if workers == 1:
+            for task in tasks:
+                finish(run_task(task))
+        else:
+            context = multiprocessing.get_context("spawn")
+            with concurrent.futures.ProcessPoolExecutor(
+                workers, mp_context=context, initializer=_worker_init
+            ) as pool:
+                futures = [pool.submit(run_task, task.to_dict()) for task in tasks]
+                for future in concurrent.futures.as_completed(futures):
+                    finish(future.result())
+    finally:
+        bar.close()
     return len(todo)
