@@ -330,8 +330,7 @@ def cmd_tables(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     envs_seen = sorted({r["config"]["env"] for r in rows})
     tables = {f"paper_{env}": paper_table(rows, env) for env in envs_seen}
-    tables["comparison_reward"] = comparison_table(rows, "reward_mean")
-    tables["comparison_fidelity"] = comparison_table(rows, "fidelity")
+    tables["comparison"] = comparison_table(rows)
     for name, table in tables.items():
         _write_atomic(out / f"{name}.md", to_markdown(table).encode())
         _write_atomic(out / f"{name}.csv", to_csv(table).encode())

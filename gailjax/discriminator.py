@@ -52,7 +52,7 @@ OPTIMIZER = optax.adam(LEARNING_RATE)
 # Short chunks for small buffers, long ones (fewer, larger matmuls) for large buffers.
 CHUNK_ROWS = 256
 LONG_CHUNK_ROWS = 2048
-TAIL_ROWS = (256, 512, 768, 1024, 1536)  # sizes of the one last chunk after the long ones
+TAIL_ROWS = (64, 128, 256, 512, 768, 1024, 1536)  # sizes of the one last chunk after the long ones
 
 
 class DiscState(NamedTuple):

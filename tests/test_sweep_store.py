@@ -130,18 +130,36 @@ def test_paper_table_sorts_by_gail_reward_then_fidelity_and_averages_bc():
     assert to_csv(table).splitlines()[0].startswith("A,B,C,D,E,F,G,H,I,J,K,L,M,N,O")
 
 
-def test_comparison_table_intervals():
-    rows = [_row("gail", 1, r, (False,) * 4, v, 0.5) for r, v in enumerate([1.0, 2.0, 3.0, 4.0])]
-    (entry,) = comparison_table(rows)
-    assert entry["n"] == 4 and entry["mean"] == 2.5
-    assert entry["ci95"] == pytest.approx(mean_ci95([1, 2, 3, 4])[1])
-    assert np.isfinite(entry["ci95"])
+def test_comparison_table_intervals_and_best_gail_options():
+    off, on, own = (False,) * 4, (True,) * 4, (True, False, False, False)
+    rows = [_row("gail", 1, r, off, v, 0.5) for r, v in enumerate([1.0, 2.0, 3.0, 4.0])]
+    rows += [_row("gail", 1, r, on, v, 0.7) for r, v in enumerate([2.0, 4.0])]
+    rows += [_row("gail", 1, r, own, v, 0.9) for r, v in enumerate([5.0, 1.0])]  # mean 3
+    rows += [_row("dagger", 1, r, off, v, 0.8) for r, v in enumerate([7.0, 9.0])]
+    table = comparison_table(rows)
+    assert [e["algorithm"] for e in table] == [
+        "expert",
+        "gail (best options)",
+        "gail (all options)",
+        "dagger",
+    ]
+    best = table[1]
+    # 1111 and 1000 both average 3.0; the tie goes to the higher fidelity (0.9)
+    assert best["options"] == "1000" and best["reward"] == 3.0 and best["fidelity"] == 0.9
+    assert best["reward_ci95"] == pytest.approx(mean_ci95([5.0, 1.0])[1])
+    dagger = table[3]
+    assert dagger["n"] == 2 and dagger["reward"] == 8.0
+    assert dagger["reward_ci95"] == pytest.approx(12.706205 * math.sqrt(2.0) / math.sqrt(2.0))
+    assert table[0]["reward"] == 500.0 and math.isnan(table[0]["fidelity"])
+    assert np.isfinite(best["reward_ci95"])
 
 
 def test_runner_fills_the_store_and_resumes(tmp_path):
     from gailjax.sweep.runner import run_grid
 
-    grid = paper_grid(envs=("MountainCar-v0",), depths=(1,), runs=(0,), bc_replicates=1)
+    grid = paper_grid(
+        envs=("MountainCar-v0",), depths=(1,), runs=(0,), bc_replicates=1, others=()
+    )
     grid = [s for s in grid if s.algorithm == "bc" or s.options in ((False,) * 4, (True,) * 4)]
     store = Store(tmp_path)
     fast = dict(n_eval_episodes=5, progress=False, epochs=2, disc_steps=10)
@@ -167,19 +185,21 @@ def test_cli_sweep_grid_file_resume_and_tables(tmp_path, capsys):
     grid = tmp_path / "grid.toml"
     grid.write_text(
         'envs = ["MountainCar-v0"]\ndepths = [1]\nruns = [0]\noptions = [[false, false, false, false]]\n'
-        "bc_replicates = 1\nn_eval_episodes = 5\n[gail]\nepochs = 2\ndisc_steps = 10\n"
+        'bc_replicates = 1\nothers = ["dagger"]\nn_eval_episodes = 5\n'
+        "[gail]\nepochs = 2\ndisc_steps = 10\n"
     )
     out = tmp_path / "sweep"
     assert cli.main(["sweep", "--grid", str(grid), "--out", str(out)]) == 0
     captured = capsys.readouterr()
-    assert "ran 2 runs" in captured.err and "## paper_MountainCar-v0" in captured.out
+    assert "ran 3 runs" in captured.err and "## paper_MountainCar-v0" in captured.out
+    assert "| dagger |" in captured.out  # the comparison table has the DAgger row
     assert cli.main(["sweep", "--grid", str(grid), "--out", str(out)]) == 0  # resume: nothing left
     assert "ran 0 runs" in capsys.readouterr().err
-    assert len(Store(out).rows()) == 2
+    assert len(Store(out).rows()) == 3
     assert cli.main(["tables", str(out)]) == 0
     csv_text = (out / "tables" / "paper_MountainCar-v0.csv").read_text()
     assert csv_text.splitlines()[0] == "A,B,C,D,E,F,G,H,I,J,K,L,M,N,O"
-    assert (out / "tables" / "comparison_reward.md").exists()
+    assert (out / "tables" / "comparison.md").exists()
 
 
 def test_grid_file_errors(tmp_path, capsys):

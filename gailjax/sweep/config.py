@@ -7,6 +7,7 @@ A grid file (TOML)::
     runs = [0, 1]                      # default: [0, 1]
     options = "all"                    # or a list of [own, access, sample, discriminate] flags
     bc_replicates = 3                  # BC baselines per env, depth and run (0: none)
+    others = ["dagger", "viper", "aggrevate"]  # once per env, depth and run (default: none)
     n_eval_episodes = 100              # evaluation episodes per run
 
     [gail]                             # any GAILConfig setting but depth and the four flags
@@ -22,14 +23,25 @@ from pathlib import Path
 
 from gailjax.algorithms import GAILConfig
 from gailjax.envs import ENV_NAMES
-from gailjax.sweep.grid import OPTION_NAMES, RunSpec, paper_grid
+from gailjax.sweep.grid import OPTION_NAMES, OTHER_ALGORITHMS, RunSpec, paper_grid
 
 PRESETS = {
     "paper": "the paper's grid: 3 envs x depth 1-3 x 16 option combinations x 2 runs (288 GAIL "
-    "runs) + 3 BC trees per env, depth and run",
-    "smoke": "MountainCar-v0, depth 1, no options / all options, 1 run, 1 BC tree, short GAIL",
+    "runs) + 3 BC trees per env, depth and run (54) + DAgger, VIPER and AggreVaTe per env, depth "
+    "and run (54)",
+    "smoke": "MountainCar-v0, depth 1, no options / all options, 1 run, 1 BC tree, 1 DAgger, "
+    "VIPER and AggreVaTe tree each, short GAIL",
 }
-_KEYS = {"envs", "depths", "runs", "options", "bc_replicates", "n_eval_episodes", "gail"}
+_KEYS = {
+    "envs",
+    "depths",
+    "runs",
+    "options",
+    "bc_replicates",
+    "others",
+    "n_eval_episodes",
+    "gail",
+}
 
 
 def preset(name: str) -> tuple[list[RunSpec], dict]:
@@ -83,6 +95,17 @@ def grid_from_file(path: str | Path) -> tuple[list[RunSpec], dict]:
         RunSpec("bc", env, depth, run, replicate=r)
         for env, depth, run in itertools.product(envs, depths, runs)
         for r in range(replicates)
+    ]
+    others = tuple(spec.get("others", ()))
+    for algorithm in others:
+        if algorithm not in OTHER_ALGORITHMS:
+            raise ValueError(
+                f"grid: others: unknown algorithm {algorithm!r}; known: {list(OTHER_ALGORITHMS)}"
+            )
+    specs += [
+        RunSpec(algorithm, env, depth, run)
+        for algorithm in others
+        for env, depth, run in itertools.product(envs, depths, runs)
     ]
     gail = dict(spec.get("gail", {}))
     fixed = {"depth", *OPTION_NAMES}

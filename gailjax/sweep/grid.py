@@ -62,11 +62,24 @@ class RunSpec:
         return json.dumps(self.to_dict(), sort_keys=True)
 
 
+OTHER_ALGORITHMS = ("dagger", "viper", "aggrevate")
+ALGORITHMS = ("gail", "bc", *OTHER_ALGORITHMS)
+
+
 def paper_grid(
-    envs=ENV_NAMES, depths=(1, 2, 3), runs=(0, 1), bc_replicates: int = 3
+    envs=ENV_NAMES,
+    depths=(1, 2, 3),
+    runs=(0, 1),
+    bc_replicates: int = 3,
+    others=OTHER_ALGORITHMS,
 ) -> list[RunSpec]:
     """The paper's grid: every env x depth {1,2,3} x all 16 option combinations x 2 runs
-    (288 GAIL runs), plus the BC baselines (3 trees per env, depth and run: 54)."""
+    (288 GAIL runs), plus the BC baselines (3 trees per env, depth and run: 54), plus, for the
+    comparison on the same expert, DAgger, VIPER and AggreVaTe (``others``) once per env, depth
+    and run (54)."""
+    for algorithm in others:
+        if algorithm not in OTHER_ALGORITHMS:
+            raise ValueError(f"others: expected some of {OTHER_ALGORITHMS}, got {algorithm!r}")
     specs = [
         RunSpec("gail", env, depth, run, tuple(options))
         for env, depth, run in itertools.product(envs, depths, runs)
@@ -76,5 +89,10 @@ def paper_grid(
         RunSpec("bc", env, depth, run, replicate=r)
         for env, depth, run in itertools.product(envs, depths, runs)
         for r in range(bc_replicates)
+    ]
+    specs += [
+        RunSpec(algorithm, env, depth, run)
+        for algorithm in others
+        for env, depth, run in itertools.product(envs, depths, runs)
     ]
     return specs

@@ -32,16 +32,17 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from gailjax import metrics, trees
-from gailjax.algorithms import GAILConfig, behavioural_cloning
+from gailjax.algorithms import GAILConfig, aggrevate, behavioural_cloning, dagger, viper
 from gailjax.algorithms.gail import gail_group
 from gailjax.envs import make
 from gailjax.experts.zoo import zoo_expert
 from gailjax.provenance import versions
 from gailjax.rollout import rollout, rollout_batch
-from gailjax.sweep.grid import OPTION_NAMES, RunSpec
+from gailjax.sweep.grid import ALGORITHMS, OPTION_NAMES, RunSpec
 from gailjax.sweep.store import Store
 
 TEST_SET_SEED = 31_337
+EXTRACTORS = {"dagger": dagger, "viper": viper, "aggrevate": aggrevate}
 GROUP_SIZE = 16
 # one compute thread per worker: at these matrix sizes XLA gains little from a second thread,
 # and two single-threaded workers do nearly twice the work of one two-threaded process
@@ -84,13 +85,47 @@ class GroupTask:
             pad_depth=int(d["pad_depth"]),
         )
 
-    def cost_estimate(self) -> float:
-        """Relative work, for scheduling the largest tasks first: expert-data size times runs."""
-        if self.algorithm == "bc":
-            return 0.1 * len(self.specs)
+    @property
+    def program(self) -> tuple:
+        """What fixes this task's compiled programs: tasks with the same program reuse them."""
         access = self.specs[0].options[OPTION_NAMES.index("access_to_expert")]
+        return (self.algorithm, self.env, self.algorithm == "gail" and access)
+
+    def cost_estimate(self) -> float:
+        """Relative work, for scheduling: expert-data size (GAIL with access to the expert
+        grows it ~6-fold on average) plus a fixed part per run."""
+        if self.algorithm == "bc":
+            return 100.0 * len(self.specs)
+        if self.algorithm != "gail":  # run one after another inside the task
+            return 3000.0 * len(self.specs)
         steps = make(self.env).max_steps
-        return len(self.specs) * steps * (6.0 if access else 1.0)
+        return len(self.specs) * (steps * (6.0 if self.program[2] else 1.0) + 1500.0)
+
+
+def schedule(tasks, workers: int) -> list[list[GroupTask]]:
+    """Split ``tasks`` into one ordered list per worker: tasks sharing a compiled program stay
+    on one worker where the balance allows (each worker compiles fewer programs), and the
+    workers' estimated loads are balanced (largest first, onto the least loaded)."""
+    by_program: dict[tuple, list[GroupTask]] = defaultdict(list)
+    for task in tasks:
+        by_program[task.program].append(task)
+    total = sum(t.cost_estimate() for t in tasks)
+    share = total / max(workers, 1)
+    # whole programs while they fit a worker's share, single tasks of the others
+    units = []
+    for program_tasks in by_program.values():
+        cost = sum(t.cost_estimate() for t in program_tasks)
+        units += [program_tasks] if cost <= share else [[t] for t in program_tasks]
+    units.sort(key=lambda u: -sum(t.cost_estimate() for t in u))
+    lists: list[list[GroupTask]] = [[] for _ in range(workers)]
+    loads = [0.0] * workers
+    for unit in units:
+        w = loads.index(min(loads))
+        lists[w] += unit
+        loads[w] += sum(t.cost_estimate() for t in unit)
+    for worker_tasks in lists:  # largest first within a worker: the tail is short tasks
+        worker_tasks.sort(key=lambda t: -t.cost_estimate())
+    return [w for w in lists if w]
 
 
 def plan(
@@ -113,10 +148,10 @@ def plan(
         if spec.algorithm == "gail":
             access = spec.options[OPTION_NAMES.index("access_to_expert")]
             buckets[("gail", spec.env, spec.depth, access)].append(spec)
-        elif spec.algorithm == "bc":
-            buckets[("bc", spec.env)].append(spec)
+        elif spec.algorithm in ALGORITHMS:
+            buckets[(spec.algorithm, spec.env)].append(spec)
         else:
-            raise ValueError(f"algorithm: the sweep runs 'gail' and 'bc', got {spec.algorithm!r}")
+            raise ValueError(f"algorithm: expected one of {ALGORITHMS}, got {spec.algorithm!r}")
     tasks = [
         GroupTask(
             algorithm=key[0],
@@ -167,13 +202,19 @@ def run_task(task: GroupTask | dict) -> list[dict]:
         extractions = gail_group(task.env, expert, members, pad_depth=task.pad_depth)
         expert_rewards = [ex.config["expert_reward"] for ex in extractions]
     else:
-        # the same run index as GAIL: the same one-episode expert trajectory
-        extractions = [
-            behavioural_cloning(
-                task.env, expert, depth=s.depth, n_expert_episodes=1, seed=1000 * s.run
-            )
-            for s in task.specs
-        ]
+        if task.algorithm == "bc":
+            # the same run index as GAIL: the same one-episode expert trajectory
+            extractions = [
+                behavioural_cloning(
+                    task.env, expert, depth=s.depth, n_expert_episodes=1, seed=1000 * s.run
+                )
+                for s in task.specs
+            ]
+        else:  # DAgger, VIPER, AggreVaTe with their defaults, one after another
+            extract = EXTRACTORS[task.algorithm]
+            extractions = [
+                extract(task.env, expert, depth=s.depth, seed=s.seed) for s in task.specs
+            ]
         stats = metrics.evaluate(task.env, expert, jax.random.key(7), task.n_eval_episodes)
         expert_rewards = [stats.to_dict()] * len(task.specs)
     evaluations = evaluate_group(
@@ -336,13 +377,25 @@ def run_grid(
             for task in tasks:
                 finish(run_task(task))
         else:
+            # one single-process pool per worker: each runs its own list (see schedule)
             context = multiprocessing.get_context("spawn")
-            with concurrent.futures.ProcessPoolExecutor(
-                workers, mp_context=context, initializer=_worker_init
-            ) as pool:
-                futures = [pool.submit(run_task, task.to_dict()) for task in tasks]
+            pools = [
+                concurrent.futures.ProcessPoolExecutor(
+                    1, mp_context=context, initializer=_worker_init
+                )
+                for _ in range(workers)
+            ]
+            try:
+                futures = [
+                    pool.submit(run_task, task.to_dict())
+                    for pool, worker_tasks in zip(pools, schedule(tasks, workers), strict=False)
+                    for task in worker_tasks
+                ]
                 for future in concurrent.futures.as_completed(futures):
                     finish(future.result())
+            finally:
+                for pool in pools:
+                    pool.shutdown(cancel_futures=True)
     finally:
         bar.close()
     return len(todo)

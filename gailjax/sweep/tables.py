@@ -90,18 +90,76 @@ def paper_table(rows: list[dict], env: str) -> list[dict]:
     return table
 
 
-def comparison_table(rows: list[dict], metric: str = "reward_mean") -> list[dict]:
-    """Per environment and algorithm: ``metric`` as mean and 95% interval over runs."""
-    groups = defaultdict(list)
+ALGORITHM_ORDER = ("expert", "bc", "gail", "dagger", "viper", "aggrevate")
+
+
+def comparison_table(rows: list[dict]) -> list[dict]:
+    """The paper's Tables 4-6 on ONE expert: per environment and depth, the expert, BC, GAIL,
+    DAgger, VIPER and AggreVaTe, each as mean and 95% interval over runs (seeds).
+
+    GAIL is the option combination with the highest mean reward over runs at that depth (as
+    the paper reports its best GAIL tree; ties go to the higher mean fidelity), named in the
+    ``options`` column as four 0/1 flags (own, access, sample, discriminate), with GAIL with
+    all four options as a row of its own. The expert row is the expert's own return over the
+    runs' evaluation seeds. ``std`` is the mean within-run standard deviation of the return.
+    """
+    groups: dict[tuple, list[dict]] = defaultdict(list)
     for r in rows:
-        groups[(r["config"]["env"], r["config"]["algorithm"])].append(r["metrics"][metric])
+        c = r["config"]
+        flags = "".join("1" if c["options"][name] else "0" for name in OPTION_NAMES)
+        label = flags if c["algorithm"] == "gail" else ""
+        groups[(c["env"], c["depth"], c["algorithm"], label)].append(r["metrics"])
     out = []
-    for (env, algorithm), values in sorted(groups.items()):
-        mean, half = mean_ci95(values)
-        out.append(
-            {"env": env, "algorithm": algorithm, "n": len(values), "mean": mean, "ci95": half}
+    for env, depth in sorted({(k[0], k[1]) for k in groups}):
+        entries = {}
+        experts = [m for k, ms in groups.items() if k[:2] == (env, depth) for m in ms]
+        expert_means = {m["expert_reward_mean"] for m in experts}
+        entries["expert"] = _entry(
+            env, depth, "expert", "", [{"reward_mean": v} for v in sorted(expert_means)]
         )
+        for algorithm in ALGORITHM_ORDER[1:]:
+            candidates = {k[3]: ms for k, ms in groups.items() if k[:3] == (env, depth, algorithm)}
+            if not candidates:
+                continue
+            if algorithm == "gail":
+                best = max(
+                    candidates,
+                    key=lambda o: (
+                        np.mean([m["reward_mean"] for m in candidates[o]]),
+                        np.mean([m["fidelity"] for m in candidates[o]]),
+                    ),
+                )
+                entries["gail"] = _entry(env, depth, "gail (best options)", best, candidates[best])
+                if "1111" in candidates and best != "1111":
+                    entries["gail all"] = _entry(
+                        env, depth, "gail (all options)", "1111", candidates["1111"]
+                    )
+            else:
+                (only,) = candidates.values()
+                entries[algorithm] = _entry(env, depth, algorithm, "", only)
+        out += list(entries.values())
     return out
+
+
+def _entry(env, depth, algorithm, options, metrics) -> dict:
+    reward, reward_ci = mean_ci95([m["reward_mean"] for m in metrics])
+    has_fidelity = all("fidelity" in m for m in metrics)
+    fidelity, fidelity_ci = (
+        mean_ci95([m["fidelity"] for m in metrics]) if has_fidelity else (math.nan, math.nan)
+    )
+    std = [m["reward_std"] for m in metrics if "reward_std" in m]
+    return {
+        "env": env,
+        "depth": depth,
+        "algorithm": algorithm,
+        "options": options,
+        "n": len(metrics),
+        "reward": reward,
+        "reward_ci95": reward_ci,
+        "std": float(np.mean(std)) if std else math.nan,
+        "fidelity": fidelity,
+        "fidelity_ci95": fidelity_ci,
+    }
 
 
 def to_markdown(table: list[dict]) -> str:

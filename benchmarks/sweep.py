@@ -1,0 +1,224 @@
+"""The paper's whole grid, lockstep and in worker processes: wall time, runs/s, GFLOP/s.
+
+Three measurements, in one run of this script, on this machine:
+
+1. ceiling: a 32-wide matrix product ``[65536, 32] @ [32, 32]`` (the discriminator's hidden
+   layer shape), timed in every worker process at once: the FLOP rate this machine gives such
+   products with all workers busy;
+2. the grid (``--preset paper``: 288 GAIL runs + 54 BC baselines, with their evaluations) run by
+   ``gailjax.sweep.runner.run_grid`` into a fresh store: wall time (compilation included),
+   runs per second, the discriminators' total training FLOPs (rows x steps x FLOPs per row,
+   from every run's history) and the GFLOP/s that makes;
+3. lockstep vs one-after-another on the same configurations: ``--compare`` tasks of the grid
+   (by default the heaviest and the lightest GAIL groups) run once as a lockstep group and once
+   as single runs (``lockstep=False``), in one single-threaded worker, compiled code excluded
+   on both sides (each side is warmed up first).
+
+    python benchmarks/sweep.py                       # the paper preset, all CPUs as workers
+    python benchmarks/sweep.py --preset smoke        # quick
+    python benchmarks/sweep.py --compare 0           # skip the one-after-another comparison
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import json
+import multiprocessing
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def matmul_gflops(seconds: float = 2.0) -> float:
+    """GFLOP/s of ``[65536, 32] @ [32, 32]`` float32 products in this process."""
+    import jax
+    import jax.numpy as jnp
+
+    x = jax.random.normal(jax.random.key(0), (65536, 32))
+    w = jax.random.normal(jax.random.key(1), (32, 32))
+
+    @jax.jit
+    def many(x, w):
+        def body(carry, _):
+            # each product depends on the previous one, so none can be hoisted or skipped
+            total = jnp.sum(x @ (w + carry))
+            return jnp.tanh(total) * 1e-30, total
+
+        return jax.lax.scan(body, jnp.float32(0), None, length=50)[1]
+
+    many(x, w).block_until_ready()
+    calls, started = 0, time.perf_counter()
+    while time.perf_counter() - started < seconds:
+        many(x, w).block_until_ready()
+        calls += 1
+    elapsed = time.perf_counter() - started
+    return calls * 50 * 2 * 65536 * 32 * 32 / elapsed / 1e9
+
+
+def timed_task(task_dict: dict, lockstep: bool) -> dict:
+    """Run one task's configurations lockstep or one after another; seconds without compiling."""
+    from gailjax.sweep.runner import GroupTask, run_task
+
+    task = GroupTask.from_dict(task_dict)
+    if lockstep:
+        run_task(task)  # warm-up: compiles the group's programs
+        started = time.perf_counter()
+        run_task(task)
+    else:
+        singles = [
+            GroupTask(
+                task.algorithm,
+                task.env,
+                (s,),
+                task.n_eval_episodes,
+                task.gail_settings,
+                task.pad_depth,
+            )
+            for s in task.specs
+        ]
+        run_task(singles[0])  # warm-up
+        started = time.perf_counter()
+        for single in singles:
+            run_task(single)
+    return {"seconds": time.perf_counter() - started, "runs": len(task.specs)}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--preset", default="paper", choices=["paper", "smoke"])
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--group-size", type=int, default=16)
+    parser.add_argument(
+        "--compare",
+        type=int,
+        default=2,
+        help="GAIL tasks to time lockstep vs one after another (heaviest and lightest first)",
+    )
+    parser.add_argument("--store", type=Path, default=None, help="store folder (default: temp)")
+    parser.add_argument(
+        "--out", type=Path, default=Path(__file__).parent / "results" / "sweep.json"
+    )
+    args = parser.parse_args(argv)
+
+    from gailjax.provenance import machine_info
+    from gailjax.sweep import Store
+    from gailjax.sweep.config import preset
+    from gailjax.sweep.runner import _worker_init, plan, run_grid
+
+    specs, settings = preset(args.preset)
+    context = multiprocessing.get_context("spawn")
+
+    # 1. the 32-wide matmul ceiling, every worker at once
+    with concurrent.futures.ProcessPoolExecutor(
+        args.workers, mp_context=context, initializer=_worker_init
+    ) as pool:
+        per_worker = list(pool.map(matmul_gflops, [2.0] * args.workers))
+    ceiling = sum(per_worker)
+    print(f"32-wide matmul ceiling: {ceiling:.1f} GFLOP/s ({args.workers} workers)", flush=True)
+
+    # 2. the whole grid into a fresh store
+    with tempfile.TemporaryDirectory() as tmp:
+        store = Store(args.store or Path(tmp) / "store")
+        if store.rows():
+            print(f"error: {store.path} is not empty; the benchmark needs a fresh store")
+            return 2
+        started = time.perf_counter()
+        ran = run_grid(
+            specs,
+            store,
+            n_eval_episodes=settings["n_eval_episodes"],
+            workers=args.workers,
+            group_size=args.group_size,
+            **settings["gail"],
+        )
+        wall = time.perf_counter() - started
+        rows = store.rows()
+    flops = sum(r.get("disc_flops", 0.0) for r in rows)
+    n_gail = sum(r["config"]["algorithm"] == "gail" for r in rows)
+    grid = {
+        "runs": ran,
+        "gail_runs": n_gail,
+        "wall_seconds": wall,
+        "runs_per_second": ran / wall,
+        "disc_tflop": flops / 1e12,
+        "disc_gflops_per_second": flops / wall / 1e9,
+        "fraction_of_ceiling": flops / wall / 1e9 / ceiling,
+    }
+    print(
+        f"grid: {ran} runs ({n_gail} GAIL) in {wall:.1f} s = {ran / wall:.2f} runs/s; "
+        f"discriminator training {flops / 1e12:.2f} TFLOP at {flops / wall / 1e9:.1f} GFLOP/s "
+        f"({grid['fraction_of_ceiling']:.0%} of the ceiling)",
+        flush=True,
+    )
+
+    # 3. lockstep vs one after another, on the same configurations
+    comparisons = []
+    tasks = [
+        t
+        for t in plan(
+            specs,
+            n_eval_episodes=settings["n_eval_episodes"],
+            group_size=args.group_size,
+            **settings["gail"],
+        )
+        if t.algorithm == "gail"
+    ]
+    chosen = [tasks[0], tasks[-1]][: args.compare] if tasks else []
+    chosen = list({t.key: t for t in chosen}.values())
+    with concurrent.futures.ProcessPoolExecutor(
+        1, mp_context=context, initializer=_worker_init
+    ) as pool:
+        for task in chosen:
+            lock = pool.submit(timed_task, task.to_dict(), True).result()
+            seq = pool.submit(timed_task, task.to_dict(), False).result()
+            comparisons.append(
+                {
+                    "task": task.key,
+                    "runs": lock["runs"],
+                    "lockstep_seconds": lock["seconds"],
+                    "sequential_seconds": seq["seconds"],
+                    "speedup": seq["seconds"] / lock["seconds"],
+                }
+            )
+            print(
+                f"{task.key}: {lock['runs']} runs lockstep {lock['seconds']:.1f} s, one after "
+                f"another {seq['seconds']:.1f} s: {seq['seconds'] / lock['seconds']:.2f}x "
+                "(one worker, compiled)",
+                flush=True,
+            )
+
+    print("\n| measure | value |\n|---|---|")
+    print(f"| runs | {ran} ({n_gail} GAIL + {ran - n_gail} BC) |")
+    print(f"| wall time (compilation included) | {wall:.1f} s |")
+    print(f"| runs per second | {ran / wall:.2f} |")
+    print(f"| discriminator training | {flops / 1e12:.2f} TFLOP |")
+    print(f"| achieved | {flops / wall / 1e9:.1f} GFLOP/s |")
+    print(f"| 32-wide matmul ceiling ({args.workers} workers) | {ceiling:.1f} GFLOP/s |")
+    for c in comparisons:
+        print(f"| lockstep speed-up, {c['task']} | {c['speedup']:.2f}x |")
+
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(
+        json.dumps(
+            {
+                "args": {k: str(v) for k, v in vars(args).items()},
+                "ceiling_gflops_per_worker": per_worker,
+                "ceiling_gflops": ceiling,
+                "grid": grid,
+                "lockstep_vs_sequential": comparisons,
+                "machine": machine_info(),
+            },
+            indent=2,
+        )
+    )
+    print(f"\nwrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

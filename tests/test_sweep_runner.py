@@ -1,0 +1,116 @@
+"""The lockstep sweep runner: tasks are self-contained, lockstep equals one-by-one, a real
+sweep killed with SIGKILL resumes with nothing lost, duplicated or corrupt."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from gailjax.sweep import RunSpec, Store, paper_grid
+from gailjax.sweep.runner import GroupTask, plan, run_grid, run_task
+
+FAST = dict(epochs=2, disc_steps=10)
+GRID_TOML = (
+    'envs = ["MountainCar-v0"]\ndepths = [1]\nruns = [0]\n'
+    "options = [[false, false, false, false], [true, true, true, true], "
+    "[true, false, true, false]]\n"
+    "bc_replicates = 1\nn_eval_episodes = 5\n[gail]\nepochs = 2\ndisc_steps = 10\n"
+)
+
+
+def _strip(row):
+    """A row without what legitimately differs between two runs of the same spec."""
+    return {k: v for k, v in row.items() if k not in ("seconds", "group", "metrics")}
+
+
+def _same_run(a, b):
+    """The same configuration, tree size and data; metrics equal to float32 summation order
+    (a batched and an unbatched mean may differ in the last bit)."""
+    assert _strip(a) == _strip(b), a["key"]
+    assert a["metrics"] == pytest.approx(b["metrics"], rel=1e-6), a["key"]
+    for name in ("n_expert_pairs", "n_leaves"):
+        assert a["metrics"][name] == b["metrics"][name], a["key"]
+
+
+def test_plan_groups_by_env_depth_and_access_largest_first():
+    tasks = plan(paper_grid(), n_eval_episodes=100)
+    gail = [t for t in tasks if t.algorithm == "gail"]
+    assert len(gail) == 3 * 3 * 2 and all(len(t.specs) == 16 for t in gail)
+    for t in gail:
+        assert len({(s.env, s.depth, s.options[1]) for s in t.specs}) == 1
+    bc = [t for t in tasks if t.algorithm == "bc"]
+    assert sum(len(t.specs) for t in bc) == 54 and all(len(t.specs) <= 16 for t in bc)
+    others = [t for t in tasks if t.algorithm in ("dagger", "viper", "aggrevate")]
+    assert len(others) == 9 and all(len({s.env for s in t.specs}) == 1 for t in others)
+    assert sorted(s.key for t in tasks for s in t.specs) == sorted(s.key for s in paper_grid())
+    costs = [t.cost_estimate() for t in tasks]
+    assert costs == sorted(costs, reverse=True)
+    assert gail[0].env == "CartPole-v1" and gail[0].specs[0].options[1]  # access: the heaviest
+    # sequential: one run per task, the same runs
+    singles = plan(paper_grid(), lockstep=False)
+    assert len(singles) == 288 + 54 + 54 and all(len(t.specs) == 1 for t in singles)
+    with pytest.raises(TypeError):
+        plan(paper_grid(), depht=2)  # a misspelt GAIL setting fails before any work
+
+
+def test_a_task_is_plain_json_and_runs_alone():
+    specs = [s for s in paper_grid(envs=("MountainCar-v0",), depths=(1,), runs=(0,))][:2]
+    task = plan(specs, n_eval_episodes=5, **FAST)[0]
+    wire = json.loads(json.dumps(task.to_dict()))  # what a distributed engine would carry
+    assert GroupTask.from_dict(wire) == task
+    rows = run_task(wire)
+    assert [r["key"] for r in rows] == [s.key for s in task.specs]
+    assert all(r["disc_flops"] > 0 for r in rows)
+    assert all(r["group"]["size"] == len(task.specs) for r in rows)
+
+
+def test_lockstep_rows_equal_one_by_one_rows(tmp_path):
+    specs = [s for s in paper_grid(envs=("MountainCar-v0",), depths=(1, 2), runs=(0,))]
+    specs = [s for s in specs if s.algorithm == "bc" or s.options[1]][:7]  # access groups + BC
+    lockstep, single = Store(tmp_path / "lockstep"), Store(tmp_path / "single")
+    run_grid(specs, lockstep, n_eval_episodes=5, progress=False, **FAST)
+    run_grid(specs, single, n_eval_episodes=5, progress=False, lockstep=False, **FAST)
+    by_key = {r["key"]: r for r in single.rows()}
+    rows = lockstep.rows()
+    assert len(rows) == len(specs) and max(r["group"]["size"] for r in rows) > 1
+    for row in rows:
+        _same_run(row, by_key[row["key"]])
+
+
+def test_kill_9_a_real_sweep_then_resume(tmp_path):
+    grid = tmp_path / "grid.toml"
+    grid.write_text(GRID_TOML)
+    out = tmp_path / "sweep"
+    command = [
+        sys.executable, "-m", "gailjax", "sweep", "--grid", str(grid), "--out", str(out),
+        "--workers", "1", "--group-size", "1",
+    ]  # fmt: skip
+    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    store = Store(out)
+    deadline = time.time() + 240
+    while time.time() < deadline and not store.rows() and proc.poll() is None:
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)  # a real signal, mid-sweep
+    proc.wait()
+    partial = store.rows()
+    assert 1 <= len(partial) < 4, "kill the sweep after its first run and before its last"
+    run = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr
+    assert f"ran {4 - len(partial)} runs" in run.stderr  # only what was missing
+    rows = store.rows()
+    keys = [r["key"] for r in rows]
+    assert len(keys) == len(set(keys)) == 4  # 3 GAIL + 1 BC, nothing twice
+    lines = store.path.read_bytes().split(b"\n")
+    assert lines[-1] == b"" and len(lines) - 1 == 4  # nothing torn or corrupt
+    assert [r["key"] for r in rows[: len(partial)]] == [r["key"] for r in partial]
+    # the resumed sweep equals an uninterrupted one, row for row
+    fresh = Store(tmp_path / "fresh")
+    specs = [RunSpec.from_dict(r["config"]) for r in rows]
+    run_grid(specs, fresh, n_eval_episodes=5, progress=False, lockstep=False, **FAST)
+    by_key = {r["key"]: r for r in fresh.rows()}
+    for row in rows:
+        _same_run(row, by_key[row["key"]])
