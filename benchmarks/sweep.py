@@ -14,7 +14,8 @@ Three measurements, in one run of this script, on this machine:
    as single runs (``lockstep=False``), in one single-threaded worker, compiled code excluded
    on both sides (each side is warmed up first).
 
-    python benchmarks/sweep.py                       # the paper preset, all CPUs as workers
+    python benchmarks/sweep.py                       # the paper preset's GAIL + BC, all CPUs
+    python benchmarks/sweep.py --algorithms all      # also DAgger, VIPER and AggreVaTe
     python benchmarks/sweep.py --preset smoke        # quick
     python benchmarks/sweep.py --compare 0           # skip the one-after-another comparison
 """
@@ -99,6 +100,13 @@ def main(argv=None) -> int:
         default=2,
         help="GAIL tasks to time lockstep vs one after another (heaviest and lightest first)",
     )
+    parser.add_argument(
+        "--algorithms",
+        default="gail,bc",
+        help="which of the preset's algorithms to run (comma-separated; 'all' for every one: "
+        "the paper preset also has DAgger, VIPER and AggreVaTe). The speed target is for the "
+        "288 GAIL runs + the BC baselines",
+    )
     parser.add_argument("--store", type=Path, default=None, help="store folder (default: temp)")
     parser.add_argument(
         "--out", type=Path, default=Path(__file__).parent / "results" / "sweep.json"
@@ -111,6 +119,9 @@ def main(argv=None) -> int:
     from gailjax.sweep.runner import _worker_init, plan, run_grid
 
     specs, settings = preset(args.preset)
+    if args.algorithms != "all":
+        wanted = set(args.algorithms.split(","))
+        specs = [s for s in specs if s.algorithm in wanted]
     context = multiprocessing.get_context("spawn")
 
     # 1. the 32-wide matmul ceiling, every worker at once
@@ -139,6 +150,10 @@ def main(argv=None) -> int:
         wall = time.perf_counter() - started
         rows = store.rows()
     flops = sum(r.get("disc_flops", 0.0) for r in rows)
+    worker_seconds: dict[str, float] = {}
+    for r in rows:  # a run's share of its task's time, summed per algorithm
+        algorithm = r["config"]["algorithm"]
+        worker_seconds[algorithm] = worker_seconds.get(algorithm, 0.0) + r["seconds"]
     n_gail = sum(r["config"]["algorithm"] == "gail" for r in rows)
     grid = {
         "runs": ran,
@@ -148,6 +163,7 @@ def main(argv=None) -> int:
         "disc_tflop": flops / 1e12,
         "disc_gflops_per_second": flops / wall / 1e9,
         "fraction_of_ceiling": flops / wall / 1e9 / ceiling,
+        "worker_seconds_by_algorithm": worker_seconds,
     }
     print(
         f"grid: {ran} runs ({n_gail} GAIL) in {wall:.1f} s = {ran / wall:.2f} runs/s; "
@@ -193,12 +209,14 @@ def main(argv=None) -> int:
             )
 
     print("\n| measure | value |\n|---|---|")
-    print(f"| runs | {ran} ({n_gail} GAIL + {ran - n_gail} BC) |")
+    print(f"| runs | {ran} ({n_gail} GAIL + {ran - n_gail} others) |")
     print(f"| wall time (compilation included) | {wall:.1f} s |")
     print(f"| runs per second | {ran / wall:.2f} |")
     print(f"| discriminator training | {flops / 1e12:.2f} TFLOP |")
     print(f"| achieved | {flops / wall / 1e9:.1f} GFLOP/s |")
     print(f"| 32-wide matmul ceiling ({args.workers} workers) | {ceiling:.1f} GFLOP/s |")
+    for algorithm, seconds in sorted(worker_seconds.items()):
+        print(f"| worker time, {algorithm} | {seconds:.1f} s |")
     for c in comparisons:
         print(f"| lockstep speed-up, {c['task']} | {c['speedup']:.2f}x |")
 

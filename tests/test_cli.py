@@ -64,18 +64,28 @@ def test_unknown_env_is_rejected_with_choices(capsys):
     assert "CartPole-v1" in capsys.readouterr().err
 
 
-def test_help_is_complete():
-    for argv in (["--help"], ["extract", "--help"], ["envs", "--help"], ["train-expert", "--help"]):
-        run = subprocess.run(
-            [sys.executable, "-m", "gailjax", *argv], capture_output=True, text=True
-        )
-        assert run.returncode == 0, run.stderr
-        assert "usage: gailjax" in run.stdout
+def test_help_is_complete(capsys):
+    # the real entry point once, the rest in process (each subprocess pays a JAX import)
     run = subprocess.run(
-        [sys.executable, "-m", "gailjax", "extract", "--help"], capture_output=True, text=True
+        [sys.executable, "-m", "gailjax", "--help"], capture_output=True, text=True
     )
-    for flag in ("--env", "--depth", "--seed", "--out", "--ccp-alpha", "--pairing"):
-        assert flag in run.stdout
+    assert run.returncode == 0, run.stderr
+    assert "usage: gailjax" in run.stdout
+    expected = {
+        "extract": ("--env", "--depth", "--seed", "--out", "--ccp-alpha", "--pairing"),
+        "envs": (),
+        "train-expert": ("--env", "--out"),
+        "sweep": ("--preset", "--grid", "--workers", "--group-size", "--sequential"),
+        "tables": (),
+    }
+    for command, flags in expected.items():
+        with pytest.raises(SystemExit) as exit_info:
+            cli.main([command, "--help"])
+        assert exit_info.value.code == 0
+        out = capsys.readouterr().out
+        assert f"usage: gailjax {command}" in out
+        for flag in flags:
+            assert flag in out, (command, flag)
 
 
 def test_envs_lists_names(capsys):

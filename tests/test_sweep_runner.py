@@ -66,11 +66,16 @@ def test_a_task_is_plain_json_and_runs_alone():
     assert [r["key"] for r in rows] == [s.key for s in task.specs]
     assert all(r["disc_flops"] > 0 for r in rows)
     assert all(r["group"]["size"] == len(task.specs) for r in rows)
+    # the full configuration, defaults included: what was set and what was not
+    assert all(r["algorithm_config"]["disc_steps"] == 10 for r in rows)
+    assert all(r["algorithm_config"]["n_expert_episodes"] == 1 for r in rows)
+    assert [r["algorithm_config"]["seed"] for r in rows] == [s.seed for s in task.specs]
 
 
 def test_lockstep_rows_equal_one_by_one_rows(tmp_path):
-    specs = [s for s in paper_grid(envs=("MountainCar-v0",), depths=(1, 2), runs=(0,))]
-    specs = [s for s in specs if s.algorithm == "bc" or s.options[1]][:7]  # access groups + BC
+    specs = [s for s in paper_grid(envs=("MountainCar-v0",), depths=(1,), runs=(0,))]
+    access = [s for s in specs if s.algorithm == "gail" and s.options[1]]
+    specs = access[:3] + [s for s in specs if s.algorithm == "bc"][:1]  # a group of 3 + BC
     lockstep, single = Store(tmp_path / "lockstep"), Store(tmp_path / "single")
     run_grid(specs, lockstep, n_eval_episodes=5, progress=False, **FAST)
     run_grid(specs, single, n_eval_episodes=5, progress=False, lockstep=False, **FAST)

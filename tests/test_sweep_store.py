@@ -157,9 +157,7 @@ def test_comparison_table_intervals_and_best_gail_options():
 def test_runner_fills_the_store_and_resumes(tmp_path):
     from gailjax.sweep.runner import run_grid
 
-    grid = paper_grid(
-        envs=("MountainCar-v0",), depths=(1,), runs=(0,), bc_replicates=1, others=()
-    )
+    grid = paper_grid(envs=("MountainCar-v0",), depths=(1,), runs=(0,), bc_replicates=1, others=())
     grid = [s for s in grid if s.algorithm == "bc" or s.options in ((False,) * 4, (True,) * 4)]
     store = Store(tmp_path)
     fast = dict(n_eval_episodes=5, progress=False, epochs=2, disc_steps=10)

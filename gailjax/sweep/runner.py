@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
+import json
 import multiprocessing
 import os
 import time
@@ -244,6 +245,9 @@ def run_task(task: GroupTask | dict) -> list[dict]:
                     "expert_reward_mean": expert_reward["mean"],
                     "expert_reward_std": expert_reward["std"],
                 },
+                # every setting the algorithm ran with (defaults included), and what it chose
+                "algorithm_config": json.loads(json.dumps(ex.config, default=str)),
+                "n_eval_episodes": task.n_eval_episodes,
                 "disc_flops": _disc_flops(ex, make(task.env).obs_dim),
                 "seconds": seconds,  # the run's share of its task's wall time
                 "group": {"key": task.key, "size": len(task.specs)},
