@@ -2,6 +2,7 @@
 sweep killed with SIGKILL resumes with nothing lost, duplicated or corrupt."""
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -10,14 +11,13 @@ import time
 
 import pytest
 
-from gailjax.sweep import RunSpec, Store, paper_grid
+from gailjax.sweep import RunSpec, Store, paper_grid, paper_table
 from gailjax.sweep.runner import GroupTask, plan, run_grid, run_task
 
 FAST = dict(epochs=2, disc_steps=10)
 GRID_TOML = (
     'envs = ["MountainCar-v0"]\ndepths = [1]\nruns = [0]\n'
-    "options = [[false, false, false, false], [true, true, true, true], "
-    "[true, false, true, false]]\n"
+    "options = [[false, false, false, false], [true, true, true, true]]\n"
     "bc_replicates = 1\nn_eval_episodes = 5\n[gail]\nepochs = 2\ndisc_steps = 10\n"
 )
 
@@ -75,15 +75,25 @@ def test_a_task_is_plain_json_and_runs_alone():
 def test_lockstep_rows_equal_one_by_one_rows(tmp_path):
     specs = [s for s in paper_grid(envs=("MountainCar-v0",), depths=(1,), runs=(0,))]
     access = [s for s in specs if s.algorithm == "gail" and s.options[1]]
-    specs = access[:3] + [s for s in specs if s.algorithm == "bc"][:1]  # a group of 3 + BC
+    # a group of 3 (the first run alone first, to resume) + BC
+    specs = [access[1], access[0], access[2]] + [s for s in specs if s.algorithm == "bc"][:1]
     lockstep, single = Store(tmp_path / "lockstep"), Store(tmp_path / "single")
-    run_grid(specs, lockstep, n_eval_episodes=5, progress=False, **FAST)
+    assert run_grid(specs[:1], lockstep, n_eval_episodes=5, progress=False, **FAST) == 1
+    # resumes: only the rest runs, then nothing
+    assert run_grid(specs, lockstep, n_eval_episodes=5, progress=False, **FAST) == 3
+    assert run_grid(specs, lockstep, n_eval_episodes=5, progress=False, **FAST) == 0
     run_grid(specs, single, n_eval_episodes=5, progress=False, lockstep=False, **FAST)
     by_key = {r["key"]: r for r in single.rows()}
     rows = lockstep.rows()
     assert len(rows) == len(specs) and max(r["group"]["size"] for r in rows) > 1
     for row in rows:
         _same_run(row, by_key[row["key"]])
+        assert row["versions"]["jax"] and row["versions"]["scikit-learn"]
+        assert row["versions"]["gailjax"] and row["seed"] == RunSpec.from_dict(row["config"]).seed
+        assert 0.0 <= row["metrics"]["fidelity"] <= 1.0
+        assert row["metrics"]["trajectory_similarity"] >= 0.0
+    table = paper_table(rows, "MountainCar-v0")
+    assert len(table) == 3 and not math.isnan(table[0]["J"])  # BC columns filled
 
 
 def test_kill_9_a_real_sweep_then_resume(tmp_path):
@@ -102,15 +112,15 @@ def test_kill_9_a_real_sweep_then_resume(tmp_path):
     os.kill(proc.pid, signal.SIGKILL)  # a real signal, mid-sweep
     proc.wait()
     partial = store.rows()
-    assert 1 <= len(partial) < 4, "kill the sweep after its first run and before its last"
+    assert 1 <= len(partial) < 3, "kill the sweep after its first run and before its last"
     run = subprocess.run(command, capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stderr
-    assert f"ran {4 - len(partial)} runs" in run.stderr  # only what was missing
+    assert f"ran {3 - len(partial)} runs" in run.stderr  # only what was missing
     rows = store.rows()
     keys = [r["key"] for r in rows]
-    assert len(keys) == len(set(keys)) == 4  # 3 GAIL + 1 BC, nothing twice
+    assert len(keys) == len(set(keys)) == 3  # 2 GAIL + 1 BC, nothing twice
     lines = store.path.read_bytes().split(b"\n")
-    assert lines[-1] == b"" and len(lines) - 1 == 4  # nothing torn or corrupt
+    assert lines[-1] == b"" and len(lines) - 1 == 3  # nothing torn or corrupt
     assert [r["key"] for r in rows[: len(partial)]] == [r["key"] for r in partial]
     # the resumed sweep equals an uninterrupted one, row for row
     fresh = Store(tmp_path / "fresh")

@@ -154,29 +154,6 @@ def test_comparison_table_intervals_and_best_gail_options():
     assert np.isfinite(best["reward_ci95"])
 
 
-def test_runner_fills_the_store_and_resumes(tmp_path):
-    from gailjax.sweep.runner import run_grid
-
-    grid = paper_grid(envs=("MountainCar-v0",), depths=(1,), runs=(0,), bc_replicates=1, others=())
-    grid = [s for s in grid if s.algorithm == "bc" or s.options in ((False,) * 4, (True,) * 4)]
-    store = Store(tmp_path)
-    fast = dict(n_eval_episodes=5, progress=False, epochs=2, disc_steps=10)
-    assert run_grid(grid[:2], store, **fast) == 2
-    assert run_grid(grid, store, **fast) == len(grid) - 2  # resumes: only the rest runs
-    assert run_grid(grid, store, **fast) == 0  # all finished
-    rows = store.rows()
-    assert sorted(r["key"] for r in rows) == sorted(s.key for s in grid)
-    for r in rows:
-        assert r["versions"]["jax"] and r["versions"]["scikit-learn"] and r["versions"]["gailjax"]
-        assert (
-            0.0 <= r["metrics"]["fidelity"] <= 1.0
-            and r["seed"] == RunSpec.from_dict(r["config"]).seed
-        )
-        assert r["metrics"]["trajectory_similarity"] >= 0.0
-    table = paper_table(rows, "MountainCar-v0")
-    assert len(table) == 2 and not math.isnan(table[0]["J"])
-
-
 def test_cli_sweep_grid_file_resume_and_tables(tmp_path, capsys):
     from gailjax import cli
 
