@@ -151,6 +151,7 @@ def test_comparison_table_intervals_and_best_gail_options():
     assert dagger["n"] == 2 and dagger["reward"] == 8.0
     assert dagger["reward_ci95"] == pytest.approx(12.706205 * math.sqrt(2.0) / math.sqrt(2.0))
     assert table[0]["reward"] == 500.0 and math.isnan(table[0]["fidelity"])
+    assert table[0]["std"] == 0.0  # the expert's own spread
     assert np.isfinite(best["reward_ci95"])
 
 

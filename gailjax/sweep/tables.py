@@ -113,9 +113,15 @@ def comparison_table(rows: list[dict]) -> list[dict]:
     for env, depth in sorted({(k[0], k[1]) for k in groups}):
         entries = {}
         experts = [m for k, ms in groups.items() if k[:2] == (env, depth) for m in ms]
-        expert_means = {m["expert_reward_mean"] for m in experts}
+        expert_evaluations = {
+            (m["expert_reward_mean"], m.get("expert_reward_std", math.nan)) for m in experts
+        }
         entries["expert"] = _entry(
-            env, depth, "expert", "", [{"reward_mean": v} for v in sorted(expert_means)]
+            env,
+            depth,
+            "expert",
+            "",
+            [{"reward_mean": r, "reward_std": sd} for r, sd in sorted(expert_evaluations)],
         )
         for algorithm in ALGORITHM_ORDER[1:]:
             candidates = {k[3]: ms for k, ms in groups.items() if k[:3] == (env, depth, algorithm)}
