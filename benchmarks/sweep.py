@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures
+import dataclasses
 import json
 import multiprocessing
 import os
@@ -69,17 +70,7 @@ def timed_task(task_dict: dict, lockstep: bool) -> dict:
         started = time.perf_counter()
         run_task(task)
     else:
-        singles = [
-            GroupTask(
-                task.algorithm,
-                task.env,
-                (s,),
-                task.n_eval_episodes,
-                task.gail_settings,
-                task.pad_depth,
-            )
-            for s in task.specs
-        ]
+        singles = [dataclasses.replace(task, specs=(s,)) for s in task.specs]
         run_task(singles[0])  # warm-up
         started = time.perf_counter()
         for single in singles:

@@ -125,8 +125,8 @@ def _chunk_loss(params, expert_x, expert_mask, gen_x, gen_mask, seeds, first_row
 
 def chunk_rows_for(capacity: int) -> int:
     """Rows per long gradient chunk for buffers of ``capacity`` rows: 2048 (on CPU, fewer and
-    larger matrix products run at about twice the FLOP rate of 256-row ones; much larger ones
-    fall out of cache), or the buffer rounded up to 256 rows if smaller."""
+    larger matrix products run faster per row; much larger ones fall out of cache), or the
+    buffer rounded up to 256 rows if smaller."""
     return min(LONG_CHUNK_ROWS, -(-capacity // CHUNK_ROWS) * CHUNK_ROWS)
 
 

@@ -228,10 +228,9 @@ def gail_group(
     key_epochs = [k[4] for k in keys]
     # expert evaluation and the initial expert data depend only on the seed: once per seed
     expert_stats, initial = {}, {}
-    for config, seed in members:
+    for (_, seed), (key_expert_eval, key_data, *_) in zip(members, keys, strict=True):
         if seed in expert_stats:
             continue
-        key_expert_eval, key_data = keys[[s for _, s in members].index(seed)][:2]
         expert_stats[seed] = evaluate(env, expert, key_expert_eval, first.n_eval_episodes)
         traj = rollout(env, expert, key_data, first.n_expert_episodes)
         initial[seed] = append_pairs(
@@ -240,8 +239,8 @@ def gail_group(
             traj.actions,
             traj.mask,
         )
-        if config.uses_cost and config.cost == "paper_code":
-            _warn_about_paper_code_costs(expert, initial[seed], env)
+    if first.cost == "paper_code" and any(c.uses_cost for c in configs):
+        _warn_about_paper_code_costs(expert, initial[members[0][1]], env)
     data = _stack([initial[seed] for _, seed in members])
 
     member_trees = [

@@ -6,14 +6,10 @@ import dataclasses
 import itertools
 import json
 
+from gailjax.algorithms.gail import FLAG_FIELDS
 from gailjax.envs import ENV_NAMES
 
-OPTION_NAMES = (
-    "own_generator_trajectories",
-    "access_to_expert",
-    "sample_with_cost",
-    "discriminate_with_cost",
-)
+OPTION_NAMES = FLAG_FIELDS  # GAIL's four options, in the paper's column order (C-F)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -32,9 +32,9 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
-from gailjax import metrics, trees
+from gailjax import discriminator, metrics, trees
 from gailjax.algorithms import GAILConfig, aggrevate, behavioural_cloning, dagger, viper
-from gailjax.algorithms.gail import gail_group
+from gailjax.algorithms.gail import disc_input_dim, gail_group
 from gailjax.envs import make
 from gailjax.experts.zoo import zoo_expert
 from gailjax.provenance import versions
@@ -46,7 +46,7 @@ TEST_SET_SEED = 31_337
 EXTRACTORS = {"dagger": dagger, "viper": viper, "aggrevate": aggrevate}
 GROUP_SIZE = 16
 # one compute thread per worker: at these matrix sizes XLA gains little from a second thread,
-# and two single-threaded workers do nearly twice the work of one two-threaded process
+# and two single-threaded workers get more done than one two-threaded process
 WORKER_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 
 
@@ -259,9 +259,6 @@ def run_task(task: GroupTask | dict) -> list[dict]:
 
 def _disc_flops(extraction, obs_dim: int) -> float:
     """Discriminator training FLOPs of a GAIL run: rows x steps x FLOPs per row and step."""
-    from gailjax import discriminator
-    from gailjax.algorithms.gail import disc_input_dim
-
     if extraction.algorithm != "gail":
         return 0.0
     rows = sum(h["disc_train_rows"] for h in extraction.history)
