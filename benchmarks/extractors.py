@@ -16,13 +16,10 @@ import json
 import time
 from pathlib import Path
 
-import jax
-
-from gailjax import envs, metrics
+from gailjax import envs, metrics, protocol
 from gailjax.algorithms import GAILConfig, aggrevate, behavioural_cloning, dagger, gail, viper
 from gailjax.experts import zoo
 from gailjax.provenance import machine_info
-from gailjax.rollout import rollout
 from gailjax.sweep.tables import mean_ci95
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "extractors.json"
@@ -53,8 +50,7 @@ ALGORITHMS = {
 
 def selection_score(extraction):
     """The algorithm's own score of the tree it selected (for VIPER: its last halving round)."""
-    chosen = next(c for c in extraction.candidates if c.label == extraction.config["selected"])
-    return chosen.reward.mean
+    return extraction.selected.reward.mean
 
 
 def main(argv=None) -> int:
@@ -77,8 +73,9 @@ def main(argv=None) -> int:
     rows = []
     for name in names:
         expert = zoo.zoo_expert(name)
-        test_set = rollout(name, expert, jax.random.key(123), 100)
-        expert_stats = metrics.evaluate(name, expert, jax.random.key(9), args.episodes)
+        # the protocol's shared test set; every tree below is measured on it, and on the
+        # evaluation episodes of its own seed (independent of its training and selection)
+        test_set = protocol.expert_test_set(name, expert, seed=0, n_episodes=100)
         for algo in algos:
             started = time.perf_counter()
             best = None
@@ -86,21 +83,17 @@ def main(argv=None) -> int:
                 for seed in seeds:
                     ex = ALGORITHMS[algo](name, expert, depth, seed)
                     bc_score = None
-                    if algo == "bc":  # BC has no selection step: score it by a short evaluation
-                        bc_score = metrics.evaluate(name, ex.policy, 1000 + seed, 50).mean
+                    if algo == "bc":  # BC has no selection step: score it on selection episodes
+                        selection = protocol.algorithm_keys(seed).selection
+                        bc_score = metrics.evaluate(name, ex.policy, selection, 50).mean
                     score = bc_score if bc_score is not None else selection_score(ex)
                     if best is None or score > best[0]:
                         best = (score, depth, seed, ex)
             seconds = time.perf_counter() - started
             _, depth, seed, ex = best
-            m = metrics.evaluate_policy_against_expert(
-                name,
-                ex.policy,
-                expert,
-                jax.random.key(7),
-                n_episodes=args.episodes,
-                expert_test_set=test_set,
-            )
+            m = protocol.evaluate_tree(
+                name, expert, ex, seed=seed, n_episodes=args.episodes, test_set=test_set
+            ).record
             rows.append(
                 {
                     "env": name,
@@ -115,7 +108,7 @@ def main(argv=None) -> int:
                     "fidelity_own_states": m.fidelity_own_states,
                     "n_leaves": ex.arrays.n_leaves,
                     "seconds": seconds,
-                    "expert_return": expert_stats.mean,
+                    "expert_return": m.expert_reward.mean,  # the same start states
                 }
             )
             r = rows[-1]

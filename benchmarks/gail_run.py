@@ -33,11 +33,10 @@ import gymnasium
 import jax
 import numpy as np
 
-from gailjax import costs, envs, metrics
+from gailjax import costs, envs, protocol
 from gailjax.algorithms import GAILConfig, gail
 from gailjax.experts import zoo
 from gailjax.provenance import machine_info
-from gailjax.rollout import rollout
 from gailjax.sweep.tables import mean_ci95
 from gailjax.trees import PAPER_CCP_ALPHA, fit
 
@@ -217,15 +216,14 @@ def quality(name, expert, seeds, n_episodes):
     for depth in (1, 2, 3):
         for seed in seeds:
             ex = gail(name, expert, GAILConfig(depth=depth, **ALL_ON), seed=seed)
-            score = max(c.reward.mean for c in ex.candidates)
+            score = ex.selected.reward.mean  # Follow-The-Leader's, on selection episodes
             if best is None or score > best[0]:
                 best = (score, depth, seed, ex)
-    _, depth, seed, ex = best
-    key = jax.random.key(10_000 + seed)
-    test_set = rollout(name, expert, jax.random.fold_in(key, 1), 100)
-    m = metrics.evaluate_policy_against_expert(
-        name, ex.policy, expert, key, n_episodes=n_episodes, expert_test_set=test_set
-    )
+    _, depth, seed, ex = best  # chosen on selection episodes; reported on evaluation ones
+    test_set = protocol.expert_test_set(name, expert, seed=0, n_episodes=100)
+    m = protocol.evaluate_tree(
+        name, expert, ex, seed=seed, n_episodes=n_episodes, test_set=test_set
+    ).record
     fid = m.fidelity_expert_states
     _, half_width = mean_ci95(m.reward.returns)
     return {

@@ -1,15 +1,13 @@
 """gailjax: readable decision trees extracted from black-box RL policies, with batched JAX
 rollouts and vectorised fidelity."""
 
-from gailjax import algorithms, envs, experts, metrics, policies, rollout, trees
+from gailjax import algorithms, envs, experts, metrics, policies, protocol, rollout, trees
 from gailjax.algorithms import Candidate, Extraction, GAILConfig, behavioural_cloning, gail
 from gailjax.envs import ENV_NAMES, EnvSpec, make
 from gailjax.experts import zoo_expert
 from gailjax.metrics import (
     ReturnStats,
-    TreeMetrics,
     evaluate,
-    evaluate_policy_against_expert,
     fidelity,
     fidelity_batch,
     fidelity_on_trajectories,
@@ -24,6 +22,7 @@ from gailjax.policies import (
     expert_from_numpy,
     from_function,
 )
+from gailjax.protocol import Evaluation, evaluate_tree, evaluate_trees, expert_test_set
 from gailjax.rollout import Dataset, Trajectories, rollout_batch, to_dataset
 from gailjax.trees import TreeArrays, as_policy, compile_tree, fit, predict, predict_one, rules
 
@@ -41,7 +40,7 @@ __all__ = [
     "ReturnStats",
     "Trajectories",
     "TreeArrays",
-    "TreeMetrics",
+    "Evaluation",
     "algorithms",
     "as_policy",
     "behavioural_cloning",
@@ -53,7 +52,9 @@ __all__ = [
     "expert_from_function",
     "expert_from_numpy",
     "experts",
-    "evaluate_policy_against_expert",
+    "evaluate_tree",
+    "evaluate_trees",
+    "expert_test_set",
     "fidelity",
     "fidelity_batch",
     "fidelity_on_trajectories",
@@ -63,6 +64,7 @@ __all__ = [
     "make",
     "metrics",
     "policies",
+    "protocol",
     "predict",
     "predict_one",
     "rollout",

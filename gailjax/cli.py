@@ -86,7 +86,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--n-eval-episodes",
         type=int,
         default=100,
-        help="episodes for the reward, and expert episodes in the fidelity test set",
+        help="final evaluation: the tree's episodes for its reward (fresh, from the protocol's "
+        "evaluation stream of --seed), and the expert episodes of the fidelity test set (its "
+        "test-set stream)",
     )
     ex.add_argument(
         "--pairing",
@@ -191,8 +193,9 @@ def build_parser() -> argparse.ArgumentParser:
             "rules.md (the tree as if/else with per-leaf statistics on the expert's states), "
             "tree.png, state_action.png, trajectories.png, metrics.json (reward, fidelity on "
             "expert and own states, trajectory similarity, number of leaves), report.md and a "
-            "self-contained report.html. With the extract's seed and episode count (the "
-            "defaults) the numbers repeat the extract's."
+            "self-contained report.html. The evaluation is the protocol's, as in `extract`: "
+            "with the extract's seed and episode count (the defaults) the numbers repeat the "
+            "extract's."
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
@@ -216,7 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--seed",
         type=int,
         default=None,
-        help="seed of the evaluation episodes (default: the extract's --seed)",
+        help="seed whose evaluation and test-set streams to use (default: the extract's --seed)",
     )
     rp.set_defaults(func=cmd_report)
 
@@ -321,8 +324,10 @@ def cmd_sweep(args) -> int:
 
 def cmd_tables(args) -> int:
     from gailjax.sweep import Store, comparison_table, paper_table
+    from gailjax.sweep.runner import check_protocol
     from gailjax.sweep.tables import to_csv, to_markdown
 
+    check_protocol(Store(args.dir))
     rows = Store(args.dir).rows()
     if not rows:
         raise ValueError(f"DIR: no finished runs in {Store(args.dir).path}")
@@ -381,11 +386,12 @@ def cmd_envs(args) -> int:
 
 
 def cmd_extract(args) -> int:
-    from gailjax import envs, metrics, trees
+    from gailjax import envs, protocol, trees
     from gailjax.experts.zoo import resolve_expert
     from gailjax.provenance import versions
-    from gailjax.rollout import rollout
 
+    if args.seed < 0 or args.seed >= 2**32:
+        raise ValueError(f"--seed: expected an integer in [0, 2**32), got {args.seed}")
     if args.depth < 1:
         raise ValueError(f"--depth: a tree needs depth >= 1, got {args.depth}")
     if args.n_expert_episodes is None:
@@ -414,21 +420,12 @@ def cmd_extract(args) -> int:
     _say(f"extracting a depth-{args.depth} tree from the {expert.name} with {args.algo} ...")
     extraction = _run_algorithm(args, env, expert)
     _say(f"evaluating over {args.n_eval_episodes} episodes ...")
-    key_eval = evaluation_key(args.seed)
-    # One set of expert episodes serves the expert's reward, the fidelity test set and the
-    # trajectory similarity; the tree's episodes for the similarity share their start states.
-    expert_traj = rollout(env, expert, key_eval, args.n_eval_episodes)
-    tree_traj = rollout(env, extraction.policy, key_eval, args.n_eval_episodes)
-    expert_reward = metrics.return_stats(expert_traj.returns)
-    tree_metrics = metrics.evaluate_policy_against_expert(
-        env,
-        extraction.policy,
-        expert,
-        key_eval,
-        n_episodes=args.n_eval_episodes,
-        expert_test_set=expert_traj,
+    # the protocol's evaluation and test-set streams of --seed: no episode the algorithm
+    # trained or selected on is measured on
+    evaluated = protocol.evaluate_tree(
+        env, expert, extraction, seed=args.seed, n_episodes=args.n_eval_episodes
     )
-    similarity = metrics.trajectory_similarity(expert_traj, tree_traj)
+    record = evaluated.record
     elapsed = time.perf_counter() - started
 
     rules = trees.rules(extraction.arrays, env.feature_names, env.action_names)
@@ -439,13 +436,21 @@ def cmd_extract(args) -> int:
     )
     print(_indent(rules))
     print()
-    print(f"reward (tree)            {tree_metrics.reward}")
-    print(f"reward (expert)          {expert_reward}")
-    print(f"fidelity, expert states  {tree_metrics.fidelity_expert_states:.2%}")
-    print(f"fidelity, tree's states  {tree_metrics.fidelity_own_states:.2%}")
+    print(f"reward (tree)            {record.reward}")
+    print(f"reward (expert)          {record.expert_reward}")
     print(
-        f"trajectory similarity    {similarity['mean']:.4g} (mean per-feature Wasserstein-1 "
-        "distance, expert vs tree states; 0 = same)"
+        f"fidelity, expert states  {record.fidelity_expert_states:.2%} "
+        f"({record.n_test_pairs} pairs of {record.n_test_episodes} expert test episodes)"
+    )
+    if record.fidelity_shifted_pairs is not None:
+        print(
+            f"fidelity, shifted pairs  {record.fidelity_shifted_pairs:.2%} (on the test set's "
+            "(s_t+1, a_t) pairs, as the original code measured it)"
+        )
+    print(f"fidelity, tree's states  {record.fidelity_own_states:.2%}")
+    print(
+        f"trajectory similarity    {record.trajectory_similarity:.4g} (mean per-feature "
+        "Wasserstein-1 distance, expert vs tree states; 0 = same)"
     )
     print(f"expert pairs (final)     {extraction.n_expert_pairs}")
     if extraction.algorithm != "bc":
@@ -458,13 +463,9 @@ def cmd_extract(args) -> int:
         "env": env.name,
         "algorithm": args.algo,
         "expert": {"spec": args.expert, "name": expert.name},
-        "config": {**extraction.config, "n_eval_episodes": args.n_eval_episodes},
-        "metrics": {
-            **tree_metrics.to_dict(),
-            "expert_reward": expert_reward.to_dict(),
-            "trajectory_similarity": similarity["mean"],
-            "trajectory_similarity_per_feature": similarity["per_feature"],
-        },
+        "config": extraction.config,
+        "evaluation": {"seed": args.seed, "n_episodes": args.n_eval_episodes},
+        "metrics": record.to_dict(),
         "n_expert_pairs": extraction.n_expert_pairs,
         "candidates": [
             {"label": c.label, "reward": None if c.reward is None else c.reward.to_dict()}
@@ -483,19 +484,12 @@ def cmd_extract(args) -> int:
     _write_atomic(out / "rules.txt", (rules + "\n").encode())
     print(f"\nwrote {out}/results.json, tree.pkl (scikit-learn) and rules.txt in {elapsed:.1f} s")
     if args.report:
-        _write_report(results, extraction.tree, env, expert, out / "report", args.seed)
+        _write_report(results, extraction.tree, expert, out / "report", evaluated)
     return 0
 
 
-def evaluation_key(seed: int):
-    """The key of `gailjax extract`'s evaluation episodes (and so of its report's)."""
-    import jax
-
-    return jax.random.fold_in(jax.random.key(seed), 1)
-
-
 def cmd_report(args) -> int:
-    from gailjax import envs
+    from gailjax import envs, protocol
     from gailjax.experts.zoo import resolve_expert
 
     results_path = args.results_dir / "results.json"
@@ -509,30 +503,45 @@ def cmd_report(args) -> int:
     tree = pickle.loads(tree_path.read_bytes())
     env = envs.make(results["env"])
     expert = resolve_expert(results["expert"]["spec"], env)
+    evaluation = dict(results["evaluation"])
     if args.n_episodes is not None:
         if args.n_episodes < 1:
             raise ValueError(f"--n-episodes: expected >= 1, got {args.n_episodes}")
-        results["config"]["n_eval_episodes"] = args.n_episodes
-    seed = results["config"]["seed"] if args.seed is None else args.seed
-    _write_report(results, tree, env, expert, args.out or args.results_dir / "report", seed)
+        evaluation["n_episodes"] = args.n_episodes
+    if args.seed is not None:
+        evaluation["seed"] = protocol.check_seed(args.seed)
+    results = {**results, "evaluation": evaluation}
+    _say(f"evaluating over {evaluation['n_episodes']} episodes ...")
+    # the same protocol call as the extract's: with its seed and episodes, the same numbers
+    evaluated = protocol.evaluate_tree(
+        env,
+        expert,
+        tree,
+        seed=evaluation["seed"],
+        n_episodes=evaluation["n_episodes"],
+        pairing=results["config"].get("pairing", "state"),
+    )
+    _write_report(results, tree, expert, args.out or args.results_dir / "report", evaluated)
     return 0
 
 
-def _write_report(results: dict, tree, env, expert, out: Path, seed: int) -> None:
-    """The one report path of `extract --report` and `report`: same inputs, same files."""
+def _write_report(results: dict, tree, expert, out: Path, evaluated) -> None:
+    """The one report path of `extract --report` and `report`: an evaluation made by the
+    protocol, written out (the report evaluates nothing itself)."""
     from gailjax.report import write_report_for_tree
 
-    n_episodes = results["config"]["n_eval_episodes"]
-    _say(f"writing the report over {n_episodes} episodes ...")
     page = write_report_for_tree(
         tree,
-        env,
+        results["env"],
         expert,
-        {"expert_spec": results["expert"]["spec"], **results["config"], "evaluation_seed": seed},
+        {
+            "expert_spec": results["expert"]["spec"],
+            **results["config"],
+            "evaluation_seed": results["evaluation"]["seed"],
+        },
         out,
+        evaluated,
         algorithm=results["algorithm"],
-        key=evaluation_key(seed),
-        n_episodes=n_episodes,
     )
     print(f"wrote the report to {out}/ (open {page})")
 

@@ -6,11 +6,12 @@ Three definitions, by name, all computed from an :class:`~gailjax.policies.Exper
   >= 0 and well defined; the default.
 - ``"paper_text"`` (the GAIL-DT paper's text): ``c(s) = P(a_E | s) - min_a P(a | s)`` with ``P``
   the expert's action probabilities (softmax of Q-values or logits) and ``a_E`` its action.
-- ``"paper_code"`` (the GAIL-DT paper's code): ``c(s) = (max_a Q - min_a Q) / sum_a Q`` on raw
-  Q-values. It is negative wherever the Q-values sum below zero (every MountainCar and Acrobot
-  state of a DQN: all rewards there are -1) and unbounded where they sum to nearly zero. gailjax
-  computes it as written (the discriminator sees it raw); where it is a sampling weight, see
-  :func:`sampling_weights`.
+- ``"paper_code"`` (the GAIL-DT paper's code): ``v = Q(s, .) / sum_a Q(s, a)`` on raw Q-values,
+  then ``c(s) = max_a v - min_a v``, which is ``(max_a Q - min_a Q) / |sum_a Q|``: never
+  negative, also where every Q-value is negative (MountainCar and Acrobot, whose rewards are
+  all -1), and unbounded where the Q-values sum to nearly zero (infinite or NaN at exactly 0;
+  as a sampling weight such a state gets 0, see :func:`sampling_weights`). The discriminator
+  sees it unnormalised, as at the paper's commit.
 """
 
 from __future__ import annotations
@@ -31,7 +32,8 @@ def action_cost(expert: Expert, obs: jax.Array, formula: str = "viper") -> jax.A
         return q.max() - q.min()
     if formula == "paper_code":
         q = expert.values(obs)
-        return (q.max() - q.min()) / q.sum()
+        # max(v) - min(v) with v = q / sum(q): dividing by a negative sum swaps max and min
+        return (q.max() - q.min()) / jnp.abs(q.sum())
     if formula == "paper_text":
         p = expert.action_probabilities(obs)
         return p.max() - p.min()  # the expert's action is its most probable one
@@ -47,7 +49,8 @@ def sampling_weights(costs: jax.Array, valid: jax.Array) -> jax.Array:
     """Weights proportional to the cost over the valid rows, for drawing with replacement.
 
     Non-positive or non-finite costs get weight 0 (they cannot be probabilities); if no valid row
-    has a positive cost (e.g. ``paper_code`` on MountainCar), every valid row gets equal weight.
+    has a positive cost (e.g. an expert whose Q-values are equal everywhere), every valid row gets
+    equal weight.
     """
     usable = valid & jnp.isfinite(costs) & (costs > 0)
     weights = jnp.where(usable, costs, 0.0)

@@ -13,7 +13,6 @@ distance between the states an expert and a tree visit.
 
 from __future__ import annotations
 
-import dataclasses
 from typing import NamedTuple
 
 import jax
@@ -21,10 +20,9 @@ import jax.numpy as jnp
 import numpy as np
 from scipy import stats
 
-from gailjax import envs as envs_lib
 from gailjax.envs import EnvSpec
 from gailjax.policies import Policy, check_action
-from gailjax.rollout import Trajectories, as_key, rollout
+from gailjax.rollout import Trajectories, rollout
 from gailjax.trees import check_states
 
 
@@ -167,46 +165,6 @@ def label_states(labeller: Policy, states) -> jax.Array:
     """``labeller``'s action in each of ``states [..., obs_dim]`` (e.g. the expert relabelling
     a tree's visited states); one jitted call."""
     return _label_jit(labeller, jnp.asarray(states, jnp.float32))
-
-
-@dataclasses.dataclass(frozen=True)
-class TreeMetrics:
-    """Reward and fidelity of a tree, as the paper's evaluation protocol measures them."""
-
-    reward: ReturnStats
-    fidelity_expert_states: float  # on a shared test set of expert episodes
-    fidelity_own_states: float  # on the tree's own visited states, labelled by the expert
-
-    def to_dict(self) -> dict:
-        return {
-            "reward": self.reward.to_dict(),
-            "fidelity_expert_states": self.fidelity_expert_states,
-            "fidelity_own_states": self.fidelity_own_states,
-        }
-
-
-def evaluate_policy_against_expert(
-    env: str | EnvSpec,
-    policy: Policy,
-    expert: Policy,
-    key,
-    *,
-    n_episodes: int = 100,
-    expert_test_set: Trajectories | None = None,
-) -> TreeMetrics:
-    """Reward over ``n_episodes`` own episodes, fidelity on those own states (labelled by the
-    expert), and fidelity on ``expert_test_set`` (default: ``n_episodes`` fresh expert episodes).
-    """
-    env = envs_lib.make(env)
-    key_own, key_test = jax.random.split(as_key(key))
-    own = rollout(env, policy, key_own, n_episodes)
-    if expert_test_set is None:
-        expert_test_set = rollout(env, expert, key_test, n_episodes)
-    return TreeMetrics(
-        reward=return_stats(own.returns),
-        fidelity_expert_states=fidelity_on_trajectories(policy, expert_test_set),
-        fidelity_own_states=fidelity_on_trajectories(policy, own, labeller=expert),
-    )
 
 
 # --- trajectory similarity ------------------------------------------------------------------------

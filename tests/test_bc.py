@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gailjax import algorithms, metrics, policies, trees
+from gailjax import algorithms, metrics, policies, protocol, trees
 
 
 def pole_velocity(obs):
@@ -27,9 +27,7 @@ def test_bc_of_the_cartpole_controller_reaches_500():
     extraction = algorithms.behavioural_cloning(
         "CartPole-v1", expert, depth=3, n_expert_episodes=20, ccp_alpha=0.0
     )
-    m = metrics.evaluate_policy_against_expert(
-        "CartPole-v1", extraction.policy, expert, 2, n_episodes=100
-    )
+    m = protocol.evaluate_tree("CartPole-v1", expert, extraction, seed=2, n_episodes=100).record
     assert m.reward.mean >= 490
     assert m.fidelity_expert_states > 0.9
     assert extraction.n_expert_pairs == 20 * 500

@@ -1,48 +1,12 @@
-"""The command line, end to end on a tiny budget."""
+"""The command line on a tiny budget (every --algo end to end: tests/test_protocol.py)."""
 
 import json
-import pickle
 import subprocess
 import sys
 
-import numpy as np
 import pytest
 
-from gailjax import cli, trees
-
-
-def test_extract_end_to_end(tmp_path, capsys):
-    out = tmp_path / "run"
-    code = cli.main(
-        [
-            "extract",
-            "--env",
-            "MountainCar-v0",
-            "--depth",
-            "2",
-            "--n-expert-episodes",
-            "2",
-            "--n-eval-episodes",
-            "5",
-            "--seed",
-            "3",
-            "--out",
-            str(out),
-        ]
-    )
-    assert code == 0
-    printed = capsys.readouterr().out
-    assert "if car velocity <= " in printed and "fidelity, expert states" in printed
-    results = json.loads((out / "results.json").read_text())
-    assert results["env"] == "MountainCar-v0" and results["config"]["depth"] == 2
-    assert results["config"]["seed"] == 3 and results["metrics"]["reward"]["n_episodes"] == 5
-    assert 0.0 <= results["metrics"]["fidelity_expert_states"] <= 1.0
-    assert results["versions"]["jax"] and results["versions"]["scikit-learn"]
-    tree = pickle.loads((out / "tree.pkl").read_bytes())
-    states = np.random.default_rng(0).normal(size=(500, 2)).astype(np.float32) * [0.5, 0.05]
-    np.testing.assert_array_equal(tree.predict(states), trees.predict(tree, states))
-    assert (out / "rules.txt").read_text().strip() == results["rules"]
-    assert f"{results['metrics']['reward']['mean']:.2f}" in printed
+from gailjax import cli
 
 
 @pytest.mark.parametrize(
@@ -119,72 +83,6 @@ def test_extract_expert_errors(tmp_path, capsys):
     assert "--out: expert files end in .msgpack" in capsys.readouterr().err
 
 
-def test_extract_gail_end_to_end(tmp_path, capsys):
-    out = tmp_path / "gail"
-    argv = [
-        "extract",
-        "--algo",
-        "gail",
-        "--all-options",
-        "--epochs",
-        "2",
-        "--disc-steps",
-        "10",
-        "--selection-episodes",
-        "4",
-        "--n-eval-episodes",
-        "4",
-        "--depth",
-        "2",
-        "--out",
-        str(out),
-    ]
-    assert cli.main(argv) == 0
-    printed = capsys.readouterr().out
-    assert "selected tree" in printed
-    results = json.loads((out / "results.json").read_text())
-    config = results["config"]
-    assert results["algorithm"] == "gail" and config["epochs"] == 2 and config["disc_steps"] == 10
-    assert config["own_generator_trajectories"] and config["access_to_expert"]
-    assert config["sample_with_cost"] and config["discriminate_with_cost"]
-    assert config["n_expert_episodes"] == 1  # the paper's default for GAIL
-    assert [c["label"] for c in results["candidates"]][0] == "start"
-    assert len(results["history"]) >= 1 and "disc_loss_last" in results["history"][0]
-    tree = pickle.loads((out / "tree.pkl").read_bytes())
-    assert tree.max_depth == 2
-
-
 def test_extract_gail_bad_option(tmp_path, capsys):
     assert cli.main(["extract", "--algo", "gail", "--epochs", "0", "--out", str(tmp_path)]) == 2
     assert "--epochs: expected >= 1" in capsys.readouterr().err
-
-
-@pytest.mark.parametrize("algo", ["dagger", "viper", "aggrevate"])
-def test_extract_dagger_family_end_to_end(algo, tmp_path, capsys):
-    out = tmp_path / algo
-    argv = [
-        "extract",
-        "--algo",
-        algo,
-        "--iterations",
-        "2",
-        "--episodes-per-iteration",
-        "1",
-        "--n-rollins",
-        "16",
-        "--sample-budget",
-        "500",
-        "--selection-episodes",
-        "3",
-        "--n-eval-episodes",
-        "3",
-        "--depth",
-        "2",
-        "--out",
-        str(out),
-    ]
-    assert cli.main(argv) == 0
-    assert "selected tree" in capsys.readouterr().out
-    results = json.loads((out / "results.json").read_text())
-    assert results["algorithm"] == algo and results["config"]["iterations"] == 2
-    assert len(results["candidates"]) == 2

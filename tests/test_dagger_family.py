@@ -161,3 +161,35 @@ def test_bad_inputs(expert):
         aggrevate("CartPole-v1", expert, min_weight=-1.0)
     with pytest.raises(ValueError, match="takes observations of size 4"):
         aggrevate("Acrobot-v1", expert)
+
+
+def test_dagger_labels_every_visited_state_with_the_expert_and_aggregates(expert):
+    from gailjax.algorithms import behavioural_cloning
+
+    ex = dagger(
+        "CartPole-v1", LINEAR, depth=2, iterations=3, n_episodes=2, n_eval_episodes=5, seed=1
+    )
+    np.testing.assert_array_equal(
+        ex.expert_data.actions, np.asarray(metrics.label_states(LINEAR, ex.expert_data.states))
+    )
+    sizes = [h["n_pairs"] for h in ex.history]
+    assert sizes[-1] == len(ex.expert_data) and (np.diff(sizes) >= 2).all()
+    # iteration 1 is the expert alone: BC's two episodes of the same seed
+    bc = behavioural_cloning("CartPole-v1", LINEAR, depth=2, n_expert_episodes=2, seed=1)
+    assert sizes[0] == len(bc.expert_data)
+    np.testing.assert_array_equal(ex.expert_data.states[: sizes[0]], bc.expert_data.states)
+    # later iterations roll out the mixture: states the expert alone did not visit
+    assert not np.isin(ex.expert_data.states[sizes[0] :, 0], bc.expert_data.states[:, 0]).all()
+
+
+def test_viper_labels_every_visited_state_with_the_expert_and_aggregates():
+    ex = viper(
+        "CartPole-v1", LINEAR, depth=2, iterations=3, n_batch=2, sample_budget=500,
+        n_eval_episodes=5, seed=1,
+    )  # fmt: skip
+    np.testing.assert_array_equal(
+        ex.expert_data.actions, np.asarray(metrics.label_states(LINEAR, ex.expert_data.states))
+    )
+    sizes = [h["n_pairs"] for h in ex.history]  # before each iteration's own rollouts
+    assert (np.diff(sizes) >= 2).all() and len(ex.expert_data) >= sizes[-1] + 2
+    assert all(h["n_unique_drawn"] <= min(500, h["n_pairs"]) for h in ex.history)

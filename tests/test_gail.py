@@ -65,7 +65,7 @@ def test_early_stop_exactly_when_a_tree_matches_the_expert():
     config = GAILConfig(depth=1, epochs=4, disc_steps=20, n_eval_episodes=20, n_expert_episodes=5)
     runs = gail_module.gail_group("CartPole-v1", expert, [(config, s) for s in range(6)])
     for ex in runs:
-        target = ex.config["expert_reward"]
+        target = ex.config["expert_selection_reward"]
         matches = [
             c.reward.mean >= target["mean"] and c.reward.std <= target["std"] for c in ex.candidates
         ]
@@ -150,6 +150,7 @@ def test_sample_with_cost_pool_is_a_weighted_resample(cartpole_expert):
         one([discriminator.init(jax.random.key(0), 6)]),
         one([data]),
         jax.random.key(1)[None],
+        jax.random.key(2)[None],
         gail_module.Flags.of([config]),
         jnp.array([True]),
         gail_module.GroupSpec.of([config], 1000),
@@ -187,17 +188,27 @@ def test_discriminate_with_cost_adds_the_cost_for_expert_and_generator_states(ca
 
 def test_cost_formulas_by_hand():
     expert = policies.expert_from_function(
-        lambda o: jnp.array([1.0, 3.0, 6.0]) * o[0], obs_dim=1, n_actions=3
+        lambda o: jnp.array([1.0, 3.0, 6.0]) * o[0] + o[1], obs_dim=2, n_actions=3
     )
-    s = jnp.array([2.0])
+    s = jnp.array([2.0, 0.0])  # Q = [2, 6, 12]
     assert float(costs.action_cost(expert, s, "viper")) == pytest.approx(12 - 2)
     assert float(costs.action_cost(expert, s, "paper_code")) == pytest.approx((12 - 2) / 20)
     p = jax.nn.softmax(jnp.array([2.0, 6.0, 12.0]))
     assert float(costs.action_cost(expert, s, "paper_text")) == pytest.approx(
         float(p.max() - p.min())
     )
-    negative = jnp.array([-1.0])  # Q-values below zero: the paper's code formula turns negative
-    assert float(costs.action_cost(expert, negative, "paper_code")) < 0
+    # the original: v = Q / sum(Q), then max(v) - min(v); never negative
+    for state in ([-1.0, 0.0], [-2.0, -5.0], [1.0, -3.5], [2.0, -10.0]):
+        q = np.array([1.0, 3.0, 6.0]) * state[0] + state[1]
+        v = q / q.sum()
+        expected = v.max() - v.min()
+        got = float(costs.action_cost(expert, jnp.array(state), "paper_code"))
+        assert got == pytest.approx(expected, rel=1e-6), (state, q)
+        assert got >= 0
+    # all negative (MountainCar, Acrobot): (max - min) / |sum|
+    assert float(costs.action_cost(expert, jnp.array([-1.0, 0.0]), "paper_code")) == pytest.approx(
+        5 / 10
+    )
 
 
 def test_discriminator_separates_a_separable_case():
@@ -362,3 +373,93 @@ def test_a_lockstep_group_gives_each_member_its_own_run(cartpole_expert):
         gail_module.gail_group(
             "CartPole-v1", cartpole_expert, [(GAILConfig(epochs=2), 0), (GAILConfig(epochs=3), 0)]
         )
+
+
+def test_follow_the_leader_on_hand_made_candidates():
+    from gailjax.algorithms.base import Candidate, best_candidate, extraction_from_candidates
+
+    X = np.array([[0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]], np.float32)
+    fitted = [trees.fit(X, [i % 2, (i + 1) % 2], max_depth=1) for i in range(4)]
+    returns = [[1.0, 1.0], [5.0, 7.0], [6.0, 6.0], [2.0, 2.0]]  # means 1, 6, 6, 2
+    candidates = [
+        Candidate(f"c{i}", t, trees.compile_tree(t), metrics.return_stats(r))
+        for i, (t, r) in enumerate(zip(fitted, returns, strict=True))
+    ]
+    assert best_candidate(candidates) == 1  # the highest mean; the earliest of a tie
+    assert best_candidate(candidates[2:]) == 0
+    ex = extraction_from_candidates(
+        "hand", "CartPole-v1", candidates, config={}, expert_data=rollout.Dataset(X, np.zeros(2))
+    )
+    assert ex.config["selected"] == "c1" and ex.selected is candidates[1]
+    assert ex.tree is fitted[1]  # the returned tree is the leader's, not the last one
+    later = extraction_from_candidates(
+        "hand", "CartPole-v1", candidates, config={}, expert_data=rollout.Dataset(X, np.zeros(2)),
+        best=3,
+    )  # fmt: skip
+    assert later.tree is fitted[3]
+
+
+def _one_member(env, expert, config, capacity):
+    traj = rollout.rollout(env, expert, 0, 1)
+    data = rollout.append_pairs(
+        rollout.empty_buffer(capacity, env.obs_dim), traj.obs, traj.actions, traj.mask
+    )
+    flags = jax.tree.map(lambda x: x[0], gail_module.Flags.of([config]))
+    return data, flags, gail_module.GroupSpec.of([config], capacity)
+
+
+def test_acceptance_follows_the_discriminator(cartpole_expert):
+    env = envs.make("CartPole-v1")
+    config = GAILConfig(**SMALL)
+    data, flags, spec = _one_member(env, cartpole_expert, config, 1000)
+    tree = trees.compile_tree(
+        trees.fit(np.asarray(data.states[:500]), np.asarray(data.actions[:500]), max_depth=2), 2
+    )
+    gen = gail_module._prepare(env, cartpole_expert, tree, data, jax.random.key(1), flags, spec)
+    params = discriminator.init(jax.random.key(0), gail_module.disc_input_dim(4)).params
+    n = int(data.count)
+
+    def kept_with_bias(bias):
+        forced = jax.tree.map(lambda x: x, params)
+        last = forced["params"]["Dense_2"]
+        forced["params"]["Dense_2"] = {
+            "kernel": jnp.zeros_like(last["kernel"]),
+            "bias": jnp.full_like(last["bias"], bias),
+        }
+        _, _, keep, info = gail_module._accept(
+            cartpole_expert, forced, data, gen, jax.random.key(2), flags.sample_with_cost, spec
+        )
+        return int(keep.sum()), float(info["mean_p_expert"])
+
+    assert kept_with_bias(50.0) == (2 * n, 1.0)  # D = 1 everywhere: every valid pair
+    assert kept_with_bias(-50.0)[0] == 0  # D = 0: none
+    half, p = kept_with_bias(0.0)  # D = 1/2: about half of the 2N pairs
+    assert p == pytest.approx(0.5) and abs(half - n) < 4 * np.sqrt(2 * n * 0.25)
+
+
+def test_own_generator_trajectories_come_from_the_trees_own_rollouts(cartpole_expert):
+    env = envs.make("CartPole-v1")
+    config = GAILConfig(**SMALL, own_generator_trajectories=True)
+    data, flags, spec = _one_member(env, cartpole_expert, config, 1000)
+    X = np.zeros((2, 4), np.float32)
+    push_left = trees.compile_tree(trees.fit(X, [0, 0], max_depth=2), 2)  # always action 0
+    states, actions = gail_module._generator_pairs(
+        env, push_left, data, jax.random.key(3), flags.own_generator, spec
+    )
+    n = int(data.count)
+    states, actions = np.asarray(states)[:n], np.asarray(actions)[:n]
+    assert not (actions != 0).any()
+    # pushing left from rest (|cart velocity| <= 0.05 at reset): every later state moves left,
+    # and the episodes end within ~10 steps, so the N pairs span many of them
+    assert (states[:, 1] <= 0.05).all() and (states[:, 1] < -0.1).mean() > 0.8
+    starts = np.abs(states[:, 1]) <= 0.05
+    assert starts.sum() > n / 15
+    expert_states = np.asarray(data.states)[:n]
+    assert (expert_states[:, 1] > 0.1).any()  # the expert's states are not like that
+    # without the option: (s, T(s)) on the expert's own states
+    off = jax.tree.map(lambda x: x, flags)._replace(own_generator=jnp.asarray(False))
+    states_off, actions_off = gail_module._generator_pairs(
+        env, push_left, data, jax.random.key(3), off.own_generator, spec
+    )
+    np.testing.assert_array_equal(np.asarray(states_off)[:n], expert_states)
+    assert not np.asarray(actions_off).any()

@@ -67,13 +67,6 @@ def test_evaluate_summarises_the_rollout():
     assert set(stats.to_dict()) == {"mean", "std", "min", "max", "n_episodes"}
 
 
-def test_evaluate_policy_against_expert():
-    expert = policies.controller("Acrobot-v1")
-    m = metrics.evaluate_policy_against_expert("Acrobot-v1", expert, expert, 0, n_episodes=10)
-    assert m.fidelity_expert_states == 1.0 and m.fidelity_own_states == 1.0
-    assert m.reward.mean > -200
-
-
 def test_fidelity_bad_inputs():
     states = np.zeros((4, 2), np.float32)
     with pytest.raises(ValueError, match="expert_actions: expected shape \\(4,\\)"):

@@ -10,7 +10,7 @@ import pytest
 from matplotlib import image as mpimg
 
 import gailjax as gj
-from gailjax import cli, metrics, trees
+from gailjax import cli, metrics, protocol, trees
 from gailjax.report import heap_leaf_index, leaf_statistics, leaves, write_report
 from gailjax.rollout import rollout
 
@@ -22,9 +22,9 @@ N_EPISODES = 5
 def report_dir(request, tmp_path_factory):
     name = request.param
     env, expert = gj.make(name), gj.zoo_expert(name)
-    extraction = gj.behavioural_cloning(env, expert, depth=2, n_expert_episodes=2)
+    extraction = gj.behavioural_cloning(env, expert, depth=2, n_expert_episodes=2, seed=7)
     out = tmp_path_factory.mktemp(name)
-    page = write_report(extraction, env, expert, out, key=7, n_episodes=N_EPISODES)
+    page = write_report(extraction, env, expert, out, n_episodes=N_EPISODES)
     return out, page, env, expert, extraction
 
 
@@ -64,19 +64,22 @@ def test_every_number_in_report_md_is_in_metrics_json(report_dir):
         "trajectory_similarity",
         "n_leaves",
     }
-    assert set(numbers["reward"]) == {"mean", "std", "min", "max"}
+    assert set(numbers["reward"]) == {"mean", "std", "min", "max", "n_episodes"}
     assert numbers["n_leaves"] == extraction.arrays.n_leaves
     md = (out / "report.md").read_text()
     shown = dict(_table_rows(md, "Results"))
     expected = {
         "evaluation episodes (expert and tree each)": N_EPISODES,
+        "expert test set: episodes": N_EPISODES,
         "fidelity on expert states (fraction)": numbers["fidelity_expert_states"],
         "fidelity on the tree's own states (fraction)": numbers["fidelity_own_states"],
         "trajectory similarity: mean Wasserstein-1 distance": numbers["trajectory_similarity"],
         "number of leaves": numbers["n_leaves"],
-        "expert states (valid steps)": numbers["n_expert_states"],
-        **{f"tree reward {k}": v for k, v in numbers["reward"].items()},
-        **{f"expert reward {k}": v for k, v in numbers["expert_reward"].items()},
+        "expert test-set states (valid steps)": numbers["n_expert_states"],
+        **{f"tree reward {k}": numbers["reward"][k] for k in ("mean", "std", "min", "max")},
+        **{
+            f"expert reward {k}": numbers["expert_reward"][k] for k in ("mean", "std", "min", "max")
+        },
         **{
             f"Wasserstein-1 distance, {name}": w
             for name, w in zip(
@@ -103,21 +106,26 @@ def test_every_number_in_report_md_is_in_metrics_json(report_dir):
 def test_report_numbers_follow_the_evaluation_protocol(report_dir):
     out, _, env, expert, extraction = report_dir
     numbers = json.loads((out / "metrics.json").read_text())
-    expert_traj = rollout(env, expert, 7, N_EPISODES)
-    tree_traj = rollout(env, extraction.policy, 7, N_EPISODES)
-    ref = metrics.evaluate_policy_against_expert(
-        env, extraction.policy, expert, 7, n_episodes=N_EPISODES, expert_test_set=expert_traj
-    )
+    # recomputed by hand from the protocol's streams of the extraction's seed (7)
+    test_set = rollout(env, expert, protocol.streams(7).test_set, N_EPISODES)
+    key = protocol.evaluation_key(7)
+    expert_traj = rollout(env, expert, key, N_EPISODES)
+    tree_traj = rollout(env, extraction.policy, key, N_EPISODES)
     similarity = metrics.trajectory_similarity(expert_traj, tree_traj)
-    assert numbers["reward"]["mean"] == pytest.approx(ref.reward.mean, rel=1e-5)
-    assert numbers["fidelity_expert_states"] == pytest.approx(ref.fidelity_expert_states, rel=1e-5)
-    assert numbers["fidelity_own_states"] == pytest.approx(ref.fidelity_own_states, rel=1e-5)
+    fid_test = metrics.fidelity_on_trajectories(extraction.policy, test_set)
+    fid_own = metrics.fidelity_on_trajectories(extraction.policy, tree_traj, labeller=expert)
+    assert numbers["reward"]["mean"] == pytest.approx(float(tree_traj.returns.mean()), rel=1e-5)
+    assert numbers["expert_reward"]["mean"] == pytest.approx(
+        float(expert_traj.returns.mean()), rel=1e-5
+    )
+    assert numbers["fidelity_expert_states"] == pytest.approx(fid_test, rel=1e-5)
+    assert numbers["fidelity_own_states"] == pytest.approx(fid_own, rel=1e-5)
     assert numbers["trajectory_similarity"] == pytest.approx(similarity["mean"], rel=1e-5)
-    # leaf statistics cover every valid expert state once, and their agreement is the fidelity
-    assert sum(s["n_states"] for s in numbers["leaves"]) == expert_traj.n_steps
-    assert numbers["n_expert_states"] == expert_traj.n_steps
+    # leaf statistics cover every valid test-set state once, and their agreement is the fidelity
+    assert sum(s["n_states"] for s in numbers["leaves"]) == test_set.n_steps
+    assert numbers["n_expert_states"] == test_set.n_steps == numbers["n_test_pairs"]
     agree = sum(s["agreement"] * s["n_states"] for s in numbers["leaves"] if s["n_states"])
-    assert agree / expert_traj.n_steps == pytest.approx(ref.fidelity_expert_states, abs=1e-4)
+    assert agree / test_set.n_steps == pytest.approx(fid_test, abs=1e-4)
 
 
 def test_leaf_index_matches_predict_and_counts_sum():

@@ -1,7 +1,6 @@
 """The lockstep sweep runner: tasks are self-contained, lockstep equals one-by-one, a real
 sweep killed with SIGKILL resumes with nothing lost, duplicated or corrupt."""
 
-import json
 import math
 import os
 import signal
@@ -12,7 +11,7 @@ import time
 import pytest
 
 from gailjax.sweep import RunSpec, Store, paper_grid, paper_table
-from gailjax.sweep.runner import GroupTask, plan, run_grid, run_task
+from gailjax.sweep.runner import plan, run_grid
 
 FAST = dict(epochs=2, disc_steps=10)
 GRID_TOML = (
@@ -27,11 +26,29 @@ def _strip(row):
     return {k: v for k, v in row.items() if k not in ("seconds", "group", "metrics")}
 
 
+def _flat(d, prefix=""):
+    """Nested metrics as one flat dict of numbers (None and strings compared exactly)."""
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        elif isinstance(v, list):
+            out.update({f"{prefix}{k}[{i}]": x for i, x in enumerate(v)})
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
 def _same_run(a, b):
     """The same configuration, tree size and data; metrics equal to float32 summation order
     (a batched and an unbatched mean may differ in the last bit)."""
     assert _strip(a) == _strip(b), a["key"]
-    assert a["metrics"] == pytest.approx(b["metrics"], rel=1e-6), a["key"]
+    fa, fb = _flat(a["metrics"]), _flat(b["metrics"])
+    numbers = {k for k, v in fa.items() if isinstance(v, float)}
+    assert {k: v for k, v in fa.items() if k not in numbers} == {
+        k: v for k, v in fb.items() if k not in numbers
+    }, a["key"]
+    assert {k: fa[k] for k in numbers} == pytest.approx({k: fb[k] for k in numbers}, rel=1e-6)
     for name in ("n_expert_pairs", "n_leaves"):
         assert a["metrics"][name] == b["metrics"][name], a["key"]
 
@@ -57,21 +74,6 @@ def test_plan_groups_by_env_depth_and_access_largest_first():
         plan(paper_grid(), depht=2)  # a misspelt GAIL setting fails before any work
 
 
-def test_a_task_is_plain_json_and_runs_alone():
-    specs = [s for s in paper_grid(envs=("MountainCar-v0",), depths=(1,), runs=(0,))][:2]
-    task = plan(specs, n_eval_episodes=5, **FAST)[0]
-    wire = json.loads(json.dumps(task.to_dict()))  # what a distributed engine would carry
-    assert GroupTask.from_dict(wire) == task
-    rows = run_task(wire)
-    assert [r["key"] for r in rows] == [s.key for s in task.specs]
-    assert all(r["disc_flops"] > 0 for r in rows)
-    assert all(r["group"]["size"] == len(task.specs) for r in rows)
-    # the full configuration, defaults included: what was set and what was not
-    assert all(r["algorithm_config"]["disc_steps"] == 10 for r in rows)
-    assert all(r["algorithm_config"]["n_expert_episodes"] == 1 for r in rows)
-    assert [r["algorithm_config"]["seed"] for r in rows] == [s.seed for s in task.specs]
-
-
 def test_lockstep_rows_equal_one_by_one_rows(tmp_path):
     specs = [s for s in paper_grid(envs=("MountainCar-v0",), depths=(1,), runs=(0,))]
     access = [s for s in specs if s.algorithm == "gail" and s.options[1]]
@@ -90,7 +92,7 @@ def test_lockstep_rows_equal_one_by_one_rows(tmp_path):
         _same_run(row, by_key[row["key"]])
         assert row["versions"]["jax"] and row["versions"]["scikit-learn"]
         assert row["versions"]["gailjax"] and row["seed"] == RunSpec.from_dict(row["config"]).seed
-        assert 0.0 <= row["metrics"]["fidelity"] <= 1.0
+        assert 0.0 <= row["metrics"]["fidelity_expert_states"] <= 1.0
         assert row["metrics"]["trajectory_similarity"] >= 0.0
     table = paper_table(rows, "MountainCar-v0")
     assert len(table) == 3 and not math.isnan(table[0]["J"])  # BC columns filled

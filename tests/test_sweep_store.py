@@ -97,15 +97,15 @@ def test_ci95_against_a_hand_computation():
         mean_ci95([])
 
 
-def _row(algorithm, depth, run, options, reward, fidelity, replicate=0):
+def _row(algorithm, depth, run, options, reward, fidelity, replicate=0, selection=None):
     spec = RunSpec(algorithm, "CartPole-v1", depth, run, options, replicate)
     metrics = {
-        "reward_mean": reward,
-        "reward_std": 1.0,
-        "fidelity": fidelity,
+        "reward": {"mean": reward, "std": 1.0},
+        "fidelity_expert_states": fidelity,
         "n_expert_pairs": 500,
-        "expert_reward_mean": 500.0,
-        "expert_reward_std": 0.0,
+        "expert_reward": {"mean": 500.0, "std": 0.0},
+        "training_expert_reward": {"mean": 480.0 + run, "std": 0.0, "n_episodes": 1},
+        "selection_reward": reward if selection is None else selection,
     }
     return {"key": spec.key, "config": spec.to_dict(), "metrics": metrics}
 
@@ -125,27 +125,33 @@ def test_paper_table_sorts_by_gail_reward_then_fidelity_and_averages_bc():
     assert all(r["J"] == 15.0 and r["N"] == pytest.approx(0.3) for r in depth1)
     assert table[1]["C"] is True and table[0]["C"] is False
     assert math.isnan(table[0]["J"])  # no BC baseline at depth 2
+    # H, I: the run's training expert trajectory (as the paper), not the expert's evaluation
+    assert all(r["H"] == 480.0 and r["I"] == 0.0 for r in table)
     md = to_markdown(table)
     assert md.splitlines()[0].startswith("| A | B | C |") and "TRUE" in md
     assert to_csv(table).splitlines()[0].startswith("A,B,C,D,E,F,G,H,I,J,K,L,M,N,O")
 
 
-def test_comparison_table_intervals_and_best_gail_options():
+def test_comparison_table_intervals_and_gail_options_chosen_on_selection_episodes():
     off, on, own = (False,) * 4, (True,) * 4, (True, False, False, False)
-    rows = [_row("gail", 1, r, off, v, 0.5) for r, v in enumerate([1.0, 2.0, 3.0, 4.0])]
-    rows += [_row("gail", 1, r, on, v, 0.7) for r, v in enumerate([2.0, 4.0])]
-    rows += [_row("gail", 1, r, own, v, 0.9) for r, v in enumerate([5.0, 1.0])]  # mean 3
+    # "0000" has the best evaluation reward (what is reported), "1000" the best selection
+    # reward: the table must choose 1000 and report 1000's evaluation numbers
+    rows = [
+        _row("gail", 1, r, off, v, 0.5, selection=0.0) for r, v in enumerate([7.0, 8.0, 9.0, 9.0])
+    ]
+    rows += [_row("gail", 1, r, on, v, 0.7, selection=1.0) for r, v in enumerate([2.0, 4.0])]
+    rows += [_row("gail", 1, r, own, v, 0.9, selection=6.0) for r, v in enumerate([5.0, 1.0])]
     rows += [_row("dagger", 1, r, off, v, 0.8) for r, v in enumerate([7.0, 9.0])]
     table = comparison_table(rows)
     assert [e["algorithm"] for e in table] == [
         "expert",
-        "gail (best options)",
+        "gail (options chosen on selection episodes)",
         "gail (all options)",
         "dagger",
     ]
     best = table[1]
-    # 1111 and 1000 both average 3.0; the tie goes to the higher fidelity (0.9)
     assert best["options"] == "1000" and best["reward"] == 3.0 and best["fidelity"] == 0.9
+    assert best["chosen_by"] == "selection episodes"
     assert best["reward_ci95"] == pytest.approx(mean_ci95([5.0, 1.0])[1])
     dagger = table[3]
     assert dagger["n"] == 2 and dagger["reward"] == 8.0

@@ -25,13 +25,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from gailjax import envs as envs_lib
-from gailjax import trees
+from gailjax import protocol, trees
 from gailjax.algorithms.base import Candidate, Extraction, extraction_from_candidates
 from gailjax.algorithms.dagger import beta_schedule, check_schedule
 from gailjax.envs import EnvSpec
 from gailjax.metrics import evaluate, label_states
 from gailjax.policies import Policy, check_expert_for_env, mixture
-from gailjax.rollout import Dataset, Start, _check_positive_int, as_key, rollout, rollout_batch
+from gailjax.rollout import Dataset, Start, _check_positive_int, rollout, rollout_batch
 
 
 def branch_returns(env: EnvSpec, expert: Policy, obs, env_states, key) -> jax.Array:
@@ -87,14 +87,20 @@ def aggrevate(
     n_rollins = _check_positive_int(n_rollins, "n_rollins")
     n_eval_episodes = _check_positive_int(n_eval_episodes, "n_eval_episodes")
     check_schedule(beta_schedule_name, beta, decay)
-    key = as_key(seed)
+    keys = protocol.algorithm_keys(seed)
     states, labels, weights, candidates, history = [], [], [], [], []
     tree_policy = None
     for i in range(iterations):
-        key_roll, key_t, key_branch, key_eval = jax.random.split(jax.random.fold_in(key, i), 4)
+        key_iteration = jax.random.fold_in(keys.training, i)
+        key_roll = keys.expert_data if i == 0 else jax.random.fold_in(key_iteration, 0)
+        key_branch = jax.random.fold_in(key_iteration, 1)
+        key_t = jax.random.fold_in(keys.algorithm, i)
+        key_eval = jax.random.fold_in(keys.selection, i)
         beta_i = beta_schedule(beta_schedule_name, i, iterations, beta, decay)
         policy = expert if tree_policy is None else mixture(expert, tree_policy, beta_i)
         traj = rollout(env, policy, key_roll, n_rollins, record_states=True)
+        if i == 0:
+            expert_returns = np.asarray(traj.returns)
         lengths = np.asarray(traj.lengths)
         t = np.floor(np.asarray(jax.random.uniform(key_t, (n_rollins,))) * lengths).astype(int)
         s_t = _at_times(traj.env_states, t)
@@ -147,4 +153,5 @@ def aggrevate(
         },
         expert_data=data,
         history=history,
+        expert_data_returns=expert_returns,
     )

@@ -40,6 +40,13 @@ class Extraction:
     config: dict[str, Any]
     history: tuple[dict[str, Any], ...] = ()  # per-epoch/iteration diagnostics, if any
     expert_data: Dataset | None = None  # the final expert data set (state, expert action)
+    # returns of the expert episodes the algorithm started from (the paper's columns H, I)
+    expert_data_returns: tuple[float, ...] = ()
+
+    @property
+    def selected(self) -> Candidate:
+        """The candidate that was returned."""
+        return next(c for c in self.candidates if c.label == self.config["selected"])
 
     @property
     def policy(self) -> Policy:
@@ -61,6 +68,7 @@ def extraction_from_candidates(
     expert_data: Dataset,
     history=(),
     best: int | None = None,
+    expert_data_returns=(),
 ) -> Extraction:
     """The :class:`Extraction` that returns candidate ``best`` (default: the best by reward)."""
     candidates = tuple(candidates)
@@ -76,4 +84,5 @@ def extraction_from_candidates(
         config={**config, "selected": chosen.label},
         history=tuple(history),
         expert_data=expert_data,
+        expert_data_returns=tuple(float(r) for r in expert_data_returns),
     )

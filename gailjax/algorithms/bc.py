@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import jax
-
 from gailjax import envs as envs_lib
-from gailjax import trees
+from gailjax import protocol, trees
 from gailjax.algorithms.base import Candidate, Extraction
 from gailjax.envs import EnvSpec
-from gailjax.policies import Policy
-from gailjax.rollout import _check_positive_int, as_key, rollout, to_dataset
+from gailjax.policies import Policy, check_expert_for_env
+from gailjax.rollout import _check_positive_int, rollout, to_dataset
 
 
 def behavioural_cloning(
@@ -21,20 +19,27 @@ def behavioural_cloning(
     ccp_alpha: float = trees.PAPER_CCP_ALPHA,
     pairing: str = "state",
     seed: int = 0,
+    random_state: int | None = None,
 ) -> Extraction:
     """Fit a depth-``depth`` tree on ``n_expert_episodes`` expert episodes.
 
     The paper's baseline is one expert episode (``n_expert_episodes=1``) with
     ``ccp_alpha=0.013``. ``pairing="next_state"`` reproduces the original code's shifted
-    ``(s_{t+1}, a_t)`` pairs. The same ``seed`` gives the same tree.
+    ``(s_{t+1}, a_t)`` pairs. The expert episodes come from ``seed``'s ``expert_data`` key
+    (:mod:`gailjax.protocol`): the very episodes GAIL, DAgger and VIPER with the same seed
+    start from. ``random_state`` (default ``seed``) is scikit-learn's, so several trees can be
+    fitted on the same data (the paper's 3 BC baselines). The same seed gives the same tree.
     """
     env = envs_lib.make(env)
+    check_expert_for_env(expert, env)
     depth = trees.check_depth(depth)
     n_expert_episodes = _check_positive_int(n_expert_episodes, "n_expert_episodes")
-    key_data = jax.random.fold_in(as_key(seed), 0)
-    data = to_dataset(rollout(env, expert, key_data, n_expert_episodes), pairing=pairing)
+    keys = protocol.algorithm_keys(seed)
+    random_state = seed if random_state is None else protocol.check_seed(random_state)
+    traj = rollout(env, expert, keys.expert_data, n_expert_episodes)
+    data = to_dataset(traj, pairing=pairing)
     tree = trees.fit(
-        data.states, data.actions, max_depth=depth, ccp_alpha=ccp_alpha, random_state=seed
+        data.states, data.actions, max_depth=depth, ccp_alpha=ccp_alpha, random_state=random_state
     )
     arrays = trees.compile_tree(tree)
     return Extraction(
@@ -50,6 +55,9 @@ def behavioural_cloning(
             "ccp_alpha": ccp_alpha,
             "pairing": pairing,
             "seed": seed,
+            "random_state": random_state,
+            "selected": "bc",
         },
         expert_data=data,
+        expert_data_returns=tuple(float(r) for r in traj.returns),
     )

@@ -8,7 +8,10 @@ the tree on all of it. ``beta_0 = 1`` (the first iteration is the expert alone),
     linear:       beta_i = max(0, 1 - i / iterations)
     exponential:  beta_i = decay ** i
 
-Every refitted tree is evaluated; the one with the best mean return is returned.
+Every refitted tree is evaluated on fresh episodes of the selection stream; the one with the
+best mean return is returned. The first batch is the expert's episodes of the run's
+``expert_data`` key (the episodes BC with the same seed fits on), later roll-ins come from the
+training stream (:mod:`gailjax.protocol`).
 """
 
 from __future__ import annotations
@@ -17,12 +20,12 @@ import jax
 import numpy as np
 
 from gailjax import envs as envs_lib
-from gailjax import trees
+from gailjax import protocol, trees
 from gailjax.algorithms.base import Candidate, Extraction, extraction_from_candidates
 from gailjax.envs import EnvSpec
 from gailjax.metrics import evaluate, label_states
 from gailjax.policies import Policy, check_expert_for_env, mixture
-from gailjax.rollout import Dataset, _check_positive_int, as_key, rollout
+from gailjax.rollout import Dataset, _check_positive_int, rollout
 
 BETA_SCHEDULES = ("constant", "linear", "exponential")
 
@@ -70,14 +73,17 @@ def dagger(
     n_episodes = _check_positive_int(n_episodes, "n_episodes")
     n_eval_episodes = _check_positive_int(n_eval_episodes, "n_eval_episodes")
     check_schedule(beta_schedule_name, beta, decay)
-    key = as_key(seed)
+    keys = protocol.algorithm_keys(seed)
     states, labels, candidates, history = [], [], [], []
     tree_policy = None
     for i in range(iterations):
-        key_roll, key_eval = jax.random.split(jax.random.fold_in(key, i))
+        key_roll = keys.expert_data if i == 0 else jax.random.fold_in(keys.training, i)
+        key_eval = jax.random.fold_in(keys.selection, i)
         beta_i = beta_schedule(beta_schedule_name, i, iterations, beta, decay)
         policy = expert if tree_policy is None else mixture(expert, tree_policy, beta_i)
         traj = rollout(env, policy, key_roll, n_episodes)
+        if i == 0:
+            expert_returns = np.asarray(traj.returns)
         mask = np.asarray(traj.mask)
         visited = np.asarray(traj.obs)[mask]
         states.append(visited)
@@ -110,4 +116,5 @@ def dagger(
         },
         expert_data=data,
         history=history,
+        expert_data_returns=expert_returns,
     )

@@ -40,7 +40,7 @@ import numpy as np
 from gailjax import costs as costs_lib
 from gailjax import discriminator as disc
 from gailjax import envs as envs_lib
-from gailjax import trees
+from gailjax import protocol, trees
 from gailjax.algorithms.base import Candidate, Extraction, extraction_from_candidates
 from gailjax.envs import EnvSpec
 from gailjax.hashing import uniform_at
@@ -50,7 +50,6 @@ from gailjax.rollout import (
     PairBuffer,
     _check_positive_int,
     append_pairs,
-    as_key,
     empty_buffer,
     paired_states,
     rollout,
@@ -224,15 +223,19 @@ def gail_group(
     spec = GroupSpec.of(configs, capacity)
     flags = Flags.of(configs)
 
-    keys = [jax.random.split(as_key(seed), 5) for _, seed in members]
-    key_epochs = [k[4] for k in keys]
-    # expert evaluation and the initial expert data depend only on the seed: once per seed
-    expert_stats, initial = {}, {}
-    for (_, seed), (key_expert_eval, key_data, *_) in zip(members, keys, strict=True):
+    # every key from the member's own seed, through the protocol's streams (none reaches the
+    # evaluation or test-set streams); see epoch_keys for the per-epoch ones
+    keys = [protocol.algorithm_keys(seed) for _, seed in members]
+    # the expert's selection return and the initial expert data depend only on the seed
+    expert_stats, initial, initial_returns = {}, {}, {}
+    for (_, seed), k in zip(members, keys, strict=True):
         if seed in expert_stats:
             continue
-        expert_stats[seed] = evaluate(env, expert, key_expert_eval, first.n_eval_episodes)
-        traj = rollout(env, expert, key_data, first.n_expert_episodes)
+        expert_stats[seed] = evaluate(
+            env, expert, jax.random.fold_in(k.selection, 0), first.n_eval_episodes
+        )
+        traj = rollout(env, expert, k.expert_data, first.n_expert_episodes)
+        initial_returns[seed] = np.asarray(traj.returns)
         initial[seed] = append_pairs(
             empty_buffer(capacity, env.obs_dim),
             paired_states(traj, first.pairing),
@@ -244,22 +247,23 @@ def gail_group(
     data = _stack([initial[seed] for _, seed in members])
 
     member_trees = [
-        _starting_tree(env, k[2], c, seed) for (c, seed), k in zip(members, keys, strict=True)
+        _starting_tree(env, jax.random.fold_in(k.algorithm, 0), c, seed)
+        for (c, seed), k in zip(members, keys, strict=True)
     ]
     padded = [trees.compile_tree(t, pad_depth) for t in member_trees]
-    disc_state = _stack([disc.init(k[3], disc_input_dim(env.obs_dim)) for k in keys])
+    disc_state = _stack(
+        [disc.init(jax.random.fold_in(k.algorithm, 1), disc_input_dim(env.obs_dim)) for k in keys]
+    )
 
     candidates: list[list[Candidate]] = [[] for _ in members]
     history: list[list[dict]] = [[] for _ in members]
     stopped = [False] * n_members
     labels = ["start"] * n_members
     for epoch in range(1, first.epochs + 1):
-        epoch_keys = [jax.random.split(jax.random.fold_in(k, epoch), 3) for k in key_epochs]
+        epoch_keys = _epoch_keys(keys, epoch)
         arrays = _stack(padded)
         returns = np.asarray(
-            _tree_returns_jit(
-                env, arrays, jnp.stack([k[0] for k in epoch_keys]), first.n_eval_episodes
-            )
+            _tree_returns_jit(env, arrays, epoch_keys.selection, first.n_eval_episodes)
         )
         for m, (config, _) in enumerate(members):
             if stopped[m]:
@@ -279,7 +283,8 @@ def gail_group(
             arrays,
             disc_state,
             data,
-            jnp.stack([k[1] for k in epoch_keys]),
+            epoch_keys.generator,
+            epoch_keys.internal,
             flags,
             active,
             spec,
@@ -316,13 +321,13 @@ def gail_group(
                 expert,
                 _stack(padded),
                 data,
-                jnp.stack([k[2] for k in epoch_keys]),
+                epoch_keys.aggregate,
                 grow,
                 spec,
             )
 
     if not all(stopped):
-        final_keys = jnp.stack([jax.random.fold_in(k, first.epochs + 1) for k in key_epochs])
+        final_keys = _epoch_keys(keys, first.epochs + 1).selection
         returns = np.asarray(
             _tree_returns_jit(env, _stack(padded), final_keys, first.n_eval_episodes)
         )
@@ -346,13 +351,36 @@ def gail_group(
                     **config.to_dict(),
                     "seed": seed,
                     "stopped_early": stopped[m],
-                    "expert_reward": expert_stats[seed].to_dict(),
+                    # the early stop's target: the expert's return on selection episodes
+                    "expert_selection_reward": expert_stats[seed].to_dict(),
                 },
                 expert_data=member_data,
                 history=history[m],
+                expert_data_returns=initial_returns[seed],
             )
         )
     return results
+
+
+class EpochKeys(NamedTuple):
+    """One epoch's keys, ``[G]`` stacked over members, each from the member's own streams."""
+
+    selection: jax.Array  # the candidate's evaluation episodes (Follow-The-Leader, early stop)
+    generator: jax.Array  # the tree's own rollouts for tau_G (training stream)
+    aggregate: jax.Array  # the DAgger step's rollouts (training stream)
+    internal: jax.Array  # dropout, cost draws, acceptance coins (algorithm stream)
+
+
+def _epoch_keys(keys, epoch: int) -> EpochKeys:
+    def stack(make):
+        return jnp.stack([jax.random.fold_in(make(k), epoch) for k in keys])
+
+    return EpochKeys(
+        selection=stack(lambda k: k.selection),
+        generator=stack(lambda k: jax.random.fold_in(k.training, 0)),
+        aggregate=stack(lambda k: jax.random.fold_in(k.training, 1)),
+        internal=stack(lambda k: jax.random.fold_in(k.algorithm, 2)),
+    )
 
 
 def _check_group(configs) -> None:
@@ -494,11 +522,13 @@ def _accept(expert, params, data, gen, key, sample_with_cost, spec: GroupSpec):
     return pool_states, pool_actions, keep, info
 
 
-def _select_group(env, expert, arrays, disc_state, data, keys, flags, active, spec: GroupSpec):
+def _select_group(
+    env, expert, arrays, disc_state, data, key_gen, key_internal, flags, active, spec: GroupSpec
+):
     """Steps 2-4 for a whole group: generator pairs, G discriminators trained side by side,
     cost sampling, acceptance. Members not ``active`` (stopped early) keep their state."""
-    split = jax.vmap(lambda k: jax.random.split(k, 3))(keys)
-    key_gen, key_train, key_accept = split[:, 0], split[:, 1], split[:, 2]
+    split = jax.vmap(lambda k: jax.random.split(k, 2))(key_internal)
+    key_train, key_accept = split[:, 0], split[:, 1]
     gen = jax.vmap(lambda a, d, k, f: _prepare(env, expert, a, d, k, f, spec))(
         arrays, data, key_gen, flags
     )
@@ -538,11 +568,16 @@ def _where_member(which, new, old):
 
 
 def _aggregate(env, expert, arrays, data: PairBuffer, key, spec: GroupSpec) -> PairBuffer:
-    """Step 6: every state the tree visits in ``n_extra_episodes``, labelled by the expert."""
+    """Step 6: every state the tree visits in ``n_extra_episodes``, labelled by the expert.
+
+    The expert labels the state the pair stores: ``(s_t, E(s_t))``, or with
+    ``pairing="next_state"`` ``(s_{t+1}, E(s_{t+1}))`` as the original code relabels its
+    (shifted) stored states."""
     traj = rollout_batch(env, trees.as_policy(arrays), key, spec.n_extra_episodes)
-    labels = policy_actions(expert, traj.obs.reshape(-1, env.obs_dim), key)
+    states = paired_states(traj, spec.pairing)
+    labels = policy_actions(expert, states.reshape(-1, env.obs_dim), key)
     labels = labels.reshape(traj.actions.shape)
-    return append_pairs(data, paired_states(traj, spec.pairing), labels, traj.mask)
+    return append_pairs(data, states, labels, traj.mask)
 
 
 def _aggregate_group(env, expert, arrays, data, keys, grow, spec: GroupSpec):
@@ -558,11 +593,11 @@ _aggregate_group_jit = jax.jit(_aggregate_group, static_argnames=("spec",))
 
 def _warn_about_paper_code_costs(expert, data: PairBuffer, env: EnvSpec) -> None:
     c = np.asarray(costs_lib.action_costs(expert, data.states, "paper_code"))[: int(data.count)]
-    bad = (~np.isfinite(c)) | (c <= 0)
+    bad = ~np.isfinite(c)
     if bad.any():
         warnings.warn(
-            f"cost='paper_code' is <= 0 or not finite on {bad.mean():.0%} of {env.name}'s expert "
-            "states (the Q-values sum to <= 0 there); as sampling weights those states get 0, "
+            f"cost='paper_code' is not finite on {bad.mean():.0%} of {env.name}'s expert "
+            "states (the Q-values sum to 0 there); as sampling weights those states get 0, "
             "and if all do, sampling is uniform. cost='viper' (max Q - min Q) has no such "
             "problem.",
             stacklevel=3,

@@ -22,12 +22,12 @@ import numpy as np
 
 from gailjax import costs as costs_lib
 from gailjax import envs as envs_lib
-from gailjax import trees
+from gailjax import protocol, trees
 from gailjax.algorithms.base import Candidate, Extraction, extraction_from_candidates
 from gailjax.envs import EnvSpec
 from gailjax.metrics import evaluate, label_states
 from gailjax.policies import Policy, check_expert_for_env
-from gailjax.rollout import Dataset, _check_positive_int, as_key, rollout
+from gailjax.rollout import Dataset, _check_positive_int, rollout
 
 
 def q_gap_weights(expert, states) -> np.ndarray:
@@ -84,17 +84,16 @@ def viper(
     n_batch = _check_positive_int(n_batch, "n_batch")
     sample_budget = _check_positive_int(sample_budget, "sample_budget")
     n_eval_episodes = _check_positive_int(n_eval_episodes, "n_eval_episodes")
-    key = as_key(seed)
-    key_first, key_iterations, key_select = jax.random.split(key, 3)
-
-    traj = rollout(env, expert, key_first, n_batch)
+    keys = protocol.algorithm_keys(seed)
+    traj = rollout(env, expert, keys.expert_data, n_batch)
     mask = np.asarray(traj.mask)
     states = [np.asarray(traj.obs)[mask]]
     labels = [np.asarray(traj.actions)[mask]]
     weights = [q_gap_weights(expert, states[0])]
     arrays_list, fitted, history = [], [], []
     for i in range(iterations):
-        key_draw, key_roll = jax.random.split(jax.random.fold_in(key_iterations, i))
+        key_draw = jax.random.fold_in(keys.algorithm, i)
+        key_roll = jax.random.fold_in(keys.training, i)
         all_states, all_labels = np.concatenate(states), np.concatenate(labels)
         draws = resample(key_draw, np.concatenate(weights), sample_budget)
         tree = trees.fit(
@@ -121,7 +120,7 @@ def viper(
         labels.append(np.asarray(label_states(expert, own.obs))[mask])
         weights.append(q_gap_weights(expert, visited))
 
-    best, evaluations = successive_halving(env, arrays_list, key_select, n_eval_episodes)
+    best, evaluations = successive_halving(env, arrays_list, keys.selection, n_eval_episodes)
     candidates = tuple(
         Candidate(f"iteration {i + 1}", fitted[i], arrays_list[i], evaluations[i])
         for i in range(iterations)
@@ -143,4 +142,5 @@ def viper(
         expert_data=data,
         history=history,
         best=best,  # by successive halving, not by the last evaluation alone
+        expert_data_returns=np.asarray(traj.returns),
     )

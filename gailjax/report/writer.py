@@ -1,13 +1,11 @@
-"""The report folder: evaluate a tree against its expert once, then write every file from those
-numbers (rules.md, tree.png, state_action.png, trajectories.png, metrics.json, report.md,
-report.html).
+"""The report folder: write every file (rules.md, tree.png, state_action.png, trajectories.png,
+metrics.json, report.md, report.html) from ONE evaluation by :mod:`gailjax.protocol`.
 
-Evaluation protocol, with ``key`` and ``n_episodes``: ``n_episodes`` expert episodes and
-``n_episodes`` tree episodes rolled out with the same key (so from the same reset states) give
-the trajectory similarity, the expert's reward, the expert states for fidelity, the leaf
-statistics and the plots; the tree's reward and fidelity on its own states come from
-:func:`gailjax.metrics.evaluate_policy_against_expert` on that expert test set. ``gailjax
-extract`` measures the same way, so a report with the extract's key repeats its numbers.
+The report evaluates nothing itself: it is handed a :class:`~gailjax.protocol.Evaluated` (the
+record and the episodes it was measured on). metrics.json is the record's
+:meth:`~gailjax.protocol.Evaluation.to_dict` (numbers rounded for display) plus the tree's
+leaf statistics on the expert test set; the plots draw the test set's expert states and the
+expert's and the tree's evaluation episodes, which start from the same states.
 """
 
 from __future__ import annotations
@@ -23,12 +21,10 @@ import numpy as np
 from sklearn.tree import DecisionTreeClassifier
 
 from gailjax import envs as envs_lib
-from gailjax import metrics as metrics_lib
-from gailjax import trees
+from gailjax import protocol, trees
 from gailjax.policies import Policy
 from gailjax.report import leaf_stats as leaves_lib
 from gailjax.report import plots
-from gailjax.rollout import as_key, rollout
 
 SIGNIFICANT_DIGITS = 6
 FIGURES = ("tree.png", "state_action.png", "trajectories.png")
@@ -49,18 +45,27 @@ def show(value) -> str:
     return f"{value:.{SIGNIFICANT_DIGITS}g}"
 
 
-def write_report(extraction, env, expert: Policy, out_dir, *, key=0, n_episodes: int = 100) -> Path:
+def write_report(
+    extraction, env, expert: Policy, out_dir, *, evaluated=None, n_episodes: int = 100
+) -> Path:
     """Write the insight report of ``extraction`` (an :class:`~gailjax.algorithms.Extraction`)
-    into ``out_dir``; returns the path of report.html."""
+    into ``out_dir``; returns the path of report.html.
+
+    ``evaluated`` defaults to :func:`gailjax.protocol.evaluate_tree` with the extraction's seed
+    and ``n_episodes``.
+    """
+    if evaluated is None:
+        evaluated = protocol.evaluate_tree(
+            env, expert, extraction, seed=extraction.config["seed"], n_episodes=n_episodes
+        )
     return write_report_for_tree(
         extraction.tree,
         env,
         expert,
         extraction.config,
         out_dir,
+        evaluated,
         algorithm=extraction.algorithm,
-        key=key,
-        n_episodes=n_episodes,
     )
 
 
@@ -70,10 +75,9 @@ def write_report_for_tree(
     expert: Policy,
     config: Mapping[str, Any],
     out_dir,
+    evaluated: protocol.Evaluated,
     *,
     algorithm: str = "tree",
-    key=0,
-    n_episodes: int = 100,
 ) -> Path:
     """Write the insight report of a fitted scikit-learn ``tree`` explaining ``expert`` on
     ``env`` into ``out_dir`` (created if needed); returns the path of report.html.
@@ -83,15 +87,17 @@ def write_report_for_tree(
       env: an environment name or :class:`~gailjax.envs.EnvSpec`.
       expert: the policy the tree explains.
       config: how the tree was made (shown in the report as given).
+      evaluated: the tree's evaluation by :func:`gailjax.protocol.evaluate_tree` (or one entry
+        of :func:`gailjax.protocol.evaluate_trees`).
       algorithm: the extraction algorithm's name.
-      key: PRNG key or integer seed of the evaluation episodes.
-      n_episodes: expert episodes and tree episodes to evaluate and plot (>= 1).
     """
     env = envs_lib.make(env)
     if not isinstance(tree, DecisionTreeClassifier) or not hasattr(tree, "tree_"):
         raise TypeError(f"tree: expected a fitted DecisionTreeClassifier, got {type(tree)}")
-    if isinstance(n_episodes, bool) or not isinstance(n_episodes, int) or n_episodes < 1:
-        raise ValueError(f"n_episodes: expected an integer >= 1, got {n_episodes!r}")
+    if not isinstance(evaluated, protocol.Evaluated):
+        raise TypeError(
+            f"evaluated: expected a gailjax.protocol.Evaluated, got {type(evaluated).__name__}"
+        )
     if tree.n_features_in_ != env.obs_dim:
         raise ValueError(
             f"tree: fitted on {tree.n_features_in_} features, {env.name} has {env.obs_dim}"
@@ -99,34 +105,18 @@ def write_report_for_tree(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     arrays = trees.compile_tree(tree)
-    policy = trees.as_policy(arrays, name=f"{algorithm} tree")
-
-    key = as_key(key)
-    expert_traj = rollout(env, expert, key, n_episodes)
-    tree_traj = rollout(env, policy, key, n_episodes)  # same key: the same start states
-    tree_metrics = metrics_lib.evaluate_policy_against_expert(
-        env, policy, expert, key, n_episodes=n_episodes, expert_test_set=expert_traj
-    )
-    similarity = metrics_lib.trajectory_similarity(expert_traj, tree_traj)
-    expert_reward = metrics_lib.return_stats(expert_traj.returns)
+    test_set = evaluated.test_set
+    expert_traj, tree_traj = evaluated.expert_episodes, evaluated.tree_episodes
 
     leaf_list = leaves_lib.leaves(arrays, env.feature_names)
-    mask = np.asarray(expert_traj.mask)
-    expert_states = np.asarray(expert_traj.obs, np.float32)[mask]
-    expert_actions = np.asarray(expert_traj.actions)[mask]
+    mask = np.asarray(test_set.mask)
+    expert_states = np.asarray(test_set.obs, np.float32)[mask]
+    expert_actions = np.asarray(test_set.actions)[mask]
     leaf_stats = leaves_lib.leaf_statistics(arrays, leaf_list, expert_states, expert_actions)
 
-    def reward_dict(stats):
-        return {k: number(getattr(stats, k)) for k in ("mean", "std", "min", "max")}
-
     numbers = {
-        "n_episodes": n_episodes,
-        "reward": reward_dict(tree_metrics.reward),
-        "expert_reward": reward_dict(expert_reward),
-        "fidelity_expert_states": number(tree_metrics.fidelity_expert_states),
-        "fidelity_own_states": number(tree_metrics.fidelity_own_states),
-        "trajectory_similarity": number(similarity["mean"]),
-        "trajectory_similarity_per_feature": [number(w) for w in similarity["per_feature"]],
+        **_rounded(evaluated.record.to_dict()),
+        "n_episodes": evaluated.record.reward.n_episodes,
         "n_leaves": arrays.n_leaves,
         "n_expert_states": int(expert_states.shape[0]),
         "leaves": [
@@ -146,7 +136,7 @@ def write_report_for_tree(
     rules_text = leaves_lib.annotated_rules(arrays, env.feature_names, env.action_names)
     (out_dir / "rules.md").write_text(_rules_markdown(title, rules_text, leaf_list, numbers, env))
     plots.plot_tree_diagram(tree, env, title, out_dir / "tree.png")
-    plots.plot_state_action(arrays, env, expert_traj, out_dir / "state_action.png")
+    plots.plot_state_action(arrays, env, test_set, out_dir / "state_action.png")
     plots.plot_trajectories(
         env,
         expert_traj,
@@ -168,6 +158,17 @@ def write_report_for_tree(
     return html_path
 
 
+def _rounded(value):
+    """``value`` with every float :func:`number`-rounded (ints, strings, None as they are)."""
+    if isinstance(value, dict):
+        return {k: _rounded(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_rounded(v) for v in value]
+    if isinstance(value, float):
+        return number(value)
+    return value
+
+
 # --- content: one list of sections, rendered to Markdown and to HTML ------------------------------
 
 
@@ -175,9 +176,15 @@ def _numbers_rows(numbers: dict, env) -> list[tuple[str, str]]:
     reward, expert_reward = numbers["reward"], numbers["expert_reward"]
     rows = [
         ("evaluation episodes (expert and tree each)", show(numbers["n_episodes"])),
+        ("expert test set: episodes", show(numbers["n_test_episodes"])),
         *[(f"tree reward {k}", show(reward[k])) for k in ("mean", "std", "min", "max")],
         *[(f"expert reward {k}", show(expert_reward[k])) for k in ("mean", "std", "min", "max")],
         ("fidelity on expert states (fraction)", show(numbers["fidelity_expert_states"])),
+        *(
+            [("fidelity on shifted (s_t+1, a_t) pairs", show(numbers["fidelity_shifted_pairs"]))]
+            if numbers["fidelity_shifted_pairs"] is not None
+            else []
+        ),
         ("fidelity on the tree's own states (fraction)", show(numbers["fidelity_own_states"])),
         (
             "trajectory similarity: mean Wasserstein-1 distance",
@@ -190,7 +197,7 @@ def _numbers_rows(numbers: dict, env) -> list[tuple[str, str]]:
             )
         ],
         ("number of leaves", show(numbers["n_leaves"])),
-        ("expert states (valid steps)", show(numbers["n_expert_states"])),
+        ("expert test-set states (valid steps)", show(numbers["n_expert_states"])),
     ]
     return rows
 
@@ -251,7 +258,8 @@ def _rules_markdown(title, rules_text, leaf_list, numbers, env) -> str:
         )
     lines += [
         "",
-        f"## Leaves on the expert's states ({show(numbers['n_episodes'])} expert episodes)",
+        f"## Leaves on the expert's states ({show(numbers['n_test_episodes'])} expert test "
+        "episodes)",
         "",
         _md_table(LEAF_HEADER, _leaf_rows(leaf_list, numbers, env)),
         "",
@@ -281,12 +289,16 @@ def _sections(title, settings, rules_text, leaf_list, numbers, env) -> list[tupl
         (
             "text",
             "How these are measured",
-            "Reward: the tree's episode returns. Fidelity on expert states: the fraction of the "
-            "expert's (state, action) pairs where the tree picks the expert's action; on the "
-            "tree's own states: the same on states the tree visits, labelled by the expert. "
-            "Trajectory similarity: per feature, the Wasserstein-1 distance between the "
-            "distributions of states the expert and the tree visit from the same start states "
-            "(0 when identical; in the feature's units), and its mean over features.",
+            "By gailjax's evaluation protocol (gailjax.protocol): the evaluation episodes and the "
+            "expert test set come from key streams of their own, independent of every episode "
+            "the algorithm trained or selected on. Reward: the tree's returns over the "
+            "evaluation episodes. Fidelity on expert states: the fraction of the expert test "
+            "set's (state, action) pairs where the tree picks the expert's action; on the "
+            "tree's own states: the same on the states of its evaluation episodes, labelled by "
+            "the expert. Trajectory similarity: per feature, the Wasserstein-1 distance between "
+            "the distributions of states the expert and the tree visit from the same start "
+            "states (0 when identical; in the feature's units), and its mean over features. "
+            "Leaf statistics and the state-action map use the expert test set.",
         ),
     ]
 

@@ -25,8 +25,11 @@ class RunSpec:
 
     @property
     def seed(self) -> int:
-        """The run's seed: the same run index gives the same expert data to GAIL and BC."""
-        return 1000 * self.run + self.replicate
+        """The run's seed: the same run index gives every algorithm the same expert data (the
+        protocol's ``expert_data`` key). Replicates share it: they differ by the tree's
+        ``random_state`` and by their evaluation episodes
+        (``protocol.evaluation_key(seed, replicate)``)."""
+        return 1000 * self.run
 
     @property
     def key(self) -> str:

@@ -8,10 +8,11 @@ environment form one task. A task is self-contained and serialisable (:meth:`Gro
 store rows, so tasks can run in worker processes here (``workers``) or on any engine that moves
 JSON around.
 
-Evaluation follows the paper's protocol: one shared test set of 100 expert episodes per
-environment for fidelity, and the selected tree's return over ``n_eval_episodes`` own episodes,
-with the trajectory similarity between expert and tree episodes from the same reset states. All
-of a task's trees are evaluated in one batched call.
+Evaluation is :mod:`gailjax.protocol`'s, in one batched call per task: one shared test set of
+100 expert episodes per environment (the test-set stream of ``test_seed``) for fidelity, and
+each tree's evaluation episodes from its run's evaluation stream (BC replicates each on their
+own), so no episode an algorithm trained or selected on is measured on. Every run index gives
+every algorithm the same expert episodes (the ``expert_data`` key of its seed).
 
 ``lockstep=False`` gives the reference runner: the same code with groups of one, one
 configuration after another.
@@ -27,22 +28,20 @@ import os
 import time
 from collections import defaultdict
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
-from gailjax import discriminator, metrics, trees
+from gailjax import discriminator, protocol
 from gailjax.algorithms import GAILConfig, aggrevate, behavioural_cloning, dagger, viper
 from gailjax.algorithms.gail import disc_input_dim, gail_group
 from gailjax.envs import make
 from gailjax.experts.zoo import zoo_expert
 from gailjax.provenance import versions
-from gailjax.rollout import rollout, rollout_batch
 from gailjax.sweep.grid import ALGORITHMS, OPTION_NAMES, RunSpec
 from gailjax.sweep.store import Store
 
-TEST_SET_SEED = 31_337
+TEST_SEED = 0  # the sweep's shared expert test set: protocol.expert_test_set(env, expert, 0)
+N_TEST_EPISODES = 100
 EXTRACTORS = {"dagger": dagger, "viper": viper, "aggrevate": aggrevate}
 GROUP_SIZE = 16
 # one compute thread per worker: at these matrix sizes XLA gains little from a second thread,
@@ -60,6 +59,8 @@ class GroupTask:
     n_eval_episodes: int = 100
     gail_settings: tuple[tuple[str, object], ...] = ()  # GAILConfig fields, sorted by name
     pad_depth: int = 3  # trees are compiled padded to this depth (shared compiled code)
+    test_seed: int = TEST_SEED
+    n_test_episodes: int = N_TEST_EPISODES
 
     @property
     def key(self) -> str:
@@ -73,6 +74,8 @@ class GroupTask:
             "n_eval_episodes": self.n_eval_episodes,
             "gail_settings": dict(self.gail_settings),
             "pad_depth": self.pad_depth,
+            "test_seed": self.test_seed,
+            "n_test_episodes": self.n_test_episodes,
         }
 
     @classmethod
@@ -84,6 +87,8 @@ class GroupTask:
             n_eval_episodes=int(d["n_eval_episodes"]),
             gail_settings=tuple(sorted(d["gail_settings"].items())),
             pad_depth=int(d["pad_depth"]),
+            test_seed=int(d["test_seed"]),
+            n_test_episodes=int(d["n_test_episodes"]),
         )
 
     @property
@@ -171,15 +176,58 @@ def plan(
 # --- one task -------------------------------------------------------------------------------------
 
 _EXPERTS: dict[str, object] = {}
-_TEST_SETS: dict[str, object] = {}
+_TEST_SETS: dict[tuple, object] = {}
 
 
-def _expert_and_test_set(env: str):
-    """The zoo expert and the shared 100-episode expert test set of ``env`` (once per process)."""
+def _expert(env: str):
+    """The zoo expert of ``env`` (loaded once per process)."""
     if env not in _EXPERTS:
         _EXPERTS[env] = zoo_expert(env)
-        _TEST_SETS[env] = rollout(env, _EXPERTS[env], jax.random.key(TEST_SET_SEED), 100)
-    return _EXPERTS[env], _TEST_SETS[env]
+    return _EXPERTS[env]
+
+
+def _test_set(task: GroupTask, expert):
+    """The sweep's shared expert test set of the task's env (made once per process)."""
+    which = (task.env, task.test_seed, task.n_test_episodes)
+    if which not in _TEST_SETS:
+        _TEST_SETS[which] = protocol.expert_test_set(
+            task.env, expert, task.test_seed, task.n_test_episodes
+        )
+    return _TEST_SETS[which]
+
+
+def _extract(task: GroupTask, expert) -> list:
+    """The task's extractions, in the order of its specs."""
+    settings = dict(task.gail_settings)
+    if task.algorithm == "gail":
+        members = [
+            (
+                GAILConfig(
+                    depth=s.depth, **dict(zip(OPTION_NAMES, s.options, strict=True)), **settings
+                ),
+                s.seed,
+            )
+            for s in task.specs
+        ]
+        return gail_group(task.env, expert, members, pad_depth=task.pad_depth)
+    if task.algorithm == "bc":
+        # the paper's baselines: the very expert episode GAIL's run trains on (the same seed),
+        # one tree per replicate, differing by scikit-learn's random_state
+        return [
+            behavioural_cloning(
+                task.env,
+                expert,
+                depth=s.depth,
+                n_expert_episodes=settings.get("n_expert_episodes", 1),
+                pairing=settings.get("pairing", "state"),
+                seed=s.seed,
+                random_state=s.seed + s.replicate,
+            )
+            for s in task.specs
+        ]
+    # DAgger, VIPER, AggreVaTe with their defaults, one after another
+    extract = EXTRACTORS[task.algorithm]
+    return [extract(task.env, expert, depth=s.depth, seed=s.seed) for s in task.specs]
 
 
 def run_task(task: GroupTask | dict) -> list[dict]:
@@ -187,64 +235,29 @@ def run_task(task: GroupTask | dict) -> list[dict]:
     if isinstance(task, dict):
         task = GroupTask.from_dict(task)
     started = time.perf_counter()
-    expert, test_set = _expert_and_test_set(task.env)
-    if task.algorithm == "gail":
-        members = [
-            (
-                GAILConfig(
-                    depth=s.depth,
-                    **dict(zip(OPTION_NAMES, s.options, strict=True)),
-                    **dict(task.gail_settings),
-                ),
-                s.seed,
-            )
-            for s in task.specs
-        ]
-        extractions = gail_group(task.env, expert, members, pad_depth=task.pad_depth)
-        expert_rewards = [ex.config["expert_reward"] for ex in extractions]
-    else:
-        if task.algorithm == "bc":
-            # the same run index as GAIL: the same one-episode expert trajectory
-            extractions = [
-                behavioural_cloning(
-                    task.env, expert, depth=s.depth, n_expert_episodes=1, seed=1000 * s.run
-                )
-                for s in task.specs
-            ]
-        else:  # DAgger, VIPER, AggreVaTe with their defaults, one after another
-            extract = EXTRACTORS[task.algorithm]
-            extractions = [
-                extract(task.env, expert, depth=s.depth, seed=s.seed) for s in task.specs
-            ]
-        stats = metrics.evaluate(task.env, expert, jax.random.key(7), task.n_eval_episodes)
-        expert_rewards = [stats.to_dict()] * len(task.specs)
-    evaluations = evaluate_group(
+    expert = _expert(task.env)
+    extractions = _extract(task, expert)
+    evaluations = protocol.evaluate_trees(
         task.env,
         expert,
-        [ex.tree for ex in extractions],
-        [s.seed for s in task.specs],
-        test_set,
-        task.n_eval_episodes,
-        task.pad_depth,
+        extractions,
+        [protocol.evaluation_key(s.seed, s.replicate) for s in task.specs],
+        _test_set(task, expert),
+        n_episodes=task.n_eval_episodes,
+        pairing=extractions[0].config.get("pairing", "state"),
+        pad_depth=task.pad_depth,
     )
     seconds = (time.perf_counter() - started) / len(task.specs)
     run_versions = versions()
     rows = []
-    for spec, ex, ev, expert_reward in zip(
-        task.specs, extractions, evaluations, expert_rewards, strict=True
-    ):
+    for spec, ex, ev in zip(task.specs, extractions, evaluations, strict=True):
         rows.append(
             {
                 "key": spec.key,
+                "protocol": protocol.PROTOCOL_VERSION,
                 "config": spec.to_dict(),
                 "seed": spec.seed,
-                "metrics": {
-                    **ev,
-                    "n_expert_pairs": ex.n_expert_pairs,
-                    "n_leaves": ex.arrays.n_leaves,
-                    "expert_reward_mean": expert_reward["mean"],
-                    "expert_reward_std": expert_reward["std"],
-                },
+                "metrics": {**ev.record.to_dict(), **extraction_metrics(ex)},
                 # every setting the algorithm ran with (defaults included), and what it chose
                 "algorithm_config": json.loads(json.dumps(ex.config, default=str)),
                 "n_eval_episodes": task.n_eval_episodes,
@@ -257,6 +270,25 @@ def run_task(task: GroupTask | dict) -> list[dict]:
     return rows
 
 
+def extraction_metrics(extraction) -> dict:
+    """What a row records of the extraction itself, beside the protocol's evaluation: the size
+    of its data and tree, the return of the expert episodes it trained on (the paper's columns
+    H, I), and the selection-episode return of the tree it chose (what the comparison table
+    chooses GAIL's options on, never the reported evaluation)."""
+    returns = np.asarray(extraction.expert_data_returns, np.float64)
+    chosen = extraction.selected.reward
+    return {
+        "n_expert_pairs": extraction.n_expert_pairs,
+        "n_leaves": extraction.arrays.n_leaves,
+        "training_expert_reward": {
+            "mean": float(returns.mean()),
+            "std": float(returns.std()),
+            "n_episodes": int(returns.size),
+        },
+        "selection_reward": None if chosen is None else chosen.mean,
+    }
+
+
 def _disc_flops(extraction, obs_dim: int) -> float:
     """Discriminator training FLOPs of a GAIL run: rows x steps x FLOPs per row and step."""
     if extraction.algorithm != "gail":
@@ -264,64 +296,6 @@ def _disc_flops(extraction, obs_dim: int) -> float:
     rows = sum(h["disc_train_rows"] for h in extraction.history)
     per_row = discriminator.flops_per_row_step(disc_input_dim(obs_dim))
     return float(rows * extraction.config["disc_steps"] * per_row)
-
-
-def evaluate_group(env, expert, tree_list, seeds, test_set, n_episodes: int, pad_depth: int):
-    """The paper's evaluation of several trees in one batched call; one dict per tree.
-
-    For a tree with seed ``s`` (key ``k = fold_in(key(s), 99)``): its return over
-    ``n_episodes`` own episodes (key ``split(k)[0]``), its fidelity on the expert test set and
-    on those own states labelled by the expert, and the trajectory similarity between
-    ``n_episodes`` expert and tree episodes from the same reset states (key ``fold_in(k, 1)``).
-    """
-    env = make(env)
-    keys = [jax.random.fold_in(jax.random.key(s), 99) for s in seeds]
-    own_keys = jnp.stack([jax.random.split(k)[0] for k in keys])
-    traj_keys = [jax.random.fold_in(k, 1) for k in keys]
-    arrays = jax.tree.map(
-        lambda *xs: jnp.stack(xs), *[trees.compile_tree(t, pad_depth) for t in tree_list]
-    )
-    out = _evaluate_trees_jit(
-        env, expert, arrays, own_keys, jnp.stack(traj_keys), test_set, n_episodes
-    )
-    returns, fid_expert, fid_own, tree_obs, tree_mask = map(np.asarray, out)
-    expert_episodes = {}
-    results = []
-    for m, seed in enumerate(seeds):
-        if seed not in expert_episodes:  # expert episodes depend only on the seed
-            expert_episodes[seed] = rollout(env, expert, traj_keys[m], n_episodes)
-        tree_traj = expert_episodes[seed]._replace(obs=tree_obs[m], mask=tree_mask[m])
-        reward = metrics.return_stats(returns[m])
-        results.append(
-            {
-                "reward_mean": reward.mean,
-                "reward_std": reward.std,
-                "fidelity": float(fid_expert[m]),
-                "fidelity_own_states": float(fid_own[m]),
-                "trajectory_similarity": metrics.trajectory_similarity(
-                    expert_episodes[seed], tree_traj
-                )["mean"],
-            }
-        )
-    return results
-
-
-def _evaluate_trees(env, expert, arrays, own_keys, traj_keys, test_set, n_episodes: int):
-    def one(tree_arrays, key_own, key_traj):
-        policy = trees.as_policy(tree_arrays)
-        own = rollout_batch(env, policy, key_own, n_episodes)
-        fid_expert = metrics.fidelity_batch(policy, test_set.obs, test_set.actions, test_set.mask)
-        labels = metrics.policy_actions(
-            expert, own.obs.reshape(-1, env.obs_dim), jax.random.key(0)
-        ).reshape(own.actions.shape)
-        fid_own = metrics.fidelity_batch(policy, own.obs, labels, own.mask)
-        traj = rollout_batch(env, policy, key_traj, n_episodes)
-        return own.returns, fid_expert, fid_own, traj.obs, traj.mask
-
-    return jax.vmap(one)(arrays, own_keys, traj_keys)
-
-
-_evaluate_trees_jit = jax.jit(_evaluate_trees, static_argnames=("n_episodes",))
 
 
 # --- a whole grid ---------------------------------------------------------------------------------
@@ -350,6 +324,7 @@ def run_grid(
     """
     if workers < 1:
         raise ValueError(f"workers: expected >= 1, got {workers}")
+    check_protocol(store)
     finished = store.finished_keys()
     todo = [s for s in specs if s.key not in finished]
     tasks = plan(
@@ -400,3 +375,15 @@ def run_grid(
     finally:
         bar.close()
     return len(todo)
+
+
+def check_protocol(store: Store) -> None:
+    """A store's rows must all come from this evaluation protocol: numbers measured under
+    another are not comparable, and resuming would mix them."""
+    old = [r["key"] for r in store.rows() if r.get("protocol") != protocol.PROTOCOL_VERSION]
+    if old:
+        raise ValueError(
+            f"{store.path}: {len(old)} rows (e.g. {old[0]!r}) were measured under another "
+            f"evaluation protocol than this gailjax's (version {protocol.PROTOCOL_VERSION}); "
+            "sweep into a new folder, or delete the old runs.jsonl"
+        )

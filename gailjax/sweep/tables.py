@@ -25,8 +25,8 @@ PAPER_COLUMNS = {
     "E": "sample_with_cost",
     "F": "discriminate_with_cost",
     "G": "final expert pairs",
-    "H": "expert reward",
-    "I": "expert std",
+    "H": "expert reward (training trajectory)",
+    "I": "expert std (training trajectory)",
     "J": "BC reward",
     "K": "BC std",
     "L": "GAIL reward",
@@ -50,8 +50,13 @@ def mean_ci95(values) -> tuple[float, float]:
 def paper_table(rows: list[dict], env: str) -> list[dict]:
     """One row per GAIL run of ``env`` in the layout of the paper's Tables 8-10 (A-O).
 
-    BC columns (J, K, N) average the BC baselines of the same env, depth and run. Sorted by GAIL
-    reward (L), then GAIL fidelity (O), both descending.
+    H and I are, as in the paper, the return of the run's training expert trajectory (its mean
+    and std over the ``n_expert_episodes`` episodes: std 0 for the paper's one); the expert's
+    return over evaluation episodes is in :func:`comparison_table`. BC columns (J, K, N)
+    average the BC baselines of the same env, depth and run, which train on the same expert
+    trajectory as the GAIL run. Rewards are over each tree's evaluation episodes, fidelity on
+    the shared expert test set. Sorted by GAIL reward (L), then GAIL fidelity (O), both
+    descending: a listing of every run, not a choice of one.
     """
     bc = defaultdict(list)
     for r in rows:
@@ -64,8 +69,8 @@ def paper_table(rows: list[dict], env: str) -> list[dict]:
             continue
         baselines = bc.get((c["depth"], c["run"]), [])
 
-        def mean(k, baselines=baselines):
-            return float(np.mean([b[k] for b in baselines])) if baselines else math.nan
+        def mean(get, baselines=baselines):
+            return float(np.mean([get(b) for b in baselines])) if baselines else math.nan
 
         table.append(
             {
@@ -76,14 +81,14 @@ def paper_table(rows: list[dict], env: str) -> list[dict]:
                     for col, name in zip("CDEF", OPTION_NAMES, strict=True)
                 },
                 "G": m["n_expert_pairs"],
-                "H": m["expert_reward_mean"],
-                "I": m["expert_reward_std"],
-                "J": mean("reward_mean"),
-                "K": mean("reward_std"),
-                "L": m["reward_mean"],
-                "M": m["reward_std"],
-                "N": mean("fidelity"),
-                "O": m["fidelity"],
+                "H": m["training_expert_reward"]["mean"],
+                "I": m["training_expert_reward"]["std"],
+                "J": mean(lambda b: b["reward"]["mean"]),
+                "K": mean(lambda b: b["reward"]["std"]),
+                "L": m["reward"]["mean"],
+                "M": m["reward"]["std"],
+                "N": mean(lambda b: b["fidelity_expert_states"]),
+                "O": m["fidelity_expert_states"],
             }
         )
     table.sort(key=lambda row: (-row["L"], -row["O"]))
@@ -97,11 +102,14 @@ def comparison_table(rows: list[dict]) -> list[dict]:
     """The paper's Tables 4-6 on ONE expert: per environment and depth, the expert, BC, GAIL,
     DAgger, VIPER and AggreVaTe, each as mean and 95% interval over runs (seeds).
 
-    GAIL is the option combination with the highest mean reward over runs at that depth (as
-    the paper reports its best GAIL tree; ties go to the higher mean fidelity), named in the
-    ``options`` column as four 0/1 flags (own, access, sample, discriminate), with GAIL with
-    all four options as a row of its own. The expert row is the expert's own return over the
-    runs' evaluation seeds. ``std`` is the mean within-run standard deviation of the return.
+    GAIL's row is one option combination per depth, chosen on the SELECTION episodes: the
+    highest mean over runs of the selection return of each run's chosen tree (ties to the
+    combination listed first), while the row reports that combination's EVALUATION episodes
+    and test-set fidelity, which the choice never saw (``chosen_by``). It is named in the
+    ``options`` column as four 0/1 flags (own, access, sample, discriminate); GAIL with all
+    four options is a row of its own. Every combination is in :func:`paper_table`. The expert
+    row is the expert's return over the runs' evaluation episodes. ``std`` is the mean
+    within-run standard deviation of the return.
     """
     groups: dict[tuple, list[dict]] = defaultdict(list)
     for r in rows:
@@ -113,29 +121,31 @@ def comparison_table(rows: list[dict]) -> list[dict]:
     for env, depth in sorted({(k[0], k[1]) for k in groups}):
         entries = {}
         experts = [m for k, ms in groups.items() if k[:2] == (env, depth) for m in ms]
+        # one per set of evaluation episodes (runs that share them share the expert's return)
         expert_evaluations = {
-            (m["expert_reward_mean"], m.get("expert_reward_std", math.nan)) for m in experts
+            (m["expert_reward"]["mean"], m["expert_reward"]["std"]) for m in experts
         }
         entries["expert"] = _entry(
             env,
             depth,
             "expert",
             "",
-            [{"reward_mean": r, "reward_std": sd} for r, sd in sorted(expert_evaluations)],
+            [{"reward": {"mean": r, "std": sd}} for r, sd in sorted(expert_evaluations)],
         )
         for algorithm in ALGORITHM_ORDER[1:]:
             candidates = {k[3]: ms for k, ms in groups.items() if k[:3] == (env, depth, algorithm)}
             if not candidates:
                 continue
             if algorithm == "gail":
-                best = max(
-                    candidates,
-                    key=lambda o: (
-                        np.mean([m["reward_mean"] for m in candidates[o]]),
-                        np.mean([m["fidelity"] for m in candidates[o]]),
-                    ),
+                best = choose_on_selection(candidates)
+                entries["gail"] = _entry(
+                    env,
+                    depth,
+                    "gail (options chosen on selection episodes)",
+                    best,
+                    candidates[best],
+                    chosen_by="selection episodes",
                 )
-                entries["gail"] = _entry(env, depth, "gail (best options)", best, candidates[best])
                 if "1111" in candidates and best != "1111":
                     entries["gail all"] = _entry(
                         env, depth, "gail (all options)", "1111", candidates["1111"]
@@ -147,18 +157,34 @@ def comparison_table(rows: list[dict]) -> list[dict]:
     return out
 
 
-def _entry(env, depth, algorithm, options, metrics) -> dict:
-    reward, reward_ci = mean_ci95([m["reward_mean"] for m in metrics])
-    has_fidelity = all("fidelity" in m for m in metrics)
-    fidelity, fidelity_ci = (
-        mean_ci95([m["fidelity"] for m in metrics]) if has_fidelity else (math.nan, math.nan)
+def choose_on_selection(candidates: dict[str, list[dict]]) -> str:
+    """The option combination whose runs' chosen trees have the highest mean selection return
+    (each run's ``selection_reward``: measured on its selection episodes, independent of the
+    evaluation episodes and test set that are reported); ties to the first in sorted order."""
+    missing = [o for o, ms in candidates.items() if any(m["selection_reward"] is None for m in ms)]
+    if missing:
+        raise ValueError(f"rows: GAIL runs with options {missing[0]} carry no selection_reward")
+    return max(
+        sorted(candidates),
+        key=lambda o: np.mean([m["selection_reward"] for m in candidates[o]]),
     )
-    std = [m["reward_std"] for m in metrics if "reward_std" in m]
+
+
+def _entry(env, depth, algorithm, options, metrics, chosen_by="") -> dict:
+    reward, reward_ci = mean_ci95([m["reward"]["mean"] for m in metrics])
+    has_fidelity = all("fidelity_expert_states" in m for m in metrics)
+    fidelity, fidelity_ci = (
+        mean_ci95([m["fidelity_expert_states"] for m in metrics])
+        if has_fidelity
+        else (math.nan, math.nan)
+    )
+    std = [m["reward"]["std"] for m in metrics]
     return {
         "env": env,
         "depth": depth,
         "algorithm": algorithm,
         "options": options,
+        "chosen_by": chosen_by,
         "n": len(metrics),
         "reward": reward,
         "reward_ci95": reward_ci,
