@@ -12,6 +12,8 @@ import time
 from pathlib import Path
 
 from gailjax import __version__
+from gailjax.errors import GailjaxError, GailjaxFileNotFoundError
+from gailjax.files import prepare_output_folder, read_json, write_atomic
 
 EPILOG = """examples:
   gailjax extract                                   # CartPole-v1 zoo DQN, BC, depth 3, seed 0
@@ -49,7 +51,8 @@ def build_parser() -> argparse.ArgumentParser:
         description=(
             "Extract a decision tree from an expert policy, print its rules, its reward "
             "(mean +- std over evaluation episodes) and its fidelity to the expert, and write "
-            "results.json, tree.pkl (a plain scikit-learn DecisionTreeClassifier) and rules.txt "
+            "results.json, tree.json (the tree as data), tree.pkl (a plain scikit-learn "
+            "DecisionTreeClassifier, for scikit-learn users) and rules.txt "
             "into --out."
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
@@ -188,7 +191,8 @@ def build_parser() -> argparse.ArgumentParser:
         "report",
         help="write the insight report of an extracted tree (Markdown + self-contained HTML)",
         description=(
-            "Read results.json and tree.pkl written by `gailjax extract` into RESULTS_DIR, "
+            "Read results.json and tree.json written by `gailjax extract` into RESULTS_DIR "
+            "(plain data: nothing in them can run code), "
             "resolve the same expert, and write the insight report into RESULTS_DIR/report: "
             "rules.md (the tree as if/else with per-leaf statistics on the expert's states), "
             "tree.png, state_action.png, trajectories.png, metrics.json (reward, fidelity on "
@@ -207,6 +211,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rp.add_argument(
         "--out", type=Path, default=None, help="report folder (default: RESULTS_DIR/report)"
+    )
+    rp.add_argument(
+        "--trust-pickle",
+        action="store_true",
+        help="read tree.pkl where a folder has no tree.json (older extracts). Unpickling runs "
+        "any code in the file: use it only for files you trust",
     )
     rp.add_argument(
         "--n-episodes",
@@ -302,13 +312,14 @@ def cmd_sweep(args) -> int:
     from gailjax.sweep.runner import run_grid
 
     specs, settings = preset(args.preset) if args.preset else grid_from_file(args.grid)
+    prepare_output_folder(args.out)
     store = Store(args.out)
     done = len(store.finished_keys() & {s.key for s in specs})
     _say(f"sweep: {len(specs)} runs, {done} already finished in {store.path}")
     if args.workers < 1:
-        raise ValueError(f"--workers: expected >= 1, got {args.workers}")
+        raise GailjaxError(f"--workers: expected >= 1, got {args.workers}")
     if args.group_size < 1:
-        raise ValueError(f"--group-size: expected >= 1, got {args.group_size}")
+        raise GailjaxError(f"--group-size: expected >= 1, got {args.group_size}")
     ran = run_grid(
         specs,
         store,
@@ -327,18 +338,21 @@ def cmd_tables(args) -> int:
     from gailjax.sweep.runner import check_protocol
     from gailjax.sweep.tables import to_csv, to_markdown
 
-    check_protocol(Store(args.dir))
-    rows = Store(args.dir).rows()
+    store = Store(args.dir)
+    for message in store.bad_lines():
+        _say(f"warning: {message}; skipped (the next sweep into {args.dir} quarantines it)")
+    check_protocol(store)
+    rows = store.rows()
     if not rows:
-        raise ValueError(f"DIR: no finished runs in {Store(args.dir).path}")
+        raise GailjaxError(f"DIR: no finished runs in {Store(args.dir).path}")
     out = args.dir / "tables"
     out.mkdir(parents=True, exist_ok=True)
     envs_seen = sorted({r["config"]["env"] for r in rows})
     tables = {f"paper_{env}": paper_table(rows, env) for env in envs_seen}
     tables["comparison"] = comparison_table(rows)
     for name, table in tables.items():
-        _write_atomic(out / f"{name}.md", to_markdown(table).encode())
-        _write_atomic(out / f"{name}.csv", to_csv(table).encode())
+        write_atomic(out / f"{name}.md", to_markdown(table).encode())
+        write_atomic(out / f"{name}.csv", to_csv(table).encode())
         print(f"\n## {name}\n")
         print(to_markdown(table), end="")
     print(f"\nwrote {len(tables)} tables (Markdown and CSV) into {out}")
@@ -349,11 +363,11 @@ def cmd_train_expert(args) -> int:
     from gailjax.experts import zoo
 
     if args.out.suffix != ".msgpack":
-        raise ValueError(f"--out: expert files end in .msgpack, got {str(args.out)!r}")
+        raise GailjaxError(f"--out: expert files end in .msgpack, got {str(args.out)!r}")
     overrides = {}
     if args.total_steps is not None:
         if args.total_steps < 1:
-            raise ValueError(f"--total-steps: expected >= 1, got {args.total_steps}")
+            raise GailjaxError(f"--total-steps: expected >= 1, got {args.total_steps}")
         overrides["total_steps"] = args.total_steps
     meta = zoo.train_and_save(args.env, args.out, args.seed, progress=True, **overrides)
     ev = meta["evaluation"]
@@ -391,9 +405,9 @@ def cmd_extract(args) -> int:
     from gailjax.provenance import versions
 
     if args.seed < 0 or args.seed >= 2**32:
-        raise ValueError(f"--seed: expected an integer in [0, 2**32), got {args.seed}")
+        raise GailjaxError(f"--seed: expected an integer in [0, 2**32), got {args.seed}")
     if args.depth < 1:
-        raise ValueError(f"--depth: a tree needs depth >= 1, got {args.depth}")
+        raise GailjaxError(f"--depth: a tree needs depth >= 1, got {args.depth}")
     if args.n_expert_episodes is None:
         args.n_expert_episodes = 10 if args.algo == "bc" else 1
     flags = ["n_expert_episodes", "n_eval_episodes"]
@@ -409,10 +423,11 @@ def cmd_extract(args) -> int:
         ]
     for flag in flags:
         if getattr(args, flag) < 1:
-            raise ValueError(
+            raise GailjaxError(
                 f"--{flag.replace('_', '-')}: expected >= 1, got {getattr(args, flag)}"
             )
     out = args.out or Path("runs") / f"{args.env}-{args.algo}-depth{args.depth}-seed{args.seed}"
+    prepare_output_folder(out)  # before the work, not after it
     env = envs.make(args.env)
     expert = resolve_expert(args.expert, env)
 
@@ -479,10 +494,14 @@ def cmd_extract(args) -> int:
         "seconds": elapsed,
         "versions": versions(),
     }
-    _write_atomic(out / "results.json", json.dumps(results, indent=2).encode())
-    _write_atomic(out / "tree.pkl", pickle.dumps(extraction.tree))
-    _write_atomic(out / "rules.txt", (rules + "\n").encode())
-    print(f"\nwrote {out}/results.json, tree.pkl (scikit-learn) and rules.txt in {elapsed:.1f} s")
+    write_atomic(out / "results.json", json.dumps(results, indent=2).encode())
+    write_atomic(out / "tree.json", json.dumps(trees.tree_to_json(extraction.tree)).encode())
+    write_atomic(out / "tree.pkl", pickle.dumps(extraction.tree))
+    write_atomic(out / "rules.txt", (rules + "\n").encode())
+    print(
+        f"\nwrote {out}/results.json, tree.json, tree.pkl (scikit-learn) and rules.txt in "
+        f"{elapsed:.1f} s"
+    )
     if args.report:
         _write_report(results, extraction.tree, expert, out / "report", evaluated)
     return 0
@@ -493,20 +512,26 @@ def cmd_report(args) -> int:
     from gailjax.experts.zoo import resolve_expert
 
     results_path = args.results_dir / "results.json"
-    tree_path = args.results_dir / "tree.pkl"
-    for path in (results_path, tree_path):
-        if not path.exists():
-            raise FileNotFoundError(
-                f"RESULTS_DIR: {path} not found; point at an output folder of `gailjax extract`"
-            )
-    results = json.loads(results_path.read_text())
-    tree = pickle.loads(tree_path.read_bytes())
+    if not results_path.exists():
+        raise GailjaxFileNotFoundError(
+            f"RESULTS_DIR: {results_path} not found; point at an output folder of `gailjax extract`"
+        )
+    results = read_json(results_path, "RESULTS_DIR")
+    missing = [
+        k for k in ("env", "algorithm", "expert", "config", "evaluation") if k not in results
+    ]
+    if not isinstance(results, dict) or missing:
+        raise GailjaxError(
+            f"RESULTS_DIR: {results_path} has no {missing or 'fields'}; it was not written by "
+            "this version's `gailjax extract` (run the extract again)"
+        )
+    tree = _read_tree(args.results_dir, args.trust_pickle)
     env = envs.make(results["env"])
     expert = resolve_expert(results["expert"]["spec"], env)
     evaluation = dict(results["evaluation"])
     if args.n_episodes is not None:
         if args.n_episodes < 1:
-            raise ValueError(f"--n-episodes: expected >= 1, got {args.n_episodes}")
+            raise GailjaxError(f"--n-episodes: expected >= 1, got {args.n_episodes}")
         evaluation["n_episodes"] = args.n_episodes
     if args.seed is not None:
         evaluation["seed"] = protocol.check_seed(args.seed)
@@ -521,8 +546,40 @@ def cmd_report(args) -> int:
         n_episodes=evaluation["n_episodes"],
         pairing=results["config"].get("pairing", "state"),
     )
-    _write_report(results, tree, expert, args.out or args.results_dir / "report", evaluated)
+    out = prepare_output_folder(args.out or args.results_dir / "report")
+    _write_report(results, tree, expert, out, evaluated)
     return 0
+
+
+def _read_tree(folder: Path, trust_pickle: bool):
+    """The tree of an extract's folder: tree.json (plain data), or with ``--trust-pickle`` a
+    tree.pkl (a pickle runs code while it loads: only for files you trust)."""
+    from sklearn.tree import DecisionTreeClassifier
+
+    from gailjax import trees
+
+    json_path, pickle_path = folder / "tree.json", folder / "tree.pkl"
+    if json_path.exists():
+        return trees.tree_from_json(read_json(json_path, "RESULTS_DIR"), source=str(json_path))
+    if not pickle_path.exists():
+        raise GailjaxFileNotFoundError(
+            f"RESULTS_DIR: neither {json_path} nor {pickle_path} found; point at an output "
+            "folder of `gailjax extract`"
+        )
+    if not trust_pickle:
+        raise GailjaxError(
+            f"RESULTS_DIR: {folder} has a tree.pkl but no tree.json. Reading a pickle runs any "
+            "code it contains; pass --trust-pickle only if you trust whoever wrote the file, or "
+            "run the extract again (it writes tree.json)"
+        )
+    _say(f"warning: unpickling {pickle_path} (--trust-pickle): it can run code")
+    try:
+        tree = pickle.loads(pickle_path.read_bytes())
+    except Exception as err:  # a damaged pickle fails in many ways
+        raise GailjaxError(f"RESULTS_DIR: cannot read {pickle_path} ({err})") from err
+    if not isinstance(tree, DecisionTreeClassifier) or not hasattr(tree, "tree_"):
+        raise GailjaxError(f"RESULTS_DIR: {pickle_path} does not hold a fitted tree")
+    return tree
 
 
 def _write_report(results: dict, tree, expert, out: Path, evaluated) -> None:
@@ -601,12 +658,6 @@ def _run_algorithm(args, env, expert):
     return algorithms.gail(env, expert, config, seed=args.seed)
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data)
-    tmp.replace(path)
-
-
 def _indent(text: str) -> str:
     return "\n".join("  " + line for line in text.splitlines())
 
@@ -623,7 +674,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return args.func(args)
-    except (ValueError, TypeError, FileNotFoundError) as err:
+    except GailjaxError as err:  # gailjax's own checks; anything else is a bug: a traceback
         print(f"gailjax {args.command}: error: {err}", file=sys.stderr)
         return 2
 

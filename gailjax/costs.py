@@ -19,6 +19,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from gailjax.errors import GailjaxError
 from gailjax.hashing import uniform_at
 from gailjax.policies import Expert, Policy
 
@@ -37,7 +38,7 @@ def action_cost(expert: Expert, obs: jax.Array, formula: str = "viper") -> jax.A
     if formula == "paper_text":
         p = expert.action_probabilities(obs)
         return p.max() - p.min()  # the expert's action is its most probable one
-    raise ValueError(f"cost: expected one of {COST_FORMULAS}, got {formula!r}")
+    raise GailjaxError(f"cost: expected one of {COST_FORMULAS}, got {formula!r}")
 
 
 def action_costs(expert: Expert, states: jax.Array, formula: str = "viper") -> jax.Array:
@@ -72,7 +73,7 @@ def draw_with_replacement(key: jax.Array, weights: jax.Array, n_draws: int) -> j
 
 def check_expert_has_values(expert: Policy, why: str) -> Expert:
     if not isinstance(expert, Expert):
-        raise ValueError(
+        raise GailjaxError(
             f"expert: {why} needs the expert's action values, but {expert.name!r} is a plain "
             "Policy; wrap it with gailjax.expert_from_function / expert_from_flax / "
             "expert_from_numpy"

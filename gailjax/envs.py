@@ -15,6 +15,8 @@ import jax
 import numpy as np
 from flax import struct
 
+from gailjax.errors import GailjaxError, GailjaxTypeError
+
 
 @struct.dataclass
 class EnvSpec:
@@ -94,7 +96,7 @@ def make(
         return env
     if isinstance(env, str):
         if env not in _KNOWN:
-            raise ValueError(
+            raise GailjaxError(
                 f"env: unknown environment {env!r}; known environments are "
                 f"{', '.join(ENV_NAMES)} (or pass a gymnax Environment instance)"
             )
@@ -106,7 +108,7 @@ def make(
         name = getattr(env, "name", type(env).__name__)
         known_features, known_actions = _KNOWN.get(name, (None, None))
     else:
-        raise TypeError(
+        raise GailjaxTypeError(
             f"env: expected an environment name ({', '.join(ENV_NAMES)}), an EnvSpec or a gymnax "
             f"Environment, got {type(env).__name__}"
         )
@@ -117,17 +119,17 @@ def make(
     features = tuple(feature_names or known_features or (f"x{i}" for i in range(obs_dim)))
     actions = tuple(action_names or known_actions or (f"action {i}" for i in range(n_actions)))
     if len(features) != obs_dim:
-        raise ValueError(
+        raise GailjaxError(
             f"feature_names: {len(features)} names given but {name} observations have "
             f"{obs_dim} features"
         )
     if len(actions) != n_actions:
-        raise ValueError(
+        raise GailjaxError(
             f"action_names: {len(actions)} names given but {name} has {n_actions} actions"
         )
     max_steps = int(params.max_steps_in_episode)
     if max_steps < 1:
-        raise ValueError(f"params.max_steps_in_episode must be >= 1, got {max_steps}")
+        raise GailjaxError(f"params.max_steps_in_episode must be >= 1, got {max_steps}")
     return EnvSpec(
         params=params,
         env=gym_env,
@@ -141,7 +143,7 @@ def make(
 def _observation_size(env, params) -> int:
     obs, _ = jax.eval_shape(env.reset_env, jax.random.key(0), params)
     if len(obs.shape) != 1:
-        raise ValueError(
+        raise GailjaxError(
             f"env: gailjax needs flat (vector) observations, {env} gives shape {obs.shape}"
         )
     return int(obs.shape[0])
@@ -151,7 +153,7 @@ def _action_count(env, params) -> int:
     space = env.action_space(params)
     n = getattr(space, "n", None)
     if n is None:
-        raise ValueError(
+        raise GailjaxError(
             f"env: gailjax needs a discrete action space, {env} has {type(space).__name__}"
         )
     return int(np.asarray(n))

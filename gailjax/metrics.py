@@ -21,7 +21,8 @@ import numpy as np
 from scipy import stats
 
 from gailjax.envs import EnvSpec
-from gailjax.policies import Policy, check_action
+from gailjax.errors import GailjaxError, GailjaxTypeError
+from gailjax.policies import Expert, Policy, check_action, check_labels
 from gailjax.rollout import Trajectories, rollout
 from gailjax.trees import check_states
 
@@ -107,30 +108,57 @@ def fidelity_batch(
 _fidelity_jit = jax.jit(fidelity_batch)
 
 
-def fidelity(policy: Policy, states, expert_actions, mask=None) -> float:
+def fidelity(policy: Policy, states, expert_actions, mask=None, *, n_actions=None) -> float:
     """Checked :func:`fidelity_batch`: vectorised over any number of states.
 
     ``states`` ``[N, obs_dim]`` (or ``[E, T, obs_dim]`` with a ``mask``), ``expert_actions`` the
-    matching integer actions.
+    matching integer actions, each in ``[0, n_actions)`` (``n_actions``: checked where given or
+    where ``policy`` is an expert). A tree's or expert's state width is checked too.
     """
+    if not isinstance(policy, Policy):
+        raise GailjaxTypeError(
+            f"policy: expected a gailjax Policy (e.g. extraction.policy), got "
+            f"{type(policy).__name__}"
+        )
     states_arr = np.asarray(states)
     if states_arr.ndim < 2:
-        raise ValueError(f"states: expected shape [N, obs_dim], got {states_arr.shape}")
+        raise GailjaxError(f"states: expected shape [N, obs_dim], got {states_arr.shape}")
+    if states_arr.size == 0:
+        raise GailjaxError(
+            f"states: empty (shape {states_arr.shape}); fidelity needs at least one state"
+        )
     check_states(states_arr.reshape(-1, states_arr.shape[-1]), name="states", allow_inf=True)
+    width = _state_width(policy)
+    if width is not None and states_arr.shape[-1] != width:
+        raise GailjaxError(
+            f"states: {policy.name!r} takes states of {width} features, got {states_arr.shape[-1]}"
+        )
     actions_arr = np.asarray(expert_actions)
+    if actions_arr.dtype == bool or not np.issubdtype(actions_arr.dtype, np.integer):
+        raise GailjaxTypeError(
+            f"expert_actions: expected integer action indices, got dtype {actions_arr.dtype}"
+        )
+    if isinstance(policy, Expert) and n_actions is None:
+        n_actions = policy.n_actions
+    if actions_arr.size and actions_arr.min() < 0:
+        raise GailjaxError(f"expert_actions: action indices are >= 0, got {actions_arr.min()}")
+    if n_actions is not None and actions_arr.size and actions_arr.max() >= n_actions:
+        raise GailjaxError(
+            f"expert_actions: expected indices in [0, {n_actions}), got {actions_arr.max()}"
+        )
     if actions_arr.shape != states_arr.shape[:-1]:
-        raise ValueError(
+        raise GailjaxError(
             f"expert_actions: expected shape {states_arr.shape[:-1]} to match states "
             f"{states_arr.shape}, got {actions_arr.shape}"
         )
     if mask is not None:
         mask = np.asarray(mask, dtype=bool)
         if mask.shape != actions_arr.shape:
-            raise ValueError(f"mask: expected shape {actions_arr.shape}, got {mask.shape}")
+            raise GailjaxError(f"mask: expected shape {actions_arr.shape}, got {mask.shape}")
         if not mask.any():
-            raise ValueError("mask: no valid state to measure fidelity on")
+            raise GailjaxError("mask: no valid state to measure fidelity on")
     elif actions_arr.size == 0:
-        raise ValueError("states: empty; fidelity needs at least one state")
+        raise GailjaxError("states: empty; fidelity needs at least one state")
     return float(
         _fidelity_jit(
             policy,
@@ -139,6 +167,13 @@ def fidelity(policy: Policy, states, expert_actions, mask=None) -> float:
             None if mask is None else jnp.asarray(mask),
         )
     )
+
+
+def _state_width(policy: Policy) -> int | None:
+    """How many features ``policy`` reads, where it says: a compiled tree or an expert."""
+    if isinstance(policy, Expert):
+        return policy.obs_dim
+    return getattr(policy.params, "n_features", None)
 
 
 def fidelity_on_trajectories(policy: Policy, traj: Trajectories, labeller: Policy | None = None):
@@ -150,6 +185,7 @@ def fidelity_on_trajectories(policy: Policy, traj: Trajectories, labeller: Polic
     labels = traj.actions
     if labeller is not None:
         labels = _label_jit(labeller, traj.obs)
+        check_labels(labeller, labels, traj.mask)
     return fidelity(policy, traj.obs, labels, traj.mask)
 
 
@@ -163,8 +199,11 @@ _label_jit = jax.jit(_label)
 
 def label_states(labeller: Policy, states) -> jax.Array:
     """``labeller``'s action in each of ``states [..., obs_dim]`` (e.g. the expert relabelling
-    a tree's visited states); one jitted call."""
-    return _label_jit(labeller, jnp.asarray(states, jnp.float32))
+    a tree's visited states); one jitted call. An expert with NaN or inf values in any of the
+    states is an error."""
+    labels = _label_jit(labeller, jnp.asarray(states, jnp.float32))
+    check_labels(labeller, labels)
+    return labels
 
 
 # --- trajectory similarity ------------------------------------------------------------------------
@@ -187,7 +226,7 @@ def trajectory_similarity(expert_traj: Trajectories, tree_traj: Trajectories) ->
     expert_states = _valid_states(expert_traj, "expert_traj")
     tree_states = _valid_states(tree_traj, "tree_traj")
     if expert_states.shape[1] != tree_states.shape[1]:
-        raise ValueError(
+        raise GailjaxError(
             f"tree_traj: states have {tree_states.shape[1]} features, expert_traj "
             f"{expert_states.shape[1]}"
         )
@@ -202,13 +241,13 @@ def _valid_states(traj: Trajectories, name: str) -> np.ndarray:
     obs = np.asarray(traj.obs, dtype=np.float64)
     mask = np.asarray(traj.mask, dtype=bool)
     if obs.ndim != 3 or mask.shape != obs.shape[:2]:
-        raise ValueError(
+        raise GailjaxError(
             f"{name}: expected obs [E, T, obs_dim] and mask [E, T], got {obs.shape} and "
             f"{mask.shape}"
         )
     states = obs[mask]
     if states.shape[0] == 0:
-        raise ValueError(f"{name}: no valid step (mask is all False)")
+        raise GailjaxError(f"{name}: no valid step (mask is all False)")
     if not np.all(np.isfinite(states)):
-        raise ValueError(f"{name}: visited states contain NaN or +-inf")
+        raise GailjaxError(f"{name}: visited states contain NaN or +-inf")
     return states

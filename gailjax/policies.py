@@ -19,6 +19,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from gailjax.errors import GailjaxError, GailjaxTypeError
+
 
 @struct.dataclass
 class Policy:
@@ -49,21 +51,21 @@ class _Plain:
 def from_function(fn: Callable[[jax.Array], jax.Array], name: str | None = None) -> Policy:
     """Wrap a deterministic, jittable ``fn(obs) -> action`` (one observation) as a Policy."""
     if not callable(fn):
-        raise TypeError(f"fn: expected a callable obs -> action, got {type(fn).__name__}")
+        raise GailjaxTypeError(f"fn: expected a callable obs -> action, got {type(fn).__name__}")
     return Policy(params=(), act_fn=_Plain(fn), name=name or getattr(fn, "__name__", "policy"))
 
 
 def check_action(action: jax.Array, policy_name: str) -> jax.Array:
     """Trace-time check that a policy returned ONE integer action; returns it as int32."""
     if jnp.shape(action) != ():
-        raise ValueError(
+        raise GailjaxError(
             f"policy {policy_name!r} returned an action of shape {jnp.shape(action)} for one "
             "observation; act_fn(params, obs, key) must return a scalar integer action "
             "(it is vmapped over episodes by the caller)"
         )
     dtype = jnp.result_type(action)
     if not jnp.issubdtype(dtype, jnp.integer):
-        raise TypeError(
+        raise GailjaxTypeError(
             f"policy {policy_name!r} returned an action of dtype {dtype}; actions must be "
             "integers (an index into the action space), e.g. jnp.argmax(q_values)"
         )
@@ -99,6 +101,11 @@ def mixture(first: Policy, second: Policy, beta) -> Policy:
 # --- Experts: policies that also expose their action values --------------------------------------
 
 VALUE_KINDS = ("q_values", "logits", "probabilities")
+# what an expert "chooses" where its action values are NaN or inf: no action at all. Checked
+# inside jit at no cost, and reported at the public boundary (see check_labels).
+NONFINITE_ACTION = -1
+# the last exception each host (numpy) expert raised inside a callback, by expert name
+_HOST_ERRORS: dict[str, str] = {}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -109,7 +116,32 @@ class _Greedy:
 
     def __call__(self, params, obs, key):
         del key
-        return jnp.argmax(self.values_fn(params, obs)).astype(jnp.int32)
+        values = self.values_fn(params, obs)
+        action = jnp.argmax(values).astype(jnp.int32)
+        return jnp.where(jnp.all(jnp.isfinite(values)), action, NONFINITE_ACTION)
+
+
+def nonfinite_message(policy: Policy, n_states: int) -> str:
+    """What to say when ``policy`` gave no action (NaN or inf values) in ``n_states`` states."""
+    message = (
+        f"expert {policy.name!r} returned NaN or inf action values in {n_states} state(s) met "
+        "during a rollout or labelling; an expert must give finite values in every state"
+    )
+    host_error = _HOST_ERRORS.pop(policy.name, None)
+    if host_error:
+        message += f" (its host function raised: {host_error})"
+    return message
+
+
+def check_labels(policy: Policy, actions, valid=None) -> None:
+    """Raise if ``policy`` (an expert) gave no action in a (valid) state: the boundary check of
+    :data:`NONFINITE_ACTION`."""
+    actions = np.asarray(actions)
+    missing = actions == NONFINITE_ACTION
+    if valid is not None:
+        missing &= np.asarray(valid, bool)
+    if missing.any():
+        raise GailjaxError(nonfinite_message(policy, int(missing.sum())))
 
 
 @struct.dataclass
@@ -141,10 +173,10 @@ class Expert(Policy):
 
 def _make_expert(values_fn, params, *, name, kind, obs_dim, n_actions, check=True) -> Expert:
     if kind not in VALUE_KINDS:
-        raise ValueError(f"kind: expected one of {VALUE_KINDS}, got {kind!r}")
+        raise GailjaxError(f"kind: expected one of {VALUE_KINDS}, got {kind!r}")
     for arg, value in (("obs_dim", obs_dim), ("n_actions", n_actions)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-            raise ValueError(f"{arg}: expected an integer >= 1, got {value!r}")
+            raise GailjaxError(f"{arg}: expected an integer >= 1, got {value!r}")
     expert = Expert(
         params=params,
         act_fn=_Greedy(values_fn),
@@ -167,17 +199,17 @@ def _probe(expert: Expert) -> None:
     try:
         values = jax.vmap(expert.values)(jnp.asarray(probe))
     except Exception as err:  # the user's function failed on a correctly shaped batch
-        raise ValueError(
+        raise GailjaxError(
             f"expert {expert.name!r}: calling it on observations of shape ({expert.obs_dim},) "
             f"failed: {err}"
         ) from err
     if values.shape != (4, expert.n_actions):
-        raise ValueError(
+        raise GailjaxError(
             f"expert {expert.name!r}: expected {expert.n_actions} action values per state "
             f"(shape ({expert.n_actions},)), got shape {tuple(values.shape[1:])}"
         )
     if not bool(jnp.all(jnp.isfinite(values))):
-        raise ValueError(f"expert {expert.name!r}: returned non-finite action values {values[0]}")
+        raise GailjaxError(f"expert {expert.name!r}: returned non-finite action values {values[0]}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -199,7 +231,9 @@ def expert_from_function(
 ) -> Expert:
     """An expert from a pure, jittable JAX ``fn(obs[obs_dim]) -> values[n_actions]``."""
     if not callable(fn):
-        raise TypeError(f"fn: expected a callable obs -> action values, got {type(fn).__name__}")
+        raise GailjaxTypeError(
+            f"fn: expected a callable obs -> action values, got {type(fn).__name__}"
+        )
     name = name or getattr(fn, "__name__", "expert")
     return _make_expert(
         _PlainValues(fn), (), name=name, kind=kind, obs_dim=obs_dim, n_actions=n_actions
@@ -231,7 +265,7 @@ def expert_from_flax(
     an expert from traced params inside ``jit``, e.g. to evaluate a network while training it.
     """
     if not hasattr(module, "apply"):
-        raise TypeError(f"module: expected a flax.linen Module, got {type(module).__name__}")
+        raise GailjaxTypeError(f"module: expected a flax.linen Module, got {type(module).__name__}")
     name = name or type(module).__name__
     return _make_expert(
         _FlaxValues(module),
@@ -261,18 +295,28 @@ class _NumpyValues:
         batch = np.asarray(obs, np.float32).reshape(-1, self.obs_dim)
         values = np.asarray(self.fn(batch), dtype=np.float32)
         if values.shape != (batch.shape[0], self.n_actions):
-            raise ValueError(
+            raise GailjaxError(
                 f"expert {self.name!r}: for observations of shape {batch.shape} it returned "
                 f"shape {values.shape}; expected ({batch.shape[0]}, {self.n_actions})"
             )
         if not np.all(np.isfinite(values)):
-            raise ValueError(f"expert {self.name!r}: returned non-finite action values")
+            raise GailjaxError(f"expert {self.name!r}: returned non-finite action values")
         return values.reshape(*obs.shape[:-1], self.n_actions)
+
+    def from_callback(self, obs: np.ndarray) -> np.ndarray:
+        """:meth:`host` as the callback calls it: an exception cannot cross the callback
+        cleanly, so it is remembered and the values are NaN, which the boundary checks report
+        (with this message) as a clear error."""
+        try:
+            return self.host(obs)
+        except Exception as err:  # the user's function: anything can go wrong in it
+            _HOST_ERRORS[self.name] = f"{type(err).__name__}: {err}"
+            return np.full((*np.shape(obs)[:-1], self.n_actions), np.nan, np.float32)
 
     def __call__(self, params, obs):
         del params
         out = jax.ShapeDtypeStruct((self.n_actions,), jnp.float32)
-        return jax.pure_callback(self.host, out, obs, vmap_method="expand_dims")
+        return jax.pure_callback(self.from_callback, out, obs, vmap_method="expand_dims")
 
 
 def expert_from_numpy(
@@ -286,7 +330,9 @@ def expert_from_numpy(
     """An expert from any host function on a batch: ``fn(obs[B, obs_dim]) -> values[B, n_actions]``
     (numpy in, array-like out), e.g. a PyTorch model wrapped in ``torch.no_grad``."""
     if not callable(fn):
-        raise TypeError(f"fn: expected a callable obs batch -> values, got {type(fn).__name__}")
+        raise GailjaxTypeError(
+            f"fn: expected a callable obs batch -> values, got {type(fn).__name__}"
+        )
     name = name or getattr(fn, "__name__", "numpy expert")
     values_fn = _NumpyValues(fn, int(obs_dim), int(n_actions), name)
     return _make_expert(values_fn, (), name=name, kind=kind, obs_dim=obs_dim, n_actions=n_actions)
@@ -296,17 +342,19 @@ def check_expert_for_env(expert: Policy, env) -> None:
     """An expert's observation size and action count must match the environment's."""
     if isinstance(expert, Expert):
         if expert.obs_dim != env.obs_dim:
-            raise ValueError(
+            raise GailjaxError(
                 f"expert {expert.name!r} takes observations of size {expert.obs_dim}, but "
                 f"{env.name} gives size {env.obs_dim}"
             )
         if expert.n_actions != env.n_actions:
-            raise ValueError(
+            raise GailjaxError(
                 f"expert {expert.name!r} has {expert.n_actions} actions, but {env.name} has "
                 f"{env.n_actions}"
             )
     elif not isinstance(expert, Policy):
-        raise TypeError(f"expert: expected a gailjax Policy or Expert, got {type(expert).__name__}")
+        raise GailjaxTypeError(
+            f"expert: expected a gailjax Policy or Expert, got {type(expert).__name__}"
+        )
 
 
 # --- Built-in closed-form controllers -------------------------------------------------------------
@@ -348,7 +396,7 @@ _CONTROLLERS = {
 def controller(env_name: str) -> Policy:
     """The built-in closed-form controller for a known environment, as a Policy."""
     if env_name not in _CONTROLLERS:
-        raise ValueError(
+        raise GailjaxError(
             f"env: no built-in controller for {env_name!r}; available for {', '.join(_CONTROLLERS)}"
         )
     fn = _CONTROLLERS[env_name]

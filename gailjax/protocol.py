@@ -51,7 +51,8 @@ from sklearn.tree import DecisionTreeClassifier
 from gailjax import envs as envs_lib
 from gailjax import metrics, trees
 from gailjax.envs import EnvSpec
-from gailjax.policies import Policy, check_expert_for_env
+from gailjax.errors import GailjaxError, GailjaxTypeError
+from gailjax.policies import NONFINITE_ACTION, Policy, check_expert_for_env, nonfinite_message
 from gailjax.rollout import Trajectories, _check_positive_int, rollout, rollout_batch
 
 STREAMS = ("training", "algorithm", "selection", "evaluation", "test_set")
@@ -81,9 +82,9 @@ class AlgorithmKeys(NamedTuple):
 
 def check_seed(seed) -> int:
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-        raise ValueError(f"seed: expected an integer, got {seed!r}")
+        raise GailjaxError(f"seed: expected an integer, got {seed!r}")
     if not 0 <= int(seed) < 2**32:
-        raise ValueError(f"seed: expected an integer in [0, 2**32), got {seed}")
+        raise GailjaxError(f"seed: expected an integer in [0, 2**32), got {seed}")
     return int(seed)
 
 
@@ -177,7 +178,8 @@ def _measure(env: EnvSpec, expert: Policy, policy: Policy, key, test_set, n_epis
         expert, own.obs.reshape(-1, env.obs_dim), jax.random.key(0)
     ).reshape(own.actions.shape)
     fidelity_own = metrics.fidelity_batch(policy, own.obs, labels, own.mask)
-    return own, fidelity_test, fidelity_shifted, fidelity_own
+    unlabelled = jnp.sum((labels == NONFINITE_ACTION) & own.mask)  # the expert's NaN or inf
+    return own, fidelity_test, fidelity_shifted, fidelity_own, unlabelled
 
 
 def _measure_stack(env, expert, arrays, keys, test_set, n_episodes: int):
@@ -193,7 +195,7 @@ _measure_stack_jit = jax.jit(_measure_stack, static_argnames=("n_episodes",))
 def _as_sklearn(tree) -> DecisionTreeClassifier:
     tree = getattr(tree, "tree", tree)  # an Extraction
     if not isinstance(tree, DecisionTreeClassifier) or not hasattr(tree, "tree_"):
-        raise TypeError(
+        raise GailjaxTypeError(
             f"tree: expected a fitted DecisionTreeClassifier or an Extraction, got "
             f"{type(tree).__name__}"
         )
@@ -229,14 +231,14 @@ def evaluate_trees(
     check_expert_for_env(expert, env)
     n_episodes = _check_positive_int(n_episodes, "n_episodes")
     if pairing not in ("state", "next_state"):
-        raise ValueError(f"pairing: expected 'state' or 'next_state', got {pairing!r}")
+        raise GailjaxError(f"pairing: expected 'state' or 'next_state', got {pairing!r}")
     sk_trees = [_as_sklearn(t) for t in tree_list]
     keys = list(keys)
     if not sk_trees or len(keys) != len(sk_trees):
-        raise ValueError(f"keys: expected one key per tree ({len(sk_trees)}), got {len(keys)}")
+        raise GailjaxError(f"keys: expected one key per tree ({len(sk_trees)}), got {len(keys)}")
     for t in sk_trees:
         if t.n_features_in_ != env.obs_dim:
-            raise ValueError(
+            raise GailjaxError(
                 f"tree: fitted on {t.n_features_in_} features, {env.name} has {env.obs_dim}"
             )
     natural = [trees.compile_tree(t) for t in sk_trees]
@@ -248,9 +250,11 @@ def evaluate_trees(
             for a, t in zip(natural, sk_trees, strict=True)
         ],
     )
-    own, fid_test, fid_shifted, fid_own = _measure_stack_jit(
+    own, fid_test, fid_shifted, fid_own, unlabelled = _measure_stack_jit(
         env, expert, arrays, jnp.stack(keys), test_set, n_episodes
     )
+    if int(np.asarray(unlabelled).sum()):
+        raise GailjaxError(nonfinite_message(expert, int(np.asarray(unlabelled).sum())))
     own = jax.tree.map(np.asarray, own)
     fid_test, fid_shifted, fid_own = map(np.asarray, (fid_test, fid_shifted, fid_own))
     n_test_pairs = int(np.asarray(test_set.mask).sum())

@@ -20,7 +20,8 @@ import numpy as np
 
 from gailjax import envs as envs_lib
 from gailjax.envs import EnvSpec
-from gailjax.policies import Policy, check_action
+from gailjax.errors import GailjaxError, GailjaxTypeError
+from gailjax.policies import Policy, check_action, check_labels
 
 
 class Trajectories(NamedTuple):
@@ -167,7 +168,7 @@ def rollout(
     """
     env = envs_lib.make(env)
     if not isinstance(policy, Policy):
-        raise TypeError(
+        raise GailjaxTypeError(
             f"policy: expected a gailjax Policy, got {type(policy).__name__}; wrap a function "
             "with gailjax.policies.from_function(fn) or a tree with gailjax.trees.as_policy(tree)"
         )
@@ -184,7 +185,7 @@ def paired_states(traj: Trajectories, pairing: Literal["state", "next_state"] = 
         return traj.obs
     if pairing == "next_state":
         return traj.next_obs
-    raise ValueError(f"pairing: expected 'state' or 'next_state', got {pairing!r}")
+    raise GailjaxError(f"pairing: expected 'state' or 'next_state', got {pairing!r}")
 
 
 def to_dataset(traj: Trajectories, pairing: Literal["state", "next_state"] = "state") -> Dataset:
@@ -259,15 +260,16 @@ def as_key(key: jax.Array | int) -> jax.Array:
 
 def _check_positive_int(value, name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name}: expected an integer >= 1, got {value!r}")
+        raise GailjaxError(f"{name}: expected an integer >= 1, got {value!r}")
     return int(value)
 
 
 def _check_actions_in_range(traj: Trajectories, env: EnvSpec, policy: Policy) -> None:
     actions = np.asarray(traj.actions)[np.asarray(traj.mask)]
+    check_labels(policy, actions)  # an expert's NaN or inf values: no action
     bad = (actions < 0) | (actions >= env.n_actions)
     if bad.any():
-        raise ValueError(
+        raise GailjaxError(
             f"policy {policy.name!r} chose action {int(actions[bad][0])}, outside "
             f"{env.name}'s {env.n_actions} actions (0..{env.n_actions - 1})"
         )

@@ -23,9 +23,11 @@ import numpy as np
 from flax import struct
 from sklearn.tree import DecisionTreeClassifier
 
+from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.policies import Policy
 
 PAPER_CCP_ALPHA = 0.013
+MAX_DEPTH = 16  # compiled trees have 2**(d+1) - 1 nodes
 
 
 @struct.dataclass
@@ -86,29 +88,33 @@ def fit(
     max_depth = check_depth(max_depth)
     states = check_states(states, name="states")
     if states.shape[0] == 0:
-        raise ValueError("states: the data set is empty; a tree needs at least one (state, action)")
+        raise GailjaxError(
+            "states: the data set is empty; a tree needs at least one (state, action)"
+        )
     actions = np.asarray(actions)
     if actions.ndim != 1 or actions.shape[0] != states.shape[0]:
-        raise ValueError(
+        raise GailjaxError(
             f"actions: expected shape ({states.shape[0]},) to match states {states.shape}, "
             f"got {actions.shape}"
         )
     if not np.issubdtype(actions.dtype, np.integer):
         if not np.all(np.isfinite(actions)) or np.any(actions != np.round(actions)):
-            raise ValueError(f"actions: expected integer action indices, got dtype {actions.dtype}")
+            raise GailjaxError(
+                f"actions: expected integer action indices, got dtype {actions.dtype}"
+            )
         actions = actions.astype(np.int64)
     if sample_weight is not None:
         sample_weight = np.asarray(sample_weight, dtype=np.float64)
         if sample_weight.shape != actions.shape:
-            raise ValueError(
+            raise GailjaxError(
                 f"sample_weight: expected shape {actions.shape}, got {sample_weight.shape}"
             )
         if not np.all(np.isfinite(sample_weight)) or np.any(sample_weight < 0):
-            raise ValueError("sample_weight: weights must be finite and >= 0")
+            raise GailjaxError("sample_weight: weights must be finite and >= 0")
         if sample_weight.sum() <= 0:
-            raise ValueError("sample_weight: all weights are zero; nothing to fit")
+            raise GailjaxError("sample_weight: all weights are zero; nothing to fit")
     if not np.isfinite(ccp_alpha) or ccp_alpha < 0:
-        raise ValueError(f"ccp_alpha: expected a finite value >= 0, got {ccp_alpha}")
+        raise GailjaxError(f"ccp_alpha: expected a finite value >= 0, got {ccp_alpha}")
     tree = DecisionTreeClassifier(
         max_depth=max_depth, ccp_alpha=float(ccp_alpha), random_state=random_state
     )
@@ -125,15 +131,15 @@ def compile_tree(tree: DecisionTreeClassifier, max_depth: int | None = None) -> 
     to reach), so all refits of one configuration share shapes.
     """
     if not hasattr(tree, "tree_"):
-        raise ValueError("tree: expected a fitted sklearn DecisionTreeClassifier")
+        raise GailjaxError("tree: expected a fitted sklearn DecisionTreeClassifier")
     if max_depth is None:
         max_depth = tree.max_depth if tree.max_depth is not None else max(tree.get_depth(), 1)
     max_depth = check_depth(max_depth)
     t = tree.tree_
     if t.n_outputs != 1:
-        raise ValueError("tree: multi-output trees are not supported")
+        raise GailjaxError("tree: multi-output trees are not supported")
     if t.max_depth > max_depth:
-        raise ValueError(f"max_depth: the tree has depth {t.max_depth} > {max_depth}")
+        raise GailjaxError(f"max_depth: the tree has depth {t.max_depth} > {max_depth}")
     n_splits, n_leaves = 2**max_depth - 1, 2**max_depth
     feature = np.zeros(n_splits, np.int32)
     threshold = np.zeros(n_splits, np.float32)
@@ -204,7 +210,7 @@ def predict(tree: TreeArrays | DecisionTreeClassifier, states) -> np.ndarray:
     if isinstance(tree, DecisionTreeClassifier):
         tree = compile_tree(tree)
     if not isinstance(tree, TreeArrays):
-        raise TypeError(
+        raise GailjaxTypeError(
             f"tree: expected TreeArrays or a fitted DecisionTreeClassifier, got "
             f"{type(tree).__name__}"
         )
@@ -248,7 +254,7 @@ def rules(
     n_splits = len(feature)
     fnames = list(feature_names) if feature_names is not None else None
     if fnames is not None and len(fnames) != tree.n_features:
-        raise ValueError(
+        raise GailjaxError(
             f"feature_names: {len(fnames)} names for a tree on {tree.n_features} features"
         )
 
@@ -284,13 +290,13 @@ def rules(
 
 def check_depth(max_depth) -> int:
     if isinstance(max_depth, bool) or not isinstance(max_depth, (int, np.integer)):
-        raise ValueError(f"max_depth: expected an integer >= 1, got {max_depth!r}")
+        raise GailjaxError(f"max_depth: expected an integer >= 1, got {max_depth!r}")
     if max_depth < 1:
-        raise ValueError(f"max_depth: a tree needs depth >= 1, got {max_depth}")
-    if max_depth > 16:
-        raise ValueError(
+        raise GailjaxError(f"max_depth: a tree needs depth >= 1, got {max_depth}")
+    if max_depth > MAX_DEPTH:
+        raise GailjaxError(
             f"max_depth: {max_depth} is too deep to compile (capacity 2**(d+1)-1 nodes); "
-            "use <= 16 (readable trees are depth 1-5)"
+            f"use <= {MAX_DEPTH} (readable trees are depth 1-5)"
         )
     return int(max_depth)
 
@@ -303,11 +309,13 @@ def check_states(
     if arr.dtype == object or not (
         np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)
     ):
-        raise TypeError(f"{name}: expected numeric states, got dtype {arr.dtype}")
+        raise GailjaxTypeError(f"{name}: expected numeric states, got dtype {arr.dtype}")
     if arr.ndim not in (1, 2):
-        raise ValueError(f"{name}: expected shape [N, n_features] or [n_features], got {arr.shape}")
+        raise GailjaxError(
+            f"{name}: expected shape [N, n_features] or [n_features], got {arr.shape}"
+        )
     if n_features is not None and arr.shape[-1] != n_features:
-        raise ValueError(
+        raise GailjaxError(
             f"{name}: states have {arr.shape[-1]} features but the tree was fitted on {n_features}"
         )
     with np.errstate(over="ignore"):
@@ -315,10 +323,105 @@ def check_states(
     if np.isnan(arr).any():  # fast check first; locate only on failure
         nan_rows = np.isnan(arr.reshape(-1, arr.shape[-1])).any(axis=-1)
         first = int(np.argmax(nan_rows))
-        raise ValueError(
+        raise GailjaxError(
             f"{name}: contains NaN ({int(nan_rows.sum())} state(s), first at row {first}); "
             "a NaN state has no place in a decision tree: clean or drop it first"
         )
     if not allow_inf and np.isinf(arr).any():
-        raise ValueError(f"{name}: contains +-inf (or values beyond float32 range)")
+        raise GailjaxError(f"{name}: contains +-inf (or values beyond float32 range)")
     return arr
+
+
+# --- the tree as data (JSON): written beside tree.pkl, read back without running any code ---------
+
+TREE_FORMAT = "gailjax.tree/1"
+
+
+def tree_to_json(tree: DecisionTreeClassifier) -> dict:
+    """A fitted classifier as plain JSON data: its parameters, classes and every node.
+
+    :func:`tree_from_json` rebuilds an estimator that predicts, prints and plots exactly as the
+    original; reading it runs no code (unlike a pickle), so a shared results folder is safe.
+    """
+    if not isinstance(tree, DecisionTreeClassifier) or not hasattr(tree, "tree_"):
+        raise GailjaxTypeError(f"tree: expected a fitted DecisionTreeClassifier, got {type(tree)}")
+    state = tree.tree_.__getstate__()
+    nodes = state["nodes"]
+    params = {
+        k: v
+        for k, v in tree.get_params().items()
+        if v is None or isinstance(v, (bool, int, float, str))
+    }
+    return {
+        "format": TREE_FORMAT,
+        "kind": "classifier",
+        "params": params,
+        "n_features": int(tree.n_features_in_),
+        "classes": [int(c) for c in tree.classes_],
+        "max_depth": int(state["max_depth"]),
+        "nodes": {name: nodes[name].tolist() for name in nodes.dtype.names},
+        "values": np.asarray(state["values"])[:, 0, :].tolist(),
+    }
+
+
+def tree_from_json(data, source: str = "tree") -> DecisionTreeClassifier:
+    """The estimator :func:`tree_to_json` wrote, checked field by field (a damaged or crafted
+    file gets a clear error naming ``source``, never a half-built tree)."""
+    from sklearn.tree._tree import NODE_DTYPE, Tree
+
+    def bad(why):
+        return GailjaxError(f"{source}: not a gailjax tree file ({why})")
+
+    if not isinstance(data, dict) or data.get("format") != TREE_FORMAT:
+        raise bad(f"expected format {TREE_FORMAT!r}")
+    try:
+        n_features = int(data["n_features"])
+        classes = np.asarray(data["classes"], dtype=np.int64)
+        node_lists = data["nodes"]
+        values = np.asarray(data["values"], dtype=np.float64)
+        params = dict(data["params"])
+        max_depth = int(data["max_depth"])
+    except (KeyError, TypeError, ValueError) as err:
+        raise bad(f"missing or malformed field: {err}") from err
+    n_nodes = len(node_lists.get("left_child", []))
+    if n_features < 1 or classes.ndim != 1 or classes.size < 1 or n_nodes < 1:
+        raise bad("needs >= 1 feature, >= 1 class and >= 1 node")
+    if values.shape != (n_nodes, classes.size) or not np.all(np.isfinite(values)):
+        raise bad(f"values: expected {n_nodes} x {classes.size} finite numbers")
+    nodes = np.zeros(n_nodes, dtype=NODE_DTYPE)
+    for name in NODE_DTYPE.names:
+        if name not in node_lists or len(node_lists[name]) != n_nodes:
+            raise bad(f"nodes.{name}: expected {n_nodes} entries")
+        nodes[name] = np.asarray(node_lists[name])
+    left, right, feature = nodes["left_child"], nodes["right_child"], nodes["feature"]
+    leaf = left == -1
+    index = np.arange(n_nodes)
+    if not (
+        np.array_equal(leaf, right == -1)
+        and np.all((left[~leaf] > index[~leaf]) & (left[~leaf] < n_nodes))
+        and np.all((right[~leaf] > index[~leaf]) & (right[~leaf] < n_nodes))
+        and np.all((feature[~leaf] >= 0) & (feature[~leaf] < n_features))
+        and np.all(np.isfinite(nodes["threshold"][~leaf]))
+    ):
+        raise bad("nodes: children, features or thresholds out of range")
+    estimator = DecisionTreeClassifier()
+    try:
+        estimator.set_params(**params)
+    except ValueError as err:
+        raise bad(f"params: {err}") from err
+    tree = Tree(n_features, np.array([classes.size], dtype=np.intp), 1)
+    tree.__setstate__(
+        {
+            "max_depth": max_depth,
+            "node_count": n_nodes,
+            "nodes": nodes,
+            "values": values[:, None, :],
+        }
+    )
+    estimator.tree_ = tree
+    estimator.n_features_in_ = n_features
+    estimator.n_outputs_ = 1
+    estimator.classes_ = classes
+    estimator.n_classes_ = int(classes.size)
+    estimator.max_features_ = n_features
+    return estimator

@@ -94,7 +94,12 @@ def test_access_to_expert_adds_exactly_the_visited_states_labelled_by_the_expert
         )
     )
     key = jax.random.key(5)
-    grown = gail_module._aggregate_jit(env, cartpole_expert, weak, data, key, spec)
+    one = gail_module._stack  # a group of one member
+    grown, unlabelled = gail_module._aggregate_group_jit(
+        env, cartpole_expert, one([weak]), one([data]), key[None], jnp.array([True]), spec
+    )
+    grown = jax.tree.map(lambda x: x[0], grown)
+    assert int(unlabelled) == 0
     visited = rollout.rollout_batch(env, trees.as_policy(weak), key, 2)
     mask = np.asarray(visited.mask)
     n0, n_new = int(data.count), int(mask.sum())

@@ -29,6 +29,7 @@ from gailjax import protocol, trees
 from gailjax.algorithms.base import Candidate, Extraction, extraction_from_candidates
 from gailjax.algorithms.dagger import beta_schedule, check_schedule
 from gailjax.envs import EnvSpec
+from gailjax.errors import GailjaxError
 from gailjax.metrics import evaluate, label_states
 from gailjax.policies import Policy, check_expert_for_env, mixture
 from gailjax.rollout import Dataset, Start, _check_positive_int, rollout, rollout_batch
@@ -79,7 +80,7 @@ def aggrevate(
 ) -> Extraction:
     """AggreVaTe: ``iterations`` rounds of ``n_rollins`` branched states each."""
     if not np.isfinite(min_weight) or min_weight < 0:
-        raise ValueError(f"min_weight: expected a finite value >= 0, got {min_weight}")
+        raise GailjaxError(f"min_weight: expected a finite value >= 0, got {min_weight}")
     env = envs_lib.make(env)
     check_expert_for_env(expert, env)
     depth = trees.check_depth(depth)

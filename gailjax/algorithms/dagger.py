@@ -23,6 +23,7 @@ from gailjax import envs as envs_lib
 from gailjax import protocol, trees
 from gailjax.algorithms.base import Candidate, Extraction, extraction_from_candidates
 from gailjax.envs import EnvSpec
+from gailjax.errors import GailjaxError
 from gailjax.metrics import evaluate, label_states
 from gailjax.policies import Policy, check_expert_for_env, mixture
 from gailjax.rollout import Dataset, _check_positive_int, rollout
@@ -33,7 +34,7 @@ BETA_SCHEDULES = ("constant", "linear", "exponential")
 def beta_schedule(schedule: str, iteration: int, iterations: int, beta: float, decay: float):
     """``beta_i`` of the schedules above (``beta_0 = 1`` always)."""
     if schedule not in BETA_SCHEDULES:
-        raise ValueError(f"beta_schedule: expected one of {BETA_SCHEDULES}, got {schedule!r}")
+        raise GailjaxError(f"beta_schedule: expected one of {BETA_SCHEDULES}, got {schedule!r}")
     if iteration == 0:
         return 1.0
     if schedule == "constant":
@@ -46,9 +47,9 @@ def beta_schedule(schedule: str, iteration: int, iterations: int, beta: float, d
 def check_schedule(schedule: str, beta: float, decay: float) -> None:
     """The schedule's name, ``beta`` and ``decay`` (both in [0, 1]), checked at the boundary."""
     if schedule not in BETA_SCHEDULES:
-        raise ValueError(f"beta_schedule: expected one of {BETA_SCHEDULES}, got {schedule!r}")
+        raise GailjaxError(f"beta_schedule: expected one of {BETA_SCHEDULES}, got {schedule!r}")
     if not 0.0 <= beta <= 1.0 or not 0.0 <= decay <= 1.0:
-        raise ValueError(f"beta and decay must be in [0, 1], got beta={beta}, decay={decay}")
+        raise GailjaxError(f"beta and decay must be in [0, 1], got beta={beta}, decay={decay}")
 
 
 def dagger(

@@ -43,9 +43,10 @@ from gailjax import envs as envs_lib
 from gailjax import protocol, trees
 from gailjax.algorithms.base import Candidate, Extraction, extraction_from_candidates
 from gailjax.envs import EnvSpec
+from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.hashing import uniform_at
 from gailjax.metrics import evaluate, policy_actions, return_stats
-from gailjax.policies import Policy, check_expert_for_env
+from gailjax.policies import NONFINITE_ACTION, Policy, check_expert_for_env, nonfinite_message
 from gailjax.rollout import (
     PairBuffer,
     _check_positive_int,
@@ -90,9 +91,18 @@ class GAILConfig:
         if self.access_to_expert:
             _check_positive_int(self.n_extra_episodes, "n_extra_episodes")
         if self.cost not in costs_lib.COST_FORMULAS:
-            raise ValueError(f"cost: expected one of {costs_lib.COST_FORMULAS}, got {self.cost!r}")
+            raise GailjaxError(
+                f"cost: expected one of {costs_lib.COST_FORMULAS}, got {self.cost!r}"
+            )
+        if isinstance(self.ccp_alpha, bool) or not isinstance(self.ccp_alpha, (int, float)):
+            raise GailjaxError(f"ccp_alpha: expected a number >= 0, got {self.ccp_alpha!r}")
+        if not np.isfinite(self.ccp_alpha) or self.ccp_alpha < 0:
+            raise GailjaxError(f"ccp_alpha: expected a finite value >= 0, got {self.ccp_alpha}")
+        for flag in (*FLAG_FIELDS, "early_stop"):
+            if not isinstance(getattr(self, flag), (bool, np.bool_)):
+                raise GailjaxError(f"{flag}: expected True or False, got {getattr(self, flag)!r}")
         if self.pairing not in ("state", "next_state"):
-            raise ValueError(f"pairing: expected 'state' or 'next_state', got {self.pairing!r}")
+            raise GailjaxError(f"pairing: expected 'state' or 'next_state', got {self.pairing!r}")
 
     @property
     def uses_cost(self) -> bool:
@@ -218,7 +228,7 @@ def gail_group(
     n_members = len(members)
     pad_depth = max(c.depth for c in configs) if pad_depth is None else int(pad_depth)
     if pad_depth < max(c.depth for c in configs):
-        raise ValueError(f"pad_depth: {pad_depth} is below the deepest member's depth")
+        raise GailjaxError(f"pad_depth: {pad_depth} is below the deepest member's depth")
     capacity = max(c.expert_capacity(env.max_steps) for c in configs)
     spec = GroupSpec.of(configs, capacity)
     flags = Flags.of(configs)
@@ -316,7 +326,7 @@ def gail_group(
             labels[m] = f"epoch {epoch}"
         grow = flags.access & active
         if bool(grow.any()):
-            data = _aggregate_group_jit(
+            data, unlabelled = _aggregate_group_jit(
                 env,
                 expert,
                 _stack(padded),
@@ -325,6 +335,8 @@ def gail_group(
                 grow,
                 spec,
             )
+            if int(unlabelled):
+                raise GailjaxError(nonfinite_message(expert, int(unlabelled)))
 
     if not all(stopped):
         final_keys = _epoch_keys(keys, first.epochs + 1).selection
@@ -385,14 +397,14 @@ def _epoch_keys(keys, epoch: int) -> EpochKeys:
 
 def _check_group(configs) -> None:
     if not configs:
-        raise ValueError("members: expected at least one (GAILConfig, seed) pair, got none")
+        raise GailjaxError("members: expected at least one (GAILConfig, seed) pair, got none")
     for c in configs:
         if not isinstance(c, GAILConfig):
-            raise TypeError(f"config: expected a GAILConfig, got {type(c).__name__}")
+            raise GailjaxTypeError(f"config: expected a GAILConfig, got {type(c).__name__}")
     for field in SHARED_FIELDS:
         values = {getattr(c, field) for c in configs}
         if len(values) > 1:
-            raise ValueError(
+            raise GailjaxError(
                 f"members: a lockstep group must share {field!r}, got {sorted(values, key=str)}; "
                 "run configurations that differ in it as separate groups"
             )
@@ -577,17 +589,19 @@ def _aggregate(env, expert, arrays, data: PairBuffer, key, spec: GroupSpec) -> P
     states = paired_states(traj, spec.pairing)
     labels = policy_actions(expert, states.reshape(-1, env.obs_dim), key)
     labels = labels.reshape(traj.actions.shape)
-    return append_pairs(data, states, labels, traj.mask)
+    unlabelled = jnp.sum((labels == NONFINITE_ACTION) & traj.mask)  # the expert's NaN or inf
+    return append_pairs(data, states, labels, traj.mask), unlabelled
 
 
 def _aggregate_group(env, expert, arrays, data, keys, grow, spec: GroupSpec):
     """Step 6 for the members where ``grow`` (access to the expert, still running)."""
-    grown = jax.vmap(lambda a, d, k: _aggregate(env, expert, a, d, k, spec))(arrays, data, keys)
-    return _where_member(grow, grown, data)
+    grown, unlabelled = jax.vmap(lambda a, d, k: _aggregate(env, expert, a, d, k, spec))(
+        arrays, data, keys
+    )
+    return _where_member(grow, grown, data), jnp.sum(jnp.where(grow, unlabelled, 0))
 
 
 _select_group_jit = jax.jit(_select_group, static_argnames=("spec",))
-_aggregate_jit = jax.jit(_aggregate, static_argnames=("spec",))
 _aggregate_group_jit = jax.jit(_aggregate_group, static_argnames=("spec",))
 
 

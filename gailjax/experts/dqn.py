@@ -27,6 +27,7 @@ from tqdm.auto import tqdm
 
 from gailjax import envs as envs_lib
 from gailjax.envs import EnvSpec
+from gailjax.errors import GailjaxError
 from gailjax.policies import Expert, expert_from_flax
 from gailjax.rollout import as_key, rollout_batch
 
@@ -91,14 +92,14 @@ class DQNConfig:
             "updates_per_step",
         ):
             if getattr(self, name) < 1:
-                raise ValueError(f"{name}: expected >= 1, got {getattr(self, name)}")
+                raise GailjaxError(f"{name}: expected >= 1, got {getattr(self, name)}")
         if self.total_steps < self.n_envs * self.n_evals:
-            raise ValueError(
+            raise GailjaxError(
                 f"total_steps: {self.total_steps} is too few for {self.n_envs} environments and "
                 f"{self.n_evals} evaluations"
             )
         if not 0.0 < self.gamma <= 1.0:
-            raise ValueError(f"gamma: expected 0 < gamma <= 1, got {self.gamma}")
+            raise GailjaxError(f"gamma: expected 0 < gamma <= 1, got {self.gamma}")
 
     @property
     def steps_per_eval(self) -> int:

@@ -17,7 +17,9 @@ import jax.numpy as jnp
 
 from gailjax import envs as envs_lib
 from gailjax.envs import EnvSpec
+from gailjax.errors import GailjaxError, GailjaxFileNotFoundError
 from gailjax.experts.dqn import DQNConfig, DQNResult, QNetwork, network_expert, train
+from gailjax.files import read_json, write_atomic
 from gailjax.metrics import evaluate
 from gailjax.policies import Expert, check_expert_for_env, controller
 from gailjax.provenance import versions
@@ -80,7 +82,7 @@ ZOO_CONFIGS: dict[str, tuple[DQNConfig, int]] = {
 
 def zoo_config(env_name: str) -> tuple[DQNConfig, int]:
     if env_name not in ZOO_CONFIGS:
-        raise ValueError(
+        raise GailjaxError(
             f"env: no zoo expert for {env_name!r}; the zoo has {', '.join(ZOO_CONFIGS)}"
         )
     return ZOO_CONFIGS[env_name]
@@ -104,7 +106,7 @@ def save(path: str | Path, env: EnvSpec, result: DQNResult, config: DQNConfig, s
     """Evaluate ``result``'s expert over 100 episodes and write ``path`` + its metadata JSON."""
     path = Path(path)
     if path.suffix != ".msgpack":
-        raise ValueError(f"out: expert files end in .msgpack, got {path.name!r}")
+        raise GailjaxError(f"out: expert files end in .msgpack, got {path.name!r}")
     stats = evaluate(env, result.expert, EVAL_SEED, EVAL_EPISODES)
     precise = evaluate(env, result.expert, EVAL_SEED + 1, PRECISE_EVAL_EPISODES)
     module = result.module
@@ -131,21 +133,21 @@ def save(path: str | Path, env: EnvSpec, result: DQNResult, config: DQNConfig, s
         "versions": versions(),
     }
     path.parent.mkdir(parents=True, exist_ok=True)
-    _write_atomic(path, flax.serialization.to_bytes(result.params))
-    _write_atomic(metadata_path(path), (json.dumps(meta, indent=2) + "\n").encode())
+    write_atomic(path, flax.serialization.to_bytes(result.params))
+    write_atomic(metadata_path(path), (json.dumps(meta, indent=2) + "\n").encode())
     return meta
 
 
 def read_metadata(path: str | Path) -> dict:
     meta_file = metadata_path(path)
     if not meta_file.exists():
-        raise FileNotFoundError(
+        raise GailjaxFileNotFoundError(
             f"expert: {meta_file} is missing; an expert is a .msgpack file with its .json "
             "metadata beside it (as written by `gailjax train-expert`)"
         )
-    meta = json.loads(meta_file.read_text())
-    if meta.get("format") != FORMAT:
-        raise ValueError(f"expert: {meta_file} is not a gailjax expert (format {FORMAT!r})")
+    meta = read_json(meta_file, "expert")
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise GailjaxError(f"expert: {meta_file} is not a gailjax expert (format {FORMAT!r})")
     return meta
 
 
@@ -153,7 +155,7 @@ def load(path: str | Path) -> Expert:
     """Load an expert written by :func:`save` (or ``gailjax train-expert``)."""
     path = Path(path)
     if not path.exists():
-        raise FileNotFoundError(f"expert: no such file {path}")
+        raise GailjaxFileNotFoundError(f"expert: no such file {path}")
     meta = read_metadata(path)
     env = envs_lib.make(meta["env"])
     net = meta["network"]
@@ -167,7 +169,7 @@ def load(path: str | Path) -> Expert:
     try:
         params = flax.serialization.from_bytes(template, path.read_bytes())
     except (ValueError, KeyError) as err:
-        raise ValueError(f"expert: {path} does not match its metadata's network: {err}") from err
+        raise GailjaxError(f"expert: {path} does not match its metadata's network: {err}") from err
     name = f"DQN expert {meta['env']} (seed {meta['training']['seed']})"
     return network_expert(module, params, env, name=name)
 
@@ -181,13 +183,13 @@ def resolve_expert(spec: str, env: str | EnvSpec):
         return controller(env.name)
     path = Path(spec)
     if path.suffix != ".msgpack":
-        raise ValueError(
+        raise GailjaxError(
             f"expert: expected 'zoo', 'controller' or a .msgpack file written by "
             f"`gailjax train-expert`, got {spec!r}"
         )
     meta = read_metadata(path) if path.exists() else None
     if meta is not None and meta["env"] != env.name:
-        raise ValueError(f"expert: {path} was trained on {meta['env']}, not {env.name}")
+        raise GailjaxError(f"expert: {path} was trained on {meta['env']}, not {env.name}")
     expert = load(path)
     check_expert_for_env(expert, env)
     return expert
@@ -209,9 +211,3 @@ def train_and_save(
     seed = zoo_seed if seed is None else seed
     result = train(env, config, seed, progress=progress)
     return save(path, env, result, config, seed)
-
-
-def _write_atomic(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data)
-    tmp.replace(path)

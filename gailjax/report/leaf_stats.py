@@ -15,6 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from gailjax import trees
+from gailjax.errors import GailjaxError
 from gailjax.trees import TreeArrays
 
 
@@ -77,7 +78,7 @@ def leaf_statistics(arrays: TreeArrays, leaf_list: Sequence[Leaf], states, exper
     expert_actions = np.asarray(expert_actions).reshape(-1)
     reached = heap_leaf_index(arrays, states)
     if reached.shape[0] != expert_actions.shape[0]:
-        raise ValueError(
+        raise GailjaxError(
             f"expert_actions: {expert_actions.shape[0]} actions for {reached.shape[0]} states"
         )
     total = reached.shape[0]

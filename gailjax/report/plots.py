@@ -11,6 +11,8 @@ from pathlib import Path
 
 import matplotlib
 
+from gailjax.errors import GailjaxError
+
 matplotlib.use("Agg")  # headless: the report is written to files, never shown
 
 import matplotlib.pyplot as plt  # noqa: E402
@@ -90,7 +92,7 @@ def feature_pair(arrays: TreeArrays, n_features: int) -> tuple[int, int]:
     """The two features the tree splits on most (ties: the earlier feature); a tree using one
     feature is paired with the lowest other feature."""
     if n_features < 2:
-        raise ValueError("state-action plots need at least two features")
+        raise GailjaxError("state-action plots need at least two features")
     used = np.asarray(arrays.feature)[np.asarray(arrays.is_split)]
     counts = np.bincount(used, minlength=n_features) if used.size else np.zeros(n_features, int)
     # ties: the feature split on nearer the root (heap order is breadth first) comes first

@@ -22,6 +22,7 @@ from sklearn.tree import DecisionTreeClassifier
 
 from gailjax import envs as envs_lib
 from gailjax import protocol, trees
+from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.policies import Policy
 from gailjax.report import leaf_stats as leaves_lib
 from gailjax.report import plots
@@ -93,13 +94,13 @@ def write_report_for_tree(
     """
     env = envs_lib.make(env)
     if not isinstance(tree, DecisionTreeClassifier) or not hasattr(tree, "tree_"):
-        raise TypeError(f"tree: expected a fitted DecisionTreeClassifier, got {type(tree)}")
+        raise GailjaxTypeError(f"tree: expected a fitted DecisionTreeClassifier, got {type(tree)}")
     if not isinstance(evaluated, protocol.Evaluated):
-        raise TypeError(
+        raise GailjaxTypeError(
             f"evaluated: expected a gailjax.protocol.Evaluated, got {type(evaluated).__name__}"
         )
     if tree.n_features_in_ != env.obs_dim:
-        raise ValueError(
+        raise GailjaxError(
             f"tree: fitted on {tree.n_features_in_} features, {env.name} has {env.obs_dim}"
         )
     out_dir = Path(out_dir)

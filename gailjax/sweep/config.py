@@ -17,13 +17,14 @@ A grid file (TOML)::
 
 from __future__ import annotations
 
-import itertools
 import tomllib
 from pathlib import Path
 
 from gailjax.algorithms import GAILConfig
 from gailjax.envs import ENV_NAMES
+from gailjax.errors import GailjaxError, GailjaxFileNotFoundError
 from gailjax.sweep.grid import OPTION_NAMES, OTHER_ALGORITHMS, RunSpec, paper_grid
+from gailjax.trees import MAX_DEPTH
 
 PRESETS = {
     "paper": "the paper's grid: 3 envs x depth 1-3 x 16 option combinations x 2 runs (288 GAIL "
@@ -53,66 +54,84 @@ def preset(name: str) -> tuple[list[RunSpec], dict]:
         keep = ((False,) * 4, (True,) * 4)
         specs = [s for s in specs if s.algorithm == "bc" or s.options in keep]
         return specs, {"n_eval_episodes": 10, "gail": {"epochs": 2, "disc_steps": 20}}
-    raise ValueError(f"preset: expected one of {', '.join(PRESETS)}, got {name!r}")
+    raise GailjaxError(f"preset: expected one of {', '.join(PRESETS)}, got {name!r}")
 
 
 def grid_from_file(path: str | Path) -> tuple[list[RunSpec], dict]:
-    """``(specs, settings)`` from a TOML grid file (see the module docstring)."""
+    """``(specs, settings)`` from a TOML grid file (see the module docstring).
+
+    The whole file is checked before any work starts: every key's type and range, with the
+    key's name and the file in the message.
+    """
     path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"grid: no such file {path}")
+    if not path.is_file():
+        raise GailjaxFileNotFoundError(f"grid: no such file {path}")
     try:
         spec = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as err:
-        raise ValueError(f"grid: {path} is not valid TOML: {err}") from err
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+        raise GailjaxError(f"grid: {path} is not valid TOML: {err}") from err
     unknown = set(spec) - _KEYS
     if unknown:
-        raise ValueError(f"grid: unknown keys {sorted(unknown)} in {path}; known: {sorted(_KEYS)}")
-    envs = tuple(spec.get("envs", ENV_NAMES))
+        raise GailjaxError(
+            f"grid: unknown keys {sorted(unknown)} in {path}; known: {sorted(_KEYS)}"
+        )
+
+    def bad(key, expected, value):
+        return GailjaxError(f"grid: {key} in {path}: expected {expected}, got {value!r}")
+
+    def integer(key, value, low, high=None):
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise bad(key, f"an integer >= {low}", value)
+        if high is not None and value > high:
+            raise bad(key, f"an integer <= {high}", value)
+        return value
+
+    def listing(key, default):
+        value = spec.get(key, default)
+        if not isinstance(value, (list, tuple)):
+            raise bad(key, "a list", value)
+        return tuple(value)
+
+    envs = listing("envs", ENV_NAMES)
     for env in envs:
         if env not in ENV_NAMES:
-            raise ValueError(f"grid: unknown environment {env!r}; known: {', '.join(ENV_NAMES)}")
-    depths = tuple(int(d) for d in spec.get("depths", (1, 2, 3)))
-    if any(d < 1 for d in depths):
-        raise ValueError(f"grid: depths must be >= 1, got {list(depths)}")
-    runs = tuple(int(r) for r in spec.get("runs", (0, 1)))
+            raise GailjaxError(
+                f"grid: envs in {path}: unknown environment {env!r}; known: {', '.join(ENV_NAMES)}"
+            )
+    depths = tuple(integer("depths", d, 1, MAX_DEPTH) for d in listing("depths", (1, 2, 3)))
+    runs = tuple(integer("runs", r, 0) for r in listing("runs", (0, 1)))
     options = spec.get("options", "all")
     if options == "all":
-        combos = list(itertools.product((False, True), repeat=4))
+        combos = None
     else:
-        combos = [tuple(bool(x) for x in o) for o in options]
-        if any(len(o) != 4 for o in combos):
-            raise ValueError(
-                "grid: each options entry is 4 flags [own, access, sample, discriminate]"
-            )
-    specs = [
-        RunSpec("gail", env, depth, run, combo)
-        for env, depth, run in itertools.product(envs, depths, runs)
-        for combo in combos
-    ]
-    replicates = int(spec.get("bc_replicates", 3))
-    specs += [
-        RunSpec("bc", env, depth, run, replicate=r)
-        for env, depth, run in itertools.product(envs, depths, runs)
-        for r in range(replicates)
-    ]
-    others = tuple(spec.get("others", ()))
+        if not isinstance(options, list):
+            raise bad("options", '"all" or a list of [own, access, sample, discriminate]', options)
+        for o in options:
+            if not isinstance(o, list) or len(o) != 4 or not all(isinstance(x, bool) for x in o):
+                raise bad("options", "entries of 4 booleans [own, access, sample, discriminate]", o)
+        combos = {tuple(o) for o in options}
+    replicates = integer("bc_replicates", spec.get("bc_replicates", 3), 0)
+    others = listing("others", ())
     for algorithm in others:
         if algorithm not in OTHER_ALGORITHMS:
-            raise ValueError(
-                f"grid: others: unknown algorithm {algorithm!r}; known: {list(OTHER_ALGORITHMS)}"
+            raise GailjaxError(
+                f"grid: others in {path}: unknown algorithm {algorithm!r}; known: "
+                f"{list(OTHER_ALGORITHMS)}"
             )
-    specs += [
-        RunSpec(algorithm, env, depth, run)
-        for algorithm in others
-        for env, depth, run in itertools.product(envs, depths, runs)
-    ]
-    gail = dict(spec.get("gail", {}))
+    n_eval_episodes = integer("n_eval_episodes", spec.get("n_eval_episodes", 100), 1)
+    gail = spec.get("gail", {})
+    if not isinstance(gail, dict):
+        raise bad("[gail]", "a table of GAILConfig settings", gail)
     fixed = {"depth", *OPTION_NAMES}
     if fixed & set(gail):
-        raise ValueError(f"grid: [gail] cannot set {sorted(fixed & set(gail))}; the grid does")
+        raise GailjaxError(f"grid: [gail] cannot set {sorted(fixed & set(gail))}; the grid does")
     try:
         GAILConfig(**gail)
-    except TypeError as err:
-        raise ValueError(f"grid: [gail] in {path}: {err}") from err
-    return specs, {"n_eval_episodes": int(spec.get("n_eval_episodes", 100)), "gail": gail}
+    except (TypeError, GailjaxError) as err:
+        raise GailjaxError(f"grid: [gail] in {path}: {err}") from err
+    specs = [
+        s
+        for s in paper_grid(envs, depths, runs, bc_replicates=replicates, others=others)
+        if s.algorithm != "gail" or combos is None or s.options in combos
+    ]
+    return specs, {"n_eval_episodes": n_eval_episodes, "gail": dict(gail)}

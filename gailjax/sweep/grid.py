@@ -8,6 +8,7 @@ import json
 
 from gailjax.algorithms.gail import FLAG_FIELDS
 from gailjax.envs import ENV_NAMES
+from gailjax.errors import GailjaxError
 
 OPTION_NAMES = FLAG_FIELDS  # GAIL's four options, in the paper's column order (C-F)
 
@@ -78,7 +79,7 @@ def paper_grid(
     and run (54)."""
     for algorithm in others:
         if algorithm not in OTHER_ALGORITHMS:
-            raise ValueError(f"others: expected some of {OTHER_ALGORITHMS}, got {algorithm!r}")
+            raise GailjaxError(f"others: expected some of {OTHER_ALGORITHMS}, got {algorithm!r}")
     specs = [
         RunSpec("gail", env, depth, run, tuple(options))
         for env, depth, run in itertools.product(envs, depths, runs)

@@ -25,7 +25,9 @@ import dataclasses
 import json
 import multiprocessing
 import os
+import threading
 import time
+import warnings
 from collections import defaultdict
 
 import numpy as np
@@ -35,6 +37,7 @@ from gailjax import discriminator, protocol
 from gailjax.algorithms import GAILConfig, aggrevate, behavioural_cloning, dagger, viper
 from gailjax.algorithms.gail import disc_input_dim, gail_group
 from gailjax.envs import make
+from gailjax.errors import GailjaxError
 from gailjax.experts.zoo import zoo_expert
 from gailjax.provenance import versions
 from gailjax.sweep.grid import ALGORITHMS, OPTION_NAMES, RunSpec
@@ -144,7 +147,7 @@ def plan(
 ) -> list[GroupTask]:
     """Cut ``specs`` into tasks, largest first. ``lockstep=False``: one run per task."""
     if group_size < 1:
-        raise ValueError(f"group_size: expected >= 1, got {group_size}")
+        raise GailjaxError(f"group_size: expected >= 1, got {group_size}")
     GAILConfig(**gail_settings)  # unknown or invalid settings fail here, not in a worker
     size = group_size if lockstep else 1
     settings = tuple(sorted(gail_settings.items()))
@@ -157,7 +160,7 @@ def plan(
         elif spec.algorithm in ALGORITHMS:
             buckets[(spec.algorithm, spec.env)].append(spec)
         else:
-            raise ValueError(f"algorithm: expected one of {ALGORITHMS}, got {spec.algorithm!r}")
+            raise GailjaxError(f"algorithm: expected one of {ALGORITHMS}, got {spec.algorithm!r}")
     tasks = [
         GroupTask(
             algorithm=key[0],
@@ -301,9 +304,24 @@ def _disc_flops(extraction, obs_dim: int) -> float:
 # --- a whole grid ---------------------------------------------------------------------------------
 
 
-def _worker_init() -> None:
+def _worker_init(driver_pid: int) -> None:
     if "XLA_FLAGS" not in os.environ:
         os.environ["XLA_FLAGS"] = WORKER_XLA_FLAGS
+    exit_with_parent(driver_pid)
+
+
+def exit_with_parent(parent_pid: int, interval: float = 0.5) -> None:
+    """End this (worker) process as soon as ``parent_pid`` is no longer its parent: a worker
+    never outlives its sweep, however the driver ended (``kill -9`` included, where no cleanup
+    of the driver's runs). A daemon thread polls the parent pid, which becomes another process
+    (init or a subreaper) the moment the parent dies."""
+
+    def watch():
+        while os.getppid() == parent_pid:
+            time.sleep(interval)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="gailjax-exit-with-parent", daemon=True).start()
 
 
 def run_grid(
@@ -323,17 +341,21 @@ def run_grid(
     only. ``workers > 1`` runs tasks in that many spawned processes, one compute thread each.
     """
     if workers < 1:
-        raise ValueError(f"workers: expected >= 1, got {workers}")
-    check_protocol(store)
+        raise GailjaxError(f"workers: expected >= 1, got {workers}")
+    with store.lock():
+        for message in store.repair():
+            warnings.warn(f"{message}; that run will be recomputed", stacklevel=2)
+        check_protocol(store)
+        plan_options = dict(
+            n_eval_episodes=n_eval_episodes, group_size=group_size, lockstep=lockstep
+        )
+        return _run_grid(specs, store, workers, progress, {**plan_options, **gail_settings})
+
+
+def _run_grid(specs, store: Store, workers: int, progress: bool, plan_options: dict) -> int:
     finished = store.finished_keys()
     todo = [s for s in specs if s.key not in finished]
-    tasks = plan(
-        todo,
-        n_eval_episodes=n_eval_episodes,
-        group_size=group_size,
-        lockstep=lockstep,
-        **gail_settings,
-    )
+    tasks = plan(todo, **plan_options)
     bar = tqdm(
         total=len(specs),
         initial=len(specs) - len(todo),
@@ -357,7 +379,7 @@ def run_grid(
             context = multiprocessing.get_context("spawn")
             pools = [
                 concurrent.futures.ProcessPoolExecutor(
-                    1, mp_context=context, initializer=_worker_init
+                    1, mp_context=context, initializer=_worker_init, initargs=(os.getpid(),)
                 )
                 for _ in range(workers)
             ]
@@ -382,7 +404,7 @@ def check_protocol(store: Store) -> None:
     another are not comparable, and resuming would mix them."""
     old = [r["key"] for r in store.rows() if r.get("protocol") != protocol.PROTOCOL_VERSION]
     if old:
-        raise ValueError(
+        raise GailjaxError(
             f"{store.path}: {len(old)} rows (e.g. {old[0]!r}) were measured under another "
             f"evaluation protocol than this gailjax's (version {protocol.PROTOCOL_VERSION}); "
             "sweep into a new folder, or delete the old runs.jsonl"

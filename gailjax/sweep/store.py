@@ -2,39 +2,66 @@
 
 A row is complete iff its line ends in a newline. A process killed mid-write (``kill -9``)
 leaves at most a torn last line; opening the store for writing cuts it off, and readers skip it.
-Running again into the same folder skips every key already finished, so a sweep resumes with
-no lost, duplicated or corrupt rows.
+A line in the middle that is not a row (a disk or editor accident) is reported with its file
+and line number and skipped by readers; a writer (:meth:`Store.repair`) moves it to
+``runs.quarantine.jsonl``, never dropping it, and the run it belonged to is simply not
+finished, so the next sweep recomputes it. Running again into the same folder skips every key
+already finished, so a sweep resumes with no lost, duplicated or corrupt rows. A sweep holds
+:meth:`Store.lock` for its lifetime: a second sweep into the same folder is refused.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import os
 from pathlib import Path
 
+from gailjax.errors import GailjaxError
+
 
 class Store:
     FILENAME = "runs.jsonl"
+    QUARANTINE = "runs.quarantine.jsonl"
+    LOCKFILE = ".lock"
 
     def __init__(self, folder: str | Path):
         self.folder = Path(folder)
         self.path = self.folder / self.FILENAME
+        if self.folder.exists() and not self.folder.is_dir():
+            raise GailjaxError(f"{self.folder}: exists and is not a folder; choose another --out")
 
-    def rows(self) -> list[dict]:
-        """Every complete row, in order, the first one per key."""
+    def _read(self) -> tuple[list[dict], list[tuple[int, str, bytes]]]:
+        """(rows, bad lines as (line number, reason, raw bytes)) of the complete lines."""
         if not self.path.exists():
-            return []
+            return [], []
         data = self.path.read_bytes()
         complete = data[: data.rfind(b"\n") + 1]  # a torn last line has no newline
-        rows, seen = [], set()
-        for line in complete.splitlines():
+        rows, bad, seen = [], [], set()
+        for number, line in enumerate(complete.split(b"\n")[:-1], start=1):
             if not line.strip():
                 continue
-            row = json.loads(line)
+            try:
+                row = json.loads(line)
+            except (json.JSONDecodeError, UnicodeDecodeError) as err:
+                bad.append((number, f"not JSON ({err.msg if hasattr(err, 'msg') else err})", line))
+                continue
+            if not isinstance(row, dict) or not isinstance(row.get("key"), str):
+                bad.append((number, "not a row (no 'key')", line))
+                continue
             if row["key"] not in seen:
                 seen.add(row["key"])
                 rows.append(row)
-        return rows
+        return rows, bad
+
+    def rows(self) -> list[dict]:
+        """Every complete row, in order, the first one per key (bad lines: :meth:`bad_lines`)."""
+        return self._read()[0]
+
+    def bad_lines(self) -> list[str]:
+        """One message per line in the middle that is not a row: file, line number, why."""
+        return [f"{self.path}:{n}: {why}" for n, why, _ in self._read()[1]]
 
     def finished_keys(self) -> set[str]:
         return {row["key"] for row in self.rows()}
@@ -42,9 +69,9 @@ class Store:
     def append(self, row: dict) -> None:
         """Write one row durably: a single ``write`` of the whole line, then ``fsync``."""
         if "key" not in row:
-            raise ValueError("row: every row needs a 'key'")
+            raise GailjaxError("row: every row needs a 'key'")
         line = (json.dumps(row, sort_keys=True, allow_nan=False) + "\n").encode()
-        self._repair()
+        self._cut_torn_tail()
         fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
         try:
             written = os.write(fd, line)
@@ -55,7 +82,53 @@ class Store:
         finally:
             os.close(fd)
 
-    def _repair(self) -> None:
+    def repair(self) -> list[str]:
+        """Cut a torn last line, and move every bad middle line to the quarantine file (kept,
+        not dropped); returns the messages of the lines moved. For writers (a sweep)."""
+        self._cut_torn_tail()
+        _, bad = self._read()
+        if not bad:
+            return []
+        numbers = {n for n, _, _ in bad}
+        lines = self.path.read_bytes().split(b"\n")[:-1]
+        keep = b"".join(line + b"\n" for i, line in enumerate(lines, start=1) if i not in numbers)
+        quarantine = self.folder / self.QUARANTINE
+        with open(quarantine, "ab") as f:
+            for n, why, line in bad:
+                record = {"file": str(self.path), "line": n, "why": why}
+                f.write(json.dumps(record).encode() + b"\n" + line + b"\n")
+            f.flush()
+            os.fsync(f.fileno())
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        with open(tmp, "wb") as f:
+            f.write(keep)
+            f.flush()
+            os.fsync(f.fileno())
+        tmp.replace(self.path)
+        return [f"{self.path}:{n}: {why}; moved to {quarantine}" for n, why, _ in bad]
+
+    @contextlib.contextmanager
+    def lock(self):
+        """Hold the folder for one sweep: an OS lock, released when the process ends, however
+        it ends. A second holder is refused with a clear error."""
+        self.folder.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.folder / self.LOCKFILE, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+                raise GailjaxError(
+                    f"{self.folder}: another sweep (pid {holder}) is writing into this folder; "
+                    "wait for it to finish, or sweep into another --out"
+                ) from None
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, str(os.getpid()).encode(), 0)
+            yield self
+        finally:
+            os.close(fd)  # releases the lock
+
+    def _cut_torn_tail(self) -> None:
         """Cut off a torn last line left by a killed writer (only the unterminated tail)."""
         self.folder.mkdir(parents=True, exist_ok=True)
         if not self.path.exists():

@@ -15,6 +15,7 @@ from collections import defaultdict
 import numpy as np
 from scipy import stats as scipy_stats
 
+from gailjax.errors import GailjaxError
 from gailjax.sweep.grid import OPTION_NAMES
 
 PAPER_COLUMNS = {
@@ -40,7 +41,7 @@ def mean_ci95(values) -> tuple[float, float]:
     """``(mean, half-width of the 95% t-interval)`` of ``values``."""
     x = np.asarray(list(values), dtype=np.float64)
     if x.size == 0:
-        raise ValueError("values: no values to summarise")
+        raise GailjaxError("values: no values to summarise")
     if x.size == 1:
         return float(x[0]), math.nan
     half = scipy_stats.t.ppf(0.975, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size)
@@ -163,7 +164,7 @@ def choose_on_selection(candidates: dict[str, list[dict]]) -> str:
     evaluation episodes and test set that are reported); ties to the first in sorted order."""
     missing = [o for o, ms in candidates.items() if any(m["selection_reward"] is None for m in ms)]
     if missing:
-        raise ValueError(f"rows: GAIL runs with options {missing[0]} carry no selection_reward")
+        raise GailjaxError(f"rows: GAIL runs with options {missing[0]} carry no selection_reward")
     return max(
         sorted(candidates),
         key=lambda o: np.mean([m["selection_reward"] for m in candidates[o]]),

@@ -1,0 +1,53 @@
+"""Reading and writing the project's files: atomically, and with errors that name the file."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from gailjax.errors import GailjaxError, GailjaxFileNotFoundError
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` so that a reader sees the old file or the new one, never a
+    half-written one (a temporary file beside it, flushed, then renamed over it)."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    tmp.replace(path)
+
+
+def read_json(path: Path, what: str = "file"):
+    """The JSON value in ``path``; a missing, unreadable or malformed file is a
+    :class:`~gailjax.errors.GailjaxError` naming it."""
+    path = Path(path)
+    if not path.is_file():
+        raise GailjaxFileNotFoundError(f"{what}: {path} not found")
+    try:
+        return json.loads(path.read_bytes())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise GailjaxError(f"{what}: {path} is not valid JSON ({err})") from err
+    except OSError as err:
+        raise GailjaxError(f"{what}: cannot read {path} ({err.strerror})") from err
+
+
+def prepare_output_folder(folder: Path, flag: str = "--out") -> Path:
+    """Create ``folder`` (and its parents) and check it can be written, BEFORE any work: a
+    bad output location is an error in seconds, not after the computation."""
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise GailjaxError(f"{flag}: {folder} exists and is not a folder; choose another {flag}")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / f".gailjax-write-check-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as err:
+        raise GailjaxError(
+            f"{flag}: cannot write into {folder} ({err.strerror}); choose another {flag}"
+        ) from err
+    return folder

@@ -1,0 +1,435 @@
+"""Nothing lost, nothing silent, nothing executed: one test per defect of the reliability review
+(issue 19), and a fuzz test of the public API."""
+
+import json
+import os
+import pickle
+import signal
+import subprocess
+import sys
+import time
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import gailjax as gj
+from gailjax import cli, policies, rollout, trees
+from gailjax.errors import GailjaxError
+from gailjax.sweep import Store
+from gailjax.sweep.config import grid_from_file
+
+X4 = np.random.default_rng(0).normal(size=(200, 4)).astype(np.float32)
+TREE = trees.fit(X4, (X4[:, 2] + 0.5 * X4[:, 3] > 0).astype(int), max_depth=2)
+POLICY = trees.as_policy(TREE)
+
+
+@pytest.fixture(scope="module")
+def extract_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("extract") / "run"
+    argv = ["extract", "--env", "CartPole-v1", "--depth", "1", "--n-eval-episodes", "2"]
+    assert cli.main([*argv, "--n-expert-episodes", "1", "--out", str(out)]) == 0
+    return out
+
+
+class Payload:
+    """A pickle that runs code when loaded: it writes a marker file."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (open, (self.marker, "w"))
+
+
+# --- 1. no code runs from a shared results folder -------------------------------------------------
+
+
+def test_report_never_unpickles_without_opt_in(extract_dir, tmp_path, capsys):
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    (shared / "results.json").write_bytes((extract_dir / "results.json").read_bytes())
+    marker = tmp_path / "payload-ran"
+    (shared / "tree.pkl").write_bytes(pickle.dumps(Payload(marker)))
+    assert cli.main(["report", str(shared)]) == 2
+    assert "--trust-pickle" in capsys.readouterr().err
+    assert not marker.exists()
+    # beside a tree.json, the pickle is never read at all, even with the opt-in
+    (shared / "tree.json").write_bytes((extract_dir / "tree.json").read_bytes())
+    assert cli.main(["report", str(shared), "--trust-pickle", "--n-episodes", "2"]) == 0
+    assert not marker.exists()
+    assert (shared / "report" / "report.html").exists()
+
+
+def test_tree_json_round_trip_and_damaged_files(extract_dir, tmp_path, capsys):
+    data = json.loads((extract_dir / "tree.json").read_text())
+    rebuilt = trees.tree_from_json(data)
+    original = pickle.loads((extract_dir / "tree.pkl").read_bytes())
+    states = np.random.default_rng(1).normal(size=(2000, 4)).astype(np.float32) * 0.2
+    np.testing.assert_array_equal(rebuilt.predict(states), original.predict(states))
+    np.testing.assert_array_equal(trees.predict(rebuilt, states), original.predict(states))
+    assert trees.rules(rebuilt) == trees.rules(original)
+    for damage in (
+        lambda d: d.pop("nodes"),
+        lambda d: d["nodes"]["left_child"].__setitem__(0, 10**6),
+        lambda d: d["nodes"]["feature"].__setitem__(0, 9),
+        lambda d: d.update(format="pickle"),
+        lambda d: d.update(values=[[1.0]]),
+    ):
+        broken = json.loads(json.dumps(data))
+        damage(broken)
+        with pytest.raises(GailjaxError, match="not a gailjax tree file"):
+            trees.tree_from_json(broken, source="x.json")
+    folder = tmp_path / "damaged"
+    folder.mkdir()
+    (folder / "results.json").write_bytes((extract_dir / "results.json").read_bytes())
+    (folder / "tree.json").write_text((extract_dir / "tree.json").read_text()[:50])  # truncated
+    assert cli.main(["report", str(folder)]) == 2
+    assert "tree.json is not valid JSON" in capsys.readouterr().err
+    (folder / "results.json").write_text(json.dumps({"algorithm": "bc"}))
+    assert cli.main(["report", str(folder)]) == 2
+    assert "has no ['env'" in capsys.readouterr().err
+    (folder / "results.json").write_text("{not json")
+    assert cli.main(["report", str(folder)]) == 2
+    assert f"{folder / 'results.json'} is not valid JSON" in capsys.readouterr().err
+
+
+# --- 2. no worker outlives its sweep --------------------------------------------------------------
+
+
+def _children(pid: int) -> set[int]:
+    found = set()
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            if ppid == pid:
+                found.add(int(entry))
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_sweep_workers_exit_when_the_driver_is_killed(tmp_path):
+    grid = tmp_path / "grid.toml"
+    grid.write_text(
+        'envs = ["MountainCar-v0"]\ndepths = [1]\nruns = [0, 1]\noptions = [[true, true, true, true]]\n'
+        "bc_replicates = 0\nn_eval_episodes = 5\n[gail]\nepochs = 50\ndisc_steps = 200\n"
+    )
+    command = [
+        sys.executable, "-m", "gailjax", "sweep", "--grid", str(grid), "--out",
+        str(tmp_path / "sweep"), "--workers", "2", "--group-size", "1",
+    ]  # fmt: skip
+    driver = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 120
+        workers = set()
+        while time.time() < deadline and len(workers) < 2:
+            workers = _children(driver.pid)
+            time.sleep(0.2)
+        assert len(workers) >= 2, "the sweep did not start its workers"
+        time.sleep(3)  # the workers are busy with their first task
+        workers |= _children(driver.pid)  # and the resource tracker, if there is one
+        os.kill(driver.pid, signal.SIGKILL)
+        driver.wait()
+        deadline = time.time() + 20
+        while time.time() < deadline and any(_alive(p) for p in workers):
+            time.sleep(0.2)
+        survivors = [p for p in workers if _alive(p)]
+        assert not survivors, f"processes outlived the killed driver: {survivors}"
+    finally:
+        for pid in _children(driver.pid) | workers:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except OSError:
+                pass
+
+
+# --- 3. no silent wrong results -------------------------------------------------------------------
+
+
+def test_fidelity_checks_widths_and_actions():
+    states = X4[:50]
+    labels = np.asarray(TREE.predict(states))
+    assert gj.fidelity(POLICY, states, labels) == 1.0
+    with pytest.raises(GailjaxError, match="takes states of 4 features, got 3"):
+        gj.fidelity(POLICY, states[:, :3], labels)
+    with pytest.raises(GailjaxError, match="takes states of 4 features, got 6"):
+        gj.fidelity(POLICY, np.concatenate([states, states[:, :2]], 1), labels)
+    with pytest.raises(TypeError, match="integer action indices"):
+        gj.fidelity(POLICY, states, labels.astype(float) + 0.4)
+    with pytest.raises(GailjaxError, match=">= 0, got -1"):
+        gj.fidelity(POLICY, states, np.where(labels == 0, -1, 1))
+    with pytest.raises(GailjaxError, match=r"in \[0, 2\), got 7"):
+        gj.fidelity(POLICY, states, np.where(labels == 0, 7, 1), n_actions=2)
+    expert = gj.zoo_expert("CartPole-v1")
+    with pytest.raises(GailjaxError, match=r"in \[0, 2\), got 7"):
+        gj.fidelity(expert, states, np.full(50, 7))
+
+
+def test_bc_checks_the_expert_fits_the_environment():
+    wrong_actions = policies.expert_from_function(lambda o: o[:2], obs_dim=2, n_actions=2)
+    with pytest.raises(GailjaxError, match="has 2 actions, but MountainCar-v0 has 3"):
+        gj.behavioural_cloning("MountainCar-v0", wrong_actions)
+    wrong_width = policies.expert_from_function(lambda o: o[:3], obs_dim=4, n_actions=3)
+    with pytest.raises(GailjaxError, match="size 4, but MountainCar-v0 gives size 2"):
+        gj.behavioural_cloning("MountainCar-v0", wrong_width)
+
+
+def _nan_away_from_the_probe(obs):
+    # finite at the probe states (|x| <= 0.05), NaN once the cart is 0.1 from the centre
+    q = jnp.stack([-obs[2], obs[2]])
+    return jnp.where(jnp.abs(obs[0]) > 0.1, jnp.nan, q)
+
+
+def test_non_finite_expert_values_met_in_rollouts_or_labelling_raise():
+    expert = policies.expert_from_function(_nan_away_from_the_probe, obs_dim=4, n_actions=2)
+    with pytest.raises(GailjaxError, match="NaN or inf action values"):
+        rollout.rollout("CartPole-v1", expert, 0, 4)
+    with pytest.raises(GailjaxError, match="NaN or inf action values"):
+        gj.behavioural_cloning("CartPole-v1", expert, depth=1)
+    far = np.full((3, 4), 0.5, np.float32)
+    with pytest.raises(GailjaxError, match="NaN or inf action values in 3 state"):
+        gj.metrics.label_states(expert, far)
+
+
+def test_a_numpy_expert_that_raises_mid_rollout_is_named():
+    calls = []
+
+    def flaky(obs):
+        calls.append(len(obs))
+        if len(calls) > 3:
+            raise RuntimeError("the model server went away")
+        return np.stack([-obs[:, 2], obs[:, 2]], axis=1)
+
+    expert = gj.expert_from_numpy(flaky, obs_dim=4, n_actions=2, name="flaky")
+    with pytest.raises(GailjaxError, match="flaky.*the model server went away"):
+        rollout.rollout("CartPole-v1", expert, 0, 2)
+
+
+def test_a_flax_expert_of_the_wrong_shape_is_a_clear_error():
+    class Net(nn.Module):
+        @nn.compact
+        def __call__(self, x):
+            return nn.Dense(2)(x)
+
+    params = Net().init(jax.random.key(0), jnp.zeros(4))
+    with pytest.raises(GailjaxError, match="expert 'Net'"):
+        gj.expert_from_flax(Net(), params, obs_dim=6, n_actions=2)
+
+
+# --- 4. clear errors, before the work -------------------------------------------------------------
+
+
+def test_output_locations_are_checked_before_any_work(tmp_path, capsys):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    for out in (a_file, a_file / "below"):
+        assert cli.main(["extract", "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert "--out:" in err and "extracting" not in err  # nothing was computed
+    assert cli.main(["sweep", "--preset", "smoke", "--out", str(a_file)]) == 2
+    err = capsys.readouterr().err
+    assert "--out:" in err and "is not a folder" in err
+    assert cli.main(["extract", "--seed", "-1", "--out", str(tmp_path / "s")]) == 2
+    assert "--seed: expected an integer in [0, 2**32)" in capsys.readouterr().err
+
+
+def test_main_reports_gailjax_errors_and_lets_bugs_through(monkeypatch, capsys):
+    def checked(args):
+        raise GailjaxError("--thing: expected this, got that")
+
+    def bug(args):
+        raise KeyError("a bug")
+
+    monkeypatch.setattr(cli, "cmd_envs", checked)
+    assert cli.main(["envs"]) == 2
+    assert capsys.readouterr().err == "gailjax envs: error: --thing: expected this, got that\n"
+    monkeypatch.setattr(cli, "cmd_envs", bug)
+    with pytest.raises(KeyError):  # not a gailjax error: a bug, with its traceback
+        cli.main(["envs"])
+
+
+# --- 5 and 6. the store: a corrupt middle line, and one sweep at a time ---------------------------
+
+
+def _rows(n):
+    return [{"key": f"k{i}", "protocol": 2, "i": i} for i in range(n)]
+
+
+def test_a_corrupt_middle_line_is_reported_quarantined_and_recomputed(tmp_path):
+    store = Store(tmp_path)
+    for row in _rows(4):
+        store.append(row)
+    lines = store.path.read_bytes().split(b"\n")
+    lines[1] = b'{"key": "k1", "trunc'  # a disk or editor accident
+    lines[2] = b'["not", "a", "row"]'
+    store.path.write_bytes(b"\n".join(lines))
+    assert [r["key"] for r in store.rows()] == ["k0", "k3"]
+    bad = store.bad_lines()
+    assert len(bad) == 2 and f"{store.path}:2: not JSON" in bad[0] and ":3: not a row" in bad[1]
+    assert store.finished_keys() == {"k0", "k3"}  # k1 and k2 are recomputed by the next sweep
+    moved = store.repair()
+    assert len(moved) == 2 and "quarantine" in moved[0]
+    assert store.bad_lines() == [] and [r["key"] for r in store.rows()] == ["k0", "k3"]
+    kept = (tmp_path / Store.QUARANTINE).read_bytes()
+    assert b'{"key": "k1", "trunc' in kept and b'["not", "a", "row"]' in kept  # never dropped
+    store.append({"key": "k1", "protocol": 2, "i": 1})
+    assert [r["key"] for r in store.rows()] == ["k0", "k3", "k1"]
+
+
+def test_two_sweeps_into_one_folder_the_second_is_refused(tmp_path, capsys):
+    store = Store(tmp_path / "sweep")
+    with store.lock():
+        with pytest.raises(GailjaxError, match=f"another sweep \\(pid {os.getpid()}\\)"):
+            with Store(tmp_path / "sweep").lock():
+                pass
+        assert cli.main(["sweep", "--preset", "smoke", "--out", str(tmp_path / "sweep")]) == 2
+        assert "another sweep" in capsys.readouterr().err
+    with Store(tmp_path / "sweep").lock():  # released with its holder
+        pass
+
+
+# --- 7 and 8. grid files checked up front, and the small ones -------------------------------------
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ('envs = "MountainCar-v0"\n', "envs in .*: expected a list, got 'MountainCar-v0'"),
+        ("depths = [100]\n", "depths in .*: expected an integer <= 16, got 100"),
+        ("depths = [1.5]\n", "depths in .*: expected an integer >= 1, got 1.5"),
+        ('depths = "abc"\n', "depths in .*: expected a list, got 'abc'"),
+        ("n_eval_episodes = 0\n", "n_eval_episodes in .*: expected an integer >= 1, got 0"),
+        ("options = [[true, false]]\n", "options in .*: expected entries of 4 booleans"),
+        ("runs = [-1]\n", "runs in .*: expected an integer >= 0, got -1"),
+        ("[gail]\nccp_alpha = -1.0\n", "\\[gail\\] in .*: ccp_alpha: expected a finite"),
+        ("[gail]\nepochs = 0\n", "\\[gail\\] in .*: epochs"),
+    ],
+)
+def test_grid_files_are_checked_before_any_work(tmp_path, text, message):
+    grid = tmp_path / "grid.toml"
+    grid.write_text(text)
+    with pytest.raises(GailjaxError, match=message):
+        grid_from_file(grid)
+
+
+def test_small_ones():
+    with pytest.raises(GailjaxError, match="ccp_alpha: expected a finite value >= 0, got -1"):
+        gj.GAILConfig(ccp_alpha=-1)
+    with pytest.raises(GailjaxError, match="seed"):
+        gj.behavioural_cloning("CartPole-v1", gj.controller("CartPole-v1"), seed=-1)
+
+
+# --- the fuzz test: a correct result or gailjax's own error, never an internal one ----------------
+
+FUZZ = settings(
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+SPECIAL = st.sampled_from([0.0, 1.0, -1.0, np.nan, np.inf, -np.inf, 1e30, -1e-30])
+
+
+@st.composite
+def arrays(draw, max_rows=6):
+    rows = draw(st.integers(0, max_rows))
+    cols = draw(st.sampled_from([0, 1, 3, 4, 5]))
+    dtype = draw(st.sampled_from([np.float32, np.float64, np.int64, np.bool_, object]))
+    ndim = draw(st.sampled_from([1, 2, 3]))
+    values = np.asarray(
+        draw(
+            st.lists(
+                st.one_of(st.floats(-3, 3), SPECIAL), min_size=rows * cols, max_size=rows * cols
+            )
+        ),
+        dtype=np.float64,
+    ).reshape(rows, cols)
+    if ndim == 1:
+        values = values.reshape(-1)
+    elif ndim == 3:
+        values = values[None]
+    if dtype is object:
+        return values.astype(object)
+    with np.errstate(invalid="ignore", over="ignore"):
+        return values.astype(dtype)
+
+
+@FUZZ
+@given(states=arrays())
+def test_fuzz_predict(states):
+    try:
+        out = trees.predict(TREE, states)
+    except GailjaxError:
+        return
+    x = np.asarray(states, np.float32).reshape(-1, 4)
+    big = np.finfo(np.float32).max  # scikit-learn refuses inf; past every threshold alike
+    expected = TREE.predict(np.clip(x, -big, big)) if len(x) else np.zeros(0)
+    np.testing.assert_array_equal(np.asarray(out).reshape(-1), expected)
+
+
+@FUZZ
+@given(states=arrays(), actions=arrays(max_rows=6))
+def test_fuzz_fidelity(states, actions):
+    try:
+        value = gj.fidelity(POLICY, states, np.asarray(actions).reshape(-1)[: len(states)])
+    except GailjaxError:
+        return
+    x = np.asarray(states, np.float32)
+    a = np.asarray(actions).reshape(-1)[: len(states)]
+    big = np.finfo(np.float32).max
+    assert value == pytest.approx(
+        float(np.mean(TREE.predict(np.clip(x, -big, big)) == a)), abs=1e-6
+    )
+
+
+@FUZZ
+@given(obs_dim=st.integers(-1, 5), n_actions=st.integers(-1, 4), out_dim=st.integers(0, 4),
+       poison=SPECIAL, kind=st.sampled_from(["function", "numpy"]))  # fmt: skip
+def test_fuzz_expert_adapters(obs_dim, n_actions, out_dim, poison, kind):
+    def values(obs):
+        return jnp.full((out_dim,), poison) + obs.sum()
+
+    def values_np(obs):
+        return np.full((obs.shape[0], out_dim), poison) + obs.sum(1, keepdims=True)
+
+    try:
+        if kind == "function":
+            expert = gj.expert_from_function(values, obs_dim=obs_dim, n_actions=n_actions)
+        else:
+            expert = gj.expert_from_numpy(values_np, obs_dim=obs_dim, n_actions=n_actions)
+    except GailjaxError:
+        return
+    # built: then it is well formed, finite on the probe, and labels states with valid actions
+    assert expert.obs_dim == obs_dim and expert.n_actions == n_actions == out_dim
+    labels = np.asarray(gj.metrics.label_states(expert, np.zeros((3, obs_dim), np.float32)))
+    assert ((labels >= 0) & (labels < n_actions)).all()
+
+
+@FUZZ
+@given(
+    rows=st.integers(1, 5), poison=SPECIAL, pairing=st.sampled_from(["state", "next_state", "x"])
+)
+def test_fuzz_to_dataset(rows, poison, pairing):
+    traj = rollout.rollout("CartPole-v1", gj.controller("CartPole-v1"), 0, 1)
+    obs = np.asarray(traj.obs).copy()
+    obs[0, :rows, 0] = poison
+    try:
+        data = rollout.to_dataset(traj._replace(obs=obs), pairing=pairing)
+    except GailjaxError:
+        return
+    assert pairing in ("state", "next_state") and len(data) == traj.n_steps
+    source = obs if pairing == "state" else np.asarray(traj._replace(obs=obs).next_obs)
+    np.testing.assert_array_equal(data.states, source[np.asarray(traj.mask)])
