@@ -42,11 +42,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"gailjax {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    compiling = argparse.ArgumentParser(add_help=False)
+    compiling.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="do not use the persistent compilation cache ($GAILJAX_CACHE_DIR, default "
+        "~/.cache/gailjax/jax-VERSION), where compiled programs are kept for later commands",
+    )
 
     from gailjax.envs import ENV_NAMES
 
     ex = sub.add_parser(
         "extract",
+        parents=[compiling],
         help="extract a decision tree from an expert and evaluate it (the main job)",
         description=(
             "Extract a decision tree from an expert policy, print its rules, its reward "
@@ -189,6 +197,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     rp = sub.add_parser(
         "report",
+        parents=[compiling],
         help="write the insight report of an extracted tree (Markdown + self-contained HTML)",
         description=(
             "Read results.json and tree.json written by `gailjax extract` into RESULTS_DIR "
@@ -235,6 +244,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     tr = sub.add_parser(
         "train-expert",
+        parents=[compiling],
         help="train a DQN expert (reproduces a zoo expert with its seed)",
         description=(
             "Train a double-DQN expert with the zoo's configuration for --env, evaluate it over "
@@ -258,6 +268,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     sw = sub.add_parser(
         "sweep",
+        parents=[compiling],
         help="run a grid of extractions into a resumable store, then print the paper's tables",
         description=(
             "Run every configuration of a grid (a preset or a TOML file) into DIR/runs.jsonl, one "
@@ -672,8 +683,17 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    from gailjax import cache
+
+    if getattr(args, "no_cache", False):
+        cache.disable_for_children()
+    cache.enable()  # before the first compilation: every later command reuses this one's
     try:
-        return args.func(args)
+        code = args.func(args)
+        message = cache.warning()
+        if message:
+            _say(f"warning: {message}")
+        return code
     except GailjaxError as err:  # gailjax's own checks; anything else is a bug: a traceback
         print(f"gailjax {args.command}: error: {err}", file=sys.stderr)
         return 2

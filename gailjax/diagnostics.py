@@ -9,16 +9,28 @@ from collections.abc import Iterator
 from jax import monitoring
 
 _BACKEND_COMPILE = "/jax/core/compile/backend_compile_duration"
+# a program read back from the persistent compilation cache (gailjax.cache) instead of compiled:
+# counted too, so "compiles once" means "obtained once", with or without the cache
+_CACHE_HIT = "/jax/compilation_cache/cache_hits"
 _lock = threading.Lock()
 _counters: list[list[int]] = []
 _registered = False
 
 
+def _bump() -> None:
+    with _lock:
+        for counter in _counters:
+            counter[0] += 1
+
+
 def _listener(event: str, duration: float, **kwargs) -> None:
     if event == _BACKEND_COMPILE:
-        with _lock:
-            for counter in _counters:
-                counter[0] += 1
+        _bump()
+
+
+def _hit_listener(event: str, **kwargs) -> None:
+    if event == _CACHE_HIT:
+        _bump()
 
 
 @contextlib.contextmanager
@@ -28,6 +40,7 @@ def count_compilations() -> Iterator[list[int]]:
     with _lock:
         if not _registered:
             monitoring.register_event_duration_secs_listener(_listener)
+            monitoring.register_event_listener(_hit_listener)
             _registered = True
         counter = [0]
         _counters.append(counter)

@@ -23,6 +23,7 @@ from sklearn.tree import DecisionTreeClassifier
 from gailjax import envs as envs_lib
 from gailjax import protocol, trees
 from gailjax.errors import GailjaxError, GailjaxTypeError
+from gailjax.files import write_atomic
 from gailjax.policies import Policy
 from gailjax.report import leaf_stats as leaves_lib
 from gailjax.report import plots
@@ -131,11 +132,12 @@ def write_report_for_tree(
             for s in leaf_stats
         ],
     }
-    (out_dir / "metrics.json").write_text(json.dumps(numbers, indent=2) + "\n")
+    write_atomic(out_dir / "metrics.json", (json.dumps(numbers, indent=2) + "\n").encode())
 
     title = f"{algorithm} tree for {env.name} ({arrays.n_leaves} leaves)"
     rules_text = leaves_lib.annotated_rules(arrays, env.feature_names, env.action_names)
-    (out_dir / "rules.md").write_text(_rules_markdown(title, rules_text, leaf_list, numbers, env))
+    rules_md = _rules_markdown(title, rules_text, leaf_list, numbers, env)
+    write_atomic(out_dir / "rules.md", rules_md.encode())
     plots.plot_tree_diagram(tree, env, title, out_dir / "tree.png")
     plots.plot_state_action(arrays, env, test_set, out_dir / "state_action.png")
     plots.plot_trajectories(
@@ -153,9 +155,9 @@ def write_report_for_tree(
         **{str(k): v for k, v in config.items()},
     }
     sections = _sections(title, settings, rules_text, leaf_list, numbers, env)
-    (out_dir / "report.md").write_text(_render_markdown(sections))
+    write_atomic(out_dir / "report.md", _render_markdown(sections).encode())
     html_path = out_dir / "report.html"
-    html_path.write_text(_render_html(sections, out_dir))
+    write_atomic(html_path, _render_html(sections, out_dir).encode())
     return html_path
 
 

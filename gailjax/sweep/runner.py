@@ -33,7 +33,7 @@ from collections import defaultdict
 import numpy as np
 from tqdm.auto import tqdm
 
-from gailjax import discriminator, protocol
+from gailjax import cache, discriminator, protocol
 from gailjax.algorithms import GAILConfig, aggrevate, behavioural_cloning, dagger, viper
 from gailjax.algorithms.gail import disc_input_dim, gail_group
 from gailjax.envs import make
@@ -308,6 +308,8 @@ def _worker_init(driver_pid: int) -> None:
     if "XLA_FLAGS" not in os.environ:
         os.environ["XLA_FLAGS"] = WORKER_XLA_FLAGS
     exit_with_parent(driver_pid)
+    if os.environ.get(cache.ENV_DIR):  # the driver uses the cache (it set the folder)
+        cache.enable()
 
 
 def exit_with_parent(parent_pid: int, interval: float = 0.5) -> None:
