@@ -318,9 +318,3 @@ def evaluate_tree(
         pairing=pairing,
     )
     return evaluated
-
-
-def start_states(traj: Trajectories) -> np.ndarray:
-    """``[E, obs_dim]`` the first observation of each episode (for checks that two sets of
-    episodes share no start state)."""
-    return np.asarray(traj.obs)[:, 0]
