@@ -3,7 +3,6 @@ paired comparisons, one record everywhere."""
 
 import json
 import pickle
-import sys
 
 import jax
 import numpy as np
@@ -289,11 +288,12 @@ def test_the_protocol_module_sits_below_the_algorithms():
     import pathlib
 
     source = pathlib.Path(protocol.__file__).read_text()
-    imported = {
-        node.module for node in ast.walk(ast.parse(source)) if isinstance(node, ast.ImportFrom)
-    }
+    imported = set()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.ImportFrom):  # "from gailjax import trees" counts as both
+            imported |= {node.module} | {f"{node.module}.{a.name}" for a in node.names}
     assert not any(
         m and m.startswith(("gailjax.algorithms", "gailjax.sweep", "gailjax.report", "gailjax.cli"))
         for m in imported
     )
-    assert "gailjax.protocol" in sys.modules
+    assert {"gailjax.metrics", "gailjax.rollout", "gailjax.trees"} <= imported  # it read them
