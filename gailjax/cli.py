@@ -4,16 +4,17 @@
 from __future__ import annotations
 
 import argparse
-import json
+import dataclasses
 import os
-import pickle
 import sys
-import time
 from pathlib import Path
 
 from gailjax import __version__
-from gailjax.errors import GailjaxError, GailjaxFileNotFoundError
-from gailjax.files import prepare_output_folder, read_json, write_atomic
+from gailjax.algorithms import ALGORITHMS
+from gailjax.algorithms.gail import FLAG_FIELDS
+from gailjax.checks import check_positive_int, check_seed
+from gailjax.errors import GailjaxError, GailjaxSettingError
+from gailjax.files import prepare_output_folder, write_atomic
 
 EPILOG = """examples:
   gailjax extract                                   # CartPole-v1 zoo DQN, BC, depth 3, seed 0
@@ -78,21 +79,11 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument(
         "--algo",
         default="bc",
-        choices=["bc", "gail", "dagger", "viper", "aggrevate"],
-        help="extraction algorithm: behavioural cloning, GAIL (the paper's Algorithm 1), "
-        "DAgger, VIPER or AggreVaTe",
+        choices=list(ALGORITHMS),
+        help="extraction algorithm: "
+        + ", ".join(f"{a.name} ({a.label}, {a.title})" for a in ALGORITHMS.values()),
     )
-    ex.add_argument("--depth", type=int, default=3, help="maximum tree depth (>= 1)")
     ex.add_argument("--seed", type=int, default=0, help="random seed (same seed, same tree)")
-    ex.add_argument(
-        "--ccp-alpha", type=float, default=0.013, help="cost-complexity pruning (paper: 0.013)"
-    )
-    ex.add_argument(
-        "--n-expert-episodes",
-        type=int,
-        default=None,
-        help="expert episodes to learn from (default: 10 for bc, 1 for gail as in the paper)",
-    )
     ex.add_argument(
         "--n-eval-episodes",
         type=int,
@@ -102,90 +93,12 @@ def build_parser() -> argparse.ArgumentParser:
         "test-set stream)",
     )
     ex.add_argument(
-        "--pairing",
-        default="state",
-        choices=["state", "next_state"],
-        help="'next_state' reproduces the original code's shifted (s_{t+1}, a_t) pairs",
-    )
-    ex.add_argument(
         "--out",
         type=Path,
         default=None,
         help="output folder (default: runs/<env>-<algo>-depth<D>-seed<S>)",
     )
-    g = ex.add_argument_group("GAIL options (with --algo gail; defaults are the paper's)")
-    g.add_argument("--epochs", type=int, default=10, help="GAIL epochs")
-    g.add_argument("--disc-steps", type=int, default=500, help="discriminator steps per epoch")
-    g.add_argument(
-        "--n-extra-episodes",
-        type=int,
-        default=1,
-        help="tree episodes labelled by the expert per epoch (with --access-to-expert)",
-    )
-    g.add_argument(
-        "--selection-episodes",
-        type=int,
-        default=50,
-        help="episodes to evaluate each candidate tree for selection (and GAIL's early stop)",
-    )
-    g.add_argument(
-        "--own-generator-trajectories",
-        action="store_true",
-        help="generator pairs from the tree's own rollouts, not (s, T(s)) on expert states",
-    )
-    g.add_argument(
-        "--access-to-expert",
-        action="store_true",
-        help="add the tree's visited states, labelled by the expert, each epoch (DAgger step)",
-    )
-    g.add_argument(
-        "--sample-with-cost",
-        action="store_true",
-        help="resample the pool with replacement, probability proportional to the action cost",
-    )
-    g.add_argument(
-        "--discriminate-with-cost",
-        action="store_true",
-        help="give the discriminator the action cost as an extra feature",
-    )
-    g.add_argument(
-        "--all-options",
-        action="store_true",
-        help="all four options above (the paper's best configuration)",
-    )
-    g.add_argument(
-        "--cost",
-        default="viper",
-        choices=["viper", "paper_text", "paper_code"],
-        help="action cost: max Q - min Q (viper), the paper's text or the paper's code formula",
-    )
-    g.add_argument(
-        "--no-early-stop",
-        action="store_true",
-        help="run every epoch even when a tree matches the expert's return",
-    )
-    d = ex.add_argument_group("DAgger / VIPER / AggreVaTe options")
-    d.add_argument("--iterations", type=int, default=10, help="rounds of data collection")
-    d.add_argument(
-        "--episodes-per-iteration",
-        type=int,
-        default=10,
-        help="DAgger's episodes per round, VIPER's n_batch",
-    )
-    d.add_argument(
-        "--beta-schedule",
-        default="exponential",
-        choices=["constant", "linear", "exponential"],
-        help="DAgger / AggreVaTe mixture schedule (beta_0 = 1)",
-    )
-    d.add_argument("--beta", type=float, default=0.0, help="beta of the constant schedule")
-    d.add_argument("--decay", type=float, default=0.5, help="beta_i = decay**i (exponential)")
-    d.add_argument(
-        "--sample-budget", type=int, default=20_000, help="VIPER's resample size per round"
-    )
-    d.add_argument(
-        "--n-rollins", type=int, default=256, help="AggreVaTe's branched states per round"
-    )
+    add_config_flags(ex)
     ex.add_argument(
         "--report",
         action="store_true",
@@ -317,6 +230,79 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# --- flags from the algorithms' configs -----------------------------------------------------------
+
+
+def config_fields() -> dict[str, list]:
+    """Every CLI field of every algorithm's config: ``name -> [(algorithm, field), ...]``."""
+    fields: dict[str, list] = {}
+    for a in ALGORITHMS.values():
+        for f in dataclasses.fields(a.config):
+            if f.metadata.get("cli", True):
+                fields.setdefault(f.name, []).append((a.name, f))
+    return fields
+
+
+def _group_title(names) -> str:
+    if len(names) == len(ALGORITHMS):
+        return "tree options (every --algo)"
+    return f"{' / '.join(ALGORITHMS[n].label for n in names)} options"
+
+
+def add_config_flags(parser: argparse.ArgumentParser) -> None:
+    """One flag per config field (``depth`` -> ``--depth``), grouped by the algorithms that
+    have it, with the help, choices and default(s) the config declares: each default lives in
+    its config, and a flag not given leaves the config's default."""
+    groups: dict[tuple, argparse._ArgumentGroup] = {}
+    for name, owners in config_fields().items():
+        names = tuple(a for a, _ in owners)
+        if names not in groups:
+            groups[names] = parser.add_argument_group(_group_title(names))
+        f = owners[0][1]
+        defaults = {a: field.default for a, field in owners}
+        if len(set(map(repr, defaults.values()))) == 1:
+            shown = f"default: {f.default}"
+        else:
+            shown = "default: " + ", ".join(f"{a} {d}" for a, d in defaults.items())
+        kwargs = dict(help=f"{f.metadata['help']} ({shown})", default=argparse.SUPPRESS)
+        if isinstance(f.default, bool):
+            kwargs["action"] = argparse.BooleanOptionalAction
+        else:
+            kwargs["type"] = type(f.default)
+            if f.metadata.get("choices"):
+                kwargs["choices"] = f.metadata["choices"]
+        groups[names].add_argument(f"--{name.replace('_', '-')}", **kwargs)
+        if name == "discriminate_with_cost":
+            groups[names].add_argument(
+                "--all-options",
+                action="store_true",
+                help="all four GAIL options above (the paper's best configuration)",
+            )
+
+
+def config_from_args(args):
+    """``(Algorithm, config)`` for ``--algo`` from the config flags given; a flag of another
+    algorithm, or a bad value, is an error naming the flag."""
+    from gailjax.job import resolve
+
+    found = ALGORITHMS[args.algo]
+    own = {f.name for f in dataclasses.fields(found.config)}
+    given = {name for name in config_fields() if name in vars(args)}
+    foreign = sorted(given - own)
+    if args.all_options and args.algo != "gail":
+        foreign.insert(0, "all_options")
+    if foreign:
+        flags = ", ".join(f"--{n.replace('_', '-')}" for n in foreign)
+        raise GailjaxError(f"{flags}: not a setting of --algo {args.algo} (see --help)")
+    settings = {name: getattr(args, name) for name in given}
+    if args.all_options:
+        settings.update(dict.fromkeys(FLAG_FIELDS, True))
+    try:
+        return resolve(found.name, None, settings)
+    except GailjaxSettingError as err:
+        raise GailjaxError(f"--{err.name.replace('_', '-')}: {err.reason}") from None
+
+
 def cmd_sweep(args) -> int:
     from gailjax.sweep import Store
     from gailjax.sweep.config import grid_from_file, preset
@@ -411,56 +397,42 @@ def cmd_envs(args) -> int:
 
 
 def cmd_extract(args) -> int:
-    from gailjax import envs, protocol, trees
-    from gailjax.experts.zoo import resolve_expert
-    from gailjax.provenance import versions
+    from gailjax import job
 
-    if args.seed < 0 or args.seed >= 2**32:
-        raise GailjaxError(f"--seed: expected an integer in [0, 2**32), got {args.seed}")
-    if args.depth < 1:
-        raise GailjaxError(f"--depth: a tree needs depth >= 1, got {args.depth}")
-    if args.n_expert_episodes is None:
-        args.n_expert_episodes = 10 if args.algo == "bc" else 1
-    flags = ["n_expert_episodes", "n_eval_episodes"]
-    if args.algo == "gail":
-        flags += ["epochs", "disc_steps", "n_extra_episodes", "selection_episodes"]
-    if args.algo in ("dagger", "viper", "aggrevate"):
-        flags += [
-            "iterations",
-            "episodes_per_iteration",
-            "selection_episodes",
-            "sample_budget",
-            "n_rollins",
-        ]
-    for flag in flags:
-        if getattr(args, flag) < 1:
-            raise GailjaxError(
-                f"--{flag.replace('_', '-')}: expected >= 1, got {getattr(args, flag)}"
-            )
-    out = args.out or Path("runs") / f"{args.env}-{args.algo}-depth{args.depth}-seed{args.seed}"
+    check_seed(args.seed, "--seed")
+    check_positive_int(args.n_eval_episodes, "--n-eval-episodes")
+    found, config = config_from_args(args)
+    out = args.out or job.default_folder(args.env, found, config.depth, args.seed)
     prepare_output_folder(out)  # before the work, not after it
-    env = envs.make(args.env)
-    expert = resolve_expert(args.expert, env)
-
-    started = time.perf_counter()
-    _say(f"extracting a depth-{args.depth} tree from the {expert.name} with {args.algo} ...")
-    extraction = _run_algorithm(args, env, expert)
-    _say(f"evaluating over {args.n_eval_episodes} episodes ...")
-    # the protocol's evaluation and test-set streams of --seed: no episode the algorithm
-    # trained or selected on is measured on
-    evaluated = protocol.evaluate_tree(
-        env, expert, extraction, seed=args.seed, n_episodes=args.n_eval_episodes
+    _say(f"extracting a depth-{config.depth} tree with {args.algo} (expert: {args.expert}) ...")
+    result = job.extract(
+        args.env, args.expert, config, seed=args.seed, n_eval_episodes=args.n_eval_episodes
     )
-    record = evaluated.record
-    elapsed = time.perf_counter() - started
+    _print_result(result)
+    job.save(result, out)
+    print(
+        f"\nwrote {out}/results.json, tree.json, tree.pkl (scikit-learn) and rules.txt in "
+        f"{result.seconds:.1f} s"
+    )
+    if args.report:
+        _write_report(
+            result.to_dict(),
+            result.extraction.tree,
+            result.expert,
+            out / "report",
+            result.evaluated,
+        )
+    return 0
 
-    rules = trees.rules(extraction.arrays, env.feature_names, env.action_names)
+
+def _print_result(result) -> None:
+    ex, record = result.extraction, result.record
     print()
     print(
-        f"Decision tree ({args.algo}, depth <= {args.depth}, "
-        f"{extraction.arrays.n_leaves} leaves) for {env.name}:"
+        f"Decision tree ({ex.algorithm}, depth <= {ex.config['depth']}, "
+        f"{ex.arrays.n_leaves} leaves) for {result.env.name}, from the {result.expert.name}:"
     )
-    print(_indent(rules))
+    print(_indent(result.rules))
     print()
     print(f"reward (tree)            {record.reward}")
     print(f"reward (expert)          {record.expert_reward}")
@@ -478,74 +450,28 @@ def cmd_extract(args) -> int:
         f"trajectory similarity    {record.trajectory_similarity:.4g} (mean per-feature "
         "Wasserstein-1 distance, expert vs tree states; 0 = same)"
     )
-    print(f"expert pairs (final)     {extraction.n_expert_pairs}")
-    if extraction.algorithm != "bc":
-        chosen = extraction.config["selected"]
-        trail = ", ".join(f"{c.label}: {c.reward.mean:.1f}" for c in extraction.candidates)
-        print(f"selected tree            {chosen} (selection returns: {trail})")
-
-    out.mkdir(parents=True, exist_ok=True)
-    results = {
-        "env": env.name,
-        "algorithm": args.algo,
-        "expert": {"spec": args.expert, "name": expert.name},
-        "config": extraction.config,
-        "evaluation": {"seed": args.seed, "n_episodes": args.n_eval_episodes},
-        "metrics": record.to_dict(),
-        "n_expert_pairs": extraction.n_expert_pairs,
-        "candidates": [
-            {"label": c.label, "reward": None if c.reward is None else c.reward.to_dict()}
-            for c in extraction.candidates
-        ],
-        "history": list(extraction.history),
-        "n_leaves": extraction.arrays.n_leaves,
-        "feature_names": list(env.feature_names),
-        "action_names": list(env.action_names),
-        "rules": rules,
-        "seconds": elapsed,
-        "versions": versions(),
-    }
-    write_atomic(out / "results.json", json.dumps(results, indent=2).encode())
-    write_atomic(out / "tree.json", json.dumps(trees.tree_to_json(extraction.tree)).encode())
-    write_atomic(out / "tree.pkl", pickle.dumps(extraction.tree))
-    write_atomic(out / "rules.txt", (rules + "\n").encode())
-    print(
-        f"\nwrote {out}/results.json, tree.json, tree.pkl (scikit-learn) and rules.txt in "
-        f"{elapsed:.1f} s"
-    )
-    if args.report:
-        _write_report(results, extraction.tree, expert, out / "report", evaluated)
-    return 0
+    print(f"expert pairs (final)     {ex.n_expert_pairs}")
+    if ex.algorithm != "bc":
+        trail = ", ".join(f"{c.label}: {c.reward.mean:.1f}" for c in ex.candidates)
+        print(f"selected tree            {ex.config['selected']} (selection returns: {trail})")
 
 
 def cmd_report(args) -> int:
-    from gailjax import envs, protocol
+    from gailjax import envs, job, protocol
     from gailjax.experts.zoo import resolve_expert
 
-    results_path = args.results_dir / "results.json"
-    if not results_path.exists():
-        raise GailjaxFileNotFoundError(
-            f"RESULTS_DIR: {results_path} not found; point at an output folder of `gailjax extract`"
-        )
-    results = read_json(results_path, "RESULTS_DIR")
-    missing = [
-        k for k in ("env", "algorithm", "expert", "config", "evaluation") if k not in results
-    ]
-    if not isinstance(results, dict) or missing:
-        raise GailjaxError(
-            f"RESULTS_DIR: {results_path} has no {missing or 'fields'}; it was not written by "
-            "this version's `gailjax extract` (run the extract again)"
-        )
-    tree = _read_tree(args.results_dir, args.trust_pickle)
+    results = job.load_results(args.results_dir)
+    if args.trust_pickle and not (args.results_dir / "tree.json").exists():
+        pickled = args.results_dir / "tree.pkl"
+        _say(f"warning: unpickling {pickled} (--trust-pickle): it can run code")
+    tree = job.read_tree(args.results_dir, args.trust_pickle)
     env = envs.make(results["env"])
     expert = resolve_expert(results["expert"]["spec"], env)
     evaluation = dict(results["evaluation"])
     if args.n_episodes is not None:
-        if args.n_episodes < 1:
-            raise GailjaxError(f"--n-episodes: expected >= 1, got {args.n_episodes}")
-        evaluation["n_episodes"] = args.n_episodes
+        evaluation["n_episodes"] = check_positive_int(args.n_episodes, "--n-episodes")
     if args.seed is not None:
-        evaluation["seed"] = protocol.check_seed(args.seed)
+        evaluation["seed"] = check_seed(args.seed, "--seed")
     results = {**results, "evaluation": evaluation}
     _say(f"evaluating over {evaluation['n_episodes']} episodes ...")
     # the same protocol call as the extract's: with its seed and episodes, the same numbers
@@ -560,37 +486,6 @@ def cmd_report(args) -> int:
     out = prepare_output_folder(args.out or args.results_dir / "report")
     _write_report(results, tree, expert, out, evaluated)
     return 0
-
-
-def _read_tree(folder: Path, trust_pickle: bool):
-    """The tree of an extract's folder: tree.json (plain data), or with ``--trust-pickle`` a
-    tree.pkl (a pickle runs code while it loads: only for files you trust)."""
-    from sklearn.tree import DecisionTreeClassifier
-
-    from gailjax import trees
-
-    json_path, pickle_path = folder / "tree.json", folder / "tree.pkl"
-    if json_path.exists():
-        return trees.tree_from_json(read_json(json_path, "RESULTS_DIR"), source=str(json_path))
-    if not pickle_path.exists():
-        raise GailjaxFileNotFoundError(
-            f"RESULTS_DIR: neither {json_path} nor {pickle_path} found; point at an output "
-            "folder of `gailjax extract`"
-        )
-    if not trust_pickle:
-        raise GailjaxError(
-            f"RESULTS_DIR: {folder} has a tree.pkl but no tree.json. Reading a pickle runs any "
-            "code it contains; pass --trust-pickle only if you trust whoever wrote the file, or "
-            "run the extract again (it writes tree.json)"
-        )
-    _say(f"warning: unpickling {pickle_path} (--trust-pickle): it can run code")
-    try:
-        tree = pickle.loads(pickle_path.read_bytes())
-    except Exception as err:  # a damaged pickle fails in many ways
-        raise GailjaxError(f"RESULTS_DIR: cannot read {pickle_path} ({err})") from err
-    if not isinstance(tree, DecisionTreeClassifier) or not hasattr(tree, "tree_"):
-        raise GailjaxError(f"RESULTS_DIR: {pickle_path} does not hold a fitted tree")
-    return tree
 
 
 def _write_report(results: dict, tree, expert, out: Path, evaluated) -> None:
@@ -612,61 +507,6 @@ def _write_report(results: dict, tree, expert, out: Path, evaluated) -> None:
         algorithm=results["algorithm"],
     )
     print(f"wrote the report to {out}/ (open {page})")
-
-
-def _run_algorithm(args, env, expert):
-    from gailjax import algorithms
-
-    if args.algo == "bc":
-        return algorithms.behavioural_cloning(
-            env,
-            expert,
-            depth=args.depth,
-            n_expert_episodes=args.n_expert_episodes,
-            ccp_alpha=args.ccp_alpha,
-            pairing=args.pairing,
-            seed=args.seed,
-        )
-    family = dict(
-        depth=args.depth,
-        iterations=args.iterations,
-        ccp_alpha=args.ccp_alpha,
-        n_eval_episodes=args.selection_episodes,
-        seed=args.seed,
-    )
-    schedule = dict(beta_schedule_name=args.beta_schedule, beta=args.beta, decay=args.decay)
-    if args.algo == "dagger":
-        return algorithms.dagger(
-            env, expert, n_episodes=args.episodes_per_iteration, **schedule, **family
-        )
-    if args.algo == "viper":
-        return algorithms.viper(
-            env,
-            expert,
-            n_batch=args.episodes_per_iteration,
-            sample_budget=args.sample_budget,
-            **family,
-        )
-    if args.algo == "aggrevate":
-        return algorithms.aggrevate(env, expert, n_rollins=args.n_rollins, **schedule, **family)
-    every = args.all_options
-    config = algorithms.GAILConfig(
-        depth=args.depth,
-        epochs=args.epochs,
-        disc_steps=args.disc_steps,
-        n_expert_episodes=args.n_expert_episodes,
-        n_extra_episodes=args.n_extra_episodes,
-        n_eval_episodes=args.selection_episodes,
-        own_generator_trajectories=every or args.own_generator_trajectories,
-        access_to_expert=every or args.access_to_expert,
-        sample_with_cost=every or args.sample_with_cost,
-        discriminate_with_cost=every or args.discriminate_with_cost,
-        cost=args.cost,
-        pairing=args.pairing,
-        ccp_alpha=args.ccp_alpha,
-        early_stop=not args.no_early_stop,
-    )
-    return algorithms.gail(env, expert, config, seed=args.seed)
 
 
 def _indent(text: str) -> str:

@@ -19,3 +19,14 @@ class GailjaxTypeError(GailjaxError, TypeError):
 
 class GailjaxFileNotFoundError(GailjaxError, FileNotFoundError):
     """A file or folder the command needs is not there."""
+
+
+class GailjaxSettingError(GailjaxError):
+    """A config setting with a bad value: ``name`` is the setting, ``reason`` what is wrong
+    (the CLI names the flag instead of the field)."""
+
+    def __init__(self, name: str, message: str):
+        super().__init__(message)
+        self.name = name
+        prefix = f"{name}: "
+        self.reason = message[len(prefix) :] if message.startswith(prefix) else message

@@ -20,11 +20,11 @@ import jax.numpy as jnp
 import numpy as np
 from scipy import stats
 
+from gailjax.checks import check_states
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.policies import Expert, Policy, check_action, check_labels
 from gailjax.rollout import Trajectories, rollout
-from gailjax.trees import check_states
 
 
 class ReturnStats(NamedTuple):

@@ -50,10 +50,11 @@ from sklearn.tree import DecisionTreeClassifier
 
 from gailjax import envs as envs_lib
 from gailjax import metrics, trees
+from gailjax.checks import check_positive_int, check_seed
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.policies import NONFINITE_ACTION, Policy, check_expert_for_env, nonfinite_message
-from gailjax.rollout import Trajectories, _check_positive_int, rollout, rollout_batch
+from gailjax.rollout import Trajectories, rollout, rollout_batch
 
 STREAMS = ("training", "algorithm", "selection", "evaluation", "test_set")
 TAGS = {name: zlib.crc32(f"gailjax protocol: {name}".encode()) for name in STREAMS}
@@ -78,14 +79,6 @@ class AlgorithmKeys(NamedTuple):
     training: jax.Array  # every further training episode (roll-ins, generator rollouts)
     algorithm: jax.Array  # internal draws
     selection: jax.Array  # candidate-selection episodes
-
-
-def check_seed(seed) -> int:
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-        raise GailjaxError(f"seed: expected an integer, got {seed!r}")
-    if not 0 <= int(seed) < 2**32:
-        raise GailjaxError(f"seed: expected an integer in [0, 2**32), got {seed}")
-    return int(seed)
 
 
 def streams(seed: int) -> Streams:
@@ -115,7 +108,7 @@ def evaluation_key(seed: int, replicate: int = 0) -> jax.Array:
 def expert_test_set(env: str | EnvSpec, expert: Policy, seed: int, n_episodes: int = 100):
     """The fidelity test set: ``n_episodes`` expert episodes from the test-set stream of
     ``seed``. A sweep shares one (its ``test_seed``) across all its runs."""
-    n_episodes = _check_positive_int(n_episodes, "n_test_episodes")
+    n_episodes = check_positive_int(n_episodes, "n_test_episodes")
     return rollout(env, expert, streams(seed).test_set, n_episodes)
 
 
@@ -229,7 +222,7 @@ def evaluate_trees(
     """
     env = envs_lib.make(env)
     check_expert_for_env(expert, env)
-    n_episodes = _check_positive_int(n_episodes, "n_episodes")
+    n_episodes = check_positive_int(n_episodes, "n_episodes")
     if pairing not in ("state", "next_state"):
         raise GailjaxError(f"pairing: expected 'state' or 'next_state', got {pairing!r}")
     sk_trees = [_as_sklearn(t) for t in tree_list]

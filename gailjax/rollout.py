@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gailjax import envs as envs_lib
+from gailjax.checks import check_positive_int
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.policies import Policy, check_action, check_labels
@@ -172,10 +173,13 @@ def rollout(
             f"policy: expected a gailjax Policy, got {type(policy).__name__}; wrap a function "
             "with gailjax.policies.from_function(fn) or a tree with gailjax.trees.as_policy(tree)"
         )
-    n_episodes = _check_positive_int(n_episodes, "n_episodes")
+    n_episodes = check_positive_int(n_episodes, "n_episodes")
     traj = _rollout_jit(env, policy, as_key(key), n_episodes, record_states=record_states)
     _check_actions_in_range(traj, env, policy)
     return traj
+
+
+PAIRINGS = ("state", "next_state")
 
 
 def paired_states(traj: Trajectories, pairing: Literal["state", "next_state"] = "state"):
@@ -256,12 +260,6 @@ def as_key(key: jax.Array | int) -> jax.Array:
     if isinstance(key, (int, np.integer)):
         return jax.random.key(int(key))
     return key
-
-
-def _check_positive_int(value, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise GailjaxError(f"{name}: expected an integer >= 1, got {value!r}")
-    return int(value)
 
 
 def _check_actions_in_range(traj: Trajectories, env: EnvSpec, policy: Policy) -> None:

@@ -23,11 +23,11 @@ import numpy as np
 from flax import struct
 from sklearn.tree import DecisionTreeClassifier
 
+from gailjax.checks import check_depth, check_states
 from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.policies import Policy
 
 PAPER_CCP_ALPHA = 0.013
-MAX_DEPTH = 16  # compiled trees have 2**(d+1) - 1 nodes
 
 
 @struct.dataclass
@@ -283,53 +283,6 @@ def rules(
 
     visit(0, 0)
     return "\n".join(lines)
-
-
-# --- checks shared by the public API --------------------------------------------------------------
-
-
-def check_depth(max_depth) -> int:
-    if isinstance(max_depth, bool) or not isinstance(max_depth, (int, np.integer)):
-        raise GailjaxError(f"max_depth: expected an integer >= 1, got {max_depth!r}")
-    if max_depth < 1:
-        raise GailjaxError(f"max_depth: a tree needs depth >= 1, got {max_depth}")
-    if max_depth > MAX_DEPTH:
-        raise GailjaxError(
-            f"max_depth: {max_depth} is too deep to compile (capacity 2**(d+1)-1 nodes); "
-            f"use <= {MAX_DEPTH} (readable trees are depth 1-5)"
-        )
-    return int(max_depth)
-
-
-def check_states(
-    states, *, name: str, allow_inf: bool = False, n_features: int | None = None
-) -> np.ndarray:
-    """float32 ``[N, d]`` (or ``[d]``) states; NaN is always an error, +-inf unless allowed."""
-    arr = np.asarray(states)
-    if arr.dtype == object or not (
-        np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)
-    ):
-        raise GailjaxTypeError(f"{name}: expected numeric states, got dtype {arr.dtype}")
-    if arr.ndim not in (1, 2):
-        raise GailjaxError(
-            f"{name}: expected shape [N, n_features] or [n_features], got {arr.shape}"
-        )
-    if n_features is not None and arr.shape[-1] != n_features:
-        raise GailjaxError(
-            f"{name}: states have {arr.shape[-1]} features but the tree was fitted on {n_features}"
-        )
-    with np.errstate(over="ignore"):
-        arr = arr.astype(np.float32, copy=False)
-    if np.isnan(arr).any():  # fast check first; locate only on failure
-        nan_rows = np.isnan(arr.reshape(-1, arr.shape[-1])).any(axis=-1)
-        first = int(np.argmax(nan_rows))
-        raise GailjaxError(
-            f"{name}: contains NaN ({int(nan_rows.sum())} state(s), first at row {first}); "
-            "a NaN state has no place in a decision tree: clean or drop it first"
-        )
-    if not allow_inf and np.isinf(arr).any():
-        raise GailjaxError(f"{name}: contains +-inf (or values beyond float32 range)")
-    return arr
 
 
 # --- the tree as data (JSON): written beside tree.pkl, read back without running any code ---------

@@ -57,7 +57,7 @@ def test_bc_next_state_pairing_changes_the_data():
 
 def test_bc_bad_inputs():
     expert = policies.controller("CartPole-v1")
-    with pytest.raises(ValueError, match="max_depth"):
+    with pytest.raises(ValueError, match="depth: a tree needs depth >= 1"):
         algorithms.behavioural_cloning("CartPole-v1", expert, depth=0)
     with pytest.raises(ValueError, match="env: unknown environment"):
         algorithms.behavioural_cloning("Pong-v5", expert)

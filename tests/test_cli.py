@@ -13,7 +13,7 @@ from gailjax import cli
     "argv, message",
     [
         (["extract", "--depth", "0"], "--depth: a tree needs depth >= 1"),
-        (["extract", "--n-eval-episodes", "0"], "--n-eval-episodes: expected >= 1"),
+        (["extract", "--n-eval-episodes", "0"], "--n-eval-episodes: expected an integer >= 1"),
     ],
 )
 def test_extract_bad_arguments(argv, message, capsys, tmp_path):
@@ -85,4 +85,4 @@ def test_extract_expert_errors(tmp_path, capsys):
 
 def test_extract_gail_bad_option(tmp_path, capsys):
     assert cli.main(["extract", "--algo", "gail", "--epochs", "0", "--out", str(tmp_path)]) == 2
-    assert "--epochs: expected >= 1" in capsys.readouterr().err
+    assert "--epochs: expected an integer >= 1" in capsys.readouterr().err

@@ -7,9 +7,8 @@ import numpy as np
 import pytest
 
 from gailjax import envs, metrics, policies, trees
-from gailjax.algorithms import aggrevate, dagger, viper
+from gailjax.algorithms import aggrevate, beta_schedule, dagger, viper
 from gailjax.algorithms.aggrevate import branch_returns
-from gailjax.algorithms.dagger import beta_schedule
 from gailjax.algorithms.viper import q_gap_weights, resample, successive_halving
 from gailjax.experts import zoo
 
@@ -29,16 +28,22 @@ def linear_q(obs):
 LINEAR = policies.expert_from_function(linear_q, obs_dim=4, n_actions=2, name="linear q")
 RUNS = {
     "dagger": lambda seed: dagger(
-        "CartPole-v1", LINEAR, depth=3, iterations=4, n_episodes=1, n_eval_episodes=20, seed=seed
+        "CartPole-v1",
+        LINEAR,
+        depth=3,
+        iterations=4,
+        episodes_per_iteration=1,
+        selection_episodes=20,
+        seed=seed,
     ),
     "viper": lambda seed: viper(
         "CartPole-v1",
         LINEAR,
         depth=3,
         iterations=4,
-        n_batch=1,
+        episodes_per_iteration=1,
         sample_budget=2000,
-        n_eval_episodes=20,
+        selection_episodes=20,
         seed=seed,
     ),
     "aggrevate": lambda seed: aggrevate(
@@ -47,7 +52,7 @@ RUNS = {
         depth=3,
         iterations=4,
         n_rollins=128,
-        n_eval_episodes=20,
+        selection_episodes=20,
         seed=seed,
     ),
 }
@@ -153,7 +158,7 @@ def test_bad_inputs(expert):
         dagger("CartPole-v1", expert, iterations=0)
     with pytest.raises(ValueError, match="beta and decay"):
         dagger("CartPole-v1", expert, beta=1.5)
-    with pytest.raises(ValueError, match="max_depth"):
+    with pytest.raises(ValueError, match="depth: a tree needs depth >= 1"):
         aggrevate("CartPole-v1", expert, depth=0)
     with pytest.raises(ValueError, match="beta and decay"):
         aggrevate("CartPole-v1", expert, decay=2.0)
@@ -167,7 +172,13 @@ def test_dagger_labels_every_visited_state_with_the_expert_and_aggregates(expert
     from gailjax.algorithms import behavioural_cloning
 
     ex = dagger(
-        "CartPole-v1", LINEAR, depth=2, iterations=3, n_episodes=2, n_eval_episodes=5, seed=1
+        "CartPole-v1",
+        LINEAR,
+        depth=2,
+        iterations=3,
+        episodes_per_iteration=2,
+        selection_episodes=5,
+        seed=1,
     )
     np.testing.assert_array_equal(
         ex.expert_data.actions, np.asarray(metrics.label_states(LINEAR, ex.expert_data.states))
@@ -184,8 +195,8 @@ def test_dagger_labels_every_visited_state_with_the_expert_and_aggregates(expert
 
 def test_viper_labels_every_visited_state_with_the_expert_and_aggregates():
     ex = viper(
-        "CartPole-v1", LINEAR, depth=2, iterations=3, n_batch=2, sample_budget=500,
-        n_eval_episodes=5, seed=1,
+        "CartPole-v1", LINEAR, depth=2, iterations=3, episodes_per_iteration=2, sample_budget=500,
+        selection_episodes=5, seed=1,
     )  # fmt: skip
     np.testing.assert_array_equal(
         ex.expert_data.actions, np.asarray(metrics.label_states(LINEAR, ex.expert_data.states))

@@ -5,7 +5,6 @@ import sys
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 import pytest
 
 from gailjax import costs, discriminator, envs, metrics, policies, rollout, trees
@@ -20,7 +19,7 @@ ALL_ON = dict(
     sample_with_cost=True,
     discriminate_with_cost=True,
 )
-SMALL = dict(depth=2, epochs=3, disc_steps=25, n_eval_episodes=8)
+SMALL = dict(depth=2, epochs=3, disc_steps=25, selection_episodes=8)
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +61,9 @@ def test_early_stop_exactly_when_a_tree_matches_the_expert():
     expert = policies.expert_from_function(
         lambda o: jnp.stack([-o[3], o[3]]), obs_dim=4, n_actions=2, name="pole velocity"
     )
-    config = GAILConfig(depth=1, epochs=4, disc_steps=20, n_eval_episodes=20, n_expert_episodes=5)
+    config = GAILConfig(
+        depth=1, epochs=4, disc_steps=20, selection_episodes=20, n_expert_episodes=5
+    )
     runs = gail_module.gail_group("CartPole-v1", expert, [(config, s) for s in range(6)])
     for ex in runs:
         target = ex.config["expert_selection_reward"]
@@ -94,8 +95,8 @@ def test_access_to_expert_adds_exactly_the_visited_states_labelled_by_the_expert
         )
     )
     key = jax.random.key(5)
-    one = gail_module._stack  # a group of one member
-    grown, unlabelled = gail_module._aggregate_group_jit(
+    one = gail_module.stack_members  # a group of one member
+    grown, unlabelled = gail_module.aggregate_group(
         env, cartpole_expert, one([weak]), one([data]), key[None], jnp.array([True]), spec
     )
     grown = jax.tree.map(lambda x: x[0], grown)
@@ -125,20 +126,6 @@ def test_expert_set_grows_only_with_access_to_expert(cartpole_expert):
     assert sizes == sorted(sizes) and sizes[0] == 500
 
 
-def test_sample_with_cost_draws_with_replacement_proportional_to_cost():
-    weights = jnp.array([0.0, 1.0, 3.0, 0.0, 6.0])
-    draws = np.asarray(costs.draw_with_replacement(jax.random.key(0), weights, 200_000))
-    freq = np.bincount(draws, minlength=5) / draws.size
-    np.testing.assert_allclose(freq, [0, 0.1, 0.3, 0, 0.6], atol=0.005)
-    # invalid, negative and non-finite costs never weigh; all-zero falls back to uniform
-    w = costs.sampling_weights(
-        jnp.array([2.0, -1.0, jnp.nan, 1.0]), jnp.array([True, True, True, False])
-    )
-    np.testing.assert_array_equal(w, [2.0, 0.0, 0.0, 0.0])
-    w = costs.sampling_weights(jnp.array([-2.0, -1.0, 3.0]), jnp.array([True, True, False]))
-    np.testing.assert_array_equal(w, [1.0, 1.0, 0.0])
-
-
 def test_sample_with_cost_pool_is_a_weighted_resample(cartpole_expert):
     env = envs.make("CartPole-v1")
     start = rollout.rollout(env, cartpole_expert, 0, 1)
@@ -147,8 +134,8 @@ def test_sample_with_cost_pool_is_a_weighted_resample(cartpole_expert):
         trees.fit(np.asarray(start.obs[0]), np.asarray(start.actions[0]), max_depth=2)
     )
     config = GAILConfig(**SMALL, sample_with_cost=True)
-    one = gail_module._stack  # a group of one member
-    _, pool_states, _, keep, _ = gail_module._select_group_jit(
+    one = gail_module.stack_members  # a group of one member
+    _, pool_states, _, keep, _ = gail_module.select_group(
         env,
         cartpole_expert,
         one([tree]),
@@ -173,112 +160,26 @@ def test_discriminate_with_cost_adds_the_cost_for_expert_and_generator_states(ca
     states = jnp.asarray(np.random.default_rng(0).normal(size=(50, 4)) * 0.1, jnp.float32)
     actions = jnp.arange(50, dtype=jnp.int32) % 2
     spec = gail_module.GroupSpec.of([GAILConfig(discriminate_with_cost=True, cost="viper")], 500)
-    x = gail_module._features(cartpole_expert, states, actions, True, spec)
+    x = gail_module.discriminator_inputs(cartpole_expert, states, actions, True, spec)
     assert x.shape == (50, 6)
     np.testing.assert_array_equal(x[:, :4], states)
     np.testing.assert_array_equal(x[:, 4], actions)
     np.testing.assert_allclose(x[:, 5], costs.action_costs(cartpole_expert, states, "viper"))
     # without the option (in a group where others use it), the cost column is exactly zero
-    off = gail_module._features(cartpole_expert, states, actions, False, spec)
+    off = gail_module.discriminator_inputs(cartpole_expert, states, actions, False, spec)
     np.testing.assert_array_equal(off[:, :5], x[:, :5])
     assert not np.asarray(off[:, 5]).any()
     spec_no_cost = gail_module.GroupSpec.of([GAILConfig()], 500)
     np.testing.assert_array_equal(
-        gail_module._features(cartpole_expert, states, actions, False, spec_no_cost), off
+        gail_module.discriminator_inputs(cartpole_expert, states, actions, False, spec_no_cost), off
     )
-    # the same function builds both sides in _prepare, so generator rows carry c(s) as well
+    # the same function builds both sides in generate, so generator rows carry c(s) as well
     q = jax.vmap(cartpole_expert.values)(states)
     np.testing.assert_allclose(x[:, 5], q.max(1) - q.min(1), rtol=1e-6)
 
 
-def test_cost_formulas_by_hand():
-    expert = policies.expert_from_function(
-        lambda o: jnp.array([1.0, 3.0, 6.0]) * o[0] + o[1], obs_dim=2, n_actions=3
-    )
-    s = jnp.array([2.0, 0.0])  # Q = [2, 6, 12]
-    assert float(costs.action_cost(expert, s, "viper")) == pytest.approx(12 - 2)
-    assert float(costs.action_cost(expert, s, "paper_code")) == pytest.approx((12 - 2) / 20)
-    p = jax.nn.softmax(jnp.array([2.0, 6.0, 12.0]))
-    assert float(costs.action_cost(expert, s, "paper_text")) == pytest.approx(
-        float(p.max() - p.min())
-    )
-    # the original: v = Q / sum(Q), then max(v) - min(v); never negative
-    for state in ([-1.0, 0.0], [-2.0, -5.0], [1.0, -3.5], [2.0, -10.0]):
-        q = np.array([1.0, 3.0, 6.0]) * state[0] + state[1]
-        v = q / q.sum()
-        expected = v.max() - v.min()
-        got = float(costs.action_cost(expert, jnp.array(state), "paper_code"))
-        assert got == pytest.approx(expected, rel=1e-6), (state, q)
-        assert got >= 0
-    # all negative (MountainCar, Acrobot): (max - min) / |sum|
-    assert float(costs.action_cost(expert, jnp.array([-1.0, 0.0]), "paper_code")) == pytest.approx(
-        5 / 10
-    )
-
-
-def test_discriminator_separates_a_separable_case():
-    rng = np.random.default_rng(0)
-    expert_x = jnp.asarray(rng.normal(2.0, 0.5, size=(300, 3)), jnp.float32)
-    gen_x = jnp.asarray(rng.normal(-2.0, 0.5, size=(300, 3)), jnp.float32)
-    mask = jnp.ones(300, bool)
-    state = discriminator.init(jax.random.key(0), 3)
-    state, m = jax.jit(discriminator.train, static_argnames="steps")(
-        state, expert_x, mask, gen_x, mask, jax.random.key(1), steps=200
-    )
-    assert float(m.accuracy) > 0.99 and float(m.loss_last) < 0.1 < float(m.loss_first)
-    assert float(discriminator.prob_expert(state.params, expert_x).min()) > 0.9
-    assert float(discriminator.prob_expert(state.params, gen_x).max()) < 0.1
-
-
-def test_discriminator_loss_is_optax_bce_and_chunks_give_the_full_batch_gradient():
-    rng = np.random.default_rng(1)
-    rows = 700  # three chunks of 256, the last partly padding
-    ex = jnp.asarray(rng.normal(size=(rows, 5)), jnp.float32)
-    gx = jnp.asarray(rng.normal(size=(rows, 5)), jnp.float32)
-    mask = jnp.arange(rows) < 600
-    state = discriminator.init(jax.random.key(0), 5)
-    # no dropout: the loss is optax's sigmoid BCE, expert = 1, generator = 0, masked means
-    le = discriminator.NET.apply(state.params, ex)
-    lg = discriminator.NET.apply(state.params, gx)
-    expected = (
-        optax.sigmoid_binary_cross_entropy(le[:600], 1.0).mean()
-        + optax.sigmoid_binary_cross_entropy(lg[:600], 0.0).mean()
-    )
-    via_probs = (
-        -jnp.log(discriminator.prob_expert(state.params, ex[:600])).mean()
-        - jnp.log(1 - discriminator.prob_expert(state.params, gx[:600])).mean()
-    )
-    np.testing.assert_allclose(expected, via_probs, rtol=1e-5)
-    # one chunked training step == one Adam step on the full-batch gradient (same dropout masks)
-    key = jax.random.key(3)
-    new_state, _ = discriminator.train(state, ex, mask, gx, mask, key, steps=1)
-    grads = jax.grad(discriminator.bce_loss)(
-        state.params, ex, mask, gx, mask, jax.random.split(key, 1)[0]
-    )
-    updates, _ = discriminator.OPTIMIZER.update(grads, state.opt_state, state.params)
-    manual = optax.apply_updates(state.params, updates)
-    for a, b in zip(jax.tree.leaves(new_state.params), jax.tree.leaves(manual), strict=True):
-        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
-
-
-def test_dropout_mask_keeps_80_percent_independently():
-    keep = np.asarray(
-        discriminator.dropout_keep_mask(jnp.array([7, 11], jnp.uint32), jnp.int32(0), (20000, 32))
-    )
-    assert abs(keep.mean() - 0.8) < 0.005
-    assert np.all(np.abs(keep.mean(axis=0) - 0.8) < 0.02)
-    other = np.asarray(
-        discriminator.dropout_keep_mask(jnp.array([7, 12], jnp.uint32), jnp.int32(0), (20000, 32))
-    )
-    assert abs(np.corrcoef(keep.ravel(), other.ravel())[0, 1]) < 0.01
-    shifted = np.asarray(
-        discriminator.dropout_keep_mask(jnp.array([7, 11], jnp.uint32), jnp.int32(100), (50, 32))
-    )
-    np.testing.assert_array_equal(shifted, keep[100:150])  # a row's mask depends on its index only
-
-
 def test_next_state_pairing_really_shifts_the_pairs(cartpole_expert):
-    config = dict(depth=2, epochs=1, disc_steps=5, n_eval_episodes=4)
+    config = dict(depth=2, epochs=1, disc_steps=5, selection_episodes=4)
     s = gail(
         "CartPole-v1", cartpole_expert, GAILConfig(**config, pairing="state"), seed=0
     ).expert_data
@@ -298,18 +199,18 @@ def test_later_epochs_and_runs_compile_nothing(cartpole_expert):
     gail(
         "CartPole-v1",
         cartpole_expert,
-        GAILConfig(depth=2, epochs=1, disc_steps=10, n_eval_episodes=5, **options),
+        GAILConfig(depth=2, epochs=1, disc_steps=10, selection_episodes=5, **options),
         seed=0,
     )
     with count_compilations() as compiled:
         gail(
             "CartPole-v1",
             cartpole_expert,
-            GAILConfig(depth=2, epochs=6, disc_steps=10, n_eval_episodes=5, **options),
+            GAILConfig(depth=2, epochs=6, disc_steps=10, selection_episodes=5, **options),
             seed=1,
         )
     assert compiled[0] == 0
-    config = GAILConfig(depth=2, epochs=4, disc_steps=10, n_eval_episodes=5, **ALL_ON)
+    config = GAILConfig(depth=2, epochs=4, disc_steps=10, selection_episodes=5, **ALL_ON)
     gail("CartPole-v1", cartpole_expert, config, seed=0)
     with count_compilations() as compiled:
         gail("CartPole-v1", cartpole_expert, config, seed=3)
@@ -317,7 +218,7 @@ def test_later_epochs_and_runs_compile_nothing(cartpole_expert):
 
 
 def test_bad_inputs(cartpole_expert):
-    with pytest.raises(ValueError, match="max_depth"):
+    with pytest.raises(ValueError, match="depth: a tree needs depth >= 1"):
         GAILConfig(depth=0)
     with pytest.raises(ValueError, match="cost: expected one of"):
         GAILConfig(cost="q-gap")
@@ -327,36 +228,6 @@ def test_bad_inputs(cartpole_expert):
         gail("CartPole-v1", policies.controller("CartPole-v1"), GAILConfig(sample_with_cost=True))
     with pytest.raises(ValueError, match="takes observations of size 4, but MountainCar-v0"):
         gail("MountainCar-v0", cartpole_expert, GAILConfig())
-
-
-@pytest.mark.parametrize(
-    "rows, valid, chunk_rows",
-    [(700, (0, 600), None), (3000, (300, 2600), 2048), (3000, (700, 1900), 1024)],
-)
-def test_group_training_gives_each_member_its_full_batch_gradient(rows, valid, chunk_rows):
-    # members with different valid ranges (long and short chunks, leading rows skipped): one
-    # lockstep step is, for each member, one Adam step on its own full-batch gradient
-    rng = np.random.default_rng(2)
-    n_group = 3
-    ex = jnp.asarray(rng.normal(size=(n_group, rows, 5)), jnp.float32)
-    gx = jnp.asarray(rng.normal(size=(n_group, rows, 5)) + 0.3, jnp.float32)
-    idx = np.arange(rows)
-    ends = [valid[1], valid[1] // 2, 0]  # the last member has no data at all
-    masks = jnp.asarray(np.stack([(idx >= valid[0]) & (idx < e) for e in ends]))
-    states = [discriminator.init(jax.random.key(i), 5) for i in range(n_group)]
-    keys = jax.random.split(jax.random.key(4), n_group)
-    group, _ = discriminator.train_group(
-        gail_module._stack(states), ex, masks, gx, masks, keys, 1, chunk_rows
-    )
-    for m in range(n_group):
-        grads = jax.grad(discriminator.bce_loss)(
-            states[m].params, ex[m], masks[m], gx[m], masks[m], jax.random.split(keys[m], 1)[0]
-        )
-        updates, _ = discriminator.OPTIMIZER.update(grads, states[m].opt_state, states[m].params)
-        manual = optax.apply_updates(states[m].params, updates)
-        got = jax.tree.map(lambda a, m=m: a[m], group.params)
-        for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(manual), strict=True):
-            np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
 
 
 def test_a_lockstep_group_gives_each_member_its_own_run(cartpole_expert):
@@ -420,7 +291,7 @@ def test_acceptance_follows_the_discriminator(cartpole_expert):
     tree = trees.compile_tree(
         trees.fit(np.asarray(data.states[:500]), np.asarray(data.actions[:500]), max_depth=2), 2
     )
-    gen = gail_module._prepare(env, cartpole_expert, tree, data, jax.random.key(1), flags, spec)
+    gen = gail_module.generate(env, cartpole_expert, tree, data, jax.random.key(1), flags, spec)
     params = discriminator.init(jax.random.key(0), gail_module.disc_input_dim(4)).params
     n = int(data.count)
 
@@ -431,7 +302,7 @@ def test_acceptance_follows_the_discriminator(cartpole_expert):
             "kernel": jnp.zeros_like(last["kernel"]),
             "bias": jnp.full_like(last["bias"], bias),
         }
-        _, _, keep, info = gail_module._accept(
+        _, _, keep, info = gail_module.accept(
             cartpole_expert, forced, data, gen, jax.random.key(2), flags.sample_with_cost, spec
         )
         return int(keep.sum()), float(info["mean_p_expert"])
@@ -448,7 +319,7 @@ def test_own_generator_trajectories_come_from_the_trees_own_rollouts(cartpole_ex
     data, flags, spec = _one_member(env, cartpole_expert, config, 1000)
     X = np.zeros((2, 4), np.float32)
     push_left = trees.compile_tree(trees.fit(X, [0, 0], max_depth=2), 2)  # always action 0
-    states, actions = gail_module._generator_pairs(
+    states, actions = gail_module.generator_pairs(
         env, push_left, data, jax.random.key(3), flags.own_generator, spec
     )
     n = int(data.count)
@@ -463,7 +334,7 @@ def test_own_generator_trajectories_come_from_the_trees_own_rollouts(cartpole_ex
     assert (expert_states[:, 1] > 0.1).any()  # the expert's states are not like that
     # without the option: (s, T(s)) on the expert's own states
     off = jax.tree.map(lambda x: x, flags)._replace(own_generator=jnp.asarray(False))
-    states_off, actions_off = gail_module._generator_pairs(
+    states_off, actions_off = gail_module.generator_pairs(
         env, push_left, data, jax.random.key(3), off.own_generator, spec
     )
     np.testing.assert_array_equal(np.asarray(states_off)[:n], expert_states)

@@ -187,10 +187,10 @@ def test_sweep_task_through_json_pairs_bc_with_gail_and_measures_no_training_epi
 
 
 def test_bc_and_the_dagger_family_of_one_seed_train_on_the_same_expert_episodes(mc_expert):
-    bc = behavioural_cloning("MountainCar-v0", mc_expert, depth=1, seed=3)
+    bc = behavioural_cloning("MountainCar-v0", mc_expert, depth=1, n_expert_episodes=1, seed=3)
     # DAgger's and VIPER's first batch (the expert alone) is the same episode as BC's
-    d = dagger("MountainCar-v0", mc_expert, depth=1, iterations=1, n_episodes=1, seed=3)
-    v = viper("MountainCar-v0", mc_expert, depth=1, iterations=1, n_batch=1, seed=3)
+    d = dagger("MountainCar-v0", mc_expert, depth=1, iterations=1, episodes_per_iteration=1, seed=3)
+    v = viper("MountainCar-v0", mc_expert, depth=1, iterations=1, episodes_per_iteration=1, seed=3)
     n = len(bc.expert_data)
     np.testing.assert_array_equal(d.expert_data.states[:n], bc.expert_data.states)
     np.testing.assert_array_equal(v.expert_data.states[:n], bc.expert_data.states)
@@ -253,7 +253,7 @@ def test_next_state_pairing_reports_the_shifted_fidelity_beside_the_true_one(mc_
 
 def test_gail_next_state_dagger_step_labels_the_stored_state(mc_expert):
     config = GAILConfig(
-        depth=2, epochs=2, disc_steps=5, n_eval_episodes=2, access_to_expert=True,
+        depth=2, epochs=2, disc_steps=5, selection_episodes=2, access_to_expert=True,
         pairing="next_state", early_stop=False,
     )  # fmt: skip
     ex = gail("MountainCar-v0", mc_expert, config, seed=0)

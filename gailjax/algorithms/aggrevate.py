@@ -20,19 +20,40 @@ function. The best tree by mean return is returned.
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from gailjax import envs as envs_lib
 from gailjax import protocol, trees
-from gailjax.algorithms.base import Candidate, Extraction, extraction_from_candidates
-from gailjax.algorithms.dagger import beta_schedule, check_schedule
+from gailjax.algorithms.base import (
+    Candidate,
+    Extraction,
+    IterativeConfig,
+    ScheduleConfig,
+    extraction_from_candidates,
+    setting,
+)
 from gailjax.envs import EnvSpec
-from gailjax.errors import GailjaxError
 from gailjax.metrics import evaluate, label_states
 from gailjax.policies import Policy, check_expert_for_env, mixture
-from gailjax.rollout import Dataset, Start, _check_positive_int, rollout, rollout_batch
+from gailjax.rollout import Dataset, Start, rollout, rollout_batch
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class AggreVaTeConfig(ScheduleConfig, IterativeConfig):
+    """Settings of AggreVaTe with Monte-Carlo cost-to-go."""
+
+    n_rollins: int = setting(
+        256, "roll-in episodes (one branched state each) per round", check="positive"
+    )
+    min_weight: float = setting(
+        1.0,
+        "added to each state's weight max Q - min Q, so states where the actions tie still count",
+        check="nonnegative",
+    )
 
 
 def branch_returns(env: EnvSpec, expert: Policy, obs, env_states, key) -> jax.Array:
@@ -66,28 +87,20 @@ def _at_times(env_states, t: np.ndarray):
 def aggrevate(
     env: str | EnvSpec,
     expert: Policy,
+    config: AggreVaTeConfig | None = None,
     *,
-    depth: int = 3,
-    iterations: int = 10,
-    n_rollins: int = 256,
-    beta_schedule_name: str = "exponential",
-    beta: float = 0.0,
-    decay: float = 0.5,
-    min_weight: float = 1.0,
-    ccp_alpha: float = trees.PAPER_CCP_ALPHA,
-    n_eval_episodes: int = 50,
     seed: int = 0,
+    **settings,
 ) -> Extraction:
-    """AggreVaTe: ``iterations`` rounds of ``n_rollins`` branched states each."""
-    if not np.isfinite(min_weight) or min_weight < 0:
-        raise GailjaxError(f"min_weight: expected a finite value >= 0, got {min_weight}")
+    """AggreVaTe: ``iterations`` rounds of ``n_rollins`` branched states each.
+
+    ``config`` is an :class:`AggreVaTeConfig` (default: its defaults); ``settings`` replace any
+    of its fields.
+    """
+    config = AggreVaTeConfig.build(config, **settings)
     env = envs_lib.make(env)
     check_expert_for_env(expert, env)
-    depth = trees.check_depth(depth)
-    iterations = _check_positive_int(iterations, "iterations")
-    n_rollins = _check_positive_int(n_rollins, "n_rollins")
-    n_eval_episodes = _check_positive_int(n_eval_episodes, "n_eval_episodes")
-    check_schedule(beta_schedule_name, beta, decay)
+    iterations, n_rollins = config.iterations, config.n_rollins
     keys = protocol.algorithm_keys(seed)
     states, labels, weights, candidates, history = [], [], [], [], []
     tree_policy = None
@@ -97,7 +110,7 @@ def aggrevate(
         key_branch = jax.random.fold_in(key_iteration, 1)
         key_t = jax.random.fold_in(keys.algorithm, i)
         key_eval = jax.random.fold_in(keys.selection, i)
-        beta_i = beta_schedule(beta_schedule_name, i, iterations, beta, decay)
+        beta_i = config.beta_at(i, iterations)
         policy = expert if tree_policy is None else mixture(expert, tree_policy, beta_i)
         traj = rollout(env, policy, key_roll, n_rollins, record_states=True)
         if i == 0:
@@ -112,21 +125,21 @@ def aggrevate(
         tie_break = 1e-3 * (np.arange(env.n_actions)[None, :] == expert_choice[:, None])
         states.append(obs_t)
         labels.append((q + tie_break).argmax(axis=1))
-        weights.append(q.max(axis=1) - q.min(axis=1) + min_weight)
+        weights.append(q.max(axis=1) - q.min(axis=1) + config.min_weight)
         all_w = np.concatenate(weights)
         data = Dataset(np.concatenate(states), np.concatenate(labels).astype(np.int32))
         tree = trees.fit(
             data.states,
             data.actions,
-            max_depth=depth,
-            ccp_alpha=ccp_alpha,
+            max_depth=config.depth,
+            ccp_alpha=config.ccp_alpha,
             # all-equal outcomes everywhere carry no preference: then weigh states equally
             sample_weight=all_w if all_w.sum() > 0 else None,
             random_state=seed,
         )
-        arrays = trees.compile_tree(tree, depth)
+        arrays = trees.compile_tree(tree, config.depth)
         tree_policy = trees.as_policy(arrays)
-        stats = evaluate(env, tree_policy, key_eval, n_eval_episodes)
+        stats = evaluate(env, tree_policy, key_eval, config.selection_episodes)
         candidates.append(Candidate(f"iteration {i + 1}", tree, arrays, stats))
         history.append(
             {
@@ -141,17 +154,7 @@ def aggrevate(
         "aggrevate",
         env.name,
         candidates,
-        config={
-            "depth": depth,
-            "iterations": iterations,
-            "n_rollins": n_rollins,
-            "beta_schedule": beta_schedule_name,
-            "beta": beta,
-            "decay": decay,
-            "ccp_alpha": ccp_alpha,
-            "n_eval_episodes": n_eval_episodes,
-            "seed": seed,
-        },
+        config={**config.to_dict(), "seed": seed},
         expert_data=data,
         history=history,
         expert_data_returns=expert_returns,

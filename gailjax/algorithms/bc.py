@@ -2,44 +2,68 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 from gailjax import envs as envs_lib
 from gailjax import protocol, trees
-from gailjax.algorithms.base import Candidate, Extraction
+from gailjax.algorithms.base import Candidate, Extraction, TreeConfig, setting
 from gailjax.envs import EnvSpec
 from gailjax.policies import Policy, check_expert_for_env
-from gailjax.rollout import _check_positive_int, rollout, to_dataset
+from gailjax.rollout import PAIRINGS, rollout, to_dataset
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class BCConfig(TreeConfig):
+    """Settings of behavioural cloning. The paper's baseline is ``n_expert_episodes=1``."""
+
+    n_expert_episodes: int = setting(
+        10,
+        "expert episodes to learn from (the expert_data key of --seed: the episodes every "
+        "algorithm with the same seed starts from)",
+        check="positive",
+    )
+    pairing: str = setting(
+        "state",
+        "'next_state' reproduces the original code's shifted (s_{t+1}, a_t) pairs",
+        choices=PAIRINGS,
+    )
+    random_state: int | None = setting(
+        None,
+        "scikit-learn's random_state (default: the seed), so several trees can be fitted on "
+        "the same data",
+        check="seed",
+        cli=False,
+    )
 
 
 def behavioural_cloning(
     env: str | EnvSpec,
     expert: Policy,
+    config: BCConfig | None = None,
     *,
-    depth: int = 3,
-    n_expert_episodes: int = 1,
-    ccp_alpha: float = trees.PAPER_CCP_ALPHA,
-    pairing: str = "state",
     seed: int = 0,
-    random_state: int | None = None,
+    **settings,
 ) -> Extraction:
     """Fit a depth-``depth`` tree on ``n_expert_episodes`` expert episodes.
 
-    The paper's baseline is one expert episode (``n_expert_episodes=1``) with
-    ``ccp_alpha=0.013``. ``pairing="next_state"`` reproduces the original code's shifted
-    ``(s_{t+1}, a_t)`` pairs. The expert episodes come from ``seed``'s ``expert_data`` key
-    (:mod:`gailjax.protocol`): the very episodes GAIL, DAgger and VIPER with the same seed
-    start from. ``random_state`` (default ``seed``) is scikit-learn's, so several trees can be
-    fitted on the same data (the paper's 3 BC baselines). The same seed gives the same tree.
+    ``config`` is a :class:`BCConfig` (default: its defaults); ``settings`` replace any of its
+    fields (``behavioural_cloning(env, expert, depth=2)``). The expert episodes come from
+    ``seed``'s ``expert_data`` key (:mod:`gailjax.protocol`): the very episodes GAIL, DAgger
+    and VIPER with the same seed start from. The same seed gives the same tree.
     """
+    config = BCConfig.build(config, **settings)
     env = envs_lib.make(env)
     check_expert_for_env(expert, env)
-    depth = trees.check_depth(depth)
-    n_expert_episodes = _check_positive_int(n_expert_episodes, "n_expert_episodes")
     keys = protocol.algorithm_keys(seed)
-    random_state = seed if random_state is None else protocol.check_seed(random_state)
-    traj = rollout(env, expert, keys.expert_data, n_expert_episodes)
-    data = to_dataset(traj, pairing=pairing)
+    random_state = seed if config.random_state is None else config.random_state
+    traj = rollout(env, expert, keys.expert_data, config.n_expert_episodes)
+    data = to_dataset(traj, pairing=config.pairing)
     tree = trees.fit(
-        data.states, data.actions, max_depth=depth, ccp_alpha=ccp_alpha, random_state=random_state
+        data.states,
+        data.actions,
+        max_depth=config.depth,
+        ccp_alpha=config.ccp_alpha,
+        random_state=random_state,
     )
     arrays = trees.compile_tree(tree)
     return Extraction(
@@ -50,10 +74,7 @@ def behavioural_cloning(
         candidates=(Candidate(label="bc", tree=tree, arrays=arrays),),
         n_expert_pairs=len(data),
         config={
-            "depth": depth,
-            "n_expert_episodes": n_expert_episodes,
-            "ccp_alpha": ccp_alpha,
-            "pairing": pairing,
+            **config.to_dict(),
             "seed": seed,
             "random_state": random_state,
             "selected": "bc",

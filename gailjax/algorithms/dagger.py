@@ -16,73 +16,61 @@ training stream (:mod:`gailjax.protocol`).
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import numpy as np
 
 from gailjax import envs as envs_lib
 from gailjax import protocol, trees
-from gailjax.algorithms.base import Candidate, Extraction, extraction_from_candidates
+from gailjax.algorithms.base import (
+    Candidate,
+    Extraction,
+    IterativeConfig,
+    ScheduleConfig,
+    extraction_from_candidates,
+    setting,
+)
 from gailjax.envs import EnvSpec
-from gailjax.errors import GailjaxError
 from gailjax.metrics import evaluate, label_states
 from gailjax.policies import Policy, check_expert_for_env, mixture
-from gailjax.rollout import Dataset, _check_positive_int, rollout
-
-BETA_SCHEDULES = ("constant", "linear", "exponential")
+from gailjax.rollout import Dataset, rollout
 
 
-def beta_schedule(schedule: str, iteration: int, iterations: int, beta: float, decay: float):
-    """``beta_i`` of the schedules above (``beta_0 = 1`` always)."""
-    if schedule not in BETA_SCHEDULES:
-        raise GailjaxError(f"beta_schedule: expected one of {BETA_SCHEDULES}, got {schedule!r}")
-    if iteration == 0:
-        return 1.0
-    if schedule == "constant":
-        return beta
-    if schedule == "linear":
-        return max(0.0, 1.0 - iteration / iterations)
-    return decay**iteration
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class DAggerConfig(ScheduleConfig, IterativeConfig):
+    """Settings of DAgger (the defaults are this project's, as in the comparison table)."""
 
-
-def check_schedule(schedule: str, beta: float, decay: float) -> None:
-    """The schedule's name, ``beta`` and ``decay`` (both in [0, 1]), checked at the boundary."""
-    if schedule not in BETA_SCHEDULES:
-        raise GailjaxError(f"beta_schedule: expected one of {BETA_SCHEDULES}, got {schedule!r}")
-    if not 0.0 <= beta <= 1.0 or not 0.0 <= decay <= 1.0:
-        raise GailjaxError(f"beta and decay must be in [0, 1], got beta={beta}, decay={decay}")
+    episodes_per_iteration: int = setting(
+        10, "episodes rolled in (and labelled by the expert) per round", check="positive"
+    )
 
 
 def dagger(
     env: str | EnvSpec,
     expert: Policy,
+    config: DAggerConfig | None = None,
     *,
-    depth: int = 3,
-    iterations: int = 10,
-    n_episodes: int = 10,
-    beta_schedule_name: str = "exponential",
-    beta: float = 0.0,
-    decay: float = 0.5,
-    ccp_alpha: float = trees.PAPER_CCP_ALPHA,
-    n_eval_episodes: int = 50,
     seed: int = 0,
+    **settings,
 ) -> Extraction:
-    """DAgger: ``iterations`` rounds of ``n_episodes`` mixture episodes each."""
+    """DAgger: ``iterations`` rounds of ``episodes_per_iteration`` mixture episodes each.
+
+    ``config`` is a :class:`DAggerConfig` (default: its defaults); ``settings`` replace any of
+    its fields.
+    """
+    config = DAggerConfig.build(config, **settings)
     env = envs_lib.make(env)
     check_expert_for_env(expert, env)
-    depth = trees.check_depth(depth)
-    iterations = _check_positive_int(iterations, "iterations")
-    n_episodes = _check_positive_int(n_episodes, "n_episodes")
-    n_eval_episodes = _check_positive_int(n_eval_episodes, "n_eval_episodes")
-    check_schedule(beta_schedule_name, beta, decay)
     keys = protocol.algorithm_keys(seed)
     states, labels, candidates, history = [], [], [], []
     tree_policy = None
-    for i in range(iterations):
+    for i in range(config.iterations):
         key_roll = keys.expert_data if i == 0 else jax.random.fold_in(keys.training, i)
         key_eval = jax.random.fold_in(keys.selection, i)
-        beta_i = beta_schedule(beta_schedule_name, i, iterations, beta, decay)
+        beta_i = config.beta_at(i, config.iterations)
         policy = expert if tree_policy is None else mixture(expert, tree_policy, beta_i)
-        traj = rollout(env, policy, key_roll, n_episodes)
+        traj = rollout(env, policy, key_roll, config.episodes_per_iteration)
         if i == 0:
             expert_returns = np.asarray(traj.returns)
         mask = np.asarray(traj.mask)
@@ -91,11 +79,15 @@ def dagger(
         labels.append(np.asarray(label_states(expert, traj.obs))[mask])
         data = Dataset(np.concatenate(states), np.concatenate(labels))
         tree = trees.fit(
-            data.states, data.actions, max_depth=depth, ccp_alpha=ccp_alpha, random_state=seed
+            data.states,
+            data.actions,
+            max_depth=config.depth,
+            ccp_alpha=config.ccp_alpha,
+            random_state=seed,
         )
-        arrays = trees.compile_tree(tree, depth)
+        arrays = trees.compile_tree(tree, config.depth)
         tree_policy = trees.as_policy(arrays)
-        stats = evaluate(env, tree_policy, key_eval, n_eval_episodes)
+        stats = evaluate(env, tree_policy, key_eval, config.selection_episodes)
         candidates.append(Candidate(f"iteration {i + 1}", tree, arrays, stats))
         history.append(
             {"iteration": i + 1, "beta": beta_i, "n_pairs": len(data), "reward": stats.mean}
@@ -104,17 +96,7 @@ def dagger(
         "dagger",
         env.name,
         candidates,
-        config={
-            "depth": depth,
-            "iterations": iterations,
-            "n_episodes": n_episodes,
-            "beta_schedule": beta_schedule_name,
-            "beta": beta,
-            "decay": decay,
-            "ccp_alpha": ccp_alpha,
-            "n_eval_episodes": n_eval_episodes,
-            "seed": seed,
-        },
+        config={**config.to_dict(), "seed": seed},
         expert_data=data,
         history=history,
         expert_data_returns=expert_returns,

@@ -3,7 +3,7 @@
 Per epoch (``../shared/design/ALGORITHMS.md`` spells it out; N = |tau_E|, the first 20% of each
 set held out from discriminator training):
 
-1. evaluate the tree T over ``n_eval_episodes``; stop early if its mean return reaches the
+1. evaluate the tree T over ``selection_episodes``; stop early if its mean return reaches the
    expert's and its std is no larger;
 2. generator pairs tau_G: T's own rollouts, episode after episode, until N pairs
    (``own_generator_trajectories``), else ``(s, T(s))`` for the states of tau_E;
@@ -36,73 +36,86 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from sklearn.tree import DecisionTreeClassifier
 
 from gailjax import costs as costs_lib
 from gailjax import discriminator as disc
 from gailjax import envs as envs_lib
 from gailjax import protocol, trees
-from gailjax.algorithms.base import Candidate, Extraction, extraction_from_candidates
+from gailjax.algorithms.base import (
+    Candidate,
+    Extraction,
+    TreeConfig,
+    extraction_from_candidates,
+    selection_episodes_setting,
+    setting,
+)
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.hashing import uniform_at
-from gailjax.metrics import evaluate, policy_actions, return_stats
+from gailjax.metrics import ReturnStats, evaluate, policy_actions, return_stats
 from gailjax.policies import NONFINITE_ACTION, Policy, check_expert_for_env, nonfinite_message
 from gailjax.rollout import (
+    PAIRINGS,
     PairBuffer,
-    _check_positive_int,
     append_pairs,
     empty_buffer,
     paired_states,
     rollout,
     rollout_batch,
 )
+from gailjax.trees import TreeArrays
 
 
-@dataclasses.dataclass(frozen=True)
-class GAILConfig:
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class GAILConfig(TreeConfig):
     """Settings of one GAIL run; the defaults are the paper's."""
 
-    depth: int = 3
-    epochs: int = 10
-    disc_steps: int = 500
-    n_expert_episodes: int = 1
-    n_extra_episodes: int = 1
-    n_eval_episodes: int = 50
-    own_generator_trajectories: bool = False
-    access_to_expert: bool = False
-    sample_with_cost: bool = False
-    discriminate_with_cost: bool = False
-    cost: str = "viper"  # "viper" | "paper_text" | "paper_code" (see gailjax.costs)
-    pairing: str = "state"  # "next_state" reproduces the original code's shifted pairs
-    ccp_alpha: float = trees.PAPER_CCP_ALPHA
-    early_stop: bool = True
-    generator_chunk: int = 16  # episodes per rollout call while collecting tau_G
-
-    def __post_init__(self):
-        trees.check_depth(self.depth)
-        for name in (
-            "epochs",
-            "disc_steps",
-            "n_expert_episodes",
-            "n_eval_episodes",
-            "generator_chunk",
-        ):
-            _check_positive_int(getattr(self, name), name)
-        if self.access_to_expert:
-            _check_positive_int(self.n_extra_episodes, "n_extra_episodes")
-        if self.cost not in costs_lib.COST_FORMULAS:
-            raise GailjaxError(
-                f"cost: expected one of {costs_lib.COST_FORMULAS}, got {self.cost!r}"
-            )
-        if isinstance(self.ccp_alpha, bool) or not isinstance(self.ccp_alpha, (int, float)):
-            raise GailjaxError(f"ccp_alpha: expected a number >= 0, got {self.ccp_alpha!r}")
-        if not np.isfinite(self.ccp_alpha) or self.ccp_alpha < 0:
-            raise GailjaxError(f"ccp_alpha: expected a finite value >= 0, got {self.ccp_alpha}")
-        for flag in (*FLAG_FIELDS, "early_stop"):
-            if not isinstance(getattr(self, flag), (bool, np.bool_)):
-                raise GailjaxError(f"{flag}: expected True or False, got {getattr(self, flag)!r}")
-        if self.pairing not in ("state", "next_state"):
-            raise GailjaxError(f"pairing: expected 'state' or 'next_state', got {self.pairing!r}")
+    epochs: int = setting(10, "GAIL epochs", check="positive")
+    disc_steps: int = setting(500, "discriminator steps per epoch", check="positive")
+    n_expert_episodes: int = setting(
+        1, "expert episodes to learn from (the paper: 1)", check="positive"
+    )
+    n_extra_episodes: int = setting(
+        1,
+        "tree episodes labelled by the expert per epoch (with access_to_expert)",
+        check="positive",
+    )
+    selection_episodes: int = selection_episodes_setting()
+    own_generator_trajectories: bool = setting(
+        False,
+        "generator pairs from the tree's own rollouts, not (s, T(s)) on expert states",
+        check="flag",
+    )
+    access_to_expert: bool = setting(
+        False,
+        "add the tree's visited states, labelled by the expert, each epoch (DAgger step)",
+        check="flag",
+    )
+    sample_with_cost: bool = setting(
+        False,
+        "resample the pool with replacement, probability proportional to the action cost",
+        check="flag",
+    )
+    discriminate_with_cost: bool = setting(
+        False, "give the discriminator the action cost as an extra feature", check="flag"
+    )
+    cost: str = setting(
+        "viper",
+        "action cost: max Q - min Q (viper), the paper's text or the paper's code formula",
+        choices=costs_lib.COST_FORMULAS,
+    )
+    pairing: str = setting(
+        "state",
+        "'next_state' reproduces the original code's shifted (s_{t+1}, a_t) pairs",
+        choices=PAIRINGS,
+    )
+    early_stop: bool = setting(
+        True, "stop when a tree matches the expert's selection return", check="flag"
+    )
+    generator_chunk: int = setting(
+        16, "episodes per rollout call while collecting tau_G", check="positive", cli=False
+    )
 
     @property
     def uses_cost(self) -> bool:
@@ -113,9 +126,6 @@ class GAILConfig:
         extra = self.epochs * self.n_extra_episodes if self.access_to_expert else 0
         return (self.n_expert_episodes + extra) * max_steps
 
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
 
 # the settings every member of a lockstep group shares (they fix shapes and compiled code)
 SHARED_FIELDS = (
@@ -123,7 +133,7 @@ SHARED_FIELDS = (
     "disc_steps",
     "n_expert_episodes",
     "n_extra_episodes",
-    "n_eval_episodes",
+    "selection_episodes",
     "cost",
     "pairing",
     "generator_chunk",
@@ -188,14 +198,18 @@ def disc_input_dim(obs_dim: int) -> int:
 def gail(
     env: str | EnvSpec,
     expert: Policy,
-    config: GAILConfig = GAILConfig(),
+    config: GAILConfig | None = None,
+    *,
     seed: int = 0,
+    **settings,
 ) -> Extraction:
     """Extract a decision tree from ``expert`` with GAIL (Algorithm 1); deterministic per seed.
 
-    One run is a lockstep group of one: :func:`gail_group` with ``[(config, seed)]``.
+    ``config`` is a :class:`GAILConfig` (default: the paper's settings); ``settings`` replace
+    any of its fields (``gail(env, expert, depth=2, access_to_expert=True)``). One run is a
+    lockstep group of one: :func:`gail_group` with ``[(config, seed)]``.
     """
-    return gail_group(env, expert, [(config, seed)])[0]
+    return gail_group(env, expert, [(GAILConfig.build(config, **settings), seed)])[0]
 
 
 def gail_group(
@@ -224,154 +238,194 @@ def gail_group(
     check_expert_for_env(expert, env)
     if any(c.uses_cost for c in configs):
         costs_lib.check_expert_has_values(expert, "sample_with_cost / discriminate_with_cost")
-    first = configs[0]
-    n_members = len(members)
-    pad_depth = max(c.depth for c in configs) if pad_depth is None else int(pad_depth)
-    if pad_depth < max(c.depth for c in configs):
+    deepest = max(c.depth for c in configs)
+    pad_depth = deepest if pad_depth is None else int(pad_depth)
+    if pad_depth < deepest:
         raise GailjaxError(f"pad_depth: {pad_depth} is below the deepest member's depth")
     capacity = max(c.expert_capacity(env.max_steps) for c in configs)
-    spec = GroupSpec.of(configs, capacity)
-    flags = Flags.of(configs)
-
-    # every key from the member's own seed, through the protocol's streams (none reaches the
-    # evaluation or test-set streams); see epoch_keys for the per-epoch ones
-    keys = [protocol.algorithm_keys(seed) for _, seed in members]
-    # the expert's selection return and the initial expert data depend only on the seed
-    expert_stats, initial, initial_returns = {}, {}, {}
-    for (_, seed), k in zip(members, keys, strict=True):
-        if seed in expert_stats:
-            continue
-        expert_stats[seed] = evaluate(
-            env, expert, jax.random.fold_in(k.selection, 0), first.n_eval_episodes
-        )
-        traj = rollout(env, expert, k.expert_data, first.n_expert_episodes)
-        initial_returns[seed] = np.asarray(traj.returns)
-        initial[seed] = append_pairs(
-            empty_buffer(capacity, env.obs_dim),
-            paired_states(traj, first.pairing),
-            traj.actions,
-            traj.mask,
-        )
-    if first.cost == "paper_code" and any(c.uses_cost for c in configs):
-        _warn_about_paper_code_costs(expert, initial[members[0][1]], env)
-    data = _stack([initial[seed] for _, seed in members])
-
-    member_trees = [
-        _starting_tree(env, jax.random.fold_in(k.algorithm, 0), c, seed)
-        for (c, seed), k in zip(members, keys, strict=True)
-    ]
-    padded = [trees.compile_tree(t, pad_depth) for t in member_trees]
-    disc_state = _stack(
-        [disc.init(jax.random.fold_in(k.algorithm, 1), disc_input_dim(env.obs_dim)) for k in keys]
-    )
-
-    candidates: list[list[Candidate]] = [[] for _ in members]
-    history: list[list[dict]] = [[] for _ in members]
-    stopped = [False] * n_members
-    labels = ["start"] * n_members
-    for epoch in range(1, first.epochs + 1):
-        epoch_keys = _epoch_keys(keys, epoch)
-        arrays = _stack(padded)
-        returns = np.asarray(
-            _tree_returns_jit(env, arrays, epoch_keys.selection, first.n_eval_episodes)
-        )
-        for m, (config, _) in enumerate(members):
-            if stopped[m]:
-                continue
-            stats = return_stats(returns[m])
-            candidates[m].append(_candidate(labels[m], member_trees[m], config, stats))
-            target = expert_stats[members[m][1]]
-            if config.early_stop and stats.mean >= target.mean and stats.std <= target.std:
-                stopped[m] = True
-        active_list = [not s for s in stopped]
-        if not any(active_list):
+    group = Group(env, expert, GroupSpec.of(configs, capacity), Flags.of(configs), pad_depth)
+    runs, state = group.start(members, capacity)
+    epochs = configs[0].epochs
+    for epoch in range(1, epochs + 1):
+        keys = epoch_keys([r.keys for r in runs], epoch)
+        group.score(runs, keys.selection, may_stop=True)
+        if all(r.stopped for r in runs):
             break
-        active = jnp.array(active_list)
-        disc_state, pool_states, pool_actions, keep, info = _select_group_jit(
-            env,
-            expert,
+        state = group.epoch(runs, state, keys, epoch)
+    if not all(r.stopped for r in runs):  # the last refit's trees, scored on fresh episodes
+        group.score(runs, epoch_keys([r.keys for r in runs], epochs + 1).selection)
+    data = jax.tree.map(np.asarray, state.data)
+    return [run.extraction(env, data, m) for m, run in enumerate(runs)]
+
+
+class GroupState(NamedTuple):
+    """The device side of a lockstep group, stacked over members ``[G, ...]``."""
+
+    disc: disc.DiscState  # the discriminators (never re-initialised)
+    data: PairBuffer  # tau_E of each member
+
+
+@dataclasses.dataclass
+class Run:
+    """The host side of one member through the epochs: its tree, candidates and history."""
+
+    config: GAILConfig
+    seed: int
+    keys: protocol.AlgorithmKeys
+    tree: DecisionTreeClassifier  # the current tree T
+    padded: TreeArrays  # T compiled to the group's pad depth
+    expert_stats: ReturnStats  # the expert's selection return: the early stop's target
+    expert_returns: np.ndarray  # returns of the expert episodes it starts from
+    label: str = "start"
+    stopped: bool = False
+    candidates: list = dataclasses.field(default_factory=list)
+    history: list = dataclasses.field(default_factory=list)
+
+    def score(self, returns, may_stop: bool) -> None:
+        """T becomes a candidate with these selection returns; stop early if it matches the
+        expert (mean return as high, std no larger)."""
+        stats = return_stats(returns)
+        arrays = trees.compile_tree(self.tree, self.config.depth)
+        self.candidates.append(Candidate(self.label, self.tree, arrays, stats))
+        target = self.expert_stats
+        if may_stop and self.config.early_stop:
+            self.stopped = stats.mean >= target.mean and stats.std <= target.std
+
+    def refit(self, states, actions, keep, pad_depth: int) -> None:
+        """Step 5: T refitted from scratch on the kept pairs (if any)."""
+        if keep.any():
+            self.tree = trees.fit(
+                states[keep],
+                actions[keep],
+                max_depth=self.config.depth,
+                ccp_alpha=self.config.ccp_alpha,
+                random_state=self.seed,
+            )
+            self.padded = trees.compile_tree(self.tree, pad_depth)
+
+    def extraction(self, env: EnvSpec, data: PairBuffer, m: int) -> Extraction:
+        buffer = PairBuffer(data.states[m], data.actions[m], data.count[m])
+        return extraction_from_candidates(
+            "gail",
+            env.name,
+            self.candidates,
+            config={
+                **self.config.to_dict(),
+                "seed": self.seed,
+                "stopped_early": self.stopped,
+                # the early stop's target: the expert's return on selection episodes
+                "expert_selection_reward": self.expert_stats.to_dict(),
+            },
+            expert_data=buffer.to_dataset(),
+            history=self.history,
+            expert_data_returns=self.expert_returns,
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class Group:
+    """What the members of a lockstep group share, and the steps of an epoch."""
+
+    env: EnvSpec
+    expert: Policy
+    spec: GroupSpec
+    flags: Flags
+    pad_depth: int
+
+    def start(self, members, capacity: int) -> tuple[list[Run], GroupState]:
+        """Each member's starting tree T0, its expert data and its discriminator. The
+        expert's selection return and the initial expert data depend only on the seed."""
+        env, expert = self.env, self.expert
+        first = members[0][0]
+        by_seed = {}
+        for _, seed in members:
+            if seed in by_seed:
+                continue
+            keys = protocol.algorithm_keys(seed)
+            stats = evaluate(
+                env, expert, jax.random.fold_in(keys.selection, 0), first.selection_episodes
+            )
+            traj = rollout(env, expert, keys.expert_data, first.n_expert_episodes)
+            initial = append_pairs(
+                empty_buffer(capacity, env.obs_dim),
+                paired_states(traj, first.pairing),
+                traj.actions,
+                traj.mask,
+            )
+            by_seed[seed] = (keys, stats, np.asarray(traj.returns), initial)
+        if first.cost == "paper_code" and self.spec.any_cost:
+            _warn_about_paper_code_costs(expert, by_seed[members[0][1]][3], env)
+        runs = []
+        for config, seed in members:
+            keys, stats, returns, _ = by_seed[seed]
+            tree = _starting_tree(env, jax.random.fold_in(keys.algorithm, 0), config, seed)
+            padded = trees.compile_tree(tree, self.pad_depth)
+            runs.append(Run(config, seed, keys, tree, padded, stats, returns))
+        state = GroupState(
+            disc=stack_members(
+                [
+                    disc.init(jax.random.fold_in(r.keys.algorithm, 1), disc_input_dim(env.obs_dim))
+                    for r in runs
+                ]
+            ),
+            data=stack_members([by_seed[seed][3] for _, seed in members]),
+        )
+        return runs, state
+
+    def score(self, runs: list[Run], keys, may_stop: bool = False) -> None:
+        """Step 1 for every running member: its tree's selection returns, in one batched
+        rollout of the whole group."""
+        arrays = stack_members([r.padded for r in runs])
+        n_episodes = runs[0].config.selection_episodes
+        returns = np.asarray(tree_returns(self.env, arrays, keys, n_episodes))
+        for run, run_returns in zip(runs, returns, strict=True):
+            if not run.stopped:
+                run.score(run_returns, may_stop)
+
+    def epoch(self, runs: list[Run], state: GroupState, keys: EpochKeys, epoch: int):
+        """Steps 2-6 for the running members: select (one jitted call), refit (host),
+        aggregate (one jitted call)."""
+        active = jnp.array([not r.stopped for r in runs])
+        arrays = stack_members([r.padded for r in runs])
+        disc_state, pool_states, pool_actions, keep, info = select_group(
+            self.env,
+            self.expert,
             arrays,
-            disc_state,
-            data,
-            epoch_keys.generator,
-            epoch_keys.internal,
-            flags,
+            state.disc,
+            state.data,
+            keys.generator,
+            keys.internal,
+            self.flags,
             active,
-            spec,
+            self.spec,
         )
         keep, pool_states, pool_actions = map(np.asarray, (keep, pool_states, pool_actions))
         info = {k: np.asarray(v) for k, v in info.items()}
-        counts = np.asarray(data.count)
-        for m, (config, seed) in enumerate(members):
-            if not active_list[m]:
+        counts = np.asarray(state.data.count)
+        for m, run in enumerate(runs):
+            if run.stopped:
                 continue
-            history[m].append(
+            run.history.append(
                 {
                     "epoch": epoch,
-                    "reward_before": candidates[m][-1].reward.mean,
+                    "reward_before": run.candidates[-1].reward.mean,
                     "n_expert_pairs": int(counts[m]),
                     "n_kept": int(keep[m].sum()),
                     **{k: v[m].item() for k, v in info.items()},
                 }
             )
-            if keep[m].any():
-                member_trees[m] = trees.fit(
-                    pool_states[m][keep[m]],
-                    pool_actions[m][keep[m]],
-                    max_depth=config.depth,
-                    ccp_alpha=config.ccp_alpha,
-                    random_state=seed,
-                )
-                padded[m] = trees.compile_tree(member_trees[m], pad_depth)
-            labels[m] = f"epoch {epoch}"
-        grow = flags.access & active
+            run.refit(pool_states[m], pool_actions[m], keep[m], self.pad_depth)
+            run.label = f"epoch {epoch}"
+        data = state.data
+        grow = self.flags.access & active
         if bool(grow.any()):
-            data, unlabelled = _aggregate_group_jit(
-                env,
-                expert,
-                _stack(padded),
-                data,
-                epoch_keys.aggregate,
-                grow,
-                spec,
+            padded = stack_members([r.padded for r in runs])
+            data, unlabelled = aggregate_group(
+                self.env, self.expert, padded, data, keys.aggregate, grow, self.spec
             )
             if int(unlabelled):
-                raise GailjaxError(nonfinite_message(expert, int(unlabelled)))
-
-    if not all(stopped):
-        final_keys = _epoch_keys(keys, first.epochs + 1).selection
-        returns = np.asarray(
-            _tree_returns_jit(env, _stack(padded), final_keys, first.n_eval_episodes)
-        )
-        for m, (config, _) in enumerate(members):
-            if not stopped[m]:
-                stats = return_stats(returns[m])
-                candidates[m].append(_candidate(labels[m], member_trees[m], config, stats))
-
-    data_host = jax.tree.map(np.asarray, data)
-    results = []
-    for m, (config, seed) in enumerate(members):
-        member_data = PairBuffer(
-            data_host.states[m], data_host.actions[m], data_host.count[m]
-        ).to_dataset()
-        results.append(
-            extraction_from_candidates(
-                "gail",
-                env.name,
-                candidates[m],
-                config={
-                    **config.to_dict(),
-                    "seed": seed,
-                    "stopped_early": stopped[m],
-                    # the early stop's target: the expert's return on selection episodes
-                    "expert_selection_reward": expert_stats[seed].to_dict(),
-                },
-                expert_data=member_data,
-                history=history[m],
-                expert_data_returns=initial_returns[seed],
-            )
-        )
-    return results
+                raise GailjaxError(nonfinite_message(self.expert, int(unlabelled)))
+        return GroupState(disc=disc_state, data=data)
 
 
 class EpochKeys(NamedTuple):
@@ -383,7 +437,7 @@ class EpochKeys(NamedTuple):
     internal: jax.Array  # dropout, cost draws, acceptance coins (algorithm stream)
 
 
-def _epoch_keys(keys, epoch: int) -> EpochKeys:
+def epoch_keys(keys, epoch: int) -> EpochKeys:
     def stack(make):
         return jnp.stack([jax.random.fold_in(make(k), epoch) for k in keys])
 
@@ -410,13 +464,8 @@ def _check_group(configs) -> None:
             )
 
 
-def _candidate(label, tree, config: GAILConfig, stats) -> Candidate:
-    return Candidate(
-        label=label, tree=tree, arrays=trees.compile_tree(tree, config.depth), reward=stats
-    )
-
-
-def _stack(items):
+def stack_members(items):
+    """Pytrees stacked on a new leading member axis ``[G, ...]``."""
     return jax.tree.map(lambda *xs: jnp.stack(xs), *items)
 
 
@@ -441,10 +490,10 @@ def _tree_returns(env, arrays, keys, n_episodes: int):
     return jax.vmap(returns)(arrays, keys)
 
 
-_tree_returns_jit = jax.jit(_tree_returns, static_argnames=("n_episodes",))
+tree_returns = jax.jit(_tree_returns, static_argnames=("n_episodes",))
 
 
-def _features(expert, states, actions, with_cost, spec: GroupSpec):
+def discriminator_inputs(expert, states, actions, with_cost, spec: GroupSpec):
     """Discriminator inputs ``[s, a, c]``, the action as its integer index; ``c = c(s)`` where
     ``with_cost`` (a traced bool), else 0."""
     if spec.any_cost:
@@ -456,7 +505,7 @@ def _features(expert, states, actions, with_cost, spec: GroupSpec):
     return jnp.concatenate(parts, axis=1)
 
 
-def _generator_pairs(env, arrays, data: PairBuffer, key, own_generator, spec: GroupSpec):
+def generator_pairs(env, arrays, data: PairBuffer, key, own_generator, spec: GroupSpec):
     """tau_G: T's own rollouts until N pairs (episode after episode) where ``own_generator``,
     else ``(s, T(s))`` on the states of tau_E."""
     on_expert_states = trees.predict_batch(arrays, data.states)
@@ -482,23 +531,44 @@ def _generator_pairs(env, arrays, data: PairBuffer, key, own_generator, spec: Gr
     return states, jnp.where(own_generator, buffer.actions, on_expert_states)
 
 
-def _prepare(env, expert, arrays, data: PairBuffer, key, flags: Flags, spec: GroupSpec):
+class Generated(NamedTuple):
+    """Step 2 of one member: tau_G and both sides' discriminator inputs, rows ``[C, ...]``."""
+
+    states: jax.Array  # tau_G's states
+    actions: jax.Array  # tau_G's actions (the tree's)
+    expert_x: jax.Array  # discriminator inputs [s, a, c] of tau_E
+    gen_x: jax.Array  # discriminator inputs of tau_G
+    train_rows: jax.Array  # rows the discriminator trains on (valid, past the held-out 20%)
+    val_rows: jax.Array  # the held-out first 20% of valid rows (only reported)
+
+
+def generate(env, expert, arrays, data: PairBuffer, key, flags: Flags, spec: GroupSpec):
     """Step 2 for one member: generator pairs and both sides' discriminator inputs."""
     n = data.count
     n_val = (n // 5).astype(jnp.int32)  # floor(0.2 N): held out, only reported
     rows = jnp.arange(data.capacity)
     valid = rows < n
-    gen_states, gen_actions = _generator_pairs(env, arrays, data, key, flags.own_generator, spec)
-    expert_x = _features(expert, data.states, data.actions, flags.discriminate_with_cost, spec)
-    gen_x = _features(expert, gen_states, gen_actions, flags.discriminate_with_cost, spec)
-    train_rows = valid & (rows >= n_val)
-    val_rows = valid & (rows < n_val)
-    return gen_states, gen_actions, expert_x, gen_x, train_rows, val_rows
+    gen_states, gen_actions = generator_pairs(env, arrays, data, key, flags.own_generator, spec)
+    with_cost = flags.discriminate_with_cost
+    return Generated(
+        states=gen_states,
+        actions=gen_actions,
+        expert_x=discriminator_inputs(expert, data.states, data.actions, with_cost, spec),
+        gen_x=discriminator_inputs(expert, gen_states, gen_actions, with_cost, spec),
+        train_rows=valid & (rows >= n_val),
+        val_rows=valid & (rows < n_val),
+    )
 
 
-def _accept(expert, params, data, gen, key, sample_with_cost, spec: GroupSpec):
+def accept(expert, params, data, gen: Generated, key, sample_with_cost, spec: GroupSpec):
     """Step 4 for one member: the pool, cost sampling, and acceptance with probability D(x)."""
-    gen_states, gen_actions, expert_x, gen_x, _, val_rows = gen
+    gen_states, gen_actions, expert_x, gen_x, val_rows = (
+        gen.states,
+        gen.actions,
+        gen.expert_x,
+        gen.gen_x,
+        gen.val_rows,
+    )
     key_draw, key_expert, key_gen, key_drawn = jax.random.split(key, 4)
     n = data.count
     rows = jnp.arange(data.capacity)
@@ -541,16 +611,15 @@ def _select_group(
     cost sampling, acceptance. Members not ``active`` (stopped early) keep their state."""
     split = jax.vmap(lambda k: jax.random.split(k, 2))(key_internal)
     key_train, key_accept = split[:, 0], split[:, 1]
-    gen = jax.vmap(lambda a, d, k, f: _prepare(env, expert, a, d, k, f, spec))(
+    gen = jax.vmap(lambda a, d, k, f: generate(env, expert, a, d, k, f, spec))(
         arrays, data, key_gen, flags
     )
-    _, _, expert_x, gen_x, train_rows, _ = gen
-    train_rows = train_rows & active[:, None]
+    train_rows = gen.train_rows & active[:, None]
     trained, disc_metrics = disc.train_group(
         disc_state,
-        expert_x,
+        gen.expert_x,
         train_rows,
-        gen_x,
+        gen.gen_x,
         train_rows,
         key_train,
         spec.disc_steps,
@@ -558,7 +627,7 @@ def _select_group(
     )
     disc_state = _where_member(active, trained, disc_state)
     pool_states, pool_actions, keep, info = jax.vmap(
-        lambda p, d, g, k, s: _accept(expert, p, d, g, k, s, spec)
+        lambda p, d, g, k, s: accept(expert, p, d, g, k, s, spec)
     )(disc_state.params, data, gen, key_accept, flags.sample_with_cost)
     info = {
         "disc_loss_first": disc_metrics.loss_first,
@@ -601,8 +670,10 @@ def _aggregate_group(env, expert, arrays, data, keys, grow, spec: GroupSpec):
     return _where_member(grow, grown, data), jnp.sum(jnp.where(grow, unlabelled, 0))
 
 
-_select_group_jit = jax.jit(_select_group, static_argnames=("spec",))
-_aggregate_group_jit = jax.jit(_aggregate_group, static_argnames=("spec",))
+select_group = jax.jit(_select_group, static_argnames=("spec",))
+select_group.__doc__ = _select_group.__doc__
+aggregate_group = jax.jit(_aggregate_group, static_argnames=("spec",))
+aggregate_group.__doc__ = _aggregate_group.__doc__
 
 
 def _warn_about_paper_code_costs(expert, data: PairBuffer, env: EnvSpec) -> None:

@@ -16,6 +16,8 @@ is left.
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -23,11 +25,29 @@ import numpy as np
 from gailjax import costs as costs_lib
 from gailjax import envs as envs_lib
 from gailjax import protocol, trees
-from gailjax.algorithms.base import Candidate, Extraction, extraction_from_candidates
+from gailjax.algorithms.base import (
+    Candidate,
+    Extraction,
+    IterativeConfig,
+    extraction_from_candidates,
+    setting,
+)
 from gailjax.envs import EnvSpec
 from gailjax.metrics import evaluate, label_states
 from gailjax.policies import Policy, check_expert_for_env
-from gailjax.rollout import Dataset, _check_positive_int, rollout
+from gailjax.rollout import Dataset, rollout
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class VIPERConfig(IterativeConfig):
+    """Settings of VIPER (``episodes_per_iteration`` is the VIPER paper's ``n_batch``)."""
+
+    episodes_per_iteration: int = setting(
+        10, "the tree's episodes per round (VIPER's n_batch)", check="positive"
+    )
+    sample_budget: int = setting(
+        20_000, "pairs resampled (by Q-gap weight) for each round's fit", check="positive"
+    )
 
 
 def q_gap_weights(expert, states) -> np.ndarray:
@@ -66,24 +86,21 @@ def successive_halving(env, candidates, key, n_episodes: int):
 def viper(
     env: str | EnvSpec,
     expert: Policy,
+    config: VIPERConfig | None = None,
     *,
-    depth: int = 3,
-    iterations: int = 10,
-    n_batch: int = 10,
-    sample_budget: int = 20_000,
-    ccp_alpha: float = trees.PAPER_CCP_ALPHA,
-    n_eval_episodes: int = 50,
     seed: int = 0,
+    **settings,
 ) -> Extraction:
-    """VIPER with the Q-gap weights of ``expert`` (an :class:`~gailjax.policies.Expert`)."""
+    """VIPER with the Q-gap weights of ``expert`` (an :class:`~gailjax.policies.Expert`).
+
+    ``config`` is a :class:`VIPERConfig` (default: its defaults); ``settings`` replace any of
+    its fields.
+    """
+    config = VIPERConfig.build(config, **settings)
     env = envs_lib.make(env)
     check_expert_for_env(expert, env)
     costs_lib.check_expert_has_values(expert, "VIPER's Q-gap weights")
-    depth = trees.check_depth(depth)
-    iterations = _check_positive_int(iterations, "iterations")
-    n_batch = _check_positive_int(n_batch, "n_batch")
-    sample_budget = _check_positive_int(sample_budget, "sample_budget")
-    n_eval_episodes = _check_positive_int(n_eval_episodes, "n_eval_episodes")
+    depth, n_batch, iterations = config.depth, config.episodes_per_iteration, config.iterations
     keys = protocol.algorithm_keys(seed)
     traj = rollout(env, expert, keys.expert_data, n_batch)
     mask = np.asarray(traj.mask)
@@ -95,12 +112,12 @@ def viper(
         key_draw = jax.random.fold_in(keys.algorithm, i)
         key_roll = jax.random.fold_in(keys.training, i)
         all_states, all_labels = np.concatenate(states), np.concatenate(labels)
-        draws = resample(key_draw, np.concatenate(weights), sample_budget)
+        draws = resample(key_draw, np.concatenate(weights), config.sample_budget)
         tree = trees.fit(
             all_states[draws],
             all_labels[draws],
             max_depth=depth,
-            ccp_alpha=ccp_alpha,
+            ccp_alpha=config.ccp_alpha,
             random_state=seed,
         )
         arrays = trees.compile_tree(tree, depth)
@@ -120,7 +137,9 @@ def viper(
         labels.append(np.asarray(label_states(expert, own.obs))[mask])
         weights.append(q_gap_weights(expert, visited))
 
-    best, evaluations = successive_halving(env, arrays_list, keys.selection, n_eval_episodes)
+    best, evaluations = successive_halving(
+        env, arrays_list, keys.selection, config.selection_episodes
+    )
     candidates = tuple(
         Candidate(f"iteration {i + 1}", fitted[i], arrays_list[i], evaluations[i])
         for i in range(iterations)
@@ -130,15 +149,7 @@ def viper(
         "viper",
         env.name,
         candidates,
-        config={
-            "depth": depth,
-            "iterations": iterations,
-            "n_batch": n_batch,
-            "sample_budget": sample_budget,
-            "ccp_alpha": ccp_alpha,
-            "n_eval_episodes": n_eval_episodes,
-            "seed": seed,
-        },
+        config={**config.to_dict(), "seed": seed},
         expert_data=data,
         history=history,
         best=best,  # by successive halving, not by the last evaluation alone

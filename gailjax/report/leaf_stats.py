@@ -15,6 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from gailjax import trees
+from gailjax.checks import check_states
 from gailjax.errors import GailjaxError
 from gailjax.trees import TreeArrays
 
@@ -34,7 +35,7 @@ def heap_leaf_index(arrays: TreeArrays, states) -> np.ndarray:
 
     ``arrays.leaf_action[heap_leaf_index(arrays, s)]`` equals ``trees.predict(arrays, s)``.
     """
-    x = trees.check_states(states, name="states", allow_inf=True, n_features=arrays.n_features)
+    x = check_states(states, name="states", allow_inf=True, n_features=arrays.n_features)
     x = np.atleast_2d(x)
     feature = np.asarray(arrays.feature)
     threshold = np.asarray(arrays.threshold)

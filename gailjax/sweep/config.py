@@ -21,10 +21,10 @@ import tomllib
 from pathlib import Path
 
 from gailjax.algorithms import GAILConfig
+from gailjax.checks import MAX_DEPTH
 from gailjax.envs import ENV_NAMES
 from gailjax.errors import GailjaxError, GailjaxFileNotFoundError
 from gailjax.sweep.grid import OPTION_NAMES, OTHER_ALGORITHMS, RunSpec, paper_grid
-from gailjax.trees import MAX_DEPTH
 
 PRESETS = {
     "paper": "the paper's grid: 3 envs x depth 1-3 x 16 option combinations x 2 runs (288 GAIL "

@@ -5,12 +5,30 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import json
+from typing import NamedTuple
 
 from gailjax.algorithms.gail import FLAG_FIELDS
 from gailjax.envs import ENV_NAMES
 from gailjax.errors import GailjaxError
 
 OPTION_NAMES = FLAG_FIELDS  # GAIL's four options, in the paper's column order (C-F)
+
+
+class Options(NamedTuple):
+    """GAIL's four options of a run, by name (the paper's columns C-F, in that order)."""
+
+    own_generator_trajectories: bool = False
+    access_to_expert: bool = False
+    sample_with_cost: bool = False
+    discriminate_with_cost: bool = False
+
+    @property
+    def code(self) -> str:
+        """``"0101"``: the options as the run key spells them."""
+        return "".join("1" if o else "0" for o in self)
+
+
+assert Options._fields == OPTION_NAMES  # one order for the key, the tables and GAILConfig
 
 
 @dataclasses.dataclass(frozen=True)
@@ -21,7 +39,7 @@ class RunSpec:
     env: str
     depth: int
     run: int  # the paper's "run": a fresh one-episode expert trajectory each
-    options: tuple[bool, bool, bool, bool] = (False, False, False, False)  # GAIL's four flags
+    options: Options = Options()  # GAIL's four options
     replicate: int = 0  # BC baselines: several trees per (env, depth, run)
 
     @property
@@ -32,14 +50,17 @@ class RunSpec:
         (``protocol.evaluation_key(seed, replicate)``)."""
         return 1000 * self.run
 
+    def __post_init__(self):
+        object.__setattr__(self, "options", Options(*(bool(o) for o in self.options)))
+
     @property
     def key(self) -> str:
-        flags = "".join("1" if o else "0" for o in self.options)
-        return f"{self.algorithm}/{self.env}/d{self.depth}/o{flags}/run{self.run}/r{self.replicate}"
+        code = self.options.code
+        return f"{self.algorithm}/{self.env}/d{self.depth}/o{code}/run{self.run}/r{self.replicate}"
 
     def to_dict(self) -> dict:
         out = dataclasses.asdict(self)
-        out["options"] = dict(zip(OPTION_NAMES, self.options, strict=True))
+        out["options"] = self.options._asdict()
         out["seed"] = self.seed
         out["key"] = self.key
         return out
@@ -47,14 +68,13 @@ class RunSpec:
     @classmethod
     def from_dict(cls, d: dict) -> RunSpec:
         options = d["options"]
-        if isinstance(options, dict):
-            options = tuple(bool(options[name]) for name in OPTION_NAMES)
+        options = Options(**options) if isinstance(options, dict) else Options(*options)
         return cls(
             algorithm=d["algorithm"],
             env=d["env"],
             depth=int(d["depth"]),
             run=int(d["run"]),
-            options=tuple(options),
+            options=options,
             replicate=int(d.get("replicate", 0)),
         )
 
@@ -81,7 +101,7 @@ def paper_grid(
         if algorithm not in OTHER_ALGORITHMS:
             raise GailjaxError(f"others: expected some of {OTHER_ALGORITHMS}, got {algorithm!r}")
     specs = [
-        RunSpec("gail", env, depth, run, tuple(options))
+        RunSpec("gail", env, depth, run, Options(*options))
         for env, depth, run in itertools.product(envs, depths, runs)
         for options in itertools.product((False, True), repeat=4)
     ]

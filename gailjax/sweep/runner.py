@@ -34,18 +34,17 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from gailjax import cache, discriminator, protocol
-from gailjax.algorithms import GAILConfig, aggrevate, behavioural_cloning, dagger, viper
+from gailjax.algorithms import GAILConfig, algorithm, behavioural_cloning
 from gailjax.algorithms.gail import disc_input_dim, gail_group
 from gailjax.envs import make
 from gailjax.errors import GailjaxError
 from gailjax.experts.zoo import zoo_expert
 from gailjax.provenance import versions
-from gailjax.sweep.grid import ALGORITHMS, OPTION_NAMES, RunSpec
+from gailjax.sweep.grid import ALGORITHMS, RunSpec
 from gailjax.sweep.store import Store
 
 TEST_SEED = 0  # the sweep's shared expert test set: protocol.expert_test_set(env, expert, 0)
 N_TEST_EPISODES = 100
-EXTRACTORS = {"dagger": dagger, "viper": viper, "aggrevate": aggrevate}
 GROUP_SIZE = 16
 # one compute thread per worker: at these matrix sizes XLA gains little from a second thread,
 # and two single-threaded workers get more done than one two-threaded process
@@ -97,7 +96,7 @@ class GroupTask:
     @property
     def program(self) -> tuple:
         """What fixes this task's compiled programs: tasks with the same program reuse them."""
-        access = self.specs[0].options[OPTION_NAMES.index("access_to_expert")]
+        access = self.specs[0].options.access_to_expert
         return (self.algorithm, self.env, self.algorithm == "gail" and access)
 
     def cost_estimate(self) -> float:
@@ -155,8 +154,7 @@ def plan(
     buckets: dict[tuple, list[RunSpec]] = defaultdict(list)
     for spec in specs:
         if spec.algorithm == "gail":
-            access = spec.options[OPTION_NAMES.index("access_to_expert")]
-            buckets[("gail", spec.env, spec.depth, access)].append(spec)
+            buckets[("gail", spec.env, spec.depth, spec.options.access_to_expert)].append(spec)
         elif spec.algorithm in ALGORITHMS:
             buckets[(spec.algorithm, spec.env)].append(spec)
         else:
@@ -204,12 +202,7 @@ def _extract(task: GroupTask, expert) -> list:
     settings = dict(task.gail_settings)
     if task.algorithm == "gail":
         members = [
-            (
-                GAILConfig(
-                    depth=s.depth, **dict(zip(OPTION_NAMES, s.options, strict=True)), **settings
-                ),
-                s.seed,
-            )
+            (GAILConfig(depth=s.depth, **s.options._asdict(), **settings), s.seed)
             for s in task.specs
         ]
         return gail_group(task.env, expert, members, pad_depth=task.pad_depth)
@@ -221,16 +214,16 @@ def _extract(task: GroupTask, expert) -> list:
                 task.env,
                 expert,
                 depth=s.depth,
-                n_expert_episodes=settings.get("n_expert_episodes", 1),
-                pairing=settings.get("pairing", "state"),
+                n_expert_episodes=settings.get("n_expert_episodes", GAILConfig.n_expert_episodes),
+                pairing=settings.get("pairing", GAILConfig.pairing),
                 seed=s.seed,
                 random_state=s.seed + s.replicate,
             )
             for s in task.specs
         ]
     # DAgger, VIPER, AggreVaTe with their defaults, one after another
-    extract = EXTRACTORS[task.algorithm]
-    return [extract(task.env, expert, depth=s.depth, seed=s.seed) for s in task.specs]
+    run = algorithm(task.algorithm).run
+    return [run(task.env, expert, depth=s.depth, seed=s.seed) for s in task.specs]
 
 
 def run_task(task: GroupTask | dict) -> list[dict]:

@@ -1,0 +1,104 @@
+"""The checks every public boundary shares: each written once, each error naming the argument.
+
+A ground-floor module (it imports only :mod:`gailjax.errors` and numpy), so every room
+above can use it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gailjax.errors import GailjaxError, GailjaxTypeError
+
+MAX_DEPTH = 16  # compiled trees have 2**(d+1) - 1 nodes
+
+
+def check_positive_int(value, name: str) -> int:
+    """``value`` as an ``int`` if it is an integer >= 1 (``True`` is not one)."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise GailjaxError(f"{name}: expected an integer >= 1, got {value!r}")
+    return int(value)
+
+
+def check_nonnegative(value, name: str) -> float:
+    """``value`` as a ``float`` if it is a finite number >= 0."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise GailjaxError(f"{name}: expected a number >= 0, got {value!r}")
+    if not np.isfinite(value) or value < 0:
+        raise GailjaxError(f"{name}: expected a finite value >= 0, got {value}")
+    return float(value)
+
+
+def check_unit_interval(value, name: str) -> float:
+    """``value`` as a ``float`` if it is a number in ``[0, 1]``."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise GailjaxError(f"{name}: expected a number in [0, 1], got {value!r}")
+    if not 0.0 <= value <= 1.0:
+        raise GailjaxError(f"{name}: expected a number in [0, 1], got {value}")
+    return float(value)
+
+
+def check_flag(value, name: str) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise GailjaxError(f"{name}: expected True or False, got {value!r}")
+    return bool(value)
+
+
+def check_choice(value, choices, name: str):
+    if value not in choices:
+        raise GailjaxError(f"{name}: expected one of {tuple(choices)}, got {value!r}")
+    return value
+
+
+def check_seed(seed, name: str = "seed") -> int:
+    """An integer seed in ``[0, 2**32)`` (what ``jax.random.key`` takes without wrapping)."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise GailjaxError(f"{name}: expected an integer, got {seed!r}")
+    if not 0 <= int(seed) < 2**32:
+        raise GailjaxError(f"{name}: expected an integer in [0, 2**32), got {seed}")
+    return int(seed)
+
+
+def check_depth(max_depth, name: str = "max_depth") -> int:
+    """A tree depth in ``[1, MAX_DEPTH]``."""
+    if isinstance(max_depth, bool) or not isinstance(max_depth, (int, np.integer)):
+        raise GailjaxError(f"{name}: expected an integer >= 1, got {max_depth!r}")
+    if max_depth < 1:
+        raise GailjaxError(f"{name}: a tree needs depth >= 1, got {max_depth}")
+    if max_depth > MAX_DEPTH:
+        raise GailjaxError(
+            f"{name}: {max_depth} is too deep to compile (capacity 2**(d+1)-1 nodes); "
+            f"use <= {MAX_DEPTH} (readable trees are depth 1-5)"
+        )
+    return int(max_depth)
+
+
+def check_states(
+    states, *, name: str, allow_inf: bool = False, n_features: int | None = None
+) -> np.ndarray:
+    """float32 ``[N, d]`` (or ``[d]``) states; NaN is always an error, +-inf unless allowed."""
+    arr = np.asarray(states)
+    if arr.dtype == object or not (
+        np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)
+    ):
+        raise GailjaxTypeError(f"{name}: expected numeric states, got dtype {arr.dtype}")
+    if arr.ndim not in (1, 2):
+        raise GailjaxError(
+            f"{name}: expected shape [N, n_features] or [n_features], got {arr.shape}"
+        )
+    if n_features is not None and arr.shape[-1] != n_features:
+        raise GailjaxError(
+            f"{name}: states have {arr.shape[-1]} features but the tree was fitted on {n_features}"
+        )
+    with np.errstate(over="ignore"):
+        arr = arr.astype(np.float32, copy=False)
+    if np.isnan(arr).any():  # fast check first; locate only on failure
+        nan_rows = np.isnan(arr.reshape(-1, arr.shape[-1])).any(axis=-1)
+        first = int(np.argmax(nan_rows))
+        raise GailjaxError(
+            f"{name}: contains NaN ({int(nan_rows.sum())} state(s), first at row {first}); "
+            "a NaN state has no place in a decision tree: clean or drop it first"
+        )
+    if not allow_inf and np.isinf(arr).any():
+        raise GailjaxError(f"{name}: contains +-inf (or values beyond float32 range)")
+    return arr

@@ -1,0 +1,211 @@
+"""The main job as one library call: extract a tree, evaluate it by the protocol, save it.
+
+``gailjax extract`` is :func:`extract` then :func:`save`; the Python API and the notebooks
+call the same two functions, so the command line adds only parsing and printing::
+
+    result = gj.extract("CartPole-v1", "zoo", gj.BCConfig(depth=2), seed=0)
+    print(result.rules)
+    result.record.reward, result.record.fidelity_expert_states
+    gj.job.save(result, "runs/cartpole")
+
+A saved folder holds ``results.json`` (settings, metrics, rules), ``tree.json`` (the tree as
+plain data), ``tree.pkl`` (a scikit-learn estimator, for scikit-learn users) and
+``rules.txt``. :func:`load_results` and :func:`read_tree` read a folder back without running
+any code from it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pickle
+import time
+from pathlib import Path
+
+from sklearn.tree import DecisionTreeClassifier
+
+from gailjax import envs as envs_lib
+from gailjax import protocol, trees
+from gailjax.algorithms import Algorithm, Extraction, TreeConfig, algorithm, algorithm_of
+from gailjax.envs import EnvSpec
+from gailjax.errors import GailjaxError, GailjaxFileNotFoundError
+from gailjax.files import prepare_output_folder, read_json, write_atomic
+from gailjax.policies import Policy
+from gailjax.protocol import Evaluated, Evaluation
+from gailjax.provenance import versions
+
+RESULTS_FIELDS = ("env", "algorithm", "expert", "config", "evaluation")
+
+
+@dataclasses.dataclass(frozen=True)
+class Result:
+    """An extraction and its evaluation by the protocol: what ``gailjax extract`` prints and
+    saves."""
+
+    env: EnvSpec
+    expert: Policy
+    expert_spec: str | None  # "zoo", "controller", a file; None for a Policy object
+    extraction: Extraction
+    evaluated: Evaluated
+    seed: int
+    n_eval_episodes: int
+    seconds: float
+
+    @property
+    def algorithm(self) -> str:
+        return self.extraction.algorithm
+
+    @property
+    def record(self) -> Evaluation:
+        return self.evaluated.record
+
+    @property
+    def rules(self) -> str:
+        return trees.rules(self.extraction.arrays, self.env.feature_names, self.env.action_names)
+
+    def to_dict(self) -> dict:
+        """``results.json``: plain JSON, everything needed to repeat or report the run."""
+        ex = self.extraction
+        return {
+            "env": self.env.name,
+            "algorithm": ex.algorithm,
+            "expert": {"spec": self.expert_spec, "name": self.expert.name},
+            "config": ex.config,
+            "evaluation": {"seed": self.seed, "n_episodes": self.n_eval_episodes},
+            "metrics": self.record.to_dict(),
+            "n_expert_pairs": ex.n_expert_pairs,
+            "candidates": [
+                {"label": c.label, "reward": None if c.reward is None else c.reward.to_dict()}
+                for c in ex.candidates
+            ],
+            "history": list(ex.history),
+            "n_leaves": ex.arrays.n_leaves,
+            "feature_names": list(self.env.feature_names),
+            "action_names": list(self.env.action_names),
+            "rules": self.rules,
+            "seconds": self.seconds,
+            "versions": versions(),
+        }
+
+
+def resolve(name: str | None, config: TreeConfig | None, settings: dict):
+    """``(Algorithm, config)`` from an algorithm name and/or a config, with ``settings``
+    replacing fields: a config names its algorithm; a name alone takes that algorithm's
+    defaults (``"bc"`` when neither is given)."""
+    if config is None:
+        found = algorithm(name or "bc")
+    else:
+        found = algorithm_of(config)
+        if name is not None and name != found.name:
+            raise GailjaxError(
+                f"algorithm: {name!r} does not match the config, a {type(config).__name__}"
+            )
+    return found, found.config.build(config, **settings)
+
+
+def extract(
+    env: str | EnvSpec,
+    expert: Policy | str,
+    config: TreeConfig | None = None,
+    *,
+    algorithm: str | None = None,
+    seed: int = 0,
+    n_eval_episodes: int = 100,
+    **settings,
+) -> Result:
+    """Extract a tree from ``expert`` on ``env`` and evaluate it by :mod:`gailjax.protocol`.
+
+    ``expert`` is a :class:`~gailjax.policies.Policy` or a spec: ``"zoo"`` (the shipped DQN),
+    ``"controller"`` or a ``.msgpack`` file from ``gailjax train-expert``. ``config`` is an
+    algorithm's config (:class:`~gailjax.algorithms.BCConfig`, ``GAILConfig``, ...), or give
+    ``algorithm="gail"`` and its ``settings`` as keywords. The evaluation uses ``seed``'s
+    evaluation and test-set streams over ``n_eval_episodes`` episodes: no episode the
+    algorithm trained or selected on is measured on.
+    """
+    from gailjax.checks import check_positive_int
+    from gailjax.experts.zoo import resolve_expert
+
+    found, config = resolve(algorithm, config, settings)
+    n_eval_episodes = check_positive_int(n_eval_episodes, "n_eval_episodes")
+    env = envs_lib.make(env)
+    spec = expert if isinstance(expert, str) else None
+    if spec is not None:
+        expert = resolve_expert(spec, env)
+    started = time.perf_counter()
+    extraction = found.run(env, expert, config, seed=seed)
+    evaluated = protocol.evaluate_tree(
+        env, expert, extraction, seed=seed, n_episodes=n_eval_episodes
+    )
+    return Result(
+        env=env,
+        expert=expert,
+        expert_spec=spec,
+        extraction=extraction,
+        evaluated=evaluated,
+        seed=seed,
+        n_eval_episodes=n_eval_episodes,
+        seconds=time.perf_counter() - started,
+    )
+
+
+def default_folder(env: str, found: Algorithm | str, depth: int, seed: int) -> Path:
+    name = found if isinstance(found, str) else found.name
+    return Path("runs") / f"{env}-{name}-depth{depth}-seed{seed}"
+
+
+def save(result: Result, out: str | Path) -> list[Path]:
+    """Write the result's folder (each file atomically); returns the files written."""
+    out = prepare_output_folder(Path(out))
+    files = {
+        "results.json": json.dumps(result.to_dict(), indent=2).encode(),
+        "tree.json": json.dumps(trees.tree_to_json(result.extraction.tree)).encode(),
+        "tree.pkl": pickle.dumps(result.extraction.tree),
+        "rules.txt": (result.rules + "\n").encode(),
+    }
+    for name, data in files.items():
+        write_atomic(out / name, data)
+    return [out / name for name in files]
+
+
+def load_results(folder: str | Path) -> dict:
+    """``results.json`` of a saved folder, checked for the fields a report needs."""
+    path = Path(folder) / "results.json"
+    if not path.exists():
+        raise GailjaxFileNotFoundError(
+            f"RESULTS_DIR: {path} not found; point at an output folder of `gailjax extract`"
+        )
+    results = read_json(path, "RESULTS_DIR")
+    missing = [k for k in RESULTS_FIELDS if not isinstance(results, dict) or k not in results]
+    if missing:
+        raise GailjaxError(
+            f"RESULTS_DIR: {path} has no {missing}; it was not written by this version's "
+            "`gailjax extract` (run the extract again)"
+        )
+    return results
+
+
+def read_tree(folder: str | Path, trust_pickle: bool = False) -> DecisionTreeClassifier:
+    """The tree of a saved folder: tree.json (plain data), or with ``trust_pickle`` a
+    tree.pkl (a pickle runs code while it loads: only for files you trust)."""
+    folder = Path(folder)
+    json_path, pickle_path = folder / "tree.json", folder / "tree.pkl"
+    if json_path.exists():
+        return trees.tree_from_json(read_json(json_path, "RESULTS_DIR"), source=str(json_path))
+    if not pickle_path.exists():
+        raise GailjaxFileNotFoundError(
+            f"RESULTS_DIR: neither {json_path} nor {pickle_path} found; point at an output "
+            "folder of `gailjax extract`"
+        )
+    if not trust_pickle:
+        raise GailjaxError(
+            f"RESULTS_DIR: {folder} has a tree.pkl but no tree.json. Reading a pickle runs any "
+            "code it contains; pass --trust-pickle only if you trust whoever wrote the file, or "
+            "run the extract again (it writes tree.json)"
+        )
+    try:
+        tree = pickle.loads(pickle_path.read_bytes())
+    except Exception as err:  # a damaged pickle fails in many ways
+        raise GailjaxError(f"RESULTS_DIR: cannot read {pickle_path} ({err})") from err
+    if not isinstance(tree, DecisionTreeClassifier) or not hasattr(tree, "tree_"):
+        raise GailjaxError(f"RESULTS_DIR: {pickle_path} does not hold a fitted tree")
+    return tree
