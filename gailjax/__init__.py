@@ -1,10 +1,25 @@
 """gailjax: readable decision trees extracted from black-box RL policies, with batched JAX
 rollouts and vectorised fidelity."""
 
-from gailjax import algorithms, envs, experts, metrics, policies, protocol, rollout, trees
-from gailjax.algorithms import Candidate, Extraction, GAILConfig, behavioural_cloning, gail
+from gailjax import algorithms, envs, experts, job, metrics, policies, protocol, rollout, trees
+from gailjax.algorithms import (
+    ALGORITHMS,
+    AggreVaTeConfig,
+    BCConfig,
+    Candidate,
+    DAggerConfig,
+    Extraction,
+    GAILConfig,
+    VIPERConfig,
+    aggrevate,
+    behavioural_cloning,
+    dagger,
+    gail,
+    viper,
+)
 from gailjax.envs import ENV_NAMES, EnvSpec, make
 from gailjax.experts import zoo_expert
+from gailjax.job import Result, extract
 from gailjax.metrics import (
     ReturnStats,
     evaluate,
@@ -29,23 +44,31 @@ from gailjax.trees import TreeArrays, as_policy, compile_tree, fit, predict, pre
 __version__ = "0.1.0"
 
 __all__ = [
+    "ALGORITHMS",
     "ENV_NAMES",
+    "AggreVaTeConfig",
+    "BCConfig",
     "Candidate",
+    "DAggerConfig",
     "Dataset",
     "EnvSpec",
     "Expert",
     "Extraction",
     "GAILConfig",
     "Policy",
+    "Result",
     "ReturnStats",
     "Trajectories",
     "TreeArrays",
+    "VIPERConfig",
     "Evaluation",
+    "aggrevate",
     "algorithms",
     "as_policy",
     "behavioural_cloning",
     "compile_tree",
     "controller",
+    "dagger",
     "envs",
     "evaluate",
     "expert_from_flax",
@@ -55,12 +78,14 @@ __all__ = [
     "evaluate_tree",
     "evaluate_trees",
     "expert_test_set",
+    "extract",
     "fidelity",
     "fidelity_batch",
     "fidelity_on_trajectories",
     "fit",
     "gail",
     "from_function",
+    "job",
     "make",
     "metrics",
     "policies",
@@ -73,5 +98,6 @@ __all__ = [
     "to_dataset",
     "trajectory_similarity",
     "trees",
+    "viper",
     "zoo_expert",
 ]

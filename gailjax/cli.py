@@ -281,8 +281,8 @@ def add_config_flags(parser: argparse.ArgumentParser) -> None:
 
 
 def config_from_args(args):
-    """``(Algorithm, config)`` for ``--algo`` from the config flags given; a flag of another
-    algorithm, or a bad value, is an error naming the flag."""
+    """``(Algorithm, config)`` for ``--algo`` from the config flags given. A bad value is an
+    error naming the flag; a flag of another algorithm is ignored with a warning."""
     from gailjax.job import resolve
 
     found = ALGORITHMS[args.algo]
@@ -293,8 +293,8 @@ def config_from_args(args):
         foreign.insert(0, "all_options")
     if foreign:
         flags = ", ".join(f"--{n.replace('_', '-')}" for n in foreign)
-        raise GailjaxError(f"{flags}: not a setting of --algo {args.algo} (see --help)")
-    settings = {name: getattr(args, name) for name in given}
+        _say(f"warning: {flags}: not a setting of --algo {args.algo}; ignored (see --help)")
+    settings = {name: getattr(args, name) for name in given if name in own}
     if args.all_options:
         settings.update(dict.fromkeys(FLAG_FIELDS, True))
     try:

@@ -20,6 +20,7 @@ from __future__ import annotations
 import functools
 from typing import Any, NamedTuple
 
+import chex
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
@@ -179,6 +180,11 @@ def train_group(
     so a half-empty buffer costs about half as much, with no recompilation. Rows outside a
     member's own valid rows add exact zeros.
     """
+    # the shapes this docstring promises, checked once at trace time (free at run time)
+    chex.assert_rank([expert_x, gen_x, expert_mask, gen_mask, key], [3, 3, 2, 2, 1])
+    chex.assert_equal_shape([expert_x, gen_x])
+    chex.assert_equal_shape([expert_mask, gen_mask, expert_x[..., 0]])
+    chex.assert_tree_shape_prefix((state, key), expert_x.shape[:1])
     n_group, rows = expert_x.shape[:2]
     long = chunk_rows_for(rows) if chunk_rows is None else int(chunk_rows)
     tails = tuple(t for t in TAIL_ROWS if t < long) + (long,)

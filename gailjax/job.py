@@ -132,7 +132,7 @@ def extract(
     if spec is not None:
         expert = resolve_expert(spec, env)
     started = time.perf_counter()
-    extraction = found.run(env, expert, config, seed=seed)
+    extraction = run_algorithm(found, env, expert, config, seed)
     evaluated = protocol.evaluate_tree(
         env, expert, extraction, seed=seed, n_episodes=n_eval_episodes
     )
@@ -146,6 +146,11 @@ def extract(
         n_eval_episodes=n_eval_episodes,
         seconds=time.perf_counter() - started,
     )
+
+
+def run_algorithm(found: Algorithm, env: EnvSpec, expert: Policy, config, seed: int):
+    """The extraction alone (no evaluation): the algorithm's own function with its config."""
+    return found.run(env, expert, config, seed=seed)
 
 
 def default_folder(env: str, found: Algorithm | str, depth: int, seed: int) -> Path:

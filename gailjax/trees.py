@@ -16,7 +16,9 @@ arithmetic, ``node = 2 node + 1 + (x[f] > t)``, with no branches and no child po
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import NamedTuple
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -38,7 +40,9 @@ class TreeArrays:
     ``x[feature[i]] <= threshold[i]``) and ``2i+2``; after exactly ``d`` steps a sample reaches
     heap node ``h`` and is given ``leaf_action[h - (2**d - 1)]``. A scikit-learn leaf above depth
     ``d`` is padded with filler splits (``is_split`` False) whose descendants all carry its action,
-    so the walk needs no branches and every tree of one depth has the same shapes.
+    so the walk needs no branches and every tree of one depth has the same shapes. A filler
+    split's threshold is ``+inf``: every state goes left there, so each scikit-learn leaf is
+    reached at exactly one heap leaf (its leftmost), which numbers the leaves.
     """
 
     feature: jax.Array  # [2**d - 1] int32
@@ -142,7 +146,7 @@ def compile_tree(tree: DecisionTreeClassifier, max_depth: int | None = None) -> 
         raise GailjaxError(f"max_depth: the tree has depth {t.max_depth} > {max_depth}")
     n_splits, n_leaves = 2**max_depth - 1, 2**max_depth
     feature = np.zeros(n_splits, np.int32)
-    threshold = np.zeros(n_splits, np.float32)
+    threshold = np.full(n_splits, np.inf, np.float32)  # filler: every state goes left
     is_split = np.zeros(n_splits, bool)
     leaf_action = np.zeros(n_leaves, np.int32)
     node_action = np.asarray(tree.classes_)[np.argmax(t.value[:, 0, :], axis=1)]
@@ -186,27 +190,30 @@ def float32_floor(threshold) -> np.ndarray:
 # --- predicting -----------------------------------------------------------------------------------
 
 
-def predict_one(tree: TreeArrays, obs: jax.Array) -> jax.Array:
-    """The tree's action for ONE observation ``[n_features]``; jittable, vmap it for batches."""
+def leaf_index(tree: TreeArrays, obs: jax.Array) -> jax.Array:
+    """THE walk: the heap leaf (``0 .. 2**d - 1``) ONE observation ``[n_features]`` reaches,
+    ``node = 2 node + 1 + (x[f] > t)`` for ``d`` steps; jittable, vmap it for batches."""
+    chex.assert_shape(obs, (tree.n_features,))  # one state (trace time); vmap for batches
     node = jnp.int32(0)
     for _ in range(tree.max_depth):
         go_right = obs[tree.feature[node]] > tree.threshold[node]
         node = 2 * node + 1 + go_right.astype(jnp.int32)
-    return tree.leaf_action[node - (tree.leaf_action.shape[-1] - 1)]
+    return node - (tree.leaf_action.shape[-1] - 1)
+
+
+def predict_one(tree: TreeArrays, obs: jax.Array) -> jax.Array:
+    """The tree's action for ONE observation ``[n_features]``; jittable, vmap it for batches."""
+    return tree.leaf_action[leaf_index(tree, obs)]
 
 
 predict_batch = jax.vmap(predict_one, in_axes=(None, 0))
 """The tree's actions for ``[N, n_features]`` observations; jittable."""
 
 _predict_batch_jit = jax.jit(predict_batch)
+_leaf_index_batch_jit = jax.jit(jax.vmap(leaf_index, in_axes=(None, 0)))
 
 
-def predict(tree: TreeArrays | DecisionTreeClassifier, states) -> np.ndarray:
-    """Checked batch prediction: exactly ``sklearn``'s ``predict`` on the same states.
-
-    ``states`` is one state ``[n_features]`` or a batch ``[N, n_features]``; +-inf is allowed
-    (it goes past every threshold), NaN is an error.
-    """
+def _checked(tree, states) -> tuple[TreeArrays, np.ndarray, bool]:
     if isinstance(tree, DecisionTreeClassifier):
         tree = compile_tree(tree)
     if not isinstance(tree, TreeArrays):
@@ -216,9 +223,27 @@ def predict(tree: TreeArrays | DecisionTreeClassifier, states) -> np.ndarray:
         )
     states = check_states(states, name="states", allow_inf=True, n_features=tree.n_features)
     single = states.ndim == 1
-    batch = states[None] if single else states
+    return tree, states[None] if single else states, single
+
+
+def predict(tree: TreeArrays | DecisionTreeClassifier, states) -> np.ndarray:
+    """Checked batch prediction: exactly ``sklearn``'s ``predict`` on the same states.
+
+    ``states`` is one state ``[n_features]`` or a batch ``[N, n_features]``; +-inf is allowed
+    (it goes past every threshold), NaN is an error.
+    """
+    tree, batch, single = _checked(tree, states)
     # numpy straight into the jitted function: its own host transfer is the cheapest we measured
     out = np.asarray(_predict_batch_jit(tree, batch))
+    return out[0] if single else out
+
+
+def leaf_indices(tree: TreeArrays | DecisionTreeClassifier, states) -> np.ndarray:
+    """The heap leaf each state reaches, checked like :func:`predict`:
+    ``tree.leaf_action[leaf_indices(tree, s)] == predict(tree, s)``, and each index is the
+    ``heap_leaf`` of one of :func:`leaves`' entries."""
+    tree, batch, single = _checked(tree, states)
+    out = np.asarray(_leaf_index_batch_jit(tree, batch))
     return out[0] if single else out
 
 
@@ -237,14 +262,21 @@ def as_policy(tree: TreeArrays | DecisionTreeClassifier, name: str = "tree") -> 
 # --- reading --------------------------------------------------------------------------------------
 
 
-def rules(
-    tree: TreeArrays | DecisionTreeClassifier,
-    feature_names: Sequence[str] | None = None,
-    action_names: Sequence[str] | None = None,
-    *,
-    precision: int = 4,
-) -> str:
-    """The tree as nested ``if``/``else`` text with feature and action names."""
+class Step(NamedTuple):
+    """One step of :func:`walk`, the tree read depth-first, left before right."""
+
+    kind: str  # "if" (a split, before its left subtree), "else" (before its right), "leaf"
+    depth: int  # 0 at the root
+    feature: int = -1  # "if" / "else": the split's feature
+    threshold: float = 0.0  # "if" / "else": x[feature] <= threshold goes left
+    heap_leaf: int = -1  # "leaf": its index into leaf_action
+    action: int = -1  # "leaf": its action
+    number: int = 0  # "leaf": 1, 2, ... left to right
+
+
+def walk(tree: TreeArrays | DecisionTreeClassifier) -> list[Step]:
+    """The tree's real splits and leaves in reading order (filler splits skipped): the one
+    reading of the heap that :func:`rules`, :func:`leaves` and the report use."""
     if isinstance(tree, DecisionTreeClassifier):
         tree = compile_tree(tree)
     feature = np.asarray(tree.feature)
@@ -252,36 +284,100 @@ def rules(
     is_split = np.asarray(tree.is_split)
     leaf_action = np.asarray(tree.leaf_action)
     n_splits = len(feature)
+    steps: list[Step] = []
+    n_leaves = 0
+
+    def visit(heap: int, depth: int):
+        nonlocal n_leaves
+        if heap >= n_splits or not is_split[heap]:
+            while heap < n_splits:  # filler: its leftmost heap leaf stands for the leaf
+                heap = 2 * heap + 1
+            leaf, n_leaves = heap - n_splits, n_leaves + 1
+            action = int(leaf_action[leaf])
+            steps.append(Step("leaf", depth, heap_leaf=leaf, action=action, number=n_leaves))
+            return
+        split = dict(depth=depth, feature=int(feature[heap]), threshold=float(threshold[heap]))
+        steps.append(Step("if", **split))
+        visit(2 * heap + 1, depth + 1)
+        steps.append(Step("else", **split))
+        visit(2 * heap + 2, depth + 1)
+
+    visit(0, 0)
+    return steps
+
+
+class Leaf(NamedTuple):
+    """One leaf of the tree: its number, where it sits on the heap, its action and the path."""
+
+    number: int  # 1, 2, ... left to right, as rules(numbered=True) prints them
+    heap_leaf: int  # index into TreeArrays.leaf_action (what leaf_indices returns)
+    action: int
+    conditions: tuple[str, ...]  # e.g. ("pole angle <= 0.01", "cart velocity > -0.3")
+
+
+def _namer(tree: TreeArrays, feature_names, action_names, precision: int):
     fnames = list(feature_names) if feature_names is not None else None
     if fnames is not None and len(fnames) != tree.n_features:
         raise GailjaxError(
             f"feature_names: {len(fnames)} names for a tree on {tree.n_features} features"
         )
 
-    def fname(i):
-        return fnames[i] if fnames is not None else f"x[{i}]"
+    def condition(step: Step, side: str) -> str:
+        name = fnames[step.feature] if fnames is not None else f"x[{step.feature}]"
+        return f"{name} {side} {step.threshold:.{precision}g}"
 
-    def aname(a):
+    def action(a: int) -> str:
         if action_names is not None and 0 <= a < len(action_names):
             return f"{action_names[a]} (action {a})"
         return f"action {a}"
 
-    lines: list[str] = []
+    return condition, action
 
-    def visit(heap: int, indent: int):
-        pad = "    " * indent
-        if heap >= n_splits or not is_split[heap]:
-            while heap < n_splits:  # filler: all leaves below carry the same action
-                heap = 2 * heap + 1
-            lines.append(f"{pad}{aname(int(leaf_action[heap - n_splits]))}")
-            return
-        name, t = fname(int(feature[heap])), f"{float(threshold[heap]):.{precision}g}"
-        lines.append(f"{pad}if {name} <= {t}:")
-        visit(2 * heap + 1, indent + 1)
-        lines.append(f"{pad}else:  # {name} > {t}")
-        visit(2 * heap + 2, indent + 1)
 
-    visit(0, 0)
+def leaves(
+    tree: TreeArrays | DecisionTreeClassifier,
+    feature_names: Sequence[str] | None = None,
+    *,
+    precision: int = 4,
+) -> list[Leaf]:
+    """The tree's leaves, left to right, with the conditions on the way to each."""
+    if isinstance(tree, DecisionTreeClassifier):
+        tree = compile_tree(tree)
+    condition, _ = _namer(tree, feature_names, None, precision)
+    path: list[str] = []
+    found = []
+    for step in walk(tree):
+        del path[step.depth :]
+        if step.kind == "leaf":
+            found.append(Leaf(step.number, step.heap_leaf, step.action, tuple(path)))
+        else:
+            path.append(condition(step, "<=" if step.kind == "if" else ">"))
+    return found
+
+
+def rules(
+    tree: TreeArrays | DecisionTreeClassifier,
+    feature_names: Sequence[str] | None = None,
+    action_names: Sequence[str] | None = None,
+    *,
+    precision: int = 4,
+    numbered: bool = False,
+) -> str:
+    """The tree as nested ``if``/``else`` text with feature and action names; with
+    ``numbered``, each leaf's line ends in ``# leaf k`` (the numbers of :func:`leaves`)."""
+    if isinstance(tree, DecisionTreeClassifier):
+        tree = compile_tree(tree)
+    condition, action = _namer(tree, feature_names, action_names, precision)
+    lines = []
+    for step in walk(tree):
+        pad = "    " * step.depth
+        if step.kind == "if":
+            lines.append(f"{pad}if {condition(step, '<=')}:")
+        elif step.kind == "else":
+            lines.append(f"{pad}else:  # {condition(step, '>')}")
+        else:
+            number = f"  # leaf {step.number}" if numbered else ""
+            lines.append(f"{pad}{action(step.action)}{number}")
     return "\n".join(lines)
 
 

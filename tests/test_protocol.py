@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import gailjax as gj
-from gailjax import cli, metrics, protocol, rollout, trees
+from gailjax import cli, job, metrics, protocol, rollout, trees
 from gailjax.algorithms import GAILConfig, behavioural_cloning, dagger, gail, viper
 from gailjax.sweep import RunSpec
 from gailjax.sweep.runner import GroupTask, plan, run_task
@@ -106,7 +106,7 @@ def test_streams_are_independent_of_any_split_an_algorithm_makes():
 def test_cli_extract_end_to_end_and_no_training_episode_is_measured_on(
     algo, tmp_path, monkeypatch, capsys
 ):
-    spy = StartSpy(monkeypatch, cli, "_run_algorithm")
+    spy = StartSpy(monkeypatch, job, "run_algorithm")
     out = tmp_path / algo
     argv = ["extract", "--algo", algo, "--env", "MountainCar-v0", "--depth", "2", "--seed", "3"]
     assert cli.main([*argv, *CLI_ARGS[algo], "--n-eval-episodes", "20", "--out", str(out)]) == 0

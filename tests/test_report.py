@@ -11,7 +11,7 @@ from matplotlib import image as mpimg
 
 import gailjax as gj
 from gailjax import cli, metrics, protocol, trees
-from gailjax.report import heap_leaf_index, leaf_statistics, leaves, write_report
+from gailjax.report import leaf_statistics, write_report
 from gailjax.rollout import rollout
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -135,11 +135,11 @@ def test_leaf_index_matches_predict_and_counts_sum():
     mask = np.asarray(traj.mask)
     states = np.asarray(traj.obs)[mask]
     arrays = extraction.arrays
-    heap = heap_leaf_index(arrays, states)
+    heap = trees.leaf_indices(arrays, states)
     np.testing.assert_array_equal(
         np.asarray(arrays.leaf_action)[heap], trees.predict(arrays, states)
     )
-    leaf_list = leaves(arrays, env.feature_names)
+    leaf_list = trees.leaves(arrays, env.feature_names)
     assert len(leaf_list) == arrays.n_leaves
     stats = leaf_statistics(arrays, leaf_list, states, np.asarray(traj.actions)[mask])
     assert sum(s["n_states"] for s in stats) == int(mask.sum())
@@ -151,7 +151,7 @@ def test_leaf_index_of_a_shallow_leaf_is_unique():
     states = np.array([[0.0, 0.0], [1.0, 5.0], [2.0, -5.0], [3.0, 1.0]], np.float32)
     tree = trees.fit(states, [0, 0, 1, 1], max_depth=1, ccp_alpha=0.0)
     arrays = trees.compile_tree(tree, max_depth=3)
-    leaf_list = leaves(arrays, ["a", "b"])
+    leaf_list = trees.leaves(arrays, ["a", "b"])
     assert [leaf.conditions for leaf in leaf_list] == [("a <= 1.5",), ("a > 1.5",)]
     stats = leaf_statistics(arrays, leaf_list, states, [0, 1, 1, 1])
     assert [s["n_states"] for s in stats] == [2, 2]

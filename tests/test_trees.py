@@ -1,5 +1,6 @@
 """gailjax.trees: the compiled predictor is exactly scikit-learn's; the API checks its input."""
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -214,3 +215,38 @@ def test_empty_and_mismatched_data():
 def test_unfitted_tree_is_an_error():
     with pytest.raises(ValueError, match="tree: expected a fitted"):
         trees.compile_tree(DecisionTreeClassifier())
+
+
+class TestTheWalkWithAndWithoutJit(chex.TestCase):
+    """The one walk gives scikit-learn's answer traced or eager (chex variants)."""
+
+    @chex.variants(with_jit=True, without_jit=True)
+    def test_predict_one_and_leaf_index_are_sklearns(self):
+        rng = np.random.default_rng(5)
+        X = rng.normal(size=(300, 3)).astype(np.float32)
+        y = (X[:, 0] + X[:, 1] ** 2 > 0.5).astype(int) + (X[:, 2] > 1)
+        tree = trees.fit(X, y, max_depth=3, ccp_alpha=0.0)
+        arrays = trees.compile_tree(tree, max_depth=4)  # padded: filler splits on the way
+        predict_one = self.variant(trees.predict_one)
+        leaf_index = self.variant(trees.leaf_index)
+        states = X[:40]
+        got = [int(predict_one(arrays, jnp.asarray(x))) for x in states]
+        np.testing.assert_array_equal(got, tree.predict(states))
+        heap = [int(leaf_index(arrays, jnp.asarray(x))) for x in states]
+        by_leaf = {leaf.heap_leaf: leaf for leaf in trees.leaves(arrays)}
+        assert set(heap) <= set(by_leaf)  # filler sends a state to its leaf's one heap leaf
+        # scikit-learn's own leaf of each state, numbered left to right, is the same leaf
+        sk_leaves = tree.apply(states)
+        order = {node: i + 1 for i, node in enumerate(_sklearn_leaves_in_order(tree))}
+        assert [by_leaf[h].number for h in heap] == [order[n] for n in sk_leaves]
+
+
+def _sklearn_leaves_in_order(tree):
+    t, out, stack = tree.tree_, [], [0]
+    while stack:
+        node = stack.pop()
+        if t.children_left[node] == -1:
+            out.append(node)
+        else:
+            stack += [t.children_right[node], t.children_left[node]]
+    return out

@@ -33,6 +33,7 @@ import dataclasses
 import warnings
 from typing import NamedTuple
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -609,6 +610,10 @@ def _select_group(
 ):
     """Steps 2-4 for a whole group: generator pairs, G discriminators trained side by side,
     cost sampling, acceptance. Members not ``active`` (stopped early) keep their state."""
+    # every member's inputs carry the group axis first (trace-time check)
+    chex.assert_tree_shape_prefix(
+        (arrays, disc_state, data, key_gen, key_internal, flags, active), active.shape
+    )
     split = jax.vmap(lambda k: jax.random.split(k, 2))(key_internal)
     key_train, key_accept = split[:, 0], split[:, 1]
     gen = jax.vmap(lambda a, d, k, f: generate(env, expert, a, d, k, f, spec))(

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import flax.linen as nn
 import jax
@@ -195,41 +195,93 @@ def double_dqn_targets(rewards, terminated, next_q_online, next_q_target, gamma)
     return rewards + gamma * (1.0 - jnp.asarray(terminated, jnp.float32)) * next_q
 
 
-def _train(env: EnvSpec, module: QNetwork, config: DQNConfig, key: jax.Array):
-    gym_env, env_params = env.env, env.params
-    key_init, key_reset, key_loop = jax.random.split(key, 3)
-    params = module.init(key_init, jnp.zeros(env.obs_dim, jnp.float32))
-    optimizer = optax.chain(
-        optax.clip_by_global_norm(config.max_grad_norm), optax.adam(config.learning_rate)
-    )
-    opt_state = optimizer.init(params)
-    obs, env_state = jax.vmap(gym_env.reset, in_axes=(0, None))(
-        jax.random.split(key_reset, config.n_envs), env_params
-    )
-    n = config.buffer_size
-    replay = Replay(
-        obs=jnp.zeros((n, env.obs_dim), jnp.float32),
-        actions=jnp.zeros(n, jnp.int32),
-        rewards=jnp.zeros(n, jnp.float32),
-        next_obs=jnp.zeros((n, env.obs_dim), jnp.float32),
-        terminated=jnp.zeros(n, bool),
-        position=jnp.int32(0),
-        size=jnp.int32(0),
-    )
-    q_batch = jax.vmap(module.apply, in_axes=(None, 0))
-    decay_steps = max(config.eps_decay_fraction * config.total_steps, 1.0)
+class Learner(NamedTuple):
+    """What a gradient step changes (the optax pattern: parameters and optimiser state)."""
 
-    def td_loss(p, target_p, batch):
+    params: Any
+    target_params: Any
+    opt_state: Any
+    n_updates: jax.Array
+
+
+class Exploration(NamedTuple):
+    """Per environment: the random action being repeated and how many steps it has left."""
+
+    action: jax.Array
+    left: jax.Array
+
+
+class TrainState(NamedTuple):
+    """The whole trainer's state, carried through one ``lax.scan``."""
+
+    learner: Learner
+    replay: Replay
+    obs: jax.Array  # [n_envs, obs_dim]
+    env_state: Any
+    env_steps: jax.Array
+    exploration: Exploration
+
+
+class Best(NamedTuple):
+    """The best greedy parameters so far, by the mean return of the periodic evaluations."""
+
+    params: Any
+    mean_return: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class _Trainer:
+    """Double DQN on ``n_envs`` vectorised environments; every method is jittable."""
+
+    env: EnvSpec
+    module: QNetwork
+    config: DQNConfig
+
+    @property
+    def optimizer(self):
+        c = self.config
+        return optax.chain(optax.clip_by_global_norm(c.max_grad_norm), optax.adam(c.learning_rate))
+
+    def q_batch(self, params, obs):
+        return jax.vmap(self.module.apply, in_axes=(None, 0))(params, obs)
+
+    def init(self, key_init, key_reset) -> TrainState:
+        env, c = self.env, self.config
+        params = self.module.init(key_init, jnp.zeros(env.obs_dim, jnp.float32))
+        obs, env_state = jax.vmap(env.env.reset, in_axes=(0, None))(
+            jax.random.split(key_reset, c.n_envs), env.params
+        )
+        n = c.buffer_size
+        replay = Replay(
+            obs=jnp.zeros((n, env.obs_dim), jnp.float32),
+            actions=jnp.zeros(n, jnp.int32),
+            rewards=jnp.zeros(n, jnp.float32),
+            next_obs=jnp.zeros((n, env.obs_dim), jnp.float32),
+            terminated=jnp.zeros(n, bool),
+            position=jnp.int32(0),
+            size=jnp.int32(0),
+        )
+        learner = Learner(params, params, self.optimizer.init(params), jnp.int32(0))
+        idle = Exploration(jnp.zeros(c.n_envs, jnp.int32), jnp.zeros(c.n_envs, jnp.int32))
+        return TrainState(learner, replay, obs, env_state, jnp.int32(0), idle)
+
+    def td_loss(self, params, target_params, batch):
         obs_b, act_b, rew_b, next_b, term_b = batch
-        q = jnp.take_along_axis(q_batch(p, obs_b), act_b[:, None], axis=1)[:, 0]
+        q = jnp.take_along_axis(self.q_batch(params, obs_b), act_b[:, None], axis=1)[:, 0]
         target = double_dqn_targets(
-            rew_b, term_b, q_batch(p, next_b), q_batch(target_p, next_b), config.gamma
+            rew_b,
+            term_b,
+            self.q_batch(params, next_b),
+            self.q_batch(target_params, next_b),
+            self.config.gamma,
         )
         return optax.huber_loss(q, jax.lax.stop_gradient(target)).mean()
 
-    def update(carry, key_sample, rb: Replay):
-        p, target_p, o_state, n_updates = carry
-        idx = jax.random.randint(key_sample, (config.batch_size,), 0, jnp.maximum(rb.size, 1))
+    def update(self, learner: Learner, key_sample, rb: Replay) -> Learner:
+        """One Adam step on a uniform minibatch; the target network copied every
+        ``target_update_interval`` updates."""
+        c = self.config
+        idx = jax.random.randint(key_sample, (c.batch_size,), 0, jnp.maximum(rb.size, 1))
         batch = (
             rb.obs[idx],
             rb.actions[idx],
@@ -237,92 +289,95 @@ def _train(env: EnvSpec, module: QNetwork, config: DQNConfig, key: jax.Array):
             rb.next_obs[idx],
             rb.terminated[idx].astype(jnp.float32),
         )
-        grads = jax.grad(td_loss)(p, target_p, batch)
-        updates, o_state = optimizer.update(grads, o_state, p)
-        p = optax.apply_updates(p, updates)
-        n_updates = n_updates + 1
-        copy = n_updates % config.target_update_interval == 0
-        target_p = jax.tree.map(lambda t, q: jnp.where(copy, q, t), target_p, p)
-        return (p, target_p, o_state, n_updates), None
+        grads = jax.grad(self.td_loss)(learner.params, learner.target_params, batch)
+        updates, opt_state = self.optimizer.update(grads, learner.opt_state, learner.params)
+        params = optax.apply_updates(learner.params, updates)
+        n_updates = learner.n_updates + 1
+        copy = n_updates % c.target_update_interval == 0
+        target = jax.tree.map(lambda t, q: jnp.where(copy, q, t), learner.target_params, params)
+        return Learner(params, target, opt_state, n_updates)
 
-    def vector_step(carry, step_key):
-        (p, target_p, o_state, n_updates, rb, obs, env_state, env_steps, explore_run) = carry
-        explore_action, explore_left = explore_run
-        key_eps, key_rand, key_len, key_env, key_upd = jax.random.split(step_key, 5)
+    def act(self, state: TrainState, key_eps, key_rand, key_len):
+        """epsilon-greedy with repeated random actions (runs of 1..max_explore_repeat)."""
+        c, (explore_action, explore_left) = self.config, state.exploration
         eps = jnp.clip(
-            config.eps_start + (config.eps_end - config.eps_start) * env_steps / decay_steps,
-            config.eps_end,
-            config.eps_start,
+            c.eps_start + (c.eps_end - c.eps_start) * state.env_steps / self.decay_steps,
+            c.eps_end,
+            c.eps_start,
         )
-        greedy = jnp.argmax(q_batch(p, obs), axis=1).astype(jnp.int32)
-        new_run = (explore_left == 0) & (jax.random.uniform(key_eps, (config.n_envs,)) < eps)
-        random_action = jax.random.randint(key_rand, (config.n_envs,), 0, env.n_actions)
-        run_length = jax.random.randint(key_len, (config.n_envs,), 1, config.max_explore_repeat + 1)
+        greedy = jnp.argmax(self.q_batch(state.learner.params, state.obs), axis=1)
+        new_run = (explore_left == 0) & (jax.random.uniform(key_eps, (c.n_envs,)) < eps)
+        random_action = jax.random.randint(key_rand, (c.n_envs,), 0, self.env.n_actions)
+        run_length = jax.random.randint(key_len, (c.n_envs,), 1, c.max_explore_repeat + 1)
         explore_action = jnp.where(new_run, random_action, explore_action)
         explore_left = jnp.where(new_run, run_length, explore_left)
-        action = jnp.where(explore_left > 0, explore_action, greedy)
-        explore_run = (explore_action, jnp.maximum(explore_left - 1, 0))
+        action = jnp.where(explore_left > 0, explore_action, greedy.astype(jnp.int32))
+        return action, Exploration(explore_action, jnp.maximum(explore_left - 1, 0))
+
+    @property
+    def decay_steps(self) -> float:
+        return max(self.config.eps_decay_fraction * self.config.total_steps, 1.0)
+
+    def vector_step(self, state: TrainState, step_key):
+        """One step of every environment, stored, then ``updates_per_step`` updates once
+        ``learning_starts`` steps are in the buffer."""
+        env, c = self.env, self.config
+        key_eps, key_rand, key_len, key_env, key_upd = jax.random.split(step_key, 5)
+        action, exploration = self.act(state, key_eps, key_rand, key_len)
         next_obs, env_state, reward, terminated, _, info = jax.vmap(
-            gym_env.step, in_axes=(0, 0, 0, None)
-        )(jax.random.split(key_env, config.n_envs), env_state, action, env_params)
-        write = (rb.position + jnp.arange(config.n_envs)) % n
+            env.env.step, in_axes=(0, 0, 0, None)
+        )(jax.random.split(key_env, c.n_envs), state.env_state, action, env.params)
+        rb, n = state.replay, c.buffer_size
+        write = (rb.position + jnp.arange(c.n_envs)) % n
         rb = Replay(
-            obs=rb.obs.at[write].set(obs),
+            obs=rb.obs.at[write].set(state.obs),
             actions=rb.actions.at[write].set(action),
             rewards=rb.rewards.at[write].set(reward.astype(jnp.float32)),
             next_obs=rb.next_obs.at[write].set(info["final_observation"]),
             terminated=rb.terminated.at[write].set(terminated),
-            position=(rb.position + config.n_envs) % n,
-            size=jnp.minimum(rb.size + config.n_envs, n),
+            position=(rb.position + c.n_envs) % n,
+            size=jnp.minimum(rb.size + c.n_envs, n),
         )
-        env_steps = env_steps + config.n_envs
+        env_steps = state.env_steps + c.n_envs
 
-        def learn(c):
-            keys = jax.random.split(key_upd, config.updates_per_step)
-            c, _ = jax.lax.scan(lambda c_, k: update(c_, k, rb), c, keys)
-            return c
+        def learn(learner):
+            keys = jax.random.split(key_upd, c.updates_per_step)
+            learner, _ = jax.lax.scan(lambda l_, k: (self.update(l_, k, rb), None), learner, keys)
+            return learner
 
-        p, target_p, o_state, n_updates = jax.lax.cond(
-            env_steps >= config.learning_starts,
-            learn,
-            lambda c: c,
-            (p, target_p, o_state, n_updates),
-        )
-        carry = (p, target_p, o_state, n_updates, rb, next_obs, env_state, env_steps, explore_run)
-        return carry, None
+        learner = jax.lax.cond(env_steps >= c.learning_starts, learn, lambda l_: l_, state.learner)
+        return TrainState(learner, rb, next_obs, env_state, env_steps, exploration), None
 
-    def chunk(carry, chunk_key):
-        train_carry, best_params, best_return = carry
+    def chunk(self, carry, chunk_key):
+        """``steps_per_eval`` vector steps, then a greedy evaluation; keep the best params."""
+        state, best = carry
         key_steps, key_eval = jax.random.split(chunk_key)
-        train_carry, _ = jax.lax.scan(
-            vector_step, train_carry, jax.random.split(key_steps, config.steps_per_eval)
+        state, _ = jax.lax.scan(
+            self.vector_step, state, jax.random.split(key_steps, self.config.steps_per_eval)
         )
-        p = train_carry[0]
-        policy = network_expert(module, p, env, name="dqn (training)", check=False)
-        mean_return = rollout_batch(env, policy, key_eval, config.eval_episodes).returns.mean()
+        p = state.learner.params
+        policy = network_expert(self.module, p, self.env, name="dqn (training)", check=False)
+        mean_return = rollout_batch(
+            self.env, policy, key_eval, self.config.eval_episodes
+        ).returns.mean()
         jax.debug.callback(_report_progress, mean_return)
-        better = mean_return >= best_return
-        best_params = jax.tree.map(lambda b, q: jnp.where(better, q, b), best_params, p)
-        best_return = jnp.where(better, mean_return, best_return)
-        return (train_carry, best_params, best_return), mean_return
+        better = mean_return >= best.mean_return
+        best = Best(
+            params=jax.tree.map(lambda b, q: jnp.where(better, q, b), best.params, p),
+            mean_return=jnp.where(better, mean_return, best.mean_return),
+        )
+        return (state, best), mean_return
 
-    explore_run = (jnp.zeros(config.n_envs, jnp.int32), jnp.zeros(config.n_envs, jnp.int32))
-    train_carry = (
-        params,
-        params,
-        opt_state,
-        jnp.int32(0),
-        replay,
-        obs,
-        env_state,
-        jnp.int32(0),
-        explore_run,
+
+def _train(env: EnvSpec, module: QNetwork, config: DQNConfig, key: jax.Array):
+    trainer = _Trainer(env, module, config)
+    key_init, key_reset, key_loop = jax.random.split(key, 3)
+    state = trainer.init(key_init, key_reset)
+    best = Best(state.learner.params, jnp.float32(-jnp.inf))
+    (_, best), eval_returns = jax.lax.scan(
+        trainer.chunk, (state, best), jax.random.split(key_loop, config.n_evals)
     )
-    carry = (train_carry, params, jnp.float32(-jnp.inf))
-    (_, best_params, _), eval_returns = jax.lax.scan(
-        chunk, carry, jax.random.split(key_loop, config.n_evals)
-    )
-    return best_params, eval_returns
+    return best.params, eval_returns
 
 
 # Progress is reported through one module-level host function (a fresh callback per call would

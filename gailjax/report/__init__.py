@@ -5,15 +5,12 @@ trajectory plots, and every number, written into one folder (Markdown and self-c
     write_report(extraction, env, expert, "runs/report")
 """
 
-from gailjax.report.leaf_stats import Leaf, heap_leaf_index, leaf_statistics, leaves
+from gailjax.report.leaf_stats import leaf_statistics
 from gailjax.report.writer import FIGURES, write_report, write_report_for_tree
 
 __all__ = [
     "FIGURES",
-    "Leaf",
-    "heap_leaf_index",
     "leaf_statistics",
-    "leaves",
     "write_report",
     "write_report_for_tree",
 ]

@@ -110,7 +110,7 @@ def write_report_for_tree(
     test_set = evaluated.test_set
     expert_traj, tree_traj = evaluated.expert_episodes, evaluated.tree_episodes
 
-    leaf_list = leaves_lib.leaves(arrays, env.feature_names)
+    leaf_list = trees.leaves(arrays, env.feature_names)
     mask = np.asarray(test_set.mask)
     expert_states = np.asarray(test_set.obs, np.float32)[mask]
     expert_actions = np.asarray(test_set.actions)[mask]
@@ -135,7 +135,7 @@ def write_report_for_tree(
     write_atomic(out_dir / "metrics.json", (json.dumps(numbers, indent=2) + "\n").encode())
 
     title = f"{algorithm} tree for {env.name} ({arrays.n_leaves} leaves)"
-    rules_text = leaves_lib.annotated_rules(arrays, env.feature_names, env.action_names)
+    rules_text = trees.rules(arrays, env.feature_names, env.action_names, numbered=True)
     rules_md = _rules_markdown(title, rules_text, leaf_list, numbers, env)
     write_atomic(out_dir / "rules.md", rules_md.encode())
     plots.plot_tree_diagram(tree, env, title, out_dir / "tree.png")
