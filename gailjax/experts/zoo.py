@@ -174,9 +174,26 @@ def load(path: str | Path) -> Expert:
     return network_expert(module, params, env, name=name)
 
 
-def resolve_expert(spec: str, env: str | EnvSpec):
-    """``"zoo"`` (the shipped DQN), ``"controller"`` (closed-form) or a ``.msgpack`` path."""
+SB3_PREFIX = "sb3:"
+
+
+def resolve_expert(spec: str, env: str | EnvSpec, vecnormalize: str | Path | None = None):
+    """``"zoo"`` (the shipped DQN), ``"controller"`` (closed-form), a ``.msgpack`` path, or
+    ``"sb3:PATH.zip"`` (a Stable-Baselines3 model, with its ``vecnormalize`` statistics if the
+    model was trained under VecNormalize)."""
     env = envs_lib.make(env)
+    if spec.startswith(SB3_PREFIX):
+        from gailjax.experts.sb3 import expert_from_sb3
+
+        path = spec[len(SB3_PREFIX) :]
+        if not path:
+            raise GailjaxError("expert: 'sb3:' needs a path, e.g. sb3:my_model.zip")
+        return expert_from_sb3(path, vecnormalize=vecnormalize, env=env)
+    if vecnormalize is not None:
+        raise GailjaxError(
+            f"--vecnormalize: only an SB3 expert (--expert sb3:PATH.zip) takes VecNormalize "
+            f"statistics, not {spec!r}"
+        )
     if spec == "zoo":
         return zoo_expert(env.name)
     if spec == "controller":
@@ -185,7 +202,7 @@ def resolve_expert(spec: str, env: str | EnvSpec):
     if path.suffix != ".msgpack":
         raise GailjaxError(
             f"expert: expected 'zoo', 'controller' or a .msgpack file written by "
-            f"`gailjax train-expert`, got {spec!r}"
+            f"`gailjax train-expert` (or sb3:PATH.zip, a Stable-Baselines3 model), got {spec!r}"
         )
     meta = read_metadata(path) if path.exists() else None
     if meta is not None and meta["env"] != env.name:

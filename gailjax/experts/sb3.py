@@ -1,0 +1,500 @@
+"""Stable-Baselines3 experts without PyTorch: an SB3 ``.zip`` becomes a pure JAX network.
+
+An SB3 model file is a zip holding ``data`` (JSON: spaces, policy class, policy kwargs) and
+``policy.pth`` (the policy's ``state_dict``, a PyTorch pickle). We read the weights with a
+restricted unpickler (:mod:`gailjax.experts.safe_pickle`: no code from the file runs), take the
+layer sizes from the weights themselves, and the activation from ``data`` where it is plain
+JSON. Supported: MlpPolicy of
+
+- ``DQN``:  ``q = q_net(obs)``, an MLP ``Linear, act, ..., Linear``; values are Q-values;
+- ``QR-DQN`` (sb3-contrib): the same MLP outputs ``n_quantiles x n_actions`` quantiles; the
+  Q-value of an action is the mean of its quantiles, as QR-DQN's own ``predict``;
+- ``PPO`` / ``A2C``: ``logits = action_net(policy_net(obs))``, where ``policy_net`` is
+  ``(Linear, act)*`` (after an older SB3's ``shared_net``); values are the raw logits (their
+  softmax is the policy, their argmax ``predict(deterministic=True)``).
+
+With a ``vecnormalize.pkl`` the network sees SB3's normalised observation
+``clip((obs - mean) / sqrt(var + eps), -clip_obs, clip_obs)``, so the expert takes the
+environment's raw observations. The network is a plain function of its params, inside
+``jit`` like any gailjax expert: rollouts need no host callback.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import re
+import zipfile
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gailjax.errors import GailjaxError, GailjaxFileNotFoundError
+from gailjax.experts.safe_pickle import Inert, read_torch_state, read_vecnormalize
+from gailjax.policies import Expert, check_expert_for_env, expert_from_function
+
+ACTIVATIONS = {
+    "relu": jax.nn.relu,
+    "tanh": jnp.tanh,
+    "sigmoid": jax.nn.sigmoid,
+    "elu": jax.nn.elu,
+    "leaky_relu": jax.nn.leaky_relu,  # torch's default negative slope, 0.01, is jax's too
+    "gelu": functools.partial(jax.nn.gelu, approximate=False),  # torch's default: exact erf
+    "silu": jax.nn.silu,
+    "softplus": jax.nn.softplus,
+    "identity": lambda x: x,
+}
+# torch.nn class name -> our name
+_TORCH_ACTIVATIONS = {
+    "ReLU": "relu",
+    "Tanh": "tanh",
+    "Sigmoid": "sigmoid",
+    "ELU": "elu",
+    "LeakyReLU": "leaky_relu",
+    "GELU": "gelu",
+    "SiLU": "silu",
+    "Softplus": "softplus",
+    "Identity": "identity",
+}
+# SB3's default activation per policy family
+_DEFAULT_ACTIVATION = {"dqn": "relu", "qrdqn": "relu", "actor_critic": "tanh"}
+_FAMILY_NAMES = {"dqn": "DQN", "qrdqn": "QR-DQN", "actor_critic": "PPO/A2C"}
+
+
+@dataclasses.dataclass(frozen=True)
+class SB3Network:
+    """What was read from an SB3 file: the layers, their activation and how to read the output."""
+
+    family: str  # "dqn", "qrdqn" or "actor_critic"
+    algorithm: str  # "DQN", "QR-DQN", "PPO", "A2C" (or "PPO/A2C" where the file does not say)
+    layers: tuple[tuple[np.ndarray, np.ndarray], ...]  # (weight [out, in], bias [out]) in order
+    activation: str
+    n_actions: int
+    n_quantiles: int = 1
+    obs_mean: np.ndarray | None = None  # VecNormalize: float32 [obs_dim]
+    obs_std: np.ndarray | None = None  # sqrt(var + eps), float32 [obs_dim]
+    clip_obs: float | None = None
+
+    @property
+    def obs_dim(self) -> int:
+        return int(self.layers[0][0].shape[1])
+
+    @property
+    def kind(self) -> str:
+        return "logits" if self.family == "actor_critic" else "q_values"
+
+    def params(self) -> dict:
+        """The network's parameters as a dict of jnp arrays (the traced half of the pair)."""
+        params = {
+            f"layer_{i}": {"weight": jnp.asarray(w), "bias": jnp.asarray(b)}
+            for i, (w, b) in enumerate(self.layers)
+        }
+        if self.obs_mean is not None:
+            params["obs_mean"] = jnp.asarray(self.obs_mean)
+            params["obs_std"] = jnp.asarray(self.obs_std)
+        return params
+
+
+def network_values(
+    params: dict,
+    obs: jax.Array,
+    *,
+    activation: str,
+    family: str,
+    n_actions: int,
+    n_quantiles: int,
+    clip_obs: float | None,
+) -> jax.Array:
+    """The action values of ONE observation: normalise (VecNormalize), then the MLP.
+
+    ``x_{k+1} = act(W_k x_k + b_k)`` for every layer but the last; DQN's and the actor-critic's
+    last layer is linear (the actor-critic's ``policy_net`` layers all take the activation and
+    ``action_net`` is the last layer). QR-DQN's output ``[n_quantiles * n_actions]`` is read
+    as ``[n_quantiles, n_actions]`` (SB3's ``view``) and averaged over quantiles.
+    """
+    x = jnp.asarray(obs, jnp.float32)
+    if "obs_mean" in params:
+        x = (x - params["obs_mean"]) / params["obs_std"]
+        if clip_obs is not None:
+            x = jnp.clip(x, -clip_obs, clip_obs)
+    act = ACTIVATIONS[activation]
+    n_layers = sum(1 for k in params if k.startswith("layer_"))
+    for i in range(n_layers):
+        layer = params[f"layer_{i}"]
+        x = layer["weight"] @ x + layer["bias"]
+        if i < n_layers - 1:
+            x = act(x)
+    if family == "qrdqn":
+        x = x.reshape(n_quantiles, n_actions).mean(axis=0)
+    return x
+
+
+def expert_from_sb3(
+    path: str | Path,
+    *,
+    vecnormalize: str | Path | None = None,
+    activation: str | None = None,
+    env=None,
+    name: str | None = None,
+) -> Expert:
+    """An SB3 ``DQN``, ``QR-DQN``, ``PPO`` or ``A2C`` MlpPolicy ``.zip`` as a gailjax Expert.
+
+    Args:
+      path: the file ``model.save`` wrote (SB3 with gymnasium, or an older one with gym).
+      vecnormalize: the ``VecNormalize.save`` file of the training environment, if it had one;
+        the expert then normalises the raw observations it is given, as SB3 did in training.
+      activation: the hidden layers' activation (``relu``, ``tanh``, ...), needed only where the
+        file does not say it in plain JSON (a custom activation class); it must agree with the
+        file where the file does say it.
+      env: an environment name or EnvSpec; if given, the model's observation size and action
+        count are checked against it.
+    Raises:
+      GailjaxError naming the file: what is unsupported (CNN policies, Dict observations,
+      continuous actions, ...) or damaged, and a pickle that asks for anything but tensors.
+    """
+    network = read_sb3(path, vecnormalize=vecnormalize, activation=activation)
+    values = functools.partial(
+        _values_with_params,
+        network.params(),
+        activation=network.activation,
+        family=network.family,
+        n_actions=network.n_actions,
+        n_quantiles=network.n_quantiles,
+        clip_obs=network.clip_obs,
+    )
+    expert = expert_from_function(
+        values,
+        obs_dim=network.obs_dim,
+        n_actions=network.n_actions,
+        kind=network.kind,
+        name=name or f"SB3 {network.algorithm} expert {Path(path).name}",
+    )
+    if env is not None:
+        from gailjax import envs as envs_lib
+
+        check_expert_for_env(expert, envs_lib.make(env))
+    return expert
+
+
+def _values_with_params(params, obs, **config):
+    return network_values(params, obs, **config)
+
+
+def read_sb3(
+    path: str | Path, *, vecnormalize: str | Path | None = None, activation: str | None = None
+) -> SB3Network:
+    """Read an SB3 model zip (and optionally its VecNormalize file) into an :class:`SB3Network`."""
+    path = Path(path)
+    data, state = _read_model_zip(path)
+    source = str(path)
+    n_actions = _check_spaces(data, source)
+    family, layers = _layers(state, source)
+    algorithm = _algorithm(data, family)
+    obs_dim = int(layers[0][0].shape[1])
+    shape = _space_shape(data.get("observation_space"))
+    if shape is not None and tuple(shape) != (obs_dim,):
+        raise GailjaxError(
+            f"{source}: its observation space has shape {tuple(shape)} but the first layer "
+            f"takes {obs_dim} inputs (damaged file?)"
+        )
+    n_out = int(layers[-1][0].shape[0])
+    n_quantiles = 1
+    if family == "qrdqn":
+        if n_actions is None or n_out % n_actions:
+            raise GailjaxError(
+                f"{source}: QR-DQN's last layer has {n_out} outputs, not a multiple of the "
+                f"action count {n_actions}"
+            )
+        n_quantiles = n_out // n_actions
+        kwargs_quantiles = _policy_kwargs(data).get("n_quantiles")
+        if kwargs_quantiles is not None and int(kwargs_quantiles) != n_quantiles:
+            raise GailjaxError(
+                f"{source}: policy_kwargs say {kwargs_quantiles} quantiles, the weights "
+                f"{n_quantiles}"
+            )
+    else:
+        if n_actions is not None and n_out != n_actions:
+            raise GailjaxError(
+                f"{source}: the last layer has {n_out} outputs but the action space has "
+                f"{n_actions} actions"
+            )
+        n_actions = n_out
+    network = SB3Network(
+        family=family,
+        algorithm=algorithm,
+        layers=tuple(layers),
+        activation=_activation(data, family, activation, source),
+        n_actions=int(n_actions),
+        n_quantiles=n_quantiles,
+    )
+    if vecnormalize is not None:
+        network = _with_vecnormalize(network, Path(vecnormalize))
+    return network
+
+
+# --- the zip and its data JSON ---------------------------------------------------------------
+
+
+def _read_model_zip(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
+    if not path.is_file():
+        raise GailjaxFileNotFoundError(f"expert: no such SB3 model file {path}")
+    try:
+        with zipfile.ZipFile(path) as archive:
+            names = set(archive.namelist())
+            missing = [n for n in ("data", "policy.pth") if n not in names]
+            if missing:
+                raise GailjaxError(
+                    f"{path}: not a Stable-Baselines3 model file (the zip has no "
+                    f"{' or '.join(missing)}; SB3's model.save writes both)"
+                )
+            data_bytes = archive.read("data")
+            pth = archive.read("policy.pth")
+    except zipfile.BadZipFile as err:
+        raise GailjaxError(
+            f"{path}: not a Stable-Baselines3 model file (not a zip: {err}); pass the .zip "
+            "that model.save wrote"
+        ) from err
+    try:
+        data = json.loads(data_bytes)
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise GailjaxError(f"{path}: its 'data' entry is not JSON ({err})") from err
+    if not isinstance(data, dict):
+        raise GailjaxError(f"{path}: its 'data' entry is not a JSON object")
+    state = read_torch_state(pth, source=f"{path} (policy.pth)")
+    return data, state
+
+
+def _space_type(space) -> str:
+    """The space's class name from SB3's ``:type:`` repr, e.g. ``"<class
+    'gymnasium.spaces.box.Box'>"`` (or ``gym.spaces.box.Box`` in older files) -> ``"Box"``."""
+    if not isinstance(space, dict):
+        return ""
+    match = re.search(r"'([\w.]+)'", str(space.get(":type:", "")))
+    return match.group(1).rsplit(".", 1)[-1] if match else ""
+
+
+def _space_shape(space):
+    if not isinstance(space, dict):
+        return None
+    for key in ("_shape", "shape"):  # "shape" in files of old gym versions
+        shape = space.get(key)
+        if isinstance(shape, list) and all(isinstance(s, int) for s in shape):
+            return shape
+    return None
+
+
+def _check_spaces(data: dict, source: str) -> int | None:
+    """Refuse what gailjax cannot run; the action count where the file says it."""
+    obs_space, action_space = data.get("observation_space"), data.get("action_space")
+    obs_type, action_type = _space_type(obs_space), _space_type(action_space)
+    if obs_type in ("Dict", "Tuple"):
+        raise GailjaxError(
+            f"{source}: {obs_type} observations (a MultiInputPolicy) are not supported; gailjax "
+            "needs a flat Box observation (an MlpPolicy)"
+        )
+    if obs_type and obs_type != "Box":
+        raise GailjaxError(
+            f"{source}: {obs_type} observations are not supported; gailjax needs a flat Box "
+            "observation (an MlpPolicy)"
+        )
+    shape = _space_shape(obs_space)
+    if shape is not None and len(shape) != 1:
+        raise GailjaxError(
+            f"{source}: observations of shape {tuple(shape)} (images, a CnnPolicy) are not "
+            "supported; gailjax needs flat vector observations (an MlpPolicy)"
+        )
+    if action_type == "Box":
+        raise GailjaxError(
+            f"{source}: continuous (Box) actions are not supported; gailjax extracts trees "
+            "of discrete actions (a Discrete action space)"
+        )
+    if action_type and action_type != "Discrete":
+        raise GailjaxError(
+            f"{source}: {action_type} actions are not supported; gailjax needs a Discrete "
+            "action space"
+        )
+    if not action_type:
+        return None
+    try:
+        n = int(action_space.get("n"))  # a string in gymnasium files, an int in old gym ones
+        start = int(action_space.get("start", 0) or 0)
+    except (TypeError, ValueError) as err:
+        raise GailjaxError(f"{source}: cannot read the action count ({err})") from err
+    if start != 0:
+        raise GailjaxError(
+            f"{source}: a Discrete action space starting at {start} is not supported "
+            "(gailjax actions are 0 .. n-1)"
+        )
+    return n
+
+
+def _policy_kwargs(data: dict) -> dict:
+    kwargs = data.get("policy_kwargs")
+    return kwargs if isinstance(kwargs, dict) else {}
+
+
+def _algorithm(data: dict, family: str) -> str:
+    if family == "actor_critic":
+        # what SB3 saves of each algorithm's own settings
+        if "clip_range" in data:
+            return "PPO"
+        if "cg_max_steps" in data:
+            return "TRPO"
+        if "gae_lambda" in data:
+            return "A2C"
+    return _FAMILY_NAMES[family]
+
+
+def _activation(data: dict, family: str, override: str | None, source: str) -> str:
+    """From ``policy_kwargs`` (SB3 writes a non-JSON dict's entries as their repr, e.g.
+    ``"<class 'torch.nn.modules.activation.Tanh'>"``), else SB3's default for the family."""
+    if override is not None:
+        override = str(override).lower()
+        if override not in ACTIVATIONS:
+            raise GailjaxError(f"activation: {override!r} is not one of {', '.join(ACTIVATIONS)}")
+    kwargs = _policy_kwargs(data)
+    if "activation_fn" not in kwargs:
+        if override is not None:
+            return override
+        return _DEFAULT_ACTIVATION[family]
+    raw = kwargs["activation_fn"]
+    match = re.fullmatch(r"<class 'torch\.nn\.modules\.activation\.(\w+)'>", str(raw))
+    found = _TORCH_ACTIVATIONS.get(match.group(1)) if match else None
+    if found is None:
+        if override is not None:
+            return override
+        raise GailjaxError(
+            f"{source}: its activation is {raw!r}, which gailjax cannot read from the file "
+            f"(only as a pickled object); pass it yourself: activation= one of "
+            f"{', '.join(ACTIVATIONS)} (the function that class computes)"
+        )
+    if override is not None and override != found:
+        raise GailjaxError(
+            f"{source}: the file says the activation is {found} ({raw}), but activation="
+            f"{override!r} was given; drop the override"
+        )
+    return found
+
+
+# --- the weights -------------------------------------------------------------------------------
+
+
+def _sequential(state: dict, prefix: str, source: str) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The Linear layers of the ``nn.Sequential`` at ``prefix`` in index order."""
+    pattern = re.compile(re.escape(prefix) + r"\.(\d+)\.(weight|bias)")
+    found: dict[int, dict[str, np.ndarray]] = {}
+    for key, value in state.items():
+        match = pattern.fullmatch(key)
+        if match:
+            found.setdefault(int(match.group(1)), {})[match.group(2)] = value
+    layers = []
+    for index in sorted(found):
+        entry = found[index]
+        if "weight" not in entry or "bias" not in entry:
+            raise GailjaxError(f"{source}: layer {prefix}.{index} lacks its weight or bias")
+        layers.append((entry["weight"], entry["bias"]))
+    return layers
+
+
+def _linear(state: dict, prefix: str, source: str) -> list[tuple[np.ndarray, np.ndarray]]:
+    if f"{prefix}.weight" not in state:
+        return []
+    if f"{prefix}.bias" not in state:
+        raise GailjaxError(f"{source}: {prefix} has a weight but no bias")
+    return [(state[f"{prefix}.weight"], state[f"{prefix}.bias"])]
+
+
+def _layers(state: dict, source: str) -> tuple[str, list[tuple[np.ndarray, np.ndarray]]]:
+    """The policy family and its Linear layers, from the state dict's names and shapes."""
+    extractor = sorted(k for k in state if "features_extractor." in k)
+    if extractor:
+        raise GailjaxError(
+            f"{source}: the policy has a features extractor with weights ({extractor[0]}, ...: "
+            "a CnnPolicy or a custom extractor); only MlpPolicy models are supported"
+        )
+    if "log_std" in state:
+        raise GailjaxError(
+            f"{source}: the policy has a log_std (a Gaussian policy for continuous actions); "
+            "gailjax needs a Discrete action space"
+        )
+    if any(k.startswith("q_net.q_net.") for k in state):
+        family, layers = "dqn", _sequential(state, "q_net.q_net", source)
+    elif any(k.startswith("quantile_net.quantile_net.") for k in state):
+        family, layers = "qrdqn", _sequential(state, "quantile_net.quantile_net", source)
+    elif "action_net.weight" in state:
+        family = "actor_critic"
+        layers = (
+            _sequential(state, "mlp_extractor.shared_net", source)  # SB3 < 1.8
+            + _sequential(state, "mlp_extractor.policy_net", source)
+            + _linear(state, "action_net", source)
+        )
+    else:
+        names = ", ".join(sorted(state)[:6]) or "none"
+        raise GailjaxError(
+            f"{source}: not a supported SB3 policy (DQN, QR-DQN, PPO or A2C MlpPolicy): its "
+            f"weights are named {names}"
+        )
+    if not layers:
+        raise GailjaxError(f"{source}: the {_FAMILY_NAMES[family]} network has no layers")
+    width = None
+    for i, (weight, bias) in enumerate(layers):
+        if weight.ndim != 2 or bias.shape != (weight.shape[0],):
+            raise GailjaxError(
+                f"{source}: layer {i} has weight {weight.shape} and bias {bias.shape}; "
+                "expected a Linear layer (a CNN or another architecture is not supported)"
+            )
+        if width is not None and weight.shape[1] != width:
+            raise GailjaxError(
+                f"{source}: layer {i} takes {weight.shape[1]} inputs but the layer before "
+                f"gives {width}"
+            )
+        if not (np.all(np.isfinite(weight)) and np.all(np.isfinite(bias))):
+            raise GailjaxError(f"{source}: layer {i} has NaN or inf weights")
+        width = weight.shape[0]
+    layers = [(w.astype(np.float32), b.astype(np.float32)) for w, b in layers]
+    # actor-critic: every policy_net layer is followed by the activation, action_net is not;
+    # DQN: every layer but the last. Both are "activation between layers": one rule for both.
+    return family, layers
+
+
+# --- VecNormalize --------------------------------------------------------------------------------
+
+
+def _with_vecnormalize(network: SB3Network, path: Path) -> SB3Network:
+    source = str(path)
+    if not path.is_file():
+        raise GailjaxFileNotFoundError(f"--vecnormalize: no such file {path}")
+    record = read_vecnormalize(path.read_bytes(), source)
+    if not record.get("norm_obs", True):
+        return network
+    obs_rms = record.get("obs_rms")
+    if not isinstance(obs_rms, Inert):
+        raise GailjaxError(
+            f"{source}: no observation statistics (obs_rms) of one Box observation "
+            "(Dict observations are not supported)"
+        )
+    try:
+        mean = np.asarray(obs_rms.get("mean"), np.float64)
+        var = np.asarray(obs_rms.get("var"), np.float64)
+        epsilon = float(record.get("epsilon", 1e-8))
+        clip = record.get("clip_obs")
+        clip = None if clip is None else float(clip)
+    except (TypeError, ValueError) as err:
+        raise GailjaxError(f"{source}: malformed VecNormalize statistics ({err})") from err
+    if mean.shape != (network.obs_dim,) or var.shape != mean.shape:
+        raise GailjaxError(
+            f"{source}: statistics of shape {mean.shape} for a network of {network.obs_dim} "
+            "inputs; is it the VecNormalize file of this model?"
+        )
+    std = np.sqrt(var + epsilon)
+    if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(std)) and np.all(std > 0)):
+        raise GailjaxError(f"{source}: non-finite or zero observation statistics")
+    return dataclasses.replace(
+        network,
+        obs_mean=mean.astype(np.float32),
+        obs_std=std.astype(np.float32),
+        clip_obs=clip,
+    )

@@ -1,0 +1,266 @@
+"""SB3 experts without PyTorch: gailjax's JAX network against what PyTorch computed.
+
+The fixtures in tests/data/sb3 were made by tests/data/make_sb3_fixtures.py (SB3 + PyTorch, in a
+separate venv): each NAME.zip is what ``model.save`` wrote, NAME.npz holds fixed states, the
+network's action values PyTorch computed on them and ``model.predict(deterministic=True)``.
+PyTorch is not needed (nor imported) here.
+"""
+
+import base64
+import io
+import json
+import os
+import pickle
+import re
+import sys
+import zipfile
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import gailjax as gj
+from gailjax.errors import GailjaxError, GailjaxFileNotFoundError
+from gailjax.experts.sb3 import read_sb3
+from gailjax.experts.zoo import resolve_expert
+
+DATA = Path(__file__).parent / "data" / "sb3"
+
+# fixture -> (environment, algorithm gailjax reports, kind of values, activation)
+MODELS = {
+    "dqn_cartpole": ("CartPole-v1", "DQN", "q_values", "relu"),
+    "dqn_acrobot_tanh": ("Acrobot-v1", "DQN", "q_values", "tanh"),
+    "ppo_cartpole": ("CartPole-v1", "PPO", "logits", "tanh"),
+    "a2c_acrobot": ("Acrobot-v1", "A2C", "logits", "tanh"),
+    "ppo_mountaincar_vecnormalize": ("MountainCar-v0", "PPO", "logits", "relu"),
+    "qrdqn_cartpole": ("CartPole-v1", "QR-DQN", "q_values", "relu"),
+}
+
+
+def _vecnormalize(name):
+    path = DATA / f"{name}.vecnormalize.pkl"
+    return path if path.exists() else None
+
+
+def _values_and_actions(expert, states):
+    states = jnp.asarray(states)
+    values = jax.jit(jax.vmap(expert.values))(states)
+    actions = jax.jit(jax.vmap(lambda o: expert.act(o, jax.random.key(0))))(states)
+    return np.asarray(values), np.asarray(actions)
+
+
+def _edited_zip(src: Path, dst: Path, edit_data=None, members=None) -> Path:
+    """A copy of an SB3 zip with its data JSON edited and/or members replaced."""
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
+        for name in zin.namelist():
+            content = zin.read(name)
+            if name == "data" and edit_data is not None:
+                data = json.loads(content)
+                edit_data(data)
+                content = json.dumps(data).encode()
+            if members and name in members:
+                content = members[name]
+            zout.writestr(name, content)
+    return dst
+
+
+@pytest.mark.parametrize("name", list(MODELS))
+def test_network_matches_pytorch_and_predict(name):
+    env, algorithm, kind, activation = MODELS[name]
+    ref = np.load(DATA / f"{name}.npz")
+    expert = gj.expert_from_sb3(DATA / f"{name}.zip", vecnormalize=_vecnormalize(name), env=env)
+    assert expert.kind == kind
+    assert algorithm in expert.name
+    assert read_sb3(DATA / f"{name}.zip").activation == activation
+    values, actions = _values_and_actions(expert, ref["states"])
+    np.testing.assert_allclose(values, ref["values"], rtol=1e-5, atol=1e-5)
+    np.testing.assert_array_equal(actions, ref["actions"])
+    assert len(np.unique(ref["actions"])) > 1  # the fixture can tell a wrong argmax
+
+
+def test_pytorch_is_not_needed():
+    gj.expert_from_sb3(DATA / "dqn_cartpole.zip")
+    assert "torch" not in sys.modules
+
+
+def test_legacy_pytorch_format_reads_the_same_weights():
+    """policy.pth in PyTorch's pre-1.6 (not zip) serialisation, as old SB3 files have."""
+    legacy = read_sb3(DATA / "dqn_cartpole_legacy_pth.zip")
+    current = read_sb3(DATA / "dqn_cartpole.zip")
+    for (w1, b1), (w2, b2) in zip(legacy.layers, current.layers, strict=True):
+        np.testing.assert_array_equal(w1, w2)
+        np.testing.assert_array_equal(b1, b2)
+
+
+def test_old_gym_file_loads(tmp_path):
+    """An SB3 1.x file under gym: gym.spaces class paths, an int action count, no 'start',
+    'shape' for '_shape' and the policy kwargs fully pickled. (Constructed by editing a
+    gymnasium file's data JSON the way those files differ; we had no old SB3 to write one.)"""
+
+    def to_old_gym(data):
+        for key in ("observation_space", "action_space"):
+            space = data[key]
+            space[":type:"] = space[":type:"].replace("gymnasium.spaces", "gym.spaces")
+            space[":serialized:"] = base64.b64encode(b"not for us to unpickle").decode()
+            space["shape"] = space.pop("_shape")
+            space.pop("low_repr", None)
+            space.pop("high_repr", None)
+            space.pop("start", None)
+            space["np_random"] = "RandomState(MT19937)"
+        data["action_space"]["n"] = int(data["action_space"]["n"])
+        data.pop("_stats_window_size", None)
+
+    old = _edited_zip(DATA / "dqn_cartpole.zip", tmp_path / "old.zip", to_old_gym)
+    ref = np.load(DATA / "dqn_cartpole.npz")
+    values, actions = _values_and_actions(gj.expert_from_sb3(old, env="CartPole-v1"), ref["states"])
+    np.testing.assert_allclose(values, ref["values"], rtol=1e-5, atol=1e-5)
+    np.testing.assert_array_equal(actions, ref["actions"])
+
+
+def test_vecnormalize_is_applied():
+    name = "ppo_mountaincar_vecnormalize"
+    ref = np.load(DATA / f"{name}.npz")
+    raw = gj.expert_from_sb3(DATA / f"{name}.zip")  # without the statistics: another function
+    values, _ = _values_and_actions(raw, ref["states"])
+    assert np.abs(values - ref["values"]).max() > 1e-2
+    network = read_sb3(DATA / f"{name}.zip", vecnormalize=DATA / f"{name}.vecnormalize.pkl")
+    assert network.obs_mean.shape == (2,) and network.clip_obs == 10.0
+
+
+def test_rollout_is_jitted_without_a_host_callback():
+    expert = gj.expert_from_sb3(DATA / "dqn_cartpole.zip", env="CartPole-v1")
+    jaxpr = str(jax.make_jaxpr(lambda o: expert.act(o, jax.random.key(0)))(jnp.zeros(4)))
+    assert "callback" not in jaxpr
+    stats = gj.evaluate("CartPole-v1", expert, 0, 8)
+    assert stats.mean > 50  # it balances: the network, not noise, is acting
+
+
+def test_activation_from_file_and_override(tmp_path):
+    tanh = DATA / "dqn_acrobot_tanh.zip"
+    assert read_sb3(tanh, activation="TANH").activation == "tanh"
+    with pytest.raises(
+        GailjaxError, match=r"dqn_acrobot_tanh.zip: the file says the activation is tanh"
+    ):
+        read_sb3(tanh, activation="relu")
+    with pytest.raises(GailjaxError, match="activation: 'swish' is not one of relu, tanh"):
+        read_sb3(tanh, activation="swish")
+
+    def custom(data):
+        data["policy_kwargs"]["activation_fn"] = "<class '__main__.MyTanh'>"
+
+    edited = _edited_zip(tanh, tmp_path / "custom.zip", custom)
+    with pytest.raises(
+        GailjaxError, match=r"custom.zip: its activation is .*MyTanh.*pass it yourself: activation="
+    ):
+        gj.expert_from_sb3(edited)
+    ref = np.load(DATA / "dqn_acrobot_tanh.npz")
+    values, _ = _values_and_actions(gj.expert_from_sb3(edited, activation="tanh"), ref["states"])
+    np.testing.assert_allclose(values, ref["values"], rtol=1e-5, atol=1e-5)
+    # the default of the family where the file gives none: PPO's is tanh, DQN's relu
+    assert read_sb3(DATA / "ppo_cartpole.zip").activation == "tanh"
+    assert read_sb3(DATA / "dqn_cartpole.zip").activation == "relu"
+
+
+@pytest.mark.parametrize(
+    "name, reason",
+    [
+        ("ppo_pendulum_continuous", "continuous (Box) actions are not supported"),
+        ("ppo_cartpole_dict_obs", "Dict observations (a MultiInputPolicy) are not supported"),
+        ("dqn_tiny_cnn", "observations of shape (1, 8, 8) (images, a CnnPolicy) are not"),
+    ],
+)
+def test_unsupported_models_name_the_file_and_the_reason(name, reason):
+    path = DATA / f"{name}.zip"
+    with pytest.raises(GailjaxError, match="^" + re.escape(f"{path}: {reason}")):
+        gj.expert_from_sb3(path)
+
+
+def test_a_cnn_is_refused_by_its_weights_too(tmp_path):
+    """Where the data JSON does not say the observations are images, the weights do."""
+
+    def flat(data):
+        data["observation_space"]["_shape"] = [64]
+
+    edited = _edited_zip(DATA / "dqn_tiny_cnn.zip", tmp_path / "cnn.zip", flat)
+    with pytest.raises(
+        GailjaxError,
+        match=r"cnn.zip: the policy has a features extractor with weights \(q_net.features_extractor.cnn",
+    ):
+        gj.expert_from_sb3(edited)
+
+
+class _RunsCode:
+    """What an attacker pickles: unpickling it calls os.system."""
+
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (os.system, (f"touch {self.marker}",))
+
+
+def _torch_zip(payload: bytes) -> bytes:
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w") as z:
+        z.writestr("archive/data.pkl", payload)
+        z.writestr("archive/version", "3\n")
+    return buffer.getvalue()
+
+
+@pytest.mark.parametrize("layout", ["zip", "legacy"])
+def test_a_malicious_policy_pickle_is_refused_and_runs_nothing(tmp_path, layout):
+    marker = tmp_path / "pwned"
+    payload = pickle.dumps({"q_net.q_net.0.weight": _RunsCode(marker)}, protocol=2)
+    pth = _torch_zip(payload) if layout == "zip" else payload
+    bad = _edited_zip(DATA / "dqn_cartpole.zip", tmp_path / "bad.zip", members={"policy.pth": pth})
+    with pytest.raises(GailjaxError) as info:
+        gj.expert_from_sb3(bad)
+    message = str(info.value)
+    assert message.startswith(f"{bad} (policy.pth): refusing to load")
+    assert "'posix.system'" in message or "'os.system'" in message
+    assert not marker.exists()
+
+
+def test_a_malicious_vecnormalize_pickle_is_refused_and_runs_nothing(tmp_path):
+    marker = tmp_path / "pwned"
+    bad = tmp_path / "vecnormalize.pkl"
+    bad.write_bytes(pickle.dumps(_RunsCode(marker)))
+    with pytest.raises(
+        GailjaxError, match=f"^{bad}: refusing to load: its pickle asks for '(posix|os).system'"
+    ):
+        gj.expert_from_sb3(DATA / "ppo_mountaincar_vecnormalize.zip", vecnormalize=bad)
+    assert not marker.exists()
+
+
+def test_damaged_and_missing_files(tmp_path):
+    with pytest.raises(GailjaxFileNotFoundError, match="no such SB3 model file"):
+        gj.expert_from_sb3(tmp_path / "nope.zip")
+    not_zip = tmp_path / "model.zip"
+    not_zip.write_bytes(b"hello")
+    with pytest.raises(GailjaxError, match=f"^{not_zip}: not a Stable-Baselines3 model file"):
+        gj.expert_from_sb3(not_zip)
+    empty = tmp_path / "empty.zip"
+    with zipfile.ZipFile(empty, "w") as z:
+        z.writestr("data", "{}")
+    with pytest.raises(GailjaxError, match="the zip has no policy.pth"):
+        gj.expert_from_sb3(empty)
+    cut = _edited_zip(
+        DATA / "dqn_cartpole.zip", tmp_path / "cut.zip", members={"policy.pth": b"\x80\x02}q"}
+    )
+    with pytest.raises(GailjaxError, match=r"cut.zip \(policy.pth\): not a readable PyTorch file"):
+        gj.expert_from_sb3(cut)
+
+
+def test_resolve_expert_checks_the_environment():
+    expert = resolve_expert(f"sb3:{DATA / 'dqn_cartpole.zip'}", "CartPole-v1")
+    assert expert.kind == "q_values"
+    with pytest.raises(
+        GailjaxError, match="takes observations of size 4, but Acrobot-v1 gives size 6"
+    ):
+        resolve_expert(f"sb3:{DATA / 'dqn_cartpole.zip'}", "Acrobot-v1")
+    with pytest.raises(GailjaxError, match="--vecnormalize: only an SB3 expert"):
+        resolve_expert("zoo", "CartPole-v1", vecnormalize="v.pkl")
+    with pytest.raises(GailjaxError, match="'sb3:' needs a path"):
+        resolve_expert("sb3:", "CartPole-v1")
