@@ -1,10 +1,21 @@
 """gailjax: readable decision trees extracted from black-box RL policies, with batched JAX
 rollouts and vectorised fidelity."""
 
-from gailjax import algorithms, envs, experts, metrics, policies, protocol, rollout, trees
+from gailjax import (
+    algorithms,
+    envs,
+    experts,
+    export,
+    metrics,
+    policies,
+    protocol,
+    rollout,
+    trees,
+)
 from gailjax.algorithms import Candidate, Extraction, GAILConfig, behavioural_cloning, gail
 from gailjax.envs import ENV_NAMES, EnvSpec, make
-from gailjax.experts import zoo_expert
+from gailjax.experts import expert_from_sb3, zoo_expert
+from gailjax.export import to_gymnasium_policy
 from gailjax.metrics import (
     ReturnStats,
     evaluate,
@@ -51,7 +62,9 @@ __all__ = [
     "expert_from_flax",
     "expert_from_function",
     "expert_from_numpy",
+    "expert_from_sb3",
     "experts",
+    "export",
     "evaluate_tree",
     "evaluate_trees",
     "expert_test_set",
@@ -71,6 +84,7 @@ __all__ = [
     "rollout_batch",
     "rules",
     "to_dataset",
+    "to_gymnasium_policy",
     "trajectory_similarity",
     "trees",
     "zoo_expert",

@@ -50,6 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
         "~/.cache/gailjax/jax-VERSION), where compiled programs are kept for later commands",
     )
 
+    from gailjax import export
     from gailjax.envs import ENV_NAMES
 
     ex = sub.add_parser(
@@ -69,11 +70,21 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument(
         "--expert",
         default="zoo",
-        metavar="zoo|controller|FILE",
+        metavar="zoo|controller|FILE|sb3:FILE.zip",
         help=(
             "the policy to explain: 'zoo' is the shipped DQN expert, 'controller' the built-in "
-            "closed-form controller, FILE a .msgpack expert written by `gailjax train-expert`"
+            "closed-form controller, FILE a .msgpack expert written by `gailjax train-expert`, "
+            "sb3:FILE.zip a Stable-Baselines3 DQN, QR-DQN, PPO or A2C MlpPolicy model (read "
+            "without PyTorch)"
         ),
+    )
+    ex.add_argument(
+        "--vecnormalize",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="with --expert sb3:...: the VecNormalize statistics (vecnormalize.pkl) the model "
+        "was trained with, applied to its observations",
     )
     ex.add_argument(
         "--algo",
@@ -310,6 +321,8 @@ def build_parser() -> argparse.ArgumentParser:
     tb.add_argument("dir", type=Path, metavar="DIR", help="a folder written by `gailjax sweep`")
     tb.set_defaults(func=cmd_tables)
 
+    export.add_parser(sub)
+
     ls = sub.add_parser(
         "envs", help="list the built-in environments, their features, actions and zoo experts"
     )
@@ -440,7 +453,7 @@ def cmd_extract(args) -> int:
     out = args.out or Path("runs") / f"{args.env}-{args.algo}-depth{args.depth}-seed{args.seed}"
     prepare_output_folder(out)  # before the work, not after it
     env = envs.make(args.env)
-    expert = resolve_expert(args.expert, env)
+    expert = resolve_expert(args.expert, env, vecnormalize=args.vecnormalize)
 
     started = time.perf_counter()
     _say(f"extracting a depth-{args.depth} tree from the {expert.name} with {args.algo} ...")
@@ -488,7 +501,11 @@ def cmd_extract(args) -> int:
     results = {
         "env": env.name,
         "algorithm": args.algo,
-        "expert": {"spec": args.expert, "name": expert.name},
+        "expert": {
+            "spec": args.expert,
+            "name": expert.name,
+            "vecnormalize": None if args.vecnormalize is None else str(args.vecnormalize),
+        },
         "config": extraction.config,
         "evaluation": {"seed": args.seed, "n_episodes": args.n_eval_episodes},
         "metrics": record.to_dict(),
@@ -538,7 +555,9 @@ def cmd_report(args) -> int:
         )
     tree = _read_tree(args.results_dir, args.trust_pickle)
     env = envs.make(results["env"])
-    expert = resolve_expert(results["expert"]["spec"], env)
+    expert = resolve_expert(
+        results["expert"]["spec"], env, vecnormalize=results["expert"].get("vecnormalize")
+    )
     evaluation = dict(results["evaluation"])
     if args.n_episodes is not None:
         if args.n_episodes < 1:

@@ -1,0 +1,499 @@
+"""The tree as code and data: dependency-free Python, C and JSON, and a gymnasium policy.
+
+Every form decides exactly as the compiled :class:`~gailjax.trees.TreeArrays` (and so as
+scikit-learn, see :mod:`gailjax.trees`): a sample goes left iff ``float32(x[f]) <= t32`` with
+``t32`` the tree's float32 threshold.
+
+- C takes ``const float *obs`` and compares in ``float`` against hexadecimal float literals
+  (``%a``), which are exact.
+- Python compares the input as a float64 against ``T``, the largest float64 whose float32
+  rounding is ``<= t32``: with ``m`` the midpoint of ``t32`` and the next float32 up (exact in
+  float64), ``T = m`` if ``m`` rounds (half to even) to ``t32``, else the float64 just below
+  ``m``. Then ``x <= T`` iff ``float32(x) <= t32`` for every float64 ``x`` (+-inf and values
+  beyond float32 range included), with no float32 arithmetic and no numpy.
+- JSON holds the heap arrays (thresholds as the float32 values, which JSON numbers carry
+  exactly), names and a nested readable copy; :func:`tree_arrays_from_json` reads it back
+  bit for bit.
+
+``gailjax export RESULTS_DIR --format python|c|json`` writes them from an extract's tree.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+from sklearn.tree import DecisionTreeClassifier
+
+from gailjax import trees
+from gailjax.errors import GailjaxError, GailjaxFileNotFoundError, GailjaxTypeError
+from gailjax.files import read_json, write_atomic
+
+EXPORT_FORMAT = "gailjax.tree-arrays/1"
+FORMATS = {"python": "policy.py", "c": "policy.c", "json": "policy.json"}
+
+
+def _arrays(tree) -> trees.TreeArrays:
+    if isinstance(tree, DecisionTreeClassifier):
+        return trees.compile_tree(tree)
+    if isinstance(tree, trees.TreeArrays):
+        return tree
+    raise GailjaxTypeError(
+        f"tree: expected TreeArrays or a fitted DecisionTreeClassifier, got {type(tree).__name__}"
+    )
+
+
+def _names(arrays: trees.TreeArrays, feature_names, action_names):
+    features = (
+        list(feature_names)
+        if feature_names is not None
+        else [f"x[{i}]" for i in range(arrays.n_features)]
+    )
+    if len(features) != arrays.n_features:
+        raise GailjaxError(
+            f"feature_names: {len(features)} names for a tree on {arrays.n_features} features"
+        )
+    n_actions = int(np.asarray(arrays.leaf_action).max()) + 1
+    actions = (
+        list(action_names)
+        if action_names is not None
+        else [f"action {a}" for a in range(n_actions)]
+    )
+    if len(actions) < n_actions:
+        raise GailjaxError(
+            f"action_names: {len(actions)} names but the tree uses action {n_actions - 1}"
+        )
+    return [str(f) for f in features], [str(a) for a in actions]
+
+
+def _walk(arrays: trees.TreeArrays):
+    """The tree without its filler: nested ``("split", f, t32, left, right)`` / ``("leaf", a)``."""
+    feature = np.asarray(arrays.feature)
+    threshold = np.asarray(arrays.threshold, np.float32)
+    is_split = np.asarray(arrays.is_split)
+    leaf_action = np.asarray(arrays.leaf_action)
+    n_splits = len(feature)
+
+    def visit(heap):
+        if heap >= n_splits or not is_split[heap]:
+            while heap < n_splits:  # filler: every leaf below carries the same action
+                heap = 2 * heap + 1
+            return ("leaf", int(leaf_action[heap - n_splits]))
+        return (
+            "split",
+            int(feature[heap]),
+            threshold[heap],
+            visit(2 * heap + 1),
+            visit(2 * heap + 2),
+        )
+
+    return visit(0)
+
+
+def python_threshold(t32) -> float:
+    """The largest float64 ``T`` with ``float32(T) <= t32``: for every float64 ``x``,
+    ``x <= T`` iff ``float32(x) <= t32`` (round to nearest, ties to even)."""
+    t = np.float32(t32)
+    if not np.isfinite(t):
+        raise GailjaxError(f"threshold: {t} is not finite")
+    with np.errstate(over="ignore"):
+        up = np.nextafter(t, np.float32(np.inf))
+    if np.isinf(up):  # the largest float32: what rounds to it ends half an ulp above
+        mid = float(t) + (float(t) - float(np.nextafter(t, np.float32(-np.inf)))) / 2
+    else:
+        mid = (float(t) + float(up)) / 2  # exact: two float32 values sum exactly in float64
+    with np.errstate(over="ignore"):
+        rounds_to_t = np.float32(mid) == t
+    return mid if rounds_to_t else float(np.nextafter(mid, -np.inf))
+
+
+def _short(t32) -> str:
+    return f"{float(t32):.6g}"
+
+
+def _comment(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+# --- Python ---------------------------------------------------------------------------------
+
+
+def to_python(
+    tree,
+    feature_names: Sequence[str] | None = None,
+    action_names: Sequence[str] | None = None,
+    *,
+    env_name: str | None = None,
+    function_name: str = "policy",
+) -> str:
+    """A dependency-free Python module defining ``function_name(obs) -> int``."""
+    arrays = _arrays(tree)
+    features, actions = _names(arrays, feature_names, action_names)
+    _check_identifier(function_name)
+    root = _walk(arrays)
+    used = sorted(_used_features(root))
+    body: list[str] = []
+
+    def emit(node, depth):
+        pad = "    " * depth
+        if node[0] == "leaf":
+            body.append(f"{pad}return {node[1]}  # {_comment(actions[node[1]])}")
+            return
+        _, f, t32, left, right = node
+        cond = f"x{f} <= {python_threshold(t32)!r}"
+        body.append(f"{pad}if {cond}:  # {_comment(features[f])} <= {_short(t32)}")
+        emit(left, depth + 1)
+        body.append(f"{pad}else:  # {_comment(features[f])} > {_short(t32)}")
+        emit(right, depth + 1)
+
+    emit(root, 1)
+    where = f" for {env_name}" if env_name else ""
+    lines = [
+        f'"""A decision tree policy{where}, exported by gailjax ({arrays.n_leaves} leaves).',
+        "",
+        f"{function_name}(obs) -> int takes a sequence of {arrays.n_features} numbers:",
+        *[f"  obs[{i}]: {_comment(name)}" for i, name in enumerate(features)],
+        "and returns an action:",
+        *[f"  {a} = {_comment(n)}" for a, n in enumerate(actions)],
+        "",
+        "It decides exactly as the tree scikit-learn fitted (which compares float32 values):",
+        "each threshold below is the largest float64 whose float32 rounding is at most the",
+        "tree's float32 threshold, so comparing the float64 input with it gives the float32",
+        "comparison's answer for every input. Pure Python, no imports.",
+        '"""',
+        "",
+        f"FEATURE_NAMES = {tuple(features)!r}",
+        f"ACTION_NAMES = {tuple(actions)!r}",
+        "",
+        "",
+        f"def {function_name}(obs) -> int:",
+        f'    """The action for one observation of {arrays.n_features} numbers."""',
+        f"    if len(obs) != {arrays.n_features}:",
+        f'        raise ValueError(f"expected {arrays.n_features} numbers, got {{len(obs)}}")',
+    ]
+    for f in used:
+        lines.append(f"    x{f} = float(obs[{f}])")
+    if used:
+        nan_test = " or ".join(f"x{f} != x{f}" for f in used)
+        lines.append(f"    if {nan_test}:")
+        lines.append('        raise ValueError("obs contains NaN: a decision tree has no answer")')
+    lines += body
+    return "\n".join(lines) + "\n"
+
+
+def _used_features(node) -> set[int]:
+    if node[0] == "leaf":
+        return set()
+    return {node[1]} | _used_features(node[3]) | _used_features(node[4])
+
+
+def _check_identifier(name: str) -> None:
+    if not (isinstance(name, str) and name.isidentifier() and name.isascii()):
+        raise GailjaxError(f"--name: {name!r} is not a valid function name")
+
+
+# --- C --------------------------------------------------------------------------------------
+
+
+def c_float_literal(t32) -> str:
+    """The exact C ``float`` literal of a float32 value, in hexadecimal (``%a``)."""
+    t = np.float32(t32)
+    if not np.isfinite(t):
+        raise GailjaxError(f"threshold: {t} is not finite")
+    text = float(t).hex()  # e.g. '0x1.99999a0000000p-4'
+    mantissa, exponent = text.split("p")
+    if "." in mantissa:
+        mantissa = mantissa.rstrip("0").rstrip(".")
+    return f"{mantissa}p{exponent}f"
+
+
+def to_c(
+    tree,
+    feature_names: Sequence[str] | None = None,
+    action_names: Sequence[str] | None = None,
+    *,
+    env_name: str | None = None,
+    function_name: str = "policy",
+) -> str:
+    """A C99 source file defining ``int function_name(const float *obs)``."""
+    arrays = _arrays(tree)
+    features, actions = _names(arrays, feature_names, action_names)
+    _check_identifier(function_name)
+    root = _walk(arrays)
+    body: list[str] = []
+
+    def emit(node, depth):
+        pad = "    " * depth
+        if node[0] == "leaf":
+            body.append(f"{pad}return {node[1]}; /* {_c_comment(actions[node[1]])} */")
+            return
+        _, f, t32, left, right = node
+        body.append(
+            f"{pad}if (obs[{f}] <= {c_float_literal(t32)}) {{ "
+            f"/* {_c_comment(features[f])} <= {_short(t32)} */"
+        )
+        emit(left, depth + 1)
+        body.append(f"{pad}}} else {{")
+        emit(right, depth + 1)
+        body.append(f"{pad}}}")
+
+    emit(root, 1)
+    where = f" for {env_name}" if env_name else ""
+    lines = [
+        f"/* A decision tree policy{where}, exported by gailjax ({arrays.n_leaves} leaves).",
+        " *",
+        f" * int {function_name}(const float *obs) reads obs[0 .. {arrays.n_features - 1}]:",
+        *[f" *   obs[{i}]: {_c_comment(name)}" for i, name in enumerate(features)],
+        " * and returns an action:",
+        *[f" *   {a} = {_c_comment(n)}" for a, n in enumerate(actions)],
+        " *",
+        " * It decides exactly as the tree scikit-learn fitted: the comparisons are in float",
+        " * against exact hexadecimal float thresholds. A NaN feature goes to the right child.",
+        " */",
+        "",
+        f"int {function_name}(const float *obs);",
+        "",
+        f"int {function_name}(const float *obs)",
+        "{",
+    ]
+    if root[0] == "leaf":
+        lines.append("    (void)obs;")
+    lines += body
+    lines.append("}")
+    return "\n".join(lines) + "\n"
+
+
+def _c_comment(text: str) -> str:
+    return _comment(text).replace("*/", "* /")
+
+
+# --- JSON -------------------------------------------------------------------------------------
+
+
+def to_json(
+    tree,
+    feature_names: Sequence[str] | None = None,
+    action_names: Sequence[str] | None = None,
+    *,
+    env_name: str | None = None,
+) -> dict:
+    """The compiled tree as plain data: heap arrays, names, and a nested readable tree."""
+    arrays = _arrays(tree)
+    features, actions = _names(arrays, feature_names, action_names)
+
+    def nested(node):
+        if node[0] == "leaf":
+            return {"action": node[1], "action_name": actions[node[1]]}
+        _, f, t32, left, right = node
+        return {
+            "feature": f,
+            "feature_name": features[f],
+            "threshold": float(t32),
+            "left": nested(left),  # taken iff float32(obs[feature]) <= threshold
+            "right": nested(right),
+        }
+
+    return {
+        "format": EXPORT_FORMAT,
+        "env": env_name,
+        "rule": "go left iff float32(obs[feature]) <= threshold (a float32 value)",
+        "max_depth": arrays.max_depth,
+        "n_features": arrays.n_features,
+        "n_leaves": arrays.n_leaves,
+        "feature_names": features,
+        "action_names": actions,
+        "feature": np.asarray(arrays.feature).tolist(),
+        "threshold": [float(t) for t in np.asarray(arrays.threshold, np.float32)],
+        "is_split": np.asarray(arrays.is_split).tolist(),
+        "leaf_action": np.asarray(arrays.leaf_action).tolist(),
+        "tree": nested(_walk(arrays)),
+    }
+
+
+def tree_arrays_from_json(data, source: str = "tree") -> trees.TreeArrays:
+    """The :class:`~gailjax.trees.TreeArrays` :func:`to_json` wrote, bit for bit, checked."""
+
+    def bad(why):
+        return GailjaxError(f"{source}: not a gailjax exported tree ({why})")
+
+    if not isinstance(data, dict) or data.get("format") != EXPORT_FORMAT:
+        raise bad(f"expected format {EXPORT_FORMAT!r}")
+    try:
+        depth = trees.check_depth(data["max_depth"])
+        n_features = int(data["n_features"])
+        feature = np.asarray(data["feature"], np.int64)
+        threshold64 = np.asarray(data["threshold"], np.float64)
+        is_split = np.asarray(data["is_split"])
+        leaf_action = np.asarray(data["leaf_action"], np.int64)
+    except (KeyError, TypeError, ValueError) as err:
+        raise bad(f"missing or malformed field: {err}") from err
+    n_splits = 2**depth - 1
+    if (
+        feature.shape != (n_splits,)
+        or threshold64.shape != (n_splits,)
+        or is_split.shape != (n_splits,)
+        or leaf_action.shape != (n_splits + 1,)
+    ):
+        raise bad(f"arrays do not have the shapes of a depth-{depth} tree")
+    if is_split.dtype != bool or n_features < 1:
+        raise bad("is_split must be booleans and n_features >= 1")
+    if np.any(feature < 0) or np.any(feature >= n_features) or np.any(leaf_action < 0):
+        raise bad("features or actions out of range")
+    with np.errstate(over="ignore"):
+        threshold = threshold64.astype(np.float32)
+    if not np.all(np.isfinite(threshold)) or np.any(threshold.astype(np.float64) != threshold64):
+        raise bad("thresholds must be finite float32 values")
+    return trees.TreeArrays(
+        feature=jnp.asarray(feature, jnp.int32),
+        threshold=jnp.asarray(threshold),
+        is_split=jnp.asarray(is_split),
+        leaf_action=jnp.asarray(leaf_action, jnp.int32),
+        n_features=n_features,
+    )
+
+
+# --- reading an extract's folder ------------------------------------------------------------
+
+
+def read_results_tree(path: str | Path):
+    """``(tree, env name, feature names, action names)`` from an extract's folder (its
+    tree.json and results.json), a tree.json, or a file :func:`to_json` wrote."""
+    path = Path(path)
+    if path.is_dir():
+        results_path, tree_path = path / "results.json", path / "tree.json"
+        if not tree_path.exists():
+            raise GailjaxFileNotFoundError(
+                f"RESULTS_DIR: {tree_path} not found; point at an output folder of `gailjax "
+                "extract` (an older extract without tree.json: run it again)"
+            )
+    elif path.is_file():
+        results_path, tree_path = path.parent / "results.json", path
+    else:
+        raise GailjaxFileNotFoundError(f"RESULTS_DIR: no such folder or file {path}")
+    data = read_json(tree_path, "RESULTS_DIR")
+    if isinstance(data, dict) and data.get("format") == EXPORT_FORMAT:
+        return (
+            tree_arrays_from_json(data, str(tree_path)),
+            data.get("env"),
+            data.get("feature_names"),
+            data.get("action_names"),
+        )
+    tree = trees.tree_from_json(data, source=str(tree_path))
+    env_name = feature_names = action_names = None
+    if results_path.exists():
+        results = read_json(results_path, "RESULTS_DIR")
+        if isinstance(results, dict):
+            env_name = results.get("env")
+            feature_names = results.get("feature_names")
+            action_names = results.get("action_names")
+    if env_name is not None and feature_names is None:
+        from gailjax import envs
+
+        spec = envs.make(env_name)
+        feature_names, action_names = spec.feature_names, spec.action_names
+    return tree, env_name, feature_names, action_names
+
+
+# --- back in gymnasium ----------------------------------------------------------------------
+
+
+class TreePolicy:
+    """``policy(obs) -> int`` for a plain gymnasium loop: the tree's walk in numpy (float32
+    comparisons, exactly :func:`gailjax.trees.predict_one`), no JAX and no compilation."""
+
+    def __init__(self, arrays: trees.TreeArrays, feature_names=None, action_names=None):
+        self.feature = np.asarray(arrays.feature, np.intp)
+        self.threshold = np.asarray(arrays.threshold, np.float32)
+        self.leaf_action = np.asarray(arrays.leaf_action, np.int64)
+        self.n_features = arrays.n_features
+        self.depth = arrays.max_depth
+        self.feature_names = None if feature_names is None else tuple(feature_names)
+        self.action_names = None if action_names is None else tuple(action_names)
+
+    def __call__(self, obs) -> int:
+        with np.errstate(over="ignore"):
+            x = np.asarray(obs, dtype=np.float64).astype(np.float32)
+        if x.shape != (self.n_features,):
+            raise ValueError(f"obs: expected shape ({self.n_features},), got {x.shape}")
+        if np.isnan(x).any():
+            raise ValueError("obs contains NaN; a decision tree has no answer for it")
+        node = 0
+        for _ in range(self.depth):
+            node = 2 * node + 1 + int(x[self.feature[node]] > self.threshold[node])
+        return int(self.leaf_action[node - len(self.feature)])
+
+
+def to_gymnasium_policy(tree_or_results_dir) -> TreePolicy:
+    """A callable ``policy(obs) -> int`` to drop into a gymnasium loop::
+
+        policy = gailjax.to_gymnasium_policy("runs/CartPole-v1-bc-depth3-seed0")
+        obs, _ = env.reset(seed=0)
+        while True:
+            obs, reward, terminated, truncated, _ = env.step(policy(obs))
+            ...
+
+    ``tree_or_results_dir``: a TreeArrays, a fitted DecisionTreeClassifier, an extract's output
+    folder, its tree.json, or a JSON file written by ``gailjax export --format json``.
+    """
+    if isinstance(tree_or_results_dir, (str, Path)):
+        tree, _, feature_names, action_names = read_results_tree(tree_or_results_dir)
+        return TreePolicy(_arrays(tree), feature_names, action_names)
+    return TreePolicy(_arrays(tree_or_results_dir))
+
+
+# --- the command line: `gailjax export` -----------------------------------------------------
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    """Add ``gailjax export`` to the CLI's subparsers."""
+    parser = subparsers.add_parser(
+        "export",
+        help="write an extracted tree as dependency-free Python, C or JSON",
+        description=(
+            "Write the tree of RESULTS_DIR (an output folder of `gailjax extract`; its tree.json "
+            "is read, no pickle) as a dependency-free Python function `def policy(obs) -> int`, "
+            "a C function `int policy(const float *obs)`, or JSON (features, thresholds, "
+            "leaves, action names). All three decide exactly as the scikit-learn tree."
+        ),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument("results_dir", type=Path, metavar="RESULTS_DIR")
+    parser.add_argument("--format", choices=list(FORMATS), default="python", help="what to write")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="output file (default: RESULTS_DIR/policy.py, policy.c or policy.json)",
+    )
+    parser.add_argument(
+        "--name", default="policy", help="the function's name (python and c formats)"
+    )
+    parser.set_defaults(func=cmd_export)
+    return parser
+
+
+def cmd_export(args) -> int:
+    tree, env_name, feature_names, action_names = read_results_tree(args.results_dir)
+    if args.format == "python":
+        text = to_python(
+            tree, feature_names, action_names, env_name=env_name, function_name=args.name
+        )
+    elif args.format == "c":
+        text = to_c(tree, feature_names, action_names, env_name=env_name, function_name=args.name)
+    else:
+        data = to_json(tree, feature_names, action_names, env_name=env_name)
+        text = json.dumps(data, indent=2) + "\n"
+    base = args.results_dir if args.results_dir.is_dir() else args.results_dir.parent
+    out = args.out or base / FORMATS[args.format]
+    if out.parent and not out.parent.exists():
+        raise GailjaxError(f"--out: the folder {out.parent} does not exist")
+    try:
+        write_atomic(out, text.encode())
+    except OSError as err:
+        raise GailjaxError(f"--out: cannot write {out} ({err.strerror})") from err
+    print(f"wrote {out}")
+    return 0
