@@ -264,3 +264,26 @@ def test_resolve_expert_checks_the_environment():
         resolve_expert("zoo", "CartPole-v1", vecnormalize="v.pkl")
     with pytest.raises(GailjaxError, match="'sb3:' needs a path"):
         resolve_expert("sb3:", "CartPole-v1")
+
+
+def test_older_sb3_shared_layers_come_first(tmp_path):
+    """SB3 < 1.8 names the actor-critic's shared layers mlp_extractor.shared_net.*; renaming
+    PPO's first policy layer so (same length, so the pickle stays valid) keeps the function."""
+    with zipfile.ZipFile(DATA / "ppo_cartpole.zip") as z:
+        pth = z.read("policy.pth")
+    inner = io.BytesIO()
+    with zipfile.ZipFile(io.BytesIO(pth)) as zin, zipfile.ZipFile(inner, "w") as zout:
+        for name in zin.namelist():
+            content = zin.read(name)
+            if name.endswith("data.pkl"):
+                old, new = b"mlp_extractor.policy_net.0.", b"mlp_extractor.shared_net.0."
+                assert content.count(old) == 2  # its weight and bias
+                content = content.replace(old, new)
+            zout.writestr(name, content)
+    edited = _edited_zip(
+        DATA / "ppo_cartpole.zip", tmp_path / "shared.zip", members={"policy.pth": inner.getvalue()}
+    )
+    ref = np.load(DATA / "ppo_cartpole.npz")
+    values, actions = _values_and_actions(gj.expert_from_sb3(edited), ref["states"])
+    np.testing.assert_allclose(values, ref["values"], rtol=1e-5, atol=1e-5)
+    np.testing.assert_array_equal(actions, ref["actions"])
