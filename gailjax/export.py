@@ -459,10 +459,16 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
             "a C function `int policy(const float *obs)`, or JSON (features, thresholds, "
             "leaves, action names). All three decide exactly as the scikit-learn tree."
         ),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    parser.add_argument("results_dir", type=Path, metavar="RESULTS_DIR")
-    parser.add_argument("--format", choices=list(FORMATS), default="python", help="what to write")
+    parser.add_argument(
+        "results_dir",
+        type=Path,
+        metavar="RESULTS_DIR",
+        help="an output folder of `gailjax extract` (or its tree.json)",
+    )
+    parser.add_argument(
+        "--format", choices=list(FORMATS), default="python", help="what to write (default: python)"
+    )
     parser.add_argument(
         "--out",
         type=Path,
@@ -470,7 +476,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="output file (default: RESULTS_DIR/policy.py, policy.c or policy.json)",
     )
     parser.add_argument(
-        "--name", default="policy", help="the function's name (python and c formats)"
+        "--name",
+        default="policy",
+        help="the function's name in the python and c formats (default: policy)",
     )
     parser.set_defaults(func=cmd_export)
     return parser

@@ -246,5 +246,7 @@ def test_extract_an_sb3_model_then_export_it(tmp_path, capsys):
     replay = gj.to_gymnasium_policy(out)
     assert [replay(s) for s in states[:50]] == list(tree.predict(states[:50]))
     assert replay.feature_names[2] == "pole angle"
+    from_json = gj.to_gymnasium_policy(out / "policy.json")
+    assert [from_json(s) for s in states[:50]] == list(tree.predict(states[:50]))
     assert cli.main(["export", str(tmp_path / "nothing")]) == 2
     assert "no such folder or file" in capsys.readouterr().err

@@ -287,3 +287,22 @@ def test_older_sb3_shared_layers_come_first(tmp_path):
     values, actions = _values_and_actions(gj.expert_from_sb3(edited), ref["states"])
     np.testing.assert_allclose(values, ref["values"], rtol=1e-5, atol=1e-5)
     np.testing.assert_array_equal(actions, ref["actions"])
+
+
+def test_cli_extract_with_vecnormalize_records_it(tmp_path):
+    from gailjax import cli
+
+    name = "ppo_mountaincar_vecnormalize"
+    out = tmp_path / "run"
+    argv = ["extract", "--expert", f"sb3:{DATA / f'{name}.zip'}", "--env", "MountainCar-v0"]
+    argv += ["--vecnormalize", str(DATA / f"{name}.vecnormalize.pkl"), "--depth", "1"]
+    argv += ["--n-expert-episodes", "1", "--n-eval-episodes", "2", "--out", str(out)]
+    assert cli.main(argv) == 0
+    results = json.loads((out / "results.json").read_text())
+    assert results["expert"]["vecnormalize"] == str(DATA / f"{name}.vecnormalize.pkl")
+    # what `gailjax report` resolves from results.json is the normalised expert
+    expert = resolve_expert(
+        results["expert"]["spec"], "MountainCar-v0", results["expert"]["vecnormalize"]
+    )
+    ref = np.load(DATA / f"{name}.npz")
+    np.testing.assert_array_equal(_values_and_actions(expert, ref["states"])[1], ref["actions"])
