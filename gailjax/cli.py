@@ -51,6 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
         "~/.cache/gailjax/jax-VERSION), where compiled programs are kept for later commands",
     )
 
+    from gailjax import export
     from gailjax.envs import ENV_NAMES
 
     ex = sub.add_parser(
@@ -70,11 +71,21 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument(
         "--expert",
         default="zoo",
-        metavar="zoo|controller|FILE",
+        metavar="zoo|controller|FILE|sb3:FILE.zip",
         help=(
             "the policy to explain: 'zoo' is the shipped DQN expert, 'controller' the built-in "
-            "closed-form controller, FILE a .msgpack expert written by `gailjax train-expert`"
+            "closed-form controller, FILE a .msgpack expert written by `gailjax train-expert`, "
+            "sb3:FILE.zip a Stable-Baselines3 DQN, QR-DQN, PPO or A2C MlpPolicy model (read "
+            "without PyTorch)"
         ),
+    )
+    ex.add_argument(
+        "--vecnormalize",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="with --expert sb3:...: the VecNormalize statistics (vecnormalize.pkl) the model "
+        "was trained with, applied to its observations",
     )
     ex.add_argument(
         "--algo",
@@ -222,6 +233,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tb.add_argument("dir", type=Path, metavar="DIR", help="a folder written by `gailjax sweep`")
     tb.set_defaults(func=cmd_tables)
+
+    export.add_parser(sub)
 
     ls = sub.add_parser(
         "envs", help="list the built-in environments, their features, actions and zoo experts"
@@ -406,7 +419,12 @@ def cmd_extract(args) -> int:
     prepare_output_folder(out)  # before the work, not after it
     _say(f"extracting a depth-{config.depth} tree with {args.algo} (expert: {args.expert}) ...")
     result = job.extract(
-        args.env, args.expert, config, seed=args.seed, n_eval_episodes=args.n_eval_episodes
+        args.env,
+        args.expert,
+        config,
+        seed=args.seed,
+        n_eval_episodes=args.n_eval_episodes,
+        vecnormalize=args.vecnormalize,
     )
     _print_result(result)
     job.save(result, out)
@@ -466,7 +484,9 @@ def cmd_report(args) -> int:
         _say(f"warning: unpickling {pickled} (--trust-pickle): it can run code")
     tree = job.read_tree(args.results_dir, args.trust_pickle)
     env = envs.make(results["env"])
-    expert = resolve_expert(results["expert"]["spec"], env)
+    expert = resolve_expert(
+        results["expert"]["spec"], env, vecnormalize=results["expert"].get("vecnormalize")
+    )
     evaluation = dict(results["evaluation"])
     if args.n_episodes is not None:
         evaluation["n_episodes"] = check_positive_int(args.n_episodes, "--n-episodes")

@@ -44,7 +44,8 @@ class Result:
 
     env: EnvSpec
     expert: Policy
-    expert_spec: str | None  # "zoo", "controller", a file; None for a Policy object
+    expert_spec: str | None  # "zoo", "controller", a file, "sb3:FILE"; None for a Policy
+    vecnormalize: str | None  # an SB3 expert's VecNormalize statistics file, if any
     extraction: Extraction
     evaluated: Evaluated
     seed: int
@@ -69,7 +70,11 @@ class Result:
         return {
             "env": self.env.name,
             "algorithm": ex.algorithm,
-            "expert": {"spec": self.expert_spec, "name": self.expert.name},
+            "expert": {
+                "spec": self.expert_spec,
+                "name": self.expert.name,
+                "vecnormalize": self.vecnormalize,
+            },
             "config": ex.config,
             "evaluation": {"seed": self.seed, "n_episodes": self.n_eval_episodes},
             "metrics": self.record.to_dict(),
@@ -111,16 +116,18 @@ def extract(
     algorithm: str | None = None,
     seed: int = 0,
     n_eval_episodes: int = 100,
+    vecnormalize: str | Path | None = None,
     **settings,
 ) -> Result:
     """Extract a tree from ``expert`` on ``env`` and evaluate it by :mod:`gailjax.protocol`.
 
     ``expert`` is a :class:`~gailjax.policies.Policy` or a spec: ``"zoo"`` (the shipped DQN),
-    ``"controller"`` or a ``.msgpack`` file from ``gailjax train-expert``. ``config`` is an
-    algorithm's config (:class:`~gailjax.algorithms.BCConfig`, ``GAILConfig``, ...), or give
-    ``algorithm="gail"`` and its ``settings`` as keywords. The evaluation uses ``seed``'s
-    evaluation and test-set streams over ``n_eval_episodes`` episodes: no episode the
-    algorithm trained or selected on is measured on.
+    ``"controller"``, a ``.msgpack`` file from ``gailjax train-expert``, or ``"sb3:FILE.zip"``
+    (a Stable-Baselines3 model, with its ``vecnormalize`` statistics if it has them).
+    ``config`` is an algorithm's config (:class:`~gailjax.algorithms.BCConfig`,
+    ``GAILConfig``, ...), or give ``algorithm="gail"`` and its ``settings`` as keywords.
+    The evaluation uses ``seed``'s evaluation and test-set streams over ``n_eval_episodes``
+    episodes: no episode the algorithm trained or selected on is measured on.
     """
     from gailjax.checks import check_positive_int
     from gailjax.experts.zoo import resolve_expert
@@ -130,7 +137,9 @@ def extract(
     env = envs_lib.make(env)
     spec = expert if isinstance(expert, str) else None
     if spec is not None:
-        expert = resolve_expert(spec, env)
+        expert = resolve_expert(spec, env, vecnormalize=vecnormalize)
+    elif vecnormalize is not None:
+        raise GailjaxError("vecnormalize: only an expert given as 'sb3:FILE.zip' takes it")
     started = time.perf_counter()
     extraction = run_algorithm(found, env, expert, config, seed)
     evaluated = protocol.evaluate_tree(
@@ -140,6 +149,7 @@ def extract(
         env=env,
         expert=expert,
         expert_spec=spec,
+        vecnormalize=None if vecnormalize is None else str(vecnormalize),
         extraction=extraction,
         evaluated=evaluated,
         seed=seed,
