@@ -28,6 +28,7 @@ from gailjax.algorithms import (
     gail,
     viper,
 )
+from gailjax.diagnostics import count_compilations
 from gailjax.envs import ENV_NAMES, EnvSpec, make
 from gailjax.experts import expert_from_sb3, zoo_expert
 from gailjax.export import to_gymnasium_policy
@@ -80,6 +81,7 @@ __all__ = [
     "behavioural_cloning",
     "compile_tree",
     "controller",
+    "count_compilations",
     "dagger",
     "envs",
     "evaluate",

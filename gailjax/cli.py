@@ -52,6 +52,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     from gailjax import export
+
+    _add_extract(sub, compiling)
+    _add_report(sub, compiling)
+    _add_train_expert(sub, compiling)
+    _add_sweep(sub, compiling)
+    _add_tables(sub)
+    export.add_parser(sub)
+    _add_envs(sub)
+    return parser
+
+
+def _add_extract(sub, compiling) -> None:
     from gailjax.envs import ENV_NAMES
 
     ex = sub.add_parser(
@@ -119,6 +131,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ex.set_defaults(func=cmd_extract)
 
+
+def _add_report(sub, compiling) -> None:
     rp = sub.add_parser(
         "report",
         parents=[compiling],
@@ -166,6 +180,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rp.set_defaults(func=cmd_report)
 
+
+def _add_train_expert(sub, compiling) -> None:
+    from gailjax.envs import ENV_NAMES
+
     tr = sub.add_parser(
         "train-expert",
         parents=[compiling],
@@ -190,6 +208,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tr.set_defaults(func=cmd_train_expert)
 
+
+def _add_sweep(sub, compiling) -> None:
     sw = sub.add_parser(
         "sweep",
         parents=[compiling],
@@ -222,6 +242,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sw.set_defaults(func=cmd_sweep)
 
+
+def _add_tables(sub) -> None:
     tb = sub.add_parser(
         "tables",
         help="rebuild the paper's tables from a sweep's store",
@@ -234,13 +256,12 @@ def build_parser() -> argparse.ArgumentParser:
     tb.add_argument("dir", type=Path, metavar="DIR", help="a folder written by `gailjax sweep`")
     tb.set_defaults(func=cmd_tables)
 
-    export.add_parser(sub)
 
+def _add_envs(sub) -> None:
     ls = sub.add_parser(
         "envs", help="list the built-in environments, their features, actions and zoo experts"
     )
     ls.set_defaults(func=cmd_envs)
-    return parser
 
 
 # --- flags from the algorithms' configs -----------------------------------------------------------

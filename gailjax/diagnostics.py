@@ -1,4 +1,5 @@
-"""Compilation counting: the hot functions must compile once per shape, never per refit."""
+"""Compilation counting (``gj.count_compilations``): the hot functions must compile once per
+shape, never per refit. The tests assert it; use it to check your own loops."""
 
 from __future__ import annotations
 

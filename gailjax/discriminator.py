@@ -156,6 +156,33 @@ def train(
     return jax.tree.map(lambda a: a[0], state_g), jax.tree.map(lambda a: a[0], metrics)
 
 
+class ChunkPlan(NamedTuple):
+    """Which rows one training step visits: ``n_long`` chunks of ``long`` rows from ``first``,
+    then tail chunk ``tail_branch - 1`` of ``tails`` at ``tail_start`` (0: none)."""
+
+    first: jax.Array
+    n_long: jax.Array
+    tail_branch: jax.Array
+    tail_start: jax.Array
+
+
+def _chunk_plan(expert_w, gen_w, long: int, tails: tuple[int, ...]) -> ChunkPlan:
+    """The rows from the group's first to its last valid one, as long chunks and one tail."""
+    total = expert_w.shape[1]
+    any_valid = (expert_w > 0) | (gen_w > 0)
+    index = jnp.arange(total)[None, :]
+    needed = 1 + jnp.max(jnp.where(any_valid, index, -1))
+    # skip leading rows no member trains on (GAIL's held-out 20%), in whole tail units
+    first = jnp.min(jnp.where(any_valid, index, total)) // tails[0] * tails[0]
+    span = jnp.maximum(needed - first, 0)
+    # as many long chunks as fit, then ONE tail chunk: the smallest size that covers the rest
+    # (each chunk has a fixed cost per member and matmul, so fewer, larger chunks are faster)
+    n_long = span // long
+    rest = span - n_long * long
+    tail_branch = jnp.where(rest > 0, 1 + jnp.searchsorted(jnp.array(tails), rest), 0)
+    return ChunkPlan(first, n_long, tail_branch, first + n_long * long)
+
+
 def train_group(
     state: DiscState,
     expert_x: jax.Array,
@@ -196,18 +223,7 @@ def train_group(
     expert_x, gen_x = padded(expert_x), padded(gen_x)
     expert_w, gen_w = padded(expert_mask).astype(jnp.float32), padded(gen_mask).astype(jnp.float32)
     n_e, n_g = jnp.maximum(expert_w.sum(1), 1.0), jnp.maximum(gen_w.sum(1), 1.0)
-    any_valid = (expert_w > 0) | (gen_w > 0)
-    index = jnp.arange(rows + pad)[None, :]
-    needed = 1 + jnp.max(jnp.where(any_valid, index, -1))
-    # skip leading rows no member trains on (GAIL's held-out 20%), in whole tail units
-    first = jnp.min(jnp.where(any_valid, index, rows + pad)) // tails[0] * tails[0]
-    span = jnp.maximum(needed - first, 0)
-    # as many long chunks as fit, then ONE tail chunk: the smallest size that covers the rest
-    # (each chunk has a fixed cost per member and matmul, so fewer, larger chunks are faster)
-    n_long = span // long
-    rest = span - n_long * long
-    tail_branch = jnp.where(rest > 0, 1 + jnp.searchsorted(jnp.array(tails), rest), 0)
-    tail_start = first + n_long * long
+    first, n_long, tail_branch, tail_start = _chunk_plan(expert_w, gen_w, long, tails)
     chunk_grad = jax.vmap(jax.value_and_grad(_chunk_loss), in_axes=(0, 0, 0, 0, 0, 0, None, 0, 0))
 
     def step(carry, key_step):

@@ -20,6 +20,7 @@ def test_exactly_two_setup_commands_and_ci_runs_the_test_one():
     assert test_command in ci
 
 
-def test_python_example_runs():
+def test_python_example_runs(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # the example saves into runs/
     (example,) = _blocks("python")
     exec(compile(example, str(README), "exec"), {})
