@@ -111,6 +111,14 @@ def _comment(text: str) -> str:
     return " ".join(str(text).split())
 
 
+def _prepared(tree, feature_names, action_names, function_name: str):
+    """What every code writer starts from: the arrays, the names and the nested tree."""
+    arrays = _arrays(tree)
+    features, actions = _names(arrays, feature_names, action_names)
+    _check_identifier(function_name)
+    return arrays, features, actions, _walk(arrays)
+
+
 # --- Python ---------------------------------------------------------------------------------
 
 
@@ -123,10 +131,7 @@ def to_python(
     function_name: str = "policy",
 ) -> str:
     """A dependency-free Python module defining ``function_name(obs) -> int``."""
-    arrays = _arrays(tree)
-    features, actions = _names(arrays, feature_names, action_names)
-    _check_identifier(function_name)
-    root = _walk(arrays)
+    arrays, features, actions, root = _prepared(tree, feature_names, action_names, function_name)
     used = sorted(_used_features(root))
     body: list[str] = []
 
@@ -212,10 +217,7 @@ def to_c(
     function_name: str = "policy",
 ) -> str:
     """A C99 source file defining ``int function_name(const float *obs)``."""
-    arrays = _arrays(tree)
-    features, actions = _names(arrays, feature_names, action_names)
-    _check_identifier(function_name)
-    root = _walk(arrays)
+    arrays, features, actions, root = _prepared(tree, feature_names, action_names, function_name)
     body: list[str] = []
 
     def emit(node, depth):

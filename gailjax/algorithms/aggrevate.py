@@ -26,19 +26,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gailjax import envs as envs_lib
 from gailjax import protocol, trees
 from gailjax.algorithms.base import (
-    Candidate,
     Extraction,
     IterativeConfig,
     ScheduleConfig,
+    begin,
     extraction_from_candidates,
+    fit_round,
+    scored,
     setting,
 )
 from gailjax.envs import EnvSpec
-from gailjax.metrics import evaluate, label_states
-from gailjax.policies import Policy, check_expert_for_env, mixture
+from gailjax.metrics import label_states
+from gailjax.policies import Policy, mixture
 from gailjax.rollout import Dataset, Start, rollout, rollout_batch
 
 
@@ -97,9 +98,7 @@ def aggrevate(
     ``config`` is an :class:`AggreVaTeConfig` (default: its defaults); ``settings`` replace any
     of its fields.
     """
-    config = AggreVaTeConfig.build(config, **settings)
-    env = envs_lib.make(env)
-    check_expert_for_env(expert, env)
+    config, env = begin(AggreVaTeConfig, config, settings, env, expert)
     iterations, n_rollins = config.iterations, config.n_rollins
     keys = protocol.algorithm_keys(seed)
     states, labels, weights, candidates, history = [], [], [], [], []
@@ -128,26 +127,21 @@ def aggrevate(
         weights.append(q.max(axis=1) - q.min(axis=1) + config.min_weight)
         all_w = np.concatenate(weights)
         data = Dataset(np.concatenate(states), np.concatenate(labels).astype(np.int32))
-        tree = trees.fit(
-            data.states,
-            data.actions,
-            max_depth=config.depth,
-            ccp_alpha=config.ccp_alpha,
-            # all-equal outcomes everywhere carry no preference: then weigh states equally
-            sample_weight=all_w if all_w.sum() > 0 else None,
-            random_state=seed,
-        )
-        arrays = trees.compile_tree(tree, config.depth)
+        # all-equal outcomes everywhere carry no preference: then weigh states equally
+        weight = all_w if all_w.sum() > 0 else None
+        tree, arrays = fit_round(data.states, data.actions, config, seed, sample_weight=weight)
         tree_policy = trees.as_policy(arrays)
-        stats = evaluate(env, tree_policy, key_eval, config.selection_episodes)
-        candidates.append(Candidate(f"iteration {i + 1}", tree, arrays, stats))
+        candidate = scored(
+            env, f"iteration {i + 1}", tree, arrays, key_eval, config.selection_episodes
+        )
+        candidates.append(candidate)
         history.append(
             {
                 "iteration": i + 1,
                 "beta": beta_i,
                 "n_pairs": len(data),
                 "mean_weight": float(all_w.mean()),
-                "reward": stats.mean,
+                "reward": candidate.reward.mean,
             }
         )
     return extraction_from_candidates(

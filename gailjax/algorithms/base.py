@@ -14,10 +14,12 @@ from typing import Any
 
 from sklearn.tree import DecisionTreeClassifier
 
-from gailjax import checks
+from gailjax import checks, trees
+from gailjax import envs as envs_lib
+from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError, GailjaxSettingError, GailjaxTypeError
-from gailjax.metrics import ReturnStats
-from gailjax.policies import Policy
+from gailjax.metrics import ReturnStats, evaluate
+from gailjax.policies import Policy, check_expert_for_env
 from gailjax.rollout import Dataset
 from gailjax.trees import PAPER_CCP_ALPHA, TreeArrays, as_policy
 
@@ -182,6 +184,33 @@ class Extraction:
     @property
     def policy(self) -> Policy:
         return as_policy(self.arrays, name=f"{self.algorithm} tree")
+
+
+def begin(config_class, config, settings: dict, env, expert: Policy):
+    """What every extractor does first: its config (``config`` with ``settings`` replaced,
+    checked), the environment, and the expert checked against it."""
+    config = config_class.build(config, **settings)
+    env = envs_lib.make(env)
+    check_expert_for_env(expert, env)
+    return config, env
+
+
+def fit_round(states, actions, config: TreeConfig, seed: int, sample_weight=None):
+    """One round's tree: fitted with the config's depth and pruning, compiled for its depth."""
+    tree = trees.fit(
+        states,
+        actions,
+        max_depth=config.depth,
+        ccp_alpha=config.ccp_alpha,
+        sample_weight=sample_weight,
+        random_state=seed,
+    )
+    return tree, trees.compile_tree(tree, config.depth)
+
+
+def scored(env: EnvSpec, label: str, tree, arrays: TreeArrays, key, n_episodes: int):
+    """A round's tree as a :class:`Candidate`, scored on ``n_episodes`` selection episodes."""
+    return Candidate(label, tree, arrays, evaluate(env, as_policy(arrays), key, n_episodes))
 
 
 def best_candidate(candidates) -> int:

@@ -4,11 +4,16 @@ from __future__ import annotations
 
 import dataclasses
 
-from gailjax import envs as envs_lib
 from gailjax import protocol, trees
-from gailjax.algorithms.base import Candidate, Extraction, TreeConfig, setting
+from gailjax.algorithms.base import (
+    Candidate,
+    Extraction,
+    TreeConfig,
+    begin,
+    setting,
+)
 from gailjax.envs import EnvSpec
-from gailjax.policies import Policy, check_expert_for_env
+from gailjax.policies import Policy
 from gailjax.rollout import PAIRINGS, rollout, to_dataset
 
 
@@ -51,9 +56,7 @@ def behavioural_cloning(
     ``seed``'s ``expert_data`` key (:mod:`gailjax.protocol`): the very episodes GAIL, DAgger
     and VIPER with the same seed start from. The same seed gives the same tree.
     """
-    config = BCConfig.build(config, **settings)
-    env = envs_lib.make(env)
-    check_expert_for_env(expert, env)
+    config, env = begin(BCConfig, config, settings, env, expert)
     keys = protocol.algorithm_keys(seed)
     random_state = seed if config.random_state is None else config.random_state
     traj = rollout(env, expert, keys.expert_data, config.n_expert_episodes)

@@ -21,19 +21,20 @@ import dataclasses
 import jax
 import numpy as np
 
-from gailjax import envs as envs_lib
 from gailjax import protocol, trees
 from gailjax.algorithms.base import (
-    Candidate,
     Extraction,
     IterativeConfig,
     ScheduleConfig,
+    begin,
     extraction_from_candidates,
+    fit_round,
+    scored,
     setting,
 )
 from gailjax.envs import EnvSpec
-from gailjax.metrics import evaluate, label_states
-from gailjax.policies import Policy, check_expert_for_env, mixture
+from gailjax.metrics import label_states
+from gailjax.policies import Policy, mixture
 from gailjax.rollout import Dataset, rollout
 
 
@@ -59,9 +60,7 @@ def dagger(
     ``config`` is a :class:`DAggerConfig` (default: its defaults); ``settings`` replace any of
     its fields.
     """
-    config = DAggerConfig.build(config, **settings)
-    env = envs_lib.make(env)
-    check_expert_for_env(expert, env)
+    config, env = begin(DAggerConfig, config, settings, env, expert)
     keys = protocol.algorithm_keys(seed)
     states, labels, candidates, history = [], [], [], []
     tree_policy = None
@@ -78,19 +77,19 @@ def dagger(
         states.append(visited)
         labels.append(np.asarray(label_states(expert, traj.obs))[mask])
         data = Dataset(np.concatenate(states), np.concatenate(labels))
-        tree = trees.fit(
-            data.states,
-            data.actions,
-            max_depth=config.depth,
-            ccp_alpha=config.ccp_alpha,
-            random_state=seed,
-        )
-        arrays = trees.compile_tree(tree, config.depth)
+        tree, arrays = fit_round(data.states, data.actions, config, seed)
         tree_policy = trees.as_policy(arrays)
-        stats = evaluate(env, tree_policy, key_eval, config.selection_episodes)
-        candidates.append(Candidate(f"iteration {i + 1}", tree, arrays, stats))
+        candidate = scored(
+            env, f"iteration {i + 1}", tree, arrays, key_eval, config.selection_episodes
+        )
+        candidates.append(candidate)
         history.append(
-            {"iteration": i + 1, "beta": beta_i, "n_pairs": len(data), "reward": stats.mean}
+            {
+                "iteration": i + 1,
+                "beta": beta_i,
+                "n_pairs": len(data),
+                "reward": candidate.reward.mean,
+            }
         )
     return extraction_from_candidates(
         "dagger",

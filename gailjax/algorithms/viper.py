@@ -23,18 +23,19 @@ import jax.numpy as jnp
 import numpy as np
 
 from gailjax import costs as costs_lib
-from gailjax import envs as envs_lib
 from gailjax import protocol, trees
 from gailjax.algorithms.base import (
     Candidate,
     Extraction,
     IterativeConfig,
+    begin,
     extraction_from_candidates,
+    fit_round,
     setting,
 )
 from gailjax.envs import EnvSpec
 from gailjax.metrics import evaluate, label_states
-from gailjax.policies import Policy, check_expert_for_env
+from gailjax.policies import Policy
 from gailjax.rollout import Dataset, rollout
 
 
@@ -96,11 +97,9 @@ def viper(
     ``config`` is a :class:`VIPERConfig` (default: its defaults); ``settings`` replace any of
     its fields.
     """
-    config = VIPERConfig.build(config, **settings)
-    env = envs_lib.make(env)
-    check_expert_for_env(expert, env)
+    config, env = begin(VIPERConfig, config, settings, env, expert)
     costs_lib.check_expert_has_values(expert, "VIPER's Q-gap weights")
-    depth, n_batch, iterations = config.depth, config.episodes_per_iteration, config.iterations
+    n_batch, iterations = config.episodes_per_iteration, config.iterations
     keys = protocol.algorithm_keys(seed)
     traj = rollout(env, expert, keys.expert_data, n_batch)
     mask = np.asarray(traj.mask)
@@ -113,14 +112,7 @@ def viper(
         key_roll = jax.random.fold_in(keys.training, i)
         all_states, all_labels = np.concatenate(states), np.concatenate(labels)
         draws = resample(key_draw, np.concatenate(weights), config.sample_budget)
-        tree = trees.fit(
-            all_states[draws],
-            all_labels[draws],
-            max_depth=depth,
-            ccp_alpha=config.ccp_alpha,
-            random_state=seed,
-        )
-        arrays = trees.compile_tree(tree, depth)
+        tree, arrays = fit_round(all_states[draws], all_labels[draws], config, seed)
         fitted.append(tree)
         arrays_list.append(arrays)
         history.append(
