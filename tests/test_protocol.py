@@ -151,7 +151,7 @@ def test_sweep_task_through_json_pairs_bc_with_gail_and_measures_no_training_epi
         RunSpec("gail", "MountainCar-v0", 1, 1, (True, True, True, False)),
         *[RunSpec("bc", "MountainCar-v0", 1, 1, replicate=r) for r in range(3)],
     ]
-    spy = StartSpy(monkeypatch, runner, "_extract")
+    spy = StartSpy(monkeypatch, runner, "extract_task")
     rows = []
     for task in plan(specs, n_eval_episodes=5, epochs=2, disc_steps=5):
         wire = json.loads(json.dumps(task.to_dict()))  # what a distributed engine would carry

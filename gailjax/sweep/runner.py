@@ -197,7 +197,7 @@ def _test_set(task: GroupTask, expert):
     return _TEST_SETS[which]
 
 
-def _extract(task: GroupTask, expert) -> list:
+def extract_task(task: GroupTask, expert) -> list:
     """The task's extractions, in the order of its specs."""
     settings = dict(task.gail_settings)
     if task.algorithm == "gail":
@@ -232,7 +232,7 @@ def run_task(task: GroupTask | dict) -> list[dict]:
         task = GroupTask.from_dict(task)
     started = time.perf_counter()
     expert = _expert(task.env)
-    extractions = _extract(task, expert)
+    extractions = extract_task(task, expert)
     evaluations = protocol.evaluate_trees(
         task.env,
         expert,
