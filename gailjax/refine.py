@@ -1,0 +1,366 @@
+"""Return-driven refinement: keep a tree's structure, search its thresholds (and optionally its
+leaf actions) for episode return with an evolution strategy.
+
+The search (OpenAI-style ES with antithetic sampling and rank-normalised fitness). A tree's
+split ``j`` tests feature ``f_j`` against ``t_j = t0_j + s_{f_j} * z_j``: ``t0`` the extracted
+thresholds, ``s_f`` the standard deviation of feature ``f`` on expert states, so ``z`` is in
+units of each feature's spread. With ``leaves=True`` each scikit-learn leaf also holds action
+logits ``l`` (starting at ``LEAF_MARGIN`` on its extracted action, 0 elsewhere) and plays
+``argmax l``. Each generation ``g`` with centre ``theta`` and ``P/2`` noise vectors ``eps_i``:
+
+    members   theta + sigma * eps_i  and  theta - sigma * eps_i          (antithetic pairs)
+    fitness   F_m = mean return of member m over ``episodes`` training episodes
+    ranks     u_m = rank(F_m) / (P - 1) - 1/2          (ties share their mean rank)
+    gradient  g = sum_m u_m * eps_m / (P * sigma)     (eps_m = -eps_i for the mirrored member)
+    step      theta <- theta + Adam(g, learning_rate)
+
+The whole population (the centre too) is ONE batched rollout call per generation: a vmap over
+stacked trees of :func:`gailjax.rollout.rollout_batch`, every member on the same episodes
+(common random numbers: the generation's start states), so differences between members are
+differences between trees.
+
+Keys (:mod:`gailjax.protocol`): every ES episode comes from the ``training`` stream of
+``seed`` and every perturbation from its ``algorithm`` stream (both under a refine-only tag),
+the choice between the original tree and the best few
+candidates from the ``selection`` stream, and the before/after numbers from
+:func:`gailjax.protocol.evaluate_trees` (the ``evaluation`` and ``test_set`` streams): the
+reported episodes are fresh for the search and for the choice. Refinement maximises return,
+not agreement: the record shows fidelity before and after, which is what the better return cost
+the tree as an explanation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import zlib
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from sklearn.tree import DecisionTreeClassifier
+
+from gailjax import envs as envs_lib
+from gailjax import protocol, trees
+from gailjax.envs import EnvSpec
+from gailjax.errors import GailjaxError, GailjaxTypeError
+from gailjax.policies import Policy, check_expert_for_env
+from gailjax.rollout import _check_positive_int, rollout, rollout_batch
+
+REFINE_TAG = zlib.crc32(b"gailjax refine: training episodes")
+LEAF_MARGIN = 1.0  # initial logit of a leaf's extracted action (the others start at 0)
+MIN_SCALE = 1e-3  # a feature constant on expert states still gets a usable step size
+
+
+class Refined(NamedTuple):
+    """A refined tree, and what refinement did to its reward and fidelity.
+
+    ``tree`` is a plain scikit-learn estimator with the original's structure and the refined
+    thresholds and leaf actions (it predicts exactly as ``arrays``); ``before`` and ``after``
+    are the protocol's records of the original and refined trees on the same evaluation
+    episodes and test set.
+    """
+
+    tree: DecisionTreeClassifier
+    arrays: trees.TreeArrays
+    before: protocol.Evaluation
+    after: protocol.Evaluation
+    selected: str  # "original" or the candidate chosen on the selection episodes
+    selection_returns: dict[str, float]  # each candidate's mean return on selection episodes
+    history: tuple[dict[str, Any], ...]  # per generation: centre and population returns
+    config: dict[str, Any]
+    evaluated: protocol.Evaluated  # the refined tree's evaluation with its episodes
+
+    @property
+    def policy(self) -> Policy:
+        return trees.as_policy(self.arrays, name="refined tree")
+
+
+# --- the one batched call: a stack of trees, each on the same episodes ---------------------------
+
+
+def _stack_returns(env: EnvSpec, arrays, key, n_episodes: int):
+    """Returns ``[M, n_episodes]`` of ``M`` stacked trees on the episodes of ``key``, and the
+    episodes' start observations ``[M, n_episodes, obs_dim]``; jittable."""
+
+    def one(tree_arrays):
+        traj = rollout_batch(env, trees.as_policy(tree_arrays), key, n_episodes)
+        return traj.returns, traj.obs[:, 0]
+
+    return jax.vmap(one)(arrays)
+
+
+_stack_returns_jit = jax.jit(_stack_returns, static_argnames=("n_episodes",))
+
+
+# --- the search space ----------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class _Space:
+    """How a parameter vector ``theta = [z (S), logits (L * A)]`` becomes tree arrays."""
+
+    base: trees.TreeArrays
+    split_heap: np.ndarray  # [S]
+    step: np.ndarray  # [S] float32: s_{f_j}, the threshold change per unit of z_j
+    leaf_owner: np.ndarray  # [2**d]
+    n_leaves: int
+    n_actions: int
+    leaves: bool
+
+    @property
+    def size(self) -> int:
+        return len(self.split_heap) + (self.n_leaves * self.n_actions if self.leaves else 0)
+
+    def start(self) -> np.ndarray:
+        theta = np.zeros(self.size)
+        if self.leaves:
+            logits = np.zeros((self.n_leaves, self.n_actions))
+            first_heap_leaf = np.array(
+                [np.argmax(self.leaf_owner == i) for i in range(self.n_leaves)]
+            )
+            actions = np.asarray(self.base.leaf_action)[first_heap_leaf]
+            logits[np.arange(self.n_leaves), actions] = LEAF_MARGIN
+            theta[len(self.split_heap) :] = logits.reshape(-1)
+        return theta
+
+    def stack(self, thetas: np.ndarray) -> trees.TreeArrays:
+        """``M`` parameter vectors ``[M, size]`` as ``M`` stacked tree arrays."""
+        m, n_split = thetas.shape[0], len(self.split_heap)
+        threshold = np.tile(np.asarray(self.base.threshold, np.float32), (m, 1))
+        z = thetas[:, :n_split].astype(np.float32)
+        threshold[:, self.split_heap] += self.step * z
+        leaf_action = np.tile(np.asarray(self.base.leaf_action, np.int32), (m, 1))
+        if self.leaves:
+            logits = thetas[:, n_split:].reshape(m, self.n_leaves, self.n_actions)
+            leaf_action = np.argmax(logits, axis=-1).astype(np.int32)[:, self.leaf_owner]
+        return trees.TreeArrays(
+            feature=jnp.tile(self.base.feature, (m, 1)),
+            threshold=jnp.asarray(threshold),
+            is_split=jnp.tile(self.base.is_split, (m, 1)),
+            leaf_action=jnp.asarray(leaf_action),
+            n_features=self.base.n_features,
+        )
+
+
+def _centred_ranks(x: np.ndarray) -> np.ndarray:
+    """Ranks scaled to ``[-1/2, 1/2]``; tied values share their mean rank (so a flat fitness
+    landscape gives no step at all)."""
+    order = np.argsort(x, kind="stable")
+    ranks = np.empty(len(x))
+    ranks[order] = np.arange(len(x), dtype=np.float64)
+    for value in np.unique(x):
+        tied = x == value
+        ranks[tied] = ranks[tied].mean()
+    return ranks / max(len(x) - 1, 1) - 0.5
+
+
+class _Adam:
+    """Adam ascent on the host (a few dozen parameters: numpy, float64, deterministic)."""
+
+    def __init__(self, size: int, learning_rate: float, b1=0.9, b2=0.999, eps=1e-8):
+        self.lr, self.b1, self.b2, self.eps = learning_rate, b1, b2, eps
+        self.m, self.v, self.t = np.zeros(size), np.zeros(size), 0
+
+    def step(self, gradient: np.ndarray) -> np.ndarray:
+        self.t += 1
+        self.m = self.b1 * self.m + (1 - self.b1) * gradient
+        self.v = self.b2 * self.v + (1 - self.b2) * gradient**2
+        m_hat = self.m / (1 - self.b1**self.t)
+        v_hat = self.v / (1 - self.b2**self.t)
+        return self.lr * m_hat / (np.sqrt(v_hat) + self.eps)
+
+
+# --- the public function -------------------------------------------------------------------------
+
+
+def refine(
+    env: str | EnvSpec,
+    extraction_or_tree,
+    expert: Policy | None = None,
+    *,
+    seed: int,
+    population: int = 32,
+    generations: int = 40,
+    episodes: int = 8,
+    sigma: float = 0.3,
+    learning_rate: float = 0.1,
+    leaves: bool = False,
+    n_candidates: int = 4,
+    selection_episodes: int = 100,
+    n_eval_episodes: int = 100,
+    test_set=None,
+    n_test_episodes: int = 100,
+) -> Refined:
+    """Search the thresholds (and with ``leaves=True`` the leaf actions) of a tree for return.
+
+    Args:
+      env: environment name or spec.
+      extraction_or_tree: an :class:`~gailjax.algorithms.Extraction` or a fitted scikit-learn
+        tree; its structure (features, splits) is kept.
+      expert: the policy the tree explains (feature scales, fidelity); default the zoo expert.
+      seed: the run's seed: its training stream gives the search episodes, its selection stream
+        the choice, its evaluation and test-set streams the before/after records. Pass the
+        seed the tree was extracted with.
+      population: trees per generation (even: antithetic pairs); the centre is evaluated too.
+      generations: ES steps.
+      episodes: training episodes per tree per generation.
+      sigma: perturbation size, in units of each feature's std on expert states (and of logits).
+      learning_rate: Adam step size on the same scale.
+      leaves: also search the leaf actions.
+      n_candidates: how many of the best trees by training return (over all generations) go,
+        with the final centre and the original, to selection.
+      selection_episodes: episodes per candidate on the selection stream.
+      n_eval_episodes: evaluation episodes for the before/after records.
+      test_set: the fidelity test set (default: ``n_test_episodes`` expert episodes of the
+        seed's test-set stream).
+    """
+    env = envs_lib.make(env)
+    if expert is None:
+        from gailjax.experts.zoo import zoo_expert
+
+        expert = zoo_expert(env.name)
+    check_expert_for_env(expert, env)
+    seed = protocol.check_seed(seed)
+    population = _check_positive_int(population, "population")
+    if population < 2 or population % 2:
+        raise GailjaxError(
+            f"population: expected an even number >= 2 (antithetic pairs), got {population}"
+        )
+    generations = _check_positive_int(generations, "generations")
+    episodes = _check_positive_int(episodes, "episodes")
+    n_candidates = _check_positive_int(n_candidates, "n_candidates")
+    selection_episodes = _check_positive_int(selection_episodes, "selection_episodes")
+    n_eval_episodes = _check_positive_int(n_eval_episodes, "n_eval_episodes")
+    for name, value in (("sigma", sigma), ("learning_rate", learning_rate)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+            raise GailjaxError(f"{name}: expected a number > 0, got {value!r}")
+        if not np.isfinite(value):
+            raise GailjaxError(f"{name}: expected a finite number, got {value!r}")
+    tree = _as_tree(extraction_or_tree)
+    if tree.n_features_in_ != env.obs_dim:
+        raise GailjaxError(
+            f"tree: fitted on {tree.n_features_in_} features, {env.name} has {env.obs_dim}"
+        )
+    pairing = getattr(extraction_or_tree, "config", {}).get("pairing", "state")
+    keys = protocol.algorithm_keys(seed)
+    key_search = jax.random.fold_in(keys.training, REFINE_TAG)  # the ES episodes
+    key_noise = jax.random.fold_in(keys.algorithm, REFINE_TAG)  # the ES perturbations
+
+    expert_states = getattr(extraction_or_tree, "expert_data", None)
+    if expert_states is not None:
+        expert_states = np.asarray(expert_states.states)
+    else:  # a bare tree: the expert episodes every algorithm of this seed starts from
+        traj = rollout(env, expert, keys.expert_data, 10)
+        expert_states = np.asarray(traj.obs)[np.asarray(traj.mask)]
+    scale = np.maximum(expert_states.astype(np.float64).std(axis=0), MIN_SCALE)
+
+    base = trees.compile_tree(tree)
+    layout = trees.heap_layout(tree, base.max_depth)
+    space = _Space(
+        base=base,
+        split_heap=layout.split_heap,
+        step=scale[np.asarray(base.feature)[layout.split_heap]].astype(np.float32),
+        leaf_owner=layout.leaf_owner,
+        n_leaves=len(layout.leaf_node),
+        n_actions=env.n_actions,
+        leaves=bool(leaves),
+    )
+    if space.size == 0:
+        raise GailjaxError(
+            "tree: a single leaf has no threshold to refine; pass leaves=True to search its action"
+        )
+
+    theta = space.start()
+    adam = _Adam(space.size, float(learning_rate))
+    pool: list[tuple[float, int, np.ndarray]] = []  # (training return, order, theta)
+    history = []
+    for g in range(generations):
+        noise = np.asarray(
+            jax.random.normal(jax.random.fold_in(key_noise, g), (population // 2, space.size)),
+            np.float64,
+        )
+        noise = np.concatenate([noise, -noise])
+        members = np.concatenate([theta[None], theta + sigma * noise])
+        returns, _ = _stack_returns_jit(
+            env, space.stack(members), jax.random.fold_in(key_search, g), episodes
+        )
+        fitness = np.asarray(returns, np.float64).mean(axis=1)
+        for m in range(len(members)):
+            pool.append((float(fitness[m]), len(pool), members[m].copy()))
+        ranks = _centred_ranks(fitness[1:])
+        gradient = ranks @ noise / (population * sigma)
+        theta = theta + adam.step(gradient)
+        history.append(
+            {
+                "generation": g + 1,
+                "centre_return": float(fitness[0]),
+                "population_mean_return": float(fitness[1:].mean()),
+                "population_best_return": float(fitness[1:].max()),
+            }
+        )
+
+    # the original, the final centre, and the best few by (noisy) training return; among equal
+    # returns (at a return ceiling, many) the one closest to the original, then the earliest
+    start = space.start()
+    pool.sort(key=lambda p: (-p[0], float(np.sum((p[2] - start) ** 2)), p[1]))
+    labelled = [("original", start), ("final centre", theta)]
+    for value, order, member in pool[:n_candidates]:
+        generation, index = divmod(order, population + 1)
+        what = "centre" if index == 0 else f"member {index}"
+        labelled.append((f"generation {generation + 1} {what} ({value:.1f})", member))
+    candidates = space.stack(np.stack([t for _, t in labelled]))
+    selection_returns, _ = _stack_returns_jit(env, candidates, keys.selection, selection_episodes)
+    selection_means = np.asarray(selection_returns, np.float64).mean(axis=1)
+    best = int(np.argmax(selection_means))  # the earliest on ties: the original first
+    refined_arrays = jax.tree.map(lambda x: x[best], candidates)
+    refined_tree = trees.with_parameters(tree, refined_arrays)
+
+    if test_set is None:
+        test_set = protocol.expert_test_set(env, expert, seed, n_test_episodes)
+    key_eval = protocol.evaluation_key(seed)
+    before, after = protocol.evaluate_trees(
+        env,
+        expert,
+        [tree, refined_tree],
+        [key_eval, key_eval],  # the same episodes: a paired before/after comparison
+        test_set,
+        n_episodes=n_eval_episodes,
+        pairing=pairing,
+    )
+    return Refined(
+        tree=refined_tree,
+        arrays=trees.compile_tree(refined_tree, base.max_depth),
+        before=before.record,
+        after=after.record,
+        selected=labelled[best][0],
+        selection_returns={
+            label: float(v) for (label, _), v in zip(labelled, selection_means, strict=True)
+        },
+        history=tuple(history),
+        config={
+            "seed": seed,
+            "population": population,
+            "generations": generations,
+            "episodes": episodes,
+            "sigma": float(sigma),
+            "learning_rate": float(learning_rate),
+            "leaves": bool(leaves),
+            "n_candidates": n_candidates,
+            "selection_episodes": selection_episodes,
+            "n_eval_episodes": n_eval_episodes,
+            "pairing": pairing,
+            "feature_scale": [float(s) for s in scale],
+        },
+        evaluated=after,
+    )
+
+
+def _as_tree(extraction_or_tree) -> DecisionTreeClassifier:
+    tree = getattr(extraction_or_tree, "tree", extraction_or_tree)
+    if not isinstance(tree, DecisionTreeClassifier) or not hasattr(tree, "tree_"):
+        raise GailjaxTypeError(
+            "extraction_or_tree: expected an Extraction or a fitted DecisionTreeClassifier, got "
+            f"{type(extraction_or_tree).__name__}"
+        )
+    return tree
