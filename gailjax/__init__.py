@@ -1,7 +1,17 @@
 """gailjax: readable decision trees extracted from black-box RL policies, with batched JAX
 rollouts and vectorised fidelity."""
 
-from gailjax import algorithms, envs, experts, metrics, policies, protocol, rollout, trees
+from gailjax import (
+    algorithms,
+    envs,
+    experts,
+    metrics,
+    policies,
+    protocol,
+    refinement,
+    rollout,
+    trees,
+)
 from gailjax.algorithms import Candidate, Extraction, GAILConfig, behavioural_cloning, gail
 from gailjax.envs import ENV_NAMES, EnvSpec, make
 from gailjax.experts import zoo_expert
@@ -23,6 +33,7 @@ from gailjax.policies import (
     from_function,
 )
 from gailjax.protocol import Evaluation, evaluate_tree, evaluate_trees, expert_test_set
+from gailjax.refinement import Refined, refine
 from gailjax.rollout import Dataset, Trajectories, rollout_batch, to_dataset
 from gailjax.trees import TreeArrays, as_policy, compile_tree, fit, predict, predict_one, rules
 
@@ -37,6 +48,7 @@ __all__ = [
     "Extraction",
     "GAILConfig",
     "Policy",
+    "Refined",
     "ReturnStats",
     "Trajectories",
     "TreeArrays",
@@ -67,6 +79,8 @@ __all__ = [
     "protocol",
     "predict",
     "predict_one",
+    "refine",
+    "refinement",
     "rollout",
     "rollout_batch",
     "rules",

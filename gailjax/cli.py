@@ -193,6 +193,13 @@ def build_parser() -> argparse.ArgumentParser:
         "state-action and trajectory plots, report.md, self-contained report.html) into "
         "--out/report, as `gailjax report --out` would",
     )
+    ex.add_argument(
+        "--refine",
+        action="store_true",
+        help="then refine the tree's thresholds for return (gailjax.refine: an evolution "
+        "strategy on training episodes, chosen on selection episodes); prints reward and "
+        "fidelity before and after and writes refined_tree.json and refined_rules.txt",
+    )
     ex.set_defaults(func=cmd_extract)
 
     rp = sub.add_parser(
@@ -485,6 +492,7 @@ def cmd_extract(args) -> int:
         print(f"selected tree            {chosen} (selection returns: {trail})")
 
     out.mkdir(parents=True, exist_ok=True)
+    refinement = _refine(args, env, expert, extraction, evaluated, out) if args.refine else None
     results = {
         "env": env.name,
         "algorithm": args.algo,
@@ -505,6 +513,8 @@ def cmd_extract(args) -> int:
         "seconds": elapsed,
         "versions": versions(),
     }
+    if refinement is not None:
+        results["refinement"] = refinement
     write_atomic(out / "results.json", json.dumps(results, indent=2).encode())
     write_atomic(out / "tree.json", json.dumps(trees.tree_to_json(extraction.tree)).encode())
     write_atomic(out / "tree.pkl", pickle.dumps(extraction.tree))
@@ -612,6 +622,45 @@ def _write_report(results: dict, tree, expert, out: Path, evaluated) -> None:
         algorithm=results["algorithm"],
     )
     print(f"wrote the report to {out}/ (open {page})")
+
+
+def _refine(args, env, expert, extraction, evaluated, out: Path) -> dict:
+    """``--refine``: refine the extracted tree, print before/after, write the refined tree."""
+    from gailjax import refinement, trees
+
+    _say("refining the thresholds for return ...")
+    started = time.perf_counter()
+    refined = refinement.refine(
+        env,
+        extraction,
+        expert,
+        seed=args.seed,
+        n_eval_episodes=args.n_eval_episodes,
+        test_set=evaluated.test_set,  # the extract's own: "before" repeats its record
+    )
+    seconds = time.perf_counter() - started
+    rules = trees.rules(refined.arrays, env.feature_names, env.action_names)
+    print(f"\nRefined tree (same structure, {seconds:.1f} s):")
+    print(_indent(rules))
+    for label, record in (("before", refined.before), ("after", refined.after)):
+        print(
+            f"refinement {label:<7}       reward {record.reward.mean:.2f} +- "
+            f"{record.reward.std:.2f}, fidelity expert states {record.fidelity_expert_states:.2%}"
+            f", tree's states {record.fidelity_own_states:.2%}"
+        )
+    print(f"refinement chose         {refined.selected}")
+    write_atomic(out / "refined_tree.json", json.dumps(trees.tree_to_json(refined.tree)).encode())
+    write_atomic(out / "refined_rules.txt", (rules + "\n").encode())
+    return {
+        "config": refined.config,
+        "selected": refined.selected,
+        "selection_returns": refined.selection_returns,
+        "before": refined.before.to_dict(),
+        "after": refined.after.to_dict(),
+        "rules": rules,
+        "history": list(refined.history),
+        "seconds": seconds,
+    }
 
 
 def _run_algorithm(args, env, expert):

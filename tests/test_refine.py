@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import gailjax as gj
-from gailjax import protocol, refine, rollout, trees
+from gailjax import protocol, refinement, rollout, trees
 from gailjax.algorithms import behavioural_cloning
 from gailjax.errors import GailjaxError
 
@@ -41,7 +41,7 @@ def _structure(tree):
 def test_a_threshold_moved_away_is_brought_back_and_the_structure_is_kept(expert, extraction):
     assert bool(extraction.arrays.is_split[0])  # a real split to move
     bad = _shifted(extraction, 1.5)
-    result = refine.refine(ENV, bad, expert, seed=0, **SMALL)
+    result = refinement.refine(ENV, bad, expert, seed=0, **SMALL)
     # the same evaluation episodes before and after (paired); the bad tree falls early
     assert result.before.reward.n_episodes == result.after.reward.n_episodes == 20
     assert result.after.reward.mean > result.before.reward.mean + 30
@@ -64,12 +64,12 @@ def test_a_threshold_moved_away_is_brought_back_and_the_structure_is_kept(expert
 
 def test_same_seed_same_tree_and_another_seed_searches_elsewhere(expert, extraction):
     bad = _shifted(extraction, 1.5)
-    a = refine.refine(ENV, bad, expert, seed=4, **SMALL)
-    b = refine.refine(ENV, bad, expert, seed=4, **SMALL)
+    a = refinement.refine(ENV, bad, expert, seed=4, **SMALL)
+    b = refinement.refine(ENV, bad, expert, seed=4, **SMALL)
     np.testing.assert_array_equal(a.arrays.threshold, b.arrays.threshold)
     np.testing.assert_array_equal(a.arrays.leaf_action, b.arrays.leaf_action)
     assert a.history == b.history and a.selected == b.selected
-    c = refine.refine(ENV, bad, expert, seed=5, **SMALL)
+    c = refinement.refine(ENV, bad, expert, seed=5, **SMALL)
     assert c.history != a.history
 
 
@@ -79,11 +79,11 @@ def test_leaf_search_repairs_a_tree_that_always_pushes_left(expert, extraction):
         extraction.tree, arrays.replace(leaf_action=arrays.leaf_action * 0)
     )
     assert set(trees.predict(always_left, np.zeros((1, 4), np.float32))) == {0}
-    plain = refine.refine(ENV, always_left, expert, seed=0, **SMALL)
+    plain = refinement.refine(ENV, always_left, expert, seed=0, **SMALL)
     # thresholds alone cannot help a tree whose leaves agree: no gradient, the original stays
     assert plain.after.reward.mean == plain.before.reward.mean
     assert plain.before.reward.mean < 15
-    with_leaves = refine.refine(
+    with_leaves = refinement.refine(
         ENV, always_left, expert, seed=0, leaves=True, sigma=1.0, **{**SMALL, "generations": 20}
     )
     assert with_leaves.after.reward.mean > plain.after.reward.mean + 30
@@ -101,7 +101,7 @@ def test_search_and_selection_episodes_are_not_evaluation_or_test_episodes(
         return {r.tobytes() for r in a.reshape(-1, a.shape[-1])}
 
     real_stack, real_measure, real_rollout = (
-        refine._stack_returns_jit,
+        refinement._stack_returns_jit,
         protocol._measure_stack_jit,
         rollout._rollout_jit,
     )
@@ -124,10 +124,10 @@ def test_search_and_selection_episodes_are_not_evaluation_or_test_episodes(
         starts[phase] |= rows(first)
         return returns, first
 
-    monkeypatch.setattr(refine, "_stack_returns_jit", stack_spy)
+    monkeypatch.setattr(refinement, "_stack_returns_jit", stack_spy)
     monkeypatch.setattr(protocol, "_measure_stack_jit", measure_spy)
     monkeypatch.setattr(rollout, "_rollout_jit", rollout_spy)
-    refine.refine(ENV, extraction, expert, seed=2, **small)
+    refinement.refine(ENV, extraction, expert, seed=2, **small)
     search, selection, evaluation = starts["search"], starts["selection"], starts["evaluation"]
     assert len(search) == SMALL["generations"] * SMALL["episodes"]  # fresh each generation
     assert len(selection) == small["selection_episodes"]
@@ -137,22 +137,24 @@ def test_search_and_selection_episodes_are_not_evaluation_or_test_episodes(
     assert not search & selection
     # the ES draws only from the training and algorithm streams of the seed
     keys = protocol.algorithm_keys(2)
-    first_generation = jax.random.fold_in(jax.random.fold_in(keys.training, refine.REFINE_TAG), 0)
+    first_generation = jax.random.fold_in(
+        jax.random.fold_in(keys.training, refinement.REFINE_TAG), 0
+    )
     expected = rollout.rollout(ENV, gj.as_policy(extraction.arrays), first_generation, 4)
     assert rows(np.asarray(expected.obs)[:, 0]) <= search
 
 
 def test_bad_arguments_say_what_is_wrong(expert, extraction):
     with pytest.raises(GailjaxError, match="population"):
-        refine.refine(ENV, extraction, expert, seed=0, population=7)
+        refinement.refine(ENV, extraction, expert, seed=0, population=7)
     with pytest.raises(GailjaxError, match="sigma"):
-        refine.refine(ENV, extraction, expert, seed=0, sigma=0.0)
+        refinement.refine(ENV, extraction, expert, seed=0, sigma=0.0)
     with pytest.raises(GailjaxError, match="extraction_or_tree"):
-        refine.refine(ENV, "a tree", expert, seed=0)
+        refinement.refine(ENV, "a tree", expert, seed=0)
     with pytest.raises(GailjaxError, match="features"):
-        refine.refine("MountainCar-v0", extraction, gj.zoo_expert("MountainCar-v0"), seed=0)
+        refinement.refine("MountainCar-v0", extraction, gj.zoo_expert("MountainCar-v0"), seed=0)
     with pytest.raises(GailjaxError, match="seed"):
-        refine.refine(ENV, extraction, expert, seed=-1)
+        refinement.refine(ENV, extraction, expert, seed=-1)
 
 
 def test_with_parameters_round_trips_and_rejects_another_structure(extraction):
@@ -174,3 +176,24 @@ def test_with_parameters_round_trips_and_rejects_another_structure(extraction):
     layout = trees.heap_layout(depth3.tree)
     assert len(layout.split_node) == depth3.arrays.n_leaves - 1
     assert np.all(np.asarray(arrays.is_split)[layout.split_heap])
+
+
+def test_cli_extract_refine_prints_and_writes_before_and_after(tmp_path, capsys):
+    import json
+
+    from gailjax import cli
+
+    out = tmp_path / "run"
+    argv = ["extract", "--env", ENV, "--depth", "1", "--n-expert-episodes", "2"]
+    assert cli.main([*argv, "--n-eval-episodes", "20", "--refine", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    results = json.loads((out / "results.json").read_text())
+    refined = results["refinement"]
+    assert refined["before"] == results["metrics"]  # the same protocol record of the tree
+    assert refined["after"]["reward"]["n_episodes"] == 20
+    assert f"reward {refined['after']['reward']['mean']:.2f}" in printed
+    assert "refinement before" in printed and "refinement after" in printed
+    tree = trees.tree_from_json(json.loads((out / "refined_tree.json").read_text()))
+    assert trees.rules(tree, gj.make(ENV).feature_names, gj.make(ENV).action_names) == (
+        (out / "refined_rules.txt").read_text().strip()
+    )
