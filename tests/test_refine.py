@@ -11,7 +11,9 @@ from gailjax.algorithms import behavioural_cloning
 from gailjax.errors import GailjaxError
 
 ENV = "CartPole-v1"
-SMALL = dict(population=16, generations=12, episodes=4, selection_episodes=20, n_eval_episodes=20)
+# the defaults' shapes (population, episodes, selection episodes), so every test and the CLI
+# share one compiled search; fewer generations and evaluation episodes
+SMALL = dict(population=32, generations=12, episodes=8, selection_episodes=100, n_eval_episodes=20)
 
 
 @pytest.fixture(scope="module")
@@ -116,21 +118,20 @@ def test_search_and_selection_episodes_are_not_evaluation_or_test_episodes(
         starts["evaluation"] |= rows(np.asarray(traj.obs)[:, 0])
         return traj
 
-    small = {**SMALL, "selection_episodes": 24}  # tells selection calls from search calls
-
     def stack_spy(env, arrays, key, n_episodes):
         returns, first = real_stack(env, arrays, key, n_episodes)
-        phase = "selection" if n_episodes == small["selection_episodes"] else "search"
+        is_search = arrays.leaf_action.shape[0] == SMALL["population"] + 1  # with the centre
+        phase = "search" if is_search else "selection"
         starts[phase] |= rows(first)
         return returns, first
 
     monkeypatch.setattr(refinement, "_stack_returns_jit", stack_spy)
     monkeypatch.setattr(protocol, "_measure_stack_jit", measure_spy)
     monkeypatch.setattr(rollout, "_rollout_jit", rollout_spy)
-    refinement.refine(ENV, extraction, expert, seed=2, **small)
+    refinement.refine(ENV, extraction, expert, seed=2, **SMALL)
     search, selection, evaluation = starts["search"], starts["selection"], starts["evaluation"]
     assert len(search) == SMALL["generations"] * SMALL["episodes"]  # fresh each generation
-    assert len(selection) == small["selection_episodes"]
+    assert len(selection) == SMALL["selection_episodes"]
     assert len(evaluation) == 20 + 100  # evaluation episodes (tree and expert), test set
     assert not search & evaluation
     assert not selection & evaluation
@@ -140,7 +141,7 @@ def test_search_and_selection_episodes_are_not_evaluation_or_test_episodes(
     first_generation = jax.random.fold_in(
         jax.random.fold_in(keys.training, refinement.REFINE_TAG), 0
     )
-    expected = rollout.rollout(ENV, gj.as_policy(extraction.arrays), first_generation, 4)
+    expected = rollout.rollout(ENV, gj.as_policy(extraction.arrays), first_generation, 8)
     assert rows(np.asarray(expected.obs)[:, 0]) <= search
 
 
