@@ -14,6 +14,11 @@ logits ``l`` (starting at ``LEAF_MARGIN`` on its extracted action, 0 elsewhere) 
     gradient  g = sum_m u_m * eps_m / (P * sigma)     (eps_m = -eps_i for the mirrored member)
     step      theta <- theta + Adam(g, learning_rate)
 
+(``sigma`` for thresholds, ``leaf_sigma`` for logits.) The result is chosen among the original,
+the final centre and the best few trees by training return, on selection episodes shared by
+all candidates; a candidate replaces the original only if its paired improvement there is
+clear (``min_z`` standard errors), so refinement does not return a tree that was merely lucky.
+
 The whole population (the centre too) is ONE batched rollout call per generation: a vmap over
 stacked trees of :func:`gailjax.rollout.rollout_batch`, every member on the same episodes
 (common random numbers: the generation's start states), so differences between members are
@@ -182,12 +187,14 @@ def refine(
     seed: int,
     population: int = 32,
     generations: int = 40,
-    episodes: int = 8,
-    sigma: float = 0.3,
-    learning_rate: float = 0.1,
+    episodes: int = 16,
+    sigma: float = 0.1,
+    learning_rate: float = 0.03,
     leaves: bool = False,
+    leaf_sigma: float = 1.0,
     n_candidates: int = 4,
-    selection_episodes: int = 100,
+    selection_episodes: int = 300,
+    min_z: float = 1.0,
     n_eval_episodes: int = 100,
     test_set=None,
     n_test_episodes: int = 100,
@@ -205,12 +212,16 @@ def refine(
       population: trees per generation (even: antithetic pairs); the centre is evaluated too.
       generations: ES steps.
       episodes: training episodes per tree per generation.
-      sigma: perturbation size, in units of each feature's std on expert states (and of logits).
-      learning_rate: Adam step size on the same scale.
+      sigma: threshold perturbation size, in units of each feature's std on expert states.
+      learning_rate: Adam step size on the same scale (logits too).
       leaves: also search the leaf actions.
+      leaf_sigma: perturbation size of the leaf logits (``leaves=True``).
       n_candidates: how many of the best trees by training return (over all generations) go,
         with the final centre and the original, to selection.
-      selection_episodes: episodes per candidate on the selection stream.
+      selection_episodes: episodes per candidate on the selection stream (the same episodes
+        for every candidate).
+      min_z: a candidate replaces the original only if its mean paired improvement on the
+        selection episodes exceeds ``min_z`` standard errors (0: the best mean wins).
       n_eval_episodes: evaluation episodes for the before/after records.
       test_set: the fidelity test set (default: ``n_test_episodes`` expert episodes of the
         seed's test-set stream).
@@ -232,11 +243,17 @@ def refine(
     n_candidates = _check_positive_int(n_candidates, "n_candidates")
     selection_episodes = _check_positive_int(selection_episodes, "selection_episodes")
     n_eval_episodes = _check_positive_int(n_eval_episodes, "n_eval_episodes")
-    for name, value in (("sigma", sigma), ("learning_rate", learning_rate)):
+    for name, value in (
+        ("sigma", sigma),
+        ("learning_rate", learning_rate),
+        ("leaf_sigma", leaf_sigma),
+    ):
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
             raise GailjaxError(f"{name}: expected a number > 0, got {value!r}")
         if not np.isfinite(value):
             raise GailjaxError(f"{name}: expected a finite number, got {value!r}")
+    if isinstance(min_z, bool) or not isinstance(min_z, (int, float)) or not 0 <= min_z < np.inf:
+        raise GailjaxError(f"min_z: expected a finite number >= 0, got {min_z!r}")
     tree = _as_tree(extraction_or_tree)
     if tree.n_features_in_ != env.obs_dim:
         raise GailjaxError(
@@ -272,6 +289,8 @@ def refine(
         )
 
     theta = space.start()
+    sigmas = np.full(space.size, float(sigma))
+    sigmas[len(space.split_heap) :] = float(leaf_sigma)
     adam = _Adam(space.size, float(learning_rate))
     pool: list[tuple[float, int, np.ndarray]] = []  # (training return, order, theta)
     history = []
@@ -281,7 +300,7 @@ def refine(
             np.float64,
         )
         noise = np.concatenate([noise, -noise])
-        members = np.concatenate([theta[None], theta + sigma * noise])
+        members = np.concatenate([theta[None], theta + sigmas * noise])
         returns, _ = _stack_returns_jit(
             env, space.stack(members), jax.random.fold_in(key_search, g), episodes
         )
@@ -289,7 +308,7 @@ def refine(
         for m in range(len(members)):
             pool.append((float(fitness[m]), len(pool), members[m].copy()))
         ranks = _centred_ranks(fitness[1:])
-        gradient = ranks @ noise / (population * sigma)
+        gradient = ranks @ noise / (population * sigmas)
         theta = theta + adam.step(gradient)
         history.append(
             {
@@ -311,8 +330,9 @@ def refine(
         labelled.append((f"generation {generation + 1} {what} ({value:.1f})", member))
     candidates = space.stack(np.stack([t for _, t in labelled]))
     selection_returns, _ = _stack_returns_jit(env, candidates, keys.selection, selection_episodes)
-    selection_means = np.asarray(selection_returns, np.float64).mean(axis=1)
-    best = int(np.argmax(selection_means))  # the earliest on ties: the original first
+    selection_returns = np.asarray(selection_returns, np.float64)
+    selection_means = selection_returns.mean(axis=1)
+    best = _choose(selection_returns, min_z)
     refined_arrays = jax.tree.map(lambda x: x[best], candidates)
     refined_tree = trees.with_parameters(tree, refined_arrays)
 
@@ -344,6 +364,8 @@ def refine(
             "generations": generations,
             "episodes": episodes,
             "sigma": float(sigma),
+            "leaf_sigma": float(leaf_sigma),
+            "min_z": float(min_z),
             "learning_rate": float(learning_rate),
             "leaves": bool(leaves),
             "n_candidates": n_candidates,
@@ -354,6 +376,19 @@ def refine(
         },
         evaluated=after,
     )
+
+
+def _choose(returns: np.ndarray, min_z: float) -> int:
+    """The candidate to return, from returns ``[K, E]`` on the same ``E`` selection episodes
+    (row 0 the original): the best mean, if its mean paired improvement over the original is
+    more than ``min_z`` standard errors of that difference; else the original. The pairing
+    (same start states) removes most episode-to-episode noise; the margin guards against the
+    winner's curse of taking the maximum of several noisy means."""
+    means = returns.mean(axis=1)
+    best = int(np.argmax(means[1:])) + 1  # the earliest on ties
+    diff = returns[best] - returns[0]
+    se = diff.std(ddof=1) / np.sqrt(diff.size) if diff.size > 1 else 0.0
+    return best if diff.mean() > 0 and diff.mean() > min_z * se else 0
 
 
 def _as_tree(extraction_or_tree) -> DecisionTreeClassifier:

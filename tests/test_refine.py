@@ -13,7 +13,7 @@ from gailjax.errors import GailjaxError
 ENV = "CartPole-v1"
 # the defaults' shapes (population, episodes, selection episodes), so every test and the CLI
 # share one compiled search; fewer generations and evaluation episodes
-SMALL = dict(population=32, generations=12, episodes=8, selection_episodes=100, n_eval_episodes=20)
+SMALL = dict(population=32, generations=12, episodes=16, selection_episodes=300, n_eval_episodes=20)
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +43,7 @@ def _structure(tree):
 def test_a_threshold_moved_away_is_brought_back_and_the_structure_is_kept(expert, extraction):
     assert bool(extraction.arrays.is_split[0])  # a real split to move
     bad = _shifted(extraction, 1.5)
-    result = refinement.refine(ENV, bad, expert, seed=0, **SMALL)
+    result = refinement.refine(ENV, bad, expert, seed=0, sigma=0.3, learning_rate=0.2, **SMALL)
     # the same evaluation episodes before and after (paired); the bad tree falls early
     assert result.before.reward.n_episodes == result.after.reward.n_episodes == 20
     assert result.after.reward.mean > result.before.reward.mean + 30
@@ -59,19 +59,23 @@ def test_a_threshold_moved_away_is_brought_back_and_the_structure_is_kept(expert
     states = np.random.default_rng(1).normal(size=(2000, 4)).astype(np.float32) * 0.3
     np.testing.assert_array_equal(result.tree.predict(states), trees.predict(result.arrays, states))
     # before is the protocol's record of the bad tree itself
-    direct = protocol.evaluate_tree(ENV, expert, bad, seed=0, n_episodes=20, n_test_episodes=100)
+    test_set = protocol.expert_test_set(ENV, expert, 0, 100)
+    key = protocol.evaluation_key(0)
+    direct, _ = protocol.evaluate_trees(
+        ENV, expert, [bad, bad], [key, key], test_set, n_episodes=20
+    )
     assert direct.record.reward.mean == result.before.reward.mean
     assert direct.record.fidelity_expert_states == result.before.fidelity_expert_states
 
 
 def test_same_seed_same_tree_and_another_seed_searches_elsewhere(expert, extraction):
     bad = _shifted(extraction, 1.5)
-    a = refinement.refine(ENV, bad, expert, seed=4, **SMALL)
-    b = refinement.refine(ENV, bad, expert, seed=4, **SMALL)
+    a = refinement.refine(ENV, bad, expert, seed=4, learning_rate=0.2, **SMALL)
+    b = refinement.refine(ENV, bad, expert, seed=4, learning_rate=0.2, **SMALL)
     np.testing.assert_array_equal(a.arrays.threshold, b.arrays.threshold)
     np.testing.assert_array_equal(a.arrays.leaf_action, b.arrays.leaf_action)
     assert a.history == b.history and a.selected == b.selected
-    c = refinement.refine(ENV, bad, expert, seed=5, **SMALL)
+    c = refinement.refine(ENV, bad, expert, seed=5, learning_rate=0.2, **SMALL)
     assert c.history != a.history
 
 
@@ -86,7 +90,7 @@ def test_leaf_search_repairs_a_tree_that_always_pushes_left(expert, extraction):
     assert plain.after.reward.mean == plain.before.reward.mean
     assert plain.before.reward.mean < 15
     with_leaves = refinement.refine(
-        ENV, always_left, expert, seed=0, leaves=True, sigma=1.0, **{**SMALL, "generations": 20}
+        ENV, always_left, expert, seed=0, leaves=True, learning_rate=0.2, **SMALL
     )
     assert with_leaves.after.reward.mean > plain.after.reward.mean + 30
     assert len(set(np.asarray(with_leaves.arrays.leaf_action).tolist())) == 2
@@ -141,7 +145,7 @@ def test_search_and_selection_episodes_are_not_evaluation_or_test_episodes(
     first_generation = jax.random.fold_in(
         jax.random.fold_in(keys.training, refinement.REFINE_TAG), 0
     )
-    expected = rollout.rollout(ENV, gj.as_policy(extraction.arrays), first_generation, 8)
+    expected = rollout.rollout(ENV, gj.as_policy(extraction.arrays), first_generation, 16)
     assert rows(np.asarray(expected.obs)[:, 0]) <= search
 
 
