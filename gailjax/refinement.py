@@ -3,8 +3,9 @@ leaf actions) for episode return with an evolution strategy.
 
 The search (OpenAI-style ES with antithetic sampling and rank-normalised fitness). A tree's
 split ``j`` tests feature ``f_j`` against ``t_j = t0_j + s_{f_j} * z_j``: ``t0`` the extracted
-thresholds, ``s_f`` the standard deviation of feature ``f`` on expert states, so ``z`` is in
-units of each feature's spread. With ``leaves=True`` each scikit-learn leaf also holds action
+thresholds, ``s_f`` the standard deviation of feature ``f`` on expert states (for an oblique
+tree, of its projected feature: the weights stay, the thresholds move), so ``z`` is in units of
+each feature's spread. With ``leaves=True`` each scikit-learn leaf also holds action
 logits ``l`` (starting at ``LEAF_MARGIN`` on its extracted action, 0 elsewhere) and plays
 ``argmax l``. Each generation ``g`` with centre ``theta`` and ``P/2`` noise vectors ``eps_i``:
 
@@ -139,13 +140,8 @@ class _Space:
         if self.leaves:
             logits = thetas[:, n_split:].reshape(m, self.n_leaves, self.n_actions)
             leaf_action = np.argmax(logits, axis=-1).astype(np.int32)[:, self.leaf_owner]
-        return trees.TreeArrays(
-            feature=jnp.tile(self.base.feature, (m, 1)),
-            threshold=jnp.asarray(threshold),
-            is_split=jnp.tile(self.base.is_split, (m, 1)),
-            leaf_action=jnp.asarray(leaf_action),
-            n_features=self.base.n_features,
-        )
+        tiled = jax.tree.map(lambda x: jnp.tile(x, (m,) + (1,) * x.ndim), self.base)
+        return tiled.replace(threshold=jnp.asarray(threshold), leaf_action=jnp.asarray(leaf_action))
 
 
 def _centred_ranks(x: np.ndarray) -> np.ndarray:
@@ -270,9 +266,11 @@ def refine(
     else:  # a bare tree: the expert episodes every algorithm of this seed starts from
         traj = rollout(env, expert, keys.expert_data, 10)
         expert_states = np.asarray(traj.obs)[np.asarray(traj.mask)]
-    scale = np.maximum(expert_states.astype(np.float64).std(axis=0), MIN_SCALE)
-
     base = trees.compile_tree(tree)
+    # the split features' spread on expert states (an oblique tree's: its projected features)
+    split_states = trees.project_states(base, expert_states).astype(np.float64)
+    scale = np.maximum(split_states.std(axis=0), MIN_SCALE)
+
     layout = trees.heap_layout(tree, base.max_depth)
     space = _Space(
         base=base,

@@ -28,6 +28,9 @@ from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.policies import Policy
 
 PAPER_CCP_ALPHA = 0.013
+SPLITS = ("axis", "oblique")  # "oblique": see "oblique splits" at the end of this module
+MAX_FEATURES_PER_SPLIT = 2
+OBLIQUE_DECIMALS = 2
 MAX_DEPTH = 16  # compiled trees have 2**(d+1) - 1 nodes
 
 
@@ -47,6 +50,9 @@ class TreeArrays:
     is_split: jax.Array  # [2**d - 1] bool: a real scikit-learn split (not filler)
     leaf_action: jax.Array  # [2**d] int32
     n_features: int = struct.field(pytree_node=False)
+    # oblique trees only (see "oblique splits" below): `feature` indexes the projected features
+    proj_feature: jax.Array | None = None  # [n_directions, k] int32
+    proj_weight: jax.Array | None = None  # [n_directions, k] float32
 
     @property
     def max_depth(self) -> int:
@@ -75,6 +81,8 @@ def fit(
     ccp_alpha: float = PAPER_CCP_ALPHA,
     sample_weight=None,
     random_state: int = 0,
+    split: str = "axis",
+    max_features_per_split: int = MAX_FEATURES_PER_SPLIT,
 ) -> DecisionTreeClassifier:
     """Fit a scikit-learn ``DecisionTreeClassifier`` on (state, action) pairs, with checks.
 
@@ -85,6 +93,8 @@ def fit(
       ccp_alpha: minimal cost-complexity pruning (the paper uses 0.013).
       sample_weight: optional ``[N]`` non-negative weights, not all zero.
       random_state: the seed for scikit-learn's feature permutation (ties between splits).
+      split: ``"axis"`` (each split tests one feature) or ``"oblique"`` (a weighted sum of at
+        most ``max_features_per_split`` features: an :class:`ObliqueTreeClassifier`).
     """
     max_depth = check_depth(max_depth)
     states = check_states(states, name="states")
@@ -116,10 +126,29 @@ def fit(
             raise GailjaxError("sample_weight: all weights are zero; nothing to fit")
     if not np.isfinite(ccp_alpha) or ccp_alpha < 0:
         raise GailjaxError(f"ccp_alpha: expected a finite value >= 0, got {ccp_alpha}")
+    split = check_split(split)
+    if split == "oblique":
+        k = max_features_per_split
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= k <= 3:
+            raise GailjaxError(
+                f"max_features_per_split: expected 1, 2 or 3 (rules stay readable), got {k!r}"
+            )
+        k = min(int(k), states.shape[1])
+        oblique = ObliqueTreeClassifier(
+            max_depth=max_depth, ccp_alpha=float(ccp_alpha), random_state=random_state
+        )
+        projection = oblique_directions(states, actions, sample_weight, k)
+        return oblique.fit(states, actions, sample_weight=sample_weight, projection=projection)
     tree = DecisionTreeClassifier(
         max_depth=max_depth, ccp_alpha=float(ccp_alpha), random_state=random_state
     )
     return tree.fit(states, actions, sample_weight=sample_weight)
+
+
+def check_split(split) -> str:
+    if split not in SPLITS:
+        raise GailjaxError(f"split: expected 'axis' or 'oblique', got {split!r}")
+    return split
 
 
 # --- compiling ------------------------------------------------------------------------------------
@@ -170,6 +199,7 @@ def compile_tree(tree: DecisionTreeClassifier, max_depth: int | None = None) -> 
         is_split=jnp.asarray(is_split),
         leaf_action=jnp.asarray(leaf_action),
         n_features=int(tree.n_features_in_),
+        **_projection_fields(tree),
     )
 
 
@@ -189,6 +219,7 @@ def float32_floor(threshold) -> np.ndarray:
 
 def predict_one(tree: TreeArrays, obs: jax.Array) -> jax.Array:
     """The tree's action for ONE observation ``[n_features]``; jittable, vmap it for batches."""
+    obs = _project_one(tree, obs)  # oblique trees: the projection in front of the walk
     node = jnp.int32(0)
     for _ in range(tree.max_depth):
         go_right = obs[tree.feature[node]] > tree.threshold[node]
@@ -259,8 +290,10 @@ def rules(
             f"feature_names: {len(fnames)} names for a tree on {tree.n_features} features"
         )
 
+    split_names = split_feature_names(tree, fnames)
+
     def fname(i):
-        return fnames[i] if fnames is not None else f"x[{i}]"
+        return split_names[i]
 
     def aname(a):
         if action_names is not None and 0 <= a < len(action_names):
@@ -357,11 +390,12 @@ def tree_to_json(tree: DecisionTreeClassifier) -> dict:
         "format": TREE_FORMAT,
         "kind": "classifier",
         "params": params,
-        "n_features": int(tree.n_features_in_),
+        "n_features": int(tree.tree_.n_features),  # of the split features (projected if oblique)
         "classes": [int(c) for c in tree.classes_],
         "max_depth": int(state["max_depth"]),
         "nodes": {name: nodes[name].tolist() for name in nodes.dtype.names},
         "values": np.asarray(state["values"])[:, 0, :].tolist(),
+        **_projection_to_json(tree),
     }
 
 
@@ -425,7 +459,7 @@ def tree_from_json(data, source: str = "tree") -> DecisionTreeClassifier:
     estimator.classes_ = classes
     estimator.n_classes_ = int(classes.size)
     estimator.max_features_ = n_features
-    return estimator
+    return _oblique_from_json(estimator, data, bad)
 
 
 # --- a tree's parameters: where each scikit-learn node sits in the heap, and writing back ---------
@@ -522,3 +556,221 @@ def with_parameters(tree: DecisionTreeClassifier, arrays: TreeArrays) -> Decisio
     data["classes"] = classes.tolist()
     data["values"] = values.tolist()
     return tree_from_json(data, source="with_parameters")
+
+
+# --- oblique splits: a projection in front of the same walk ---------------------------------------
+#
+# An oblique tree is a scikit-learn tree fitted on projected features ``z = P x``, where each row
+# of ``P`` (a *direction*) weighs at most ``max_features_per_split`` features. The first rows
+# are the identity (axis-aligned splits stay possible); the others are, for every combination
+# of that many features, the first linear discriminant of the (state, action) data on those
+# features alone (a per-tree set of directions). Each direction is scaled to unit length in the
+# features' own units and its weights ROUNDED to ``OBLIQUE_DECIMALS`` decimals before fitting,
+# so the rule text shows the very weights the tree computes with.
+#
+# Exactness: direction ``j`` is computed in float32 as ``w_j0 * x[f_j0] + w_j1 * x[f_j1] + ...``,
+# left to right, with an unused slot (weight 0) contributing exactly 0. :func:`project_states`
+# (numpy) and the compiled walk (:func:`predict_one`, through ``_project_one``) do the same
+# float32 operations in the same order, so the compiled tree agrees with scikit-learn's
+# ``predict`` on ``project_states(x)`` exactly, as for axis-aligned trees.
+
+
+class ObliqueTreeClassifier(DecisionTreeClassifier):
+    """A ``DecisionTreeClassifier`` whose splits test weighted sums of a few features.
+
+    ``tree_`` is a scikit-learn tree on the projected features; ``projection_feature_`` and
+    ``projection_weight_`` (``[n_directions, k]``) define the projection, and ``n_features_in_``
+    is the number of raw features. ``predict``, ``predict_proba``, ``apply`` and
+    ``decision_path`` take raw states and project them first.
+    """
+
+    def fit(self, X, y, sample_weight=None, check_input=True, projection=None):
+        X = np.asarray(X, np.float32)
+        if projection is None:
+            projection = oblique_directions(X, y, sample_weight)
+        self.projection_feature_, self.projection_weight_ = projection
+        super().fit(project_states(self, X), y, sample_weight=sample_weight)
+        self.n_features_in_ = X.shape[1]
+        return self
+
+    def _projected(self, X) -> np.ndarray:
+        return np.ascontiguousarray(project_states(self, np.asarray(X, np.float32)))
+
+    def predict_proba(self, X, check_input=True):
+        proba = self.tree_.predict(self._projected(X))[:, : self.n_classes_]
+        total = proba.sum(axis=1, keepdims=True)
+        return proba / np.where(total == 0, 1.0, total)
+
+    def predict(self, X, check_input=True):
+        return self.classes_.take(np.argmax(self.tree_.predict(self._projected(X)), axis=1))
+
+    def apply(self, X, check_input=True):
+        return self.tree_.apply(self._projected(X))
+
+    def decision_path(self, X, check_input=True):
+        return self.tree_.decision_path(self._projected(X))
+
+
+def is_oblique(tree) -> bool:
+    """Whether ``tree`` (estimator or :class:`TreeArrays`) splits on projected features."""
+    if isinstance(tree, TreeArrays):
+        return tree.proj_weight is not None
+    return isinstance(tree, ObliqueTreeClassifier)
+
+
+def project_states(tree, states) -> np.ndarray:
+    """``[N, n_features]`` raw float32 states -> ``[N, n_directions]`` projected features (the
+    reference computation; the states themselves for an axis-aligned tree)."""
+    x = np.asarray(states, np.float32)
+    if not is_oblique(tree):
+        return x
+    if isinstance(tree, TreeArrays):
+        feature, weight = np.asarray(tree.proj_feature), np.asarray(tree.proj_weight)
+    else:
+        feature, weight = tree.projection_feature_, tree.projection_weight_
+    with np.errstate(invalid="ignore", over="ignore"):
+        z = np.zeros(x.shape[:-1] + (feature.shape[0],), np.float32)
+        for slot in range(feature.shape[1]):
+            w = weight[:, slot]
+            term = np.where(w != 0, x[..., feature[:, slot]] * w, np.float32(0))
+            z = (z + term).astype(np.float32)
+    return z
+
+
+def _project_one(tree: TreeArrays, obs: jax.Array) -> jax.Array:
+    """The projected features of ONE observation, as :func:`project_states` computes them."""
+    if tree.proj_weight is None:
+        return obs
+    z = jnp.zeros(tree.proj_weight.shape[-2], jnp.float32)
+    for slot in range(tree.proj_weight.shape[-1]):
+        w = tree.proj_weight[:, slot]
+        z = z + jnp.where(w != 0, obs[tree.proj_feature[:, slot]] * w, jnp.float32(0))
+    return z
+
+
+def oblique_directions(
+    states, actions, sample_weight=None, max_features_per_split: int = MAX_FEATURES_PER_SPLIT
+):
+    """The per-tree set of directions: the identity, then for each combination of
+    ``max_features_per_split`` features the first linear discriminant of ``actions`` on them.
+
+    Returns ``(feature [n_directions, k] int32, weight [n_directions, k] float32)``; the number
+    of directions depends only on the state width and ``k``, so refits keep their shapes.
+    """
+    from itertools import combinations
+
+    k = int(max_features_per_split)
+    x = np.asarray(states, np.float64)
+    y = np.asarray(actions)
+    n, d = x.shape
+    w = np.ones(n) if sample_weight is None else np.asarray(sample_weight, np.float64)
+    w = w / w.sum()
+    mean = w @ x
+    std = np.sqrt(w @ (x - mean) ** 2)
+    std = np.where(std > 0, std, 1.0)
+    xs = (x - mean) / std
+    features = [[i] + [i] * (k - 1) for i in range(d)]
+    weights = [[1.0] + [0.0] * (k - 1) for _ in range(d)]
+    for combo in combinations(range(d), k) if k >= 2 else ():
+        sub = xs[:, combo]
+        within = 1e-6 * np.eye(k)
+        between = np.zeros((k, k))
+        centre = w @ sub
+        for c in np.unique(y):
+            in_c = y == c
+            wc = w[in_c].sum()
+            if wc <= 0:
+                continue
+            mu = (w[in_c] @ sub[in_c]) / wc
+            dev = sub[in_c] - mu
+            within += (dev * w[in_c, None]).T @ dev
+            between += wc * np.outer(mu - centre, mu - centre)
+        values, vectors = np.linalg.eig(np.linalg.solve(within, between))
+        if np.max(np.abs(values)) <= 1e-12:  # one class only: no discriminant; the diagonal
+            direction = np.ones(k)
+        else:
+            direction = np.real(vectors[:, int(np.argmax(np.real(values)))])
+        direction = direction / std[list(combo)]  # in the features' own units
+        direction = direction / np.linalg.norm(direction)
+        direction = direction * np.sign(direction[np.argmax(np.abs(direction))])
+        features.append(list(combo))
+        weights.append(np.round(direction, OBLIQUE_DECIMALS).tolist())
+    return np.asarray(features, np.int32), np.asarray(weights, np.float32)
+
+
+def split_feature_names(tree, feature_names: Sequence[str] | None) -> list[str]:
+    """What each split feature of ``tree`` reads as: the raw feature names for an axis-aligned
+    tree, ``"0.94 pole angle + 0.34 pole angular velocity"`` for each oblique direction."""
+    n_raw = tree.n_features if isinstance(tree, TreeArrays) else tree.n_features_in_
+    names = list(feature_names) if feature_names is not None else [f"x[{i}]" for i in range(n_raw)]
+    if not is_oblique(tree):
+        return names
+    if isinstance(tree, TreeArrays):
+        feature, weight = np.asarray(tree.proj_feature), np.asarray(tree.proj_weight)
+    else:
+        feature, weight = tree.projection_feature_, tree.projection_weight_
+    out = []
+    for fs, ws in zip(feature, weight, strict=True):
+        terms = [(float(w), names[int(f)]) for f, w in zip(fs, ws, strict=True) if w != 0]
+        if len(terms) == 1 and terms[0][0] == 1.0:
+            out.append(terms[0][1])
+            continue
+        text = ""
+        for i, (w, name) in enumerate(terms):
+            sign = "-" if w < 0 else ("+" if i else "")
+            text += (
+                f"{' ' if i else ''}{sign}{' ' if i else ''}{abs(w):.{OBLIQUE_DECIMALS}f} {name}"
+            )
+        out.append(text or "0")
+    return out
+
+
+def _projection_fields(tree) -> dict:
+    """The :class:`TreeArrays` projection fields of a fitted estimator (none if axis-aligned)."""
+    if not is_oblique(tree):
+        return {}
+    return {
+        "proj_feature": jnp.asarray(tree.projection_feature_, jnp.int32),
+        "proj_weight": jnp.asarray(tree.projection_weight_, jnp.float32),
+    }
+
+
+def _projection_to_json(tree) -> dict:
+    if not is_oblique(tree):
+        return {}
+    return {
+        "projection": {
+            "n_features": int(tree.n_features_in_),
+            "feature": np.asarray(tree.projection_feature_).tolist(),
+            "weight": [[float(w) for w in row] for row in tree.projection_weight_],
+        }
+    }
+
+
+def _oblique_from_json(
+    estimator: DecisionTreeClassifier, data: dict, bad
+) -> DecisionTreeClassifier:
+    if "projection" not in data:
+        return estimator
+    try:
+        p = data["projection"]
+        n_raw = int(p["n_features"])
+        feature = np.asarray(p["feature"], np.int32)
+        weight = np.asarray(p["weight"], np.float32)
+    except (KeyError, TypeError, ValueError) as err:
+        raise bad(f"projection: {err}") from err
+    if (
+        feature.ndim != 2
+        or feature.shape != weight.shape
+        or feature.shape[0] != estimator.tree_.n_features
+        or np.any(feature < 0)
+        or np.any(feature >= n_raw)
+        or not np.all(np.isfinite(weight))
+    ):
+        raise bad("projection: features, weights or their count out of range")
+    oblique = ObliqueTreeClassifier()
+    oblique.set_params(**estimator.get_params())
+    oblique.__dict__.update(estimator.__dict__)
+    oblique.projection_feature_, oblique.projection_weight_ = feature, weight
+    oblique.n_features_in_ = n_raw
+    return oblique

@@ -75,6 +75,7 @@ def aggrevate(
     decay: float = 0.5,
     min_weight: float = 1.0,
     ccp_alpha: float = trees.PAPER_CCP_ALPHA,
+    split: str = "axis",
     n_eval_episodes: int = 50,
     seed: int = 0,
 ) -> Extraction:
@@ -84,6 +85,7 @@ def aggrevate(
     env = envs_lib.make(env)
     check_expert_for_env(expert, env)
     depth = trees.check_depth(depth)
+    split = trees.check_split(split)
     iterations = _check_positive_int(iterations, "iterations")
     n_rollins = _check_positive_int(n_rollins, "n_rollins")
     n_eval_episodes = _check_positive_int(n_eval_episodes, "n_eval_episodes")
@@ -123,6 +125,7 @@ def aggrevate(
             # all-equal outcomes everywhere carry no preference: then weigh states equally
             sample_weight=all_w if all_w.sum() > 0 else None,
             random_state=seed,
+            split=split,
         )
         arrays = trees.compile_tree(tree, depth)
         tree_policy = trees.as_policy(arrays)
@@ -151,6 +154,7 @@ def aggrevate(
             "ccp_alpha": ccp_alpha,
             "n_eval_episodes": n_eval_episodes,
             "seed": seed,
+            "split": split,
         },
         expert_data=data,
         history=history,

@@ -17,6 +17,7 @@ def behavioural_cloning(
     depth: int = 3,
     n_expert_episodes: int = 1,
     ccp_alpha: float = trees.PAPER_CCP_ALPHA,
+    split: str = "axis",
     pairing: str = "state",
     seed: int = 0,
     random_state: int | None = None,
@@ -33,13 +34,19 @@ def behavioural_cloning(
     env = envs_lib.make(env)
     check_expert_for_env(expert, env)
     depth = trees.check_depth(depth)
+    split = trees.check_split(split)
     n_expert_episodes = _check_positive_int(n_expert_episodes, "n_expert_episodes")
     keys = protocol.algorithm_keys(seed)
     random_state = seed if random_state is None else protocol.check_seed(random_state)
     traj = rollout(env, expert, keys.expert_data, n_expert_episodes)
     data = to_dataset(traj, pairing=pairing)
     tree = trees.fit(
-        data.states, data.actions, max_depth=depth, ccp_alpha=ccp_alpha, random_state=random_state
+        data.states,
+        data.actions,
+        max_depth=depth,
+        ccp_alpha=ccp_alpha,
+        random_state=random_state,
+        split=split,
     )
     arrays = trees.compile_tree(tree)
     return Extraction(
@@ -55,6 +62,7 @@ def behavioural_cloning(
             "ccp_alpha": ccp_alpha,
             "pairing": pairing,
             "seed": seed,
+            "split": split,
             "random_state": random_state,
             "selected": "bc",
         },

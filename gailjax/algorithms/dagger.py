@@ -63,6 +63,7 @@ def dagger(
     beta: float = 0.0,
     decay: float = 0.5,
     ccp_alpha: float = trees.PAPER_CCP_ALPHA,
+    split: str = "axis",
     n_eval_episodes: int = 50,
     seed: int = 0,
 ) -> Extraction:
@@ -70,6 +71,7 @@ def dagger(
     env = envs_lib.make(env)
     check_expert_for_env(expert, env)
     depth = trees.check_depth(depth)
+    split = trees.check_split(split)
     iterations = _check_positive_int(iterations, "iterations")
     n_episodes = _check_positive_int(n_episodes, "n_episodes")
     n_eval_episodes = _check_positive_int(n_eval_episodes, "n_eval_episodes")
@@ -91,7 +93,12 @@ def dagger(
         labels.append(np.asarray(label_states(expert, traj.obs))[mask])
         data = Dataset(np.concatenate(states), np.concatenate(labels))
         tree = trees.fit(
-            data.states, data.actions, max_depth=depth, ccp_alpha=ccp_alpha, random_state=seed
+            data.states,
+            data.actions,
+            max_depth=depth,
+            ccp_alpha=ccp_alpha,
+            random_state=seed,
+            split=split,
         )
         arrays = trees.compile_tree(tree, depth)
         tree_policy = trees.as_policy(arrays)
@@ -114,6 +121,7 @@ def dagger(
             "ccp_alpha": ccp_alpha,
             "n_eval_episodes": n_eval_episodes,
             "seed": seed,
+            "split": split,
         },
         expert_data=data,
         history=history,

@@ -72,6 +72,7 @@ def viper(
     n_batch: int = 10,
     sample_budget: int = 20_000,
     ccp_alpha: float = trees.PAPER_CCP_ALPHA,
+    split: str = "axis",
     n_eval_episodes: int = 50,
     seed: int = 0,
 ) -> Extraction:
@@ -80,6 +81,7 @@ def viper(
     check_expert_for_env(expert, env)
     costs_lib.check_expert_has_values(expert, "VIPER's Q-gap weights")
     depth = trees.check_depth(depth)
+    split = trees.check_split(split)
     iterations = _check_positive_int(iterations, "iterations")
     n_batch = _check_positive_int(n_batch, "n_batch")
     sample_budget = _check_positive_int(sample_budget, "sample_budget")
@@ -102,6 +104,7 @@ def viper(
             max_depth=depth,
             ccp_alpha=ccp_alpha,
             random_state=seed,
+            split=split,
         )
         arrays = trees.compile_tree(tree, depth)
         fitted.append(tree)
@@ -138,6 +141,7 @@ def viper(
             "ccp_alpha": ccp_alpha,
             "n_eval_episodes": n_eval_episodes,
             "seed": seed,
+            "split": split,
         },
         expert_data=data,
         history=history,
