@@ -25,9 +25,10 @@ import json
 import time
 from pathlib import Path
 
+import jax
 import numpy as np
 
-from gailjax import envs, protocol, refinement
+from gailjax import envs, protocol, refinement, trees
 from gailjax.algorithms import GAILConfig, behavioural_cloning, dagger, gail, viper
 from gailjax.experts import zoo
 from gailjax.provenance import machine_info
@@ -35,10 +36,12 @@ from gailjax.sweep.tables import mean_ci95
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "quality.json"
 ALGORITHMS = {
-    "bc": lambda env, e, d, s: behavioural_cloning(env, e, depth=d, n_expert_episodes=10, seed=s),
-    "dagger": lambda env, e, d, s: dagger(env, e, depth=d, seed=s),
-    "viper": lambda env, e, d, s: viper(env, e, depth=d, seed=s),
-    "gail": lambda env, e, d, s: gail(
+    "bc": lambda env, e, d, s, split: behavioural_cloning(
+        env, e, depth=d, n_expert_episodes=10, seed=s, split=split
+    ),
+    "dagger": lambda env, e, d, s, split: dagger(env, e, depth=d, seed=s, split=split),
+    "viper": lambda env, e, d, s, split: viper(env, e, depth=d, seed=s, split=split),
+    "gail": lambda env, e, d, s, split: gail(  # axis only
         env,
         e,
         GAILConfig(
@@ -53,7 +56,13 @@ ALGORITHMS = {
 }
 # (env, which rows may meet it, the target return): the targets
 TARGETS = [
-    ("CartPole-v1", "depth <= 2, axis, refined", 500.0, lambda r: r["depth"] <= 2 and r["refined"]),
+    (
+        "CartPole-v1",
+        "depth <= 2, axis, refined",
+        500.0,
+        lambda r: r["depth"] <= 2 and r["refined"] and r["split"] == "axis",
+    ),
+    ("CartPole-v1", "depth 1, oblique", 500.0, lambda r: r["depth"] == 1 and r["split"] != "axis"),
     ("MountainCar-v0", "depth <= 2", -100.0, lambda r: r["depth"] <= 2),
     ("Acrobot-v1", "depth <= 3", -80.0, lambda r: r["depth"] <= 3),
 ]
@@ -80,12 +89,12 @@ def pareto(rows: list[dict]) -> list[dict]:
     return sorted(front, key=lambda r: (-r["return_mean"], -r["fidelity_expert_states"]))
 
 
-def row_of(env, algo, depth, seed, refined, record, n_leaves, seconds, selection, extra):
+def row_of(env, algo, split, depth, seed, refined, record, n_leaves, seconds, selection, extra):
     mean, ci = mean_ci95(record.reward.returns)
     return {
         "env": env,
         "algorithm": algo,
-        "split": "axis",
+        "split": split,
         "refined": refined,
         "depth": depth,
         "seed": seed,
@@ -129,6 +138,7 @@ def main(argv=None) -> int:
     parser.add_argument("--envs", default="all", help="comma-separated, or 'all'")
     parser.add_argument("--algorithms", default="bc,dagger,viper")
     parser.add_argument("--depths", default="1,2,3")
+    parser.add_argument("--splits", default="axis,oblique", help="gail: axis only")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--episodes", type=int, default=500, help="evaluation episodes")
     parser.add_argument("--test-episodes", type=int, default=100, help="fidelity test set")
@@ -136,7 +146,12 @@ def main(argv=None) -> int:
     parser.add_argument("--generations", type=int, default=40)
     parser.add_argument("--refine-episodes", type=int, default=8, help="per tree per generation")
     parser.add_argument("--leaves", action="store_true", help="also refine the leaf actions")
-    parser.add_argument("--quick", action="store_true", help="CartPole, bc, depth 1, 50 episodes")
+    parser.add_argument(
+        "--no-weights", action="store_true", help="oblique rows: refine thresholds only"
+    )
+    parser.add_argument(
+        "--quick", action="store_true", help="CartPole, bc, depth 1, 50 episodes (smoke test)"
+    )
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
     args = parser.parse_args(argv)
     if args.quick:
@@ -145,72 +160,67 @@ def main(argv=None) -> int:
     names = list(envs.ENV_NAMES) if args.envs == "all" else args.envs.split(",")
     algos = args.algorithms.split(",")
     depths = [int(d) for d in args.depths.split(",")]
+    splits = args.splits.split(",")
 
     rows = []
     for name in names:
         expert = zoo.zoo_expert(name)
         test_set = protocol.expert_test_set(name, expert, seed=0, n_episodes=args.test_episodes)
-        for algo in algos:
-            for depth in depths:
+        for algo, split, depth in (
+            (a, s, d) for a in algos for s in splits for d in depths if a != "gail" or s == "axis"
+        ):
+            started = time.perf_counter()
+            ex = ALGORITHMS[algo](name, expert, depth, args.seed, split)
+            extract_s = time.perf_counter() - started
+            settings = dict(
+                seed=args.seed,
+                population=args.population,
+                generations=args.generations,
+                episodes=args.refine_episodes,
+                leaves=args.leaves,
+                weights=split == "oblique" and not args.no_weights,
+                n_eval_episodes=args.episodes,
+                test_set=test_set,
+            )
+            started = time.perf_counter()
+            r = refinement.refine(name, ex, expert, **settings)
+            refine_s = time.perf_counter() - started
+            extra = {"refine_seconds": refine_s, "extract_seconds": extract_s}
+            if depth == 3:  # the same call again: warm timing, and determinism
                 started = time.perf_counter()
-                ex = ALGORITHMS[algo](name, expert, depth, args.seed)
-                extract_s = time.perf_counter() - started
-                started = time.perf_counter()
-                r = refinement.refine(
-                    name,
-                    ex,
-                    expert,
-                    seed=args.seed,
-                    population=args.population,
-                    generations=args.generations,
-                    episodes=args.refine_episodes,
-                    leaves=args.leaves,
-                    n_eval_episodes=args.episodes,
-                    test_set=test_set,
+                again = refinement.refine(name, ex, expert, **settings)
+                extra["refine_seconds_warm"] = time.perf_counter() - started
+                extra["refine_repeats_bit_for_bit"] = all(
+                    np.array_equal(x, y)
+                    for x, y in zip(
+                        jax.tree.leaves(again.arrays), jax.tree.leaves(r.arrays), strict=True
+                    )
                 )
-                refine_s = time.perf_counter() - started
-                extra = {"refine_seconds": refine_s, "extract_seconds": extract_s}
-                if depth == 3:  # the same call again: warm timing, and determinism
-                    started = time.perf_counter()
-                    again = refinement.refine(
-                        name,
-                        ex,
-                        expert,
-                        seed=args.seed,
-                        population=args.population,
-                        generations=args.generations,
-                        episodes=args.refine_episodes,
-                        leaves=args.leaves,
-                        n_eval_episodes=args.episodes,
-                        test_set=test_set,
-                    )
-                    extra["refine_seconds_warm"] = time.perf_counter() - started
-                    extra["refine_repeats_bit_for_bit"] = bool(
-                        np.array_equal(again.arrays.threshold, r.arrays.threshold)
-                        and np.array_equal(again.arrays.leaf_action, r.arrays.leaf_action)
-                    )
-                n_leaves = ex.arrays.n_leaves
-                rows.append(
-                    row_of(
-                        name, algo, depth, args.seed, False, r.before, n_leaves, extract_s,
-                        r.selection_returns["original"], extra,
-                    )
-                )  # fmt: skip
-                rows.append(
-                    row_of(
-                        name, algo, depth, args.seed, True, r.after, n_leaves,
-                        extract_s + refine_s, r.selection_returns[r.selected],
-                        {**extra, "selected": r.selected},
-                    )
-                )  # fmt: skip
-                b, a = rows[-2], rows[-1]
-                print(
-                    f"{name:<15} {algo:<7} depth {depth}  plain {b['return_mean']:8.2f} "
-                    f"({b['fidelity_expert_states']:.1%})  refined {a['return_mean']:8.2f} "
-                    f"({a['fidelity_expert_states']:.1%})  extract {extract_s:.0f} s, refine "
-                    f"{refine_s:.1f} s",
-                    flush=True,
+            n_leaves = ex.arrays.n_leaves
+            spec = envs.make(name)
+            extra["rules_plain"] = trees.rules(ex.arrays, spec.feature_names, spec.action_names)
+            extra["rules_refined"] = trees.rules(r.arrays, spec.feature_names, spec.action_names)
+            rows.append(
+                row_of(
+                    name, algo, split, depth, args.seed, False, r.before, n_leaves, extract_s,
+                    r.selection_returns["original"], extra,
                 )
+            )  # fmt: skip
+            rows.append(
+                row_of(
+                    name, algo, split, depth, args.seed, True, r.after, n_leaves,
+                    extract_s + refine_s, r.selection_returns[r.selected],
+                    {**extra, "selected": r.selected},
+                )
+            )  # fmt: skip
+            b, a = rows[-2], rows[-1]
+            print(
+                f"{name:<15} {algo:<7} {split:<8} depth {depth}  plain {b['return_mean']:8.2f} "
+                f"({b['fidelity_expert_states']:.1%})  refined {a['return_mean']:8.2f} "
+                f"({a['fidelity_expert_states']:.1%})  extract {extract_s:.0f} s, refine "
+                f"{refine_s:.1f} s",
+                flush=True,
+            )
 
     print_rows(rows, "All rows")
     for name in names:
@@ -224,8 +234,8 @@ def main(argv=None) -> int:
         hit = [r for r in candidates if r["return_mean"] >= target]
         verdict = "met" if best["return_mean"] >= target else "NOT met"
         print(
-            f"- {env}, {allowed}, target {target:g}: selected {best['algorithm']} depth "
-            f"{best['depth']} {'refined' if best['refined'] else 'plain'}: "
+            f"- {env}, {allowed}, target {target:g}: selected {best['algorithm']} "
+            f"{best['split']} depth {best['depth']} {'refined' if best['refined'] else 'plain'}: "
             f"{best['return_mean']:.2f} ± {best['return_ci95']:.2f}, fidelity "
             f"{best['fidelity_expert_states']:.1%} -> {verdict}"
             f"; rows at or above the target: {len(hit)} of {len(candidates)}"

@@ -194,6 +194,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--out/report, as `gailjax report --out` would",
     )
     ex.add_argument(
+        "--split",
+        default="axis",
+        choices=["axis", "oblique"],
+        help="axis: each split tests one feature; oblique: a weighted sum of at most 2 features "
+        "(bc, dagger, viper, aggrevate)",
+    )
+    ex.add_argument(
         "--refine",
         action="store_true",
         help="then refine the tree's thresholds for return (gailjax.refine: an evolution "
@@ -675,8 +682,12 @@ def _run_algorithm(args, env, expert):
             ccp_alpha=args.ccp_alpha,
             pairing=args.pairing,
             seed=args.seed,
+            split=args.split,
         )
+    if args.algo == "gail" and args.split != "axis":
+        raise GailjaxError("--split oblique: not available for gail yet; use bc, dagger or viper")
     family = dict(
+        split=args.split,
         depth=args.depth,
         iterations=args.iterations,
         ccp_alpha=args.ccp_alpha,

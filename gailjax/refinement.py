@@ -104,7 +104,8 @@ _stack_returns_jit = jax.jit(_stack_returns, static_argnames=("n_episodes",))
 
 @dataclasses.dataclass(frozen=True)
 class _Space:
-    """How a parameter vector ``theta = [z (S), logits (L * A)]`` becomes tree arrays."""
+    """How a parameter vector ``theta = [z (S), angles (W), logits (L * A)]`` becomes tree
+    arrays: threshold offsets, rotations of oblique directions, leaf logits."""
 
     base: trees.TreeArrays
     split_heap: np.ndarray  # [S]
@@ -113,10 +114,18 @@ class _Space:
     n_leaves: int
     n_actions: int
     leaves: bool
+    rotated: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
+    mean: np.ndarray | None = None  # [n_features] expert-state mean (rotations only)
+    cov: np.ndarray | None = None  # [n_features, n_features] expert-state covariance
+
+    @property
+    def n_angles(self) -> int:
+        return len(self.rotated)
 
     @property
     def size(self) -> int:
-        return len(self.split_heap) + (self.n_leaves * self.n_actions if self.leaves else 0)
+        n_logits = self.n_leaves * self.n_actions if self.leaves else 0
+        return len(self.split_heap) + self.n_angles + n_logits
 
     def start(self) -> np.ndarray:
         theta = np.zeros(self.size)
@@ -127,7 +136,7 @@ class _Space:
             )
             actions = np.asarray(self.base.leaf_action)[first_heap_leaf]
             logits[np.arange(self.n_leaves), actions] = LEAF_MARGIN
-            theta[len(self.split_heap) :] = logits.reshape(-1)
+            theta[len(self.split_heap) + self.n_angles :] = logits.reshape(-1)
         return theta
 
     def stack(self, thetas: np.ndarray) -> trees.TreeArrays:
@@ -138,10 +147,45 @@ class _Space:
         threshold[:, self.split_heap] += self.step * z
         leaf_action = np.tile(np.asarray(self.base.leaf_action, np.int32), (m, 1))
         if self.leaves:
-            logits = thetas[:, n_split:].reshape(m, self.n_leaves, self.n_actions)
+            logits = thetas[:, n_split + self.n_angles :].reshape(m, self.n_leaves, self.n_actions)
             leaf_action = np.argmax(logits, axis=-1).astype(np.int32)[:, self.leaf_owner]
         tiled = jax.tree.map(lambda x: jnp.tile(x, (m,) + (1,) * x.ndim), self.base)
-        return tiled.replace(threshold=jnp.asarray(threshold), leaf_action=jnp.asarray(leaf_action))
+        fields = {"threshold": threshold, "leaf_action": leaf_action}
+        if self.n_angles:
+            fields["proj_weight"] = self._rotate(thetas, threshold)
+        return tiled.replace(**{k: jnp.asarray(v) for k, v in fields.items()})
+
+    def _rotate(self, thetas: np.ndarray, threshold: np.ndarray) -> np.ndarray:
+        """Each rotated direction turned by its angle (in the plane of its two features, in
+        standardised units), rounded as the fitter rounds; the thresholds of its splits keep
+        their offset from the expert mean in units of the projected spread (edited in place)."""
+        base_feature = np.asarray(self.base.proj_feature)
+        base_weight = np.asarray(self.base.proj_weight, np.float64)
+        weight = np.tile(base_weight.astype(np.float32), (thetas.shape[0], 1, 1))
+        angles = thetas[:, len(self.split_heap) : len(self.split_heap) + self.n_angles]
+        split_direction = np.asarray(self.base.feature)[self.split_heap]
+        for i, direction in enumerate(self.rotated):
+            slots = np.flatnonzero(base_weight[direction])
+            features = base_feature[direction, slots]
+            sd = np.sqrt(np.diag(self.cov)[features])
+            cov = self.cov[np.ix_(features, features)]
+            w0 = base_weight[direction, slots]
+            u0 = w0 * sd
+            angle0 = np.arctan2(u0[1], u0[0])
+            spread0 = np.sqrt(w0 @ cov @ w0)
+            on_it = np.flatnonzero(split_direction == direction)
+            heaps = self.split_heap[on_it]
+            for m in range(thetas.shape[0]):
+                u = np.array([np.cos(angle0 + angles[m, i]), np.sin(angle0 + angles[m, i])])
+                w = u / sd
+                w = w / np.linalg.norm(w)
+                w = np.array([trees.round_significant(x, trees.OBLIQUE_DIGITS) for x in w])
+                weight[m, direction, slots] = w
+                spread = np.sqrt(w @ cov @ w)
+                centre0, centre = w0 @ self.mean[features], w @ self.mean[features]
+                offset = (threshold[m, heaps].astype(np.float64) - centre0) / spread0
+                threshold[m, heaps] = (centre + spread * offset).astype(np.float32)
+        return weight
 
 
 def _centred_ranks(x: np.ndarray) -> np.ndarray:
@@ -188,6 +232,8 @@ def refine(
     learning_rate: float = 0.03,
     leaves: bool = False,
     leaf_sigma: float = 1.0,
+    weights: bool = False,
+    weight_sigma: float = 0.1,
     n_candidates: int = 4,
     selection_episodes: int = 300,
     min_z: float = 1.0,
@@ -212,6 +258,10 @@ def refine(
       learning_rate: Adam step size on the same scale (logits too).
       leaves: also search the leaf actions.
       leaf_sigma: perturbation size of the leaf logits (``leaves=True``).
+      weights: also turn the oblique directions the splits use (two features each): each by an
+        angle in the plane of its features (standardised), its weights rounded as printed, its
+        splits' thresholds keeping their offset from the expert mean.
+      weight_sigma: perturbation size of those angles, in radians.
       n_candidates: how many of the best trees by training return (over all generations) go,
         with the final centre and the original, to selection.
       selection_episodes: episodes per candidate on the selection stream (the same episodes
@@ -243,6 +293,7 @@ def refine(
         ("sigma", sigma),
         ("learning_rate", learning_rate),
         ("leaf_sigma", leaf_sigma),
+        ("weight_sigma", weight_sigma),
     ):
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
             raise GailjaxError(f"{name}: expected a number > 0, got {value!r}")
@@ -272,7 +323,18 @@ def refine(
     scale = np.maximum(split_states.std(axis=0), MIN_SCALE)
 
     layout = trees.heap_layout(tree, base.max_depth)
+    rotated = np.zeros(0, np.int64)
+    if weights:
+        if not trees.is_oblique(base):
+            raise GailjaxError("weights: an axis-aligned tree has no oblique weights to refine")
+        used = np.unique(np.asarray(base.feature)[layout.split_heap])
+        two = (np.asarray(base.proj_weight) != 0).sum(axis=1) == 2
+        rotated = used[two[used]]
+    states64 = expert_states.astype(np.float64)
     space = _Space(
+        rotated=rotated,
+        mean=states64.mean(axis=0),
+        cov=np.atleast_2d(np.cov(states64, rowvar=False)),
         base=base,
         split_heap=layout.split_heap,
         step=scale[np.asarray(base.feature)[layout.split_heap]].astype(np.float32),
@@ -289,6 +351,7 @@ def refine(
     theta = space.start()
     sigmas = np.full(space.size, float(sigma))
     sigmas[len(space.split_heap) :] = float(leaf_sigma)
+    sigmas[len(space.split_heap) : len(space.split_heap) + space.n_angles] = float(weight_sigma)
     adam = _Adam(space.size, float(learning_rate))
     pool: list[tuple[float, int, np.ndarray]] = []  # (training return, order, theta)
     history = []
@@ -363,6 +426,9 @@ def refine(
             "episodes": episodes,
             "sigma": float(sigma),
             "leaf_sigma": float(leaf_sigma),
+            "weights": bool(weights),
+            "weight_sigma": float(weight_sigma),
+            "rotated_directions": [int(d) for d in rotated],
             "min_z": float(min_z),
             "learning_rate": float(learning_rate),
             "leaves": bool(leaves),

@@ -30,7 +30,7 @@ from gailjax.policies import Policy
 PAPER_CCP_ALPHA = 0.013
 SPLITS = ("axis", "oblique")  # "oblique": see "oblique splits" at the end of this module
 MAX_FEATURES_PER_SPLIT = 2
-OBLIQUE_DECIMALS = 2
+OBLIQUE_DIGITS = 2  # significant digits of an oblique split's weights
 MAX_DEPTH = 16  # compiled trees have 2**(d+1) - 1 nodes
 
 
@@ -544,6 +544,10 @@ def with_parameters(tree: DecisionTreeClassifier, arrays: TreeArrays) -> Decisio
     if np.any(leaf_action < 0):
         raise GailjaxError("arrays: leaf actions must be >= 0")
     data = tree_to_json(tree)
+    if is_oblique(tree):  # the directions may have turned; which features they read may not
+        if not np.array_equal(np.asarray(arrays.proj_feature), tree.projection_feature_):
+            raise GailjaxError("arrays: the oblique splits read other features than tree's")
+        data["projection"]["weight"] = np.asarray(arrays.proj_weight, np.float64).tolist()
     old_classes = np.asarray(data["classes"], np.int64)
     classes = np.union1d(old_classes, leaf_action).astype(np.int64)
     values = np.zeros((len(data["values"]), classes.size))
@@ -565,7 +569,7 @@ def with_parameters(tree: DecisionTreeClassifier, arrays: TreeArrays) -> Decisio
 # are the identity (axis-aligned splits stay possible); the others are, for every combination
 # of that many features, the first linear discriminant of the (state, action) data on those
 # features alone (a per-tree set of directions). Each direction is scaled to unit length in the
-# features' own units and its weights ROUNDED to ``OBLIQUE_DECIMALS`` decimals before fitting,
+# features' own units and its weights ROUNDED to ``OBLIQUE_DIGITS`` significant digits first,
 # so the rule text shows the very weights the tree computes with.
 #
 # Exactness: direction ``j`` is computed in float32 as ``w_j0 * x[f_j0] + w_j1 * x[f_j1] + ...``,
@@ -694,8 +698,15 @@ def oblique_directions(
         direction = direction / np.linalg.norm(direction)
         direction = direction * np.sign(direction[np.argmax(np.abs(direction))])
         features.append(list(combo))
-        weights.append(np.round(direction, OBLIQUE_DECIMALS).tolist())
+        weights.append([round_significant(w, OBLIQUE_DIGITS) for w in direction])
     return np.asarray(features, np.int32), np.asarray(weights, np.float32)
+
+
+def round_significant(x: float, digits: int) -> float:
+    """``x`` rounded to ``digits`` significant digits (so it prints as it computes)."""
+    if x == 0 or not np.isfinite(x):
+        return 0.0
+    return float(f"{x:.{digits}g}")
 
 
 def split_feature_names(tree, feature_names: Sequence[str] | None) -> list[str]:
@@ -717,10 +728,11 @@ def split_feature_names(tree, feature_names: Sequence[str] | None) -> list[str]:
             continue
         text = ""
         for i, (w, name) in enumerate(terms):
-            sign = "-" if w < 0 else ("+" if i else "")
-            text += (
-                f"{' ' if i else ''}{sign}{' ' if i else ''}{abs(w):.{OBLIQUE_DECIMALS}f} {name}"
-            )
+            magnitude = f"{abs(w):.{OBLIQUE_DIGITS}g} {name}"
+            if i == 0:
+                text = f"-{magnitude}" if w < 0 else magnitude
+            else:
+                text += f" {'-' if w < 0 else '+'} {magnitude}"
         out.append(text or "0")
     return out
 

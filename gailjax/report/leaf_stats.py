@@ -35,7 +35,7 @@ def heap_leaf_index(arrays: TreeArrays, states) -> np.ndarray:
     ``arrays.leaf_action[heap_leaf_index(arrays, s)]`` equals ``trees.predict(arrays, s)``.
     """
     x = trees.check_states(states, name="states", allow_inf=True, n_features=arrays.n_features)
-    x = np.atleast_2d(x)
+    x = trees.project_states(arrays, np.atleast_2d(x))  # oblique trees: the projected features
     feature = np.asarray(arrays.feature)
     threshold = np.asarray(arrays.threshold)
     is_split = np.asarray(arrays.is_split)
@@ -54,6 +54,7 @@ def leaves(arrays: TreeArrays, feature_names: Sequence[str], *, precision: int =
     is_split = np.asarray(arrays.is_split)
     leaf_action = np.asarray(arrays.leaf_action)
     n_splits = len(feature)
+    split_names = trees.split_feature_names(arrays, feature_names)  # weighted sums if oblique
     found: list[Leaf] = []
 
     def visit(heap: int, conditions: tuple[str, ...]):
@@ -63,7 +64,7 @@ def leaves(arrays: TreeArrays, feature_names: Sequence[str], *, precision: int =
             leaf = heap - n_splits
             found.append(Leaf(len(found) + 1, leaf, int(leaf_action[leaf]), conditions))
             return
-        name = feature_names[int(feature[heap])]
+        name = split_names[int(feature[heap])]
         t = f"{float(threshold[heap]):.{precision}g}"
         visit(2 * heap + 1, (*conditions, f"{name} <= {t}"))
         visit(2 * heap + 2, (*conditions, f"{name} > {t}"))
