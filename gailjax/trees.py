@@ -633,22 +633,29 @@ def project_states(tree, states) -> np.ndarray:
     else:
         feature, weight = tree.projection_feature_, tree.projection_weight_
     with np.errstate(invalid="ignore", over="ignore"):
-        z = np.zeros(x.shape[:-1] + (feature.shape[0],), np.float32)
-        for slot in range(feature.shape[1]):
-            w = weight[:, slot]
-            term = np.where(w != 0, x[..., feature[:, slot]] * w, np.float32(0))
-            z = (z + term).astype(np.float32)
-    return z
+        terms = np.where(weight != 0, x[..., feature] * weight, np.float32(0)).astype(np.float32)
+        z = terms[..., 0]
+        for slot in range(1, feature.shape[1]):
+            z = (z + terms[..., slot]).astype(np.float32)
+    return np.ascontiguousarray(z, np.float32)
 
 
 def _project_one(tree: TreeArrays, obs: jax.Array) -> jax.Array:
     """The projected features of ONE observation, as :func:`project_states` computes them."""
     if tree.proj_weight is None:
         return obs
-    z = jnp.zeros(tree.proj_weight.shape[-2], jnp.float32)
-    for slot in range(tree.proj_weight.shape[-1]):
-        w = tree.proj_weight[:, slot]
-        z = z + jnp.where(w != 0, obs[tree.proj_feature[:, slot]] * w, jnp.float32(0))
+    w = tree.proj_weight
+    terms = jnp.where(w != 0, obs[tree.proj_feature] * w, jnp.float32(0))  # [n_directions, k]
+    # XLA fuses a multiply and the add after it into one fused multiply-add (rounded once);
+    # the reference rounds the product first. An integer identity the compiler cannot see
+    # through (x ^ (f >> 31) with feature indices f >= 0) keeps each product its own float32.
+    opaque = tree.proj_feature >> 31
+    terms = jax.lax.bitcast_convert_type(
+        jax.lax.bitcast_convert_type(terms, jnp.int32) ^ opaque, jnp.float32
+    )
+    z = terms[:, 0]
+    for slot in range(1, terms.shape[-1]):
+        z = z + terms[:, slot]
     return z
 
 

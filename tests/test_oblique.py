@@ -1,0 +1,151 @@
+"""Oblique splits: a projection in front of the same heap walk, exact against scikit-learn on
+the projected features, printed as weighted sums of at most two named features."""
+
+import json
+import pickle
+import re
+
+import numpy as np
+import pytest
+
+import gailjax as gj
+from gailjax import refinement, rollout, trees
+from gailjax.algorithms import behavioural_cloning
+from gailjax.errors import GailjaxError
+
+ENV = "CartPole-v1"
+NAMES = ("cart position", "cart velocity", "pole angle", "pole angular velocity")
+
+
+@pytest.fixture(scope="module")
+def expert():
+    return gj.zoo_expert(ENV)
+
+
+@pytest.fixture(scope="module")
+def data(expert):
+    return rollout.to_dataset(rollout.rollout(ENV, expert, 3, 4))
+
+
+def _boundary_states(tree, rng, n_per_split=4000):
+    """States whose projected value on each split's direction lies within a few float32 steps
+    of that split's threshold: where a different rounding or a fused multiply-add would show."""
+    arrays = trees.compile_tree(tree)
+    feature, weight = np.asarray(arrays.proj_feature), np.asarray(arrays.proj_weight)
+    out = []
+    for heap in np.flatnonzero(np.asarray(arrays.is_split)):
+        d = int(arrays.feature[heap])
+        t = float(arrays.threshold[heap])
+        slots = np.flatnonzero(weight[d])
+        x = (rng.normal(size=(n_per_split, 4)) * [1, 1, 0.1, 1]).astype(np.float32)
+        if len(slots) == 2:
+            (a, b), (wa, wb) = feature[d, slots], weight[d, slots].astype(np.float64)
+            x[:, b] = ((t - wa * x[:, a].astype(np.float64)) / wb).astype(np.float32)
+        else:
+            x[:, feature[d, slots[0]]] = np.float32(t)
+        steps = rng.integers(-3, 4, size=n_per_split)
+        column = feature[d, slots[-1]]
+        for _ in range(3):  # walk each state up to 3 float32 steps either way
+            up, down = steps > 0, steps < 0
+            x[up, column] = np.nextafter(x[up, column], np.float32(np.inf))
+            x[down, column] = np.nextafter(x[down, column], np.float32(-np.inf))
+            steps = steps - np.sign(steps)
+        out.append(x)
+    return np.concatenate(out)
+
+
+@pytest.mark.parametrize("depth", [1, 2, 3])
+def test_compiled_oblique_tree_is_exactly_sklearn_on_the_projected_features(data, depth):
+    tree = trees.fit(data.states, data.actions, max_depth=depth, ccp_alpha=0.0, split="oblique")
+    assert isinstance(tree, trees.ObliqueTreeClassifier) and trees.is_oblique(tree)
+    arrays = trees.compile_tree(tree)
+    assert arrays.n_features == 4 and trees.is_oblique(arrays)
+    # at most two features per direction; the first four are the features themselves
+    assert np.all((np.asarray(arrays.proj_weight) != 0).sum(axis=1) <= 2)
+    np.testing.assert_array_equal(np.asarray(arrays.proj_weight)[:4, 0], np.ones(4))
+    assert np.any((np.asarray(arrays.proj_weight) != 0).sum(axis=1) == 2)
+    rng = np.random.default_rng(depth)
+    states = np.concatenate(
+        [
+            (rng.normal(size=(20000, 4)) * [1, 1, 0.1, 1]).astype(np.float32),
+            _boundary_states(tree, rng),
+        ]
+    )
+    reference = tree.tree_.predict(trees.project_states(tree, states))  # sklearn's own walk
+    expected = tree.classes_[np.argmax(reference, axis=1)]
+    np.testing.assert_array_equal(tree.predict(states), expected)
+    np.testing.assert_array_equal(trees.predict(arrays, states), expected)
+    # both sides of the boundary occur, so the comparison decides something
+    assert len(set(expected.tolist())) == 2
+
+
+def test_a_split_prints_its_weighted_sum_with_the_weights_it_computes_with(data):
+    tree = trees.fit(data.states, data.actions, max_depth=1, split="oblique")
+    arrays = trees.compile_tree(tree)
+    text = trees.rules(arrays, NAMES, ("push left", "push right"))
+    first = text.splitlines()[0]
+    match = re.fullmatch(r"if (-?[\d.]+) ([a-z ]+?) ([+-]) ([\d.]+) ([a-z ]+) <= (\S+):", first)
+    assert match, first  # e.g. "if 0.91 pole angle + 0.41 pole angular velocity <= 0.016:"
+    w1, name1, sign, w2, name2, t = match.groups()
+    d = int(arrays.feature[0])
+    feature, weight = np.asarray(arrays.proj_feature)[d], np.asarray(arrays.proj_weight)[d]
+    assert [name1, name2] == [NAMES[int(f)] for f in feature]
+    printed = [float(w1), float(w2) * (-1 if sign == "-" else 1)]
+    np.testing.assert_array_equal(np.float32(printed), weight)  # the very float32 weights
+    assert float(t) == pytest.approx(float(arrays.threshold[0]), rel=1e-3)
+    # the estimator prints the same, and so does the JSON round trip
+    assert trees.rules(tree, NAMES, ("push left", "push right")) == text
+    again = trees.tree_from_json(json.loads(json.dumps(trees.tree_to_json(tree))))
+    assert isinstance(again, trees.ObliqueTreeClassifier)
+    assert trees.rules(again, NAMES, ("push left", "push right")) == text
+    states = np.random.default_rng(0).normal(size=(3000, 4)).astype(np.float32) * 0.2
+    np.testing.assert_array_equal(again.predict(states), tree.predict(states))
+    np.testing.assert_array_equal(
+        pickle.loads(pickle.dumps(tree)).predict(states), tree.predict(states)
+    )
+
+
+def test_refits_keep_the_shapes_and_bad_requests_are_refused(data):
+    a = trees.compile_tree(trees.fit(data.states, data.actions, max_depth=2, split="oblique"))
+    b = trees.compile_tree(
+        trees.fit(data.states[:50], data.actions[:50], max_depth=2, split="oblique")
+    )
+    assert a.proj_weight.shape == b.proj_weight.shape == (4 + 6, 2)
+    with pytest.raises(GailjaxError, match="split"):
+        trees.fit(data.states, data.actions, max_depth=2, split="diagonal")
+    with pytest.raises(GailjaxError, match="max_features_per_split"):
+        trees.fit(data.states, data.actions, max_depth=2, split="oblique", max_features_per_split=5)
+    damaged = trees.tree_to_json(trees.fit(data.states, data.actions, max_depth=1, split="oblique"))
+    damaged["projection"]["feature"][5] = [0, 9]
+    with pytest.raises(GailjaxError, match="projection"):
+        trees.tree_from_json(damaged)
+
+
+def test_an_oblique_depth_1_tree_balances_where_an_axis_one_cannot(expert):
+    axis = behavioural_cloning(ENV, expert, depth=1, n_expert_episodes=2, seed=0)
+    oblique = behavioural_cloning(
+        ENV, expert, depth=1, n_expert_episodes=2, seed=0, split="oblique"
+    )
+    assert oblique.config["split"] == "oblique" and axis.config["split"] == "axis"
+    key = gj.protocol.algorithm_keys(0).selection
+    axis_return = float(rollout.rollout(ENV, axis.policy, key, 30).returns.mean())
+    oblique_return = float(rollout.rollout(ENV, oblique.policy, key, 30).returns.mean())
+    assert axis_return < 250 < 400 < oblique_return
+
+
+def test_refining_an_oblique_tree_keeps_what_each_split_reads(expert):
+    ex = behavioural_cloning(ENV, expert, depth=2, n_expert_episodes=2, seed=0, split="oblique")
+    small = dict(population=32, generations=6, episodes=16, selection_episodes=300)
+    result = refinement.refine(ENV, ex, expert, seed=0, weights=True, n_eval_episodes=20, **small)
+    before, after = ex.arrays, result.arrays
+    for field in ("feature", "is_split", "proj_feature"):
+        np.testing.assert_array_equal(getattr(before, field), getattr(after, field))
+    assert np.all((np.asarray(after.proj_weight) != 0) == (np.asarray(before.proj_weight) != 0))
+    assert result.config["rotated_directions"]  # a real oblique split was there to turn
+    assert isinstance(result.tree, trees.ObliqueTreeClassifier)
+    states = np.random.default_rng(2).normal(size=(5000, 4)).astype(np.float32) * 0.3
+    np.testing.assert_array_equal(result.tree.predict(states), trees.predict(after, states))
+    np.testing.assert_array_equal(trees.compile_tree(result.tree).proj_weight, after.proj_weight)
+    axis = behavioural_cloning(ENV, expert, depth=1, n_expert_episodes=2, seed=0)
+    with pytest.raises(GailjaxError, match="weights"):
+        refinement.refine(ENV, axis, expert, seed=0, weights=True)
