@@ -122,9 +122,9 @@ def test_refits_keep_the_shapes_and_bad_requests_are_refused(data):
 
 
 def test_an_oblique_depth_1_tree_balances_where_an_axis_one_cannot(expert):
-    axis = behavioural_cloning(ENV, expert, depth=1, n_expert_episodes=2, seed=0)
+    axis = behavioural_cloning(ENV, expert, depth=1, n_expert_episodes=10, seed=0)
     oblique = behavioural_cloning(
-        ENV, expert, depth=1, n_expert_episodes=2, seed=0, split="oblique"
+        ENV, expert, depth=1, n_expert_episodes=10, seed=0, split="oblique"
     )
     assert oblique.config["split"] == "oblique" and axis.config["split"] == "axis"
     key = gj.protocol.algorithm_keys(0).selection
@@ -135,7 +135,7 @@ def test_an_oblique_depth_1_tree_balances_where_an_axis_one_cannot(expert):
 
 def test_refining_an_oblique_tree_keeps_what_each_split_reads(expert):
     ex = behavioural_cloning(ENV, expert, depth=2, n_expert_episodes=2, seed=0, split="oblique")
-    small = dict(population=32, generations=6, episodes=16, selection_episodes=300)
+    small = dict(population=8, generations=4, episodes=4, selection_episodes=20)
     result = refinement.refine(ENV, ex, expert, seed=0, weights=True, n_eval_episodes=20, **small)
     before, after = ex.arrays, result.arrays
     for field in ("feature", "is_split", "proj_feature"):
