@@ -16,6 +16,7 @@ its EVALUATION numbers: no row is chosen on the numbers it reports.
     python benchmarks/quality.py                      # bc, dagger, viper; depths 1-3; 500 episodes
     python benchmarks/quality.py --quick              # smoke test: CartPole, bc, depth 1
     python benchmarks/quality.py --algorithms bc,dagger,viper,gail --envs Acrobot-v1
+    python benchmarks/quality.py --tables-from axis.json oblique.json   # two runs' rows together
 """
 
 from __future__ import annotations
@@ -130,6 +131,36 @@ def print_rows(rows, title):
         )
 
 
+def print_tables(rows: list[dict]) -> None:
+    """All rows, the Pareto front per environment, the targets and the refinement timings."""
+    names = list(dict.fromkeys(r["env"] for r in rows))
+    print_rows(rows, "All rows")
+    for name in names:
+        print_rows(pareto([r for r in rows if r["env"] == name]), f"Pareto front, {name}")
+    print("\nTargets (the row with the best selection return among those allowed):\n")
+    for env, allowed, target, ok in TARGETS:
+        candidates = [r for r in rows if r["env"] == env and ok(r)]
+        if not candidates:
+            continue
+        best = max(candidates, key=lambda r: r["selection_return"])
+        hit = [r for r in candidates if r["return_mean"] >= target]
+        verdict = "met" if best["return_mean"] >= target else "NOT met"
+        print(
+            f"- {env}, {allowed}, target {target:g}: selected {best['algorithm']} "
+            f"{best['split']} depth {best['depth']} {'refined' if best['refined'] else 'plain'}: "
+            f"{best['return_mean']:.2f} ± {best['return_ci95']:.2f}, fidelity "
+            f"{best['fidelity_expert_states']:.1%} -> {verdict}"
+            f"; rows at or above the target: {len(hit)} of {len(candidates)}"
+        )
+    timed = [r for r in rows if r["refined"] and "refine_seconds_warm" in r]
+    for r in timed:
+        print(
+            f"- refine {r['env']} {r['algorithm']} {r['split']} depth 3: {r['refine_seconds']:.1f} s "
+            f"(first call, with compilation), {r['refine_seconds_warm']:.1f} s (again); "
+            f"same tree: {r['refine_repeats_bit_for_bit']}"
+        )
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(
         description="Every extractor x {plain, refined} x depth on the zoo experts.",
@@ -153,7 +184,18 @@ def main(argv=None) -> int:
         "--quick", action="store_true", help="CartPole, bc, depth 1, 50 episodes (smoke test)"
     )
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    parser.add_argument(
+        "--tables-from",
+        nargs="+",
+        type=Path,
+        metavar="JSON",
+        help="print the tables of earlier runs' JSON files together (rows concatenated, "
+        "nothing re-run): e.g. an axis run and an oblique run",
+    )
     args = parser.parse_args(argv)
+    if args.tables_from:
+        print_tables([r for f in args.tables_from for r in json.loads(f.read_text())["rows"]])
+        return 0
     if args.quick:
         args.envs, args.algorithms, args.depths = "CartPole-v1", "bc", "1"
         args.episodes, args.test_episodes, args.generations = 50, 20, 5
@@ -222,31 +264,7 @@ def main(argv=None) -> int:
                 flush=True,
             )
 
-    print_rows(rows, "All rows")
-    for name in names:
-        print_rows(pareto([r for r in rows if r["env"] == name]), f"Pareto front, {name}")
-    print("\nTargets (the row with the best selection return among those allowed):\n")
-    for env, allowed, target, ok in TARGETS:
-        candidates = [r for r in rows if r["env"] == env and ok(r)]
-        if not candidates:
-            continue
-        best = max(candidates, key=lambda r: r["selection_return"])
-        hit = [r for r in candidates if r["return_mean"] >= target]
-        verdict = "met" if best["return_mean"] >= target else "NOT met"
-        print(
-            f"- {env}, {allowed}, target {target:g}: selected {best['algorithm']} "
-            f"{best['split']} depth {best['depth']} {'refined' if best['refined'] else 'plain'}: "
-            f"{best['return_mean']:.2f} ± {best['return_ci95']:.2f}, fidelity "
-            f"{best['fidelity_expert_states']:.1%} -> {verdict}"
-            f"; rows at or above the target: {len(hit)} of {len(candidates)}"
-        )
-    timed = [r for r in rows if r["refined"] and "refine_seconds_warm" in r]
-    for r in timed:
-        print(
-            f"- refine {r['env']} {r['algorithm']} depth 3: {r['refine_seconds']:.1f} s "
-            f"(first call, with compilation), {r['refine_seconds_warm']:.1f} s (again); "
-            f"same tree: {r['refine_repeats_bit_for_bit']}"
-        )
+    print_tables(rows)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(
         json.dumps(

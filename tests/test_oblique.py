@@ -24,7 +24,8 @@ def expert():
 
 @pytest.fixture(scope="module")
 def data(expert):
-    return rollout.to_dataset(rollout.rollout(ENV, expert, 3, 4))
+    # 10 episodes: the same compiled rollout as behavioural_cloning's expert episodes below
+    return rollout.to_dataset(rollout.rollout(ENV, expert, 3, 10))
 
 
 def _boundary_states(tree, rng, n_per_split=4000):
@@ -133,6 +134,22 @@ def test_an_oblique_depth_1_tree_balances_where_an_axis_one_cannot(expert):
     assert axis_return < 250 < 400 < oblique_return
 
 
+def test_turned_weights_are_written_back_and_other_features_refused(data):
+    tree = trees.fit(data.states, data.actions, max_depth=1, split="oblique")
+    arrays = trees.compile_tree(tree)
+    d = int(arrays.feature[0])
+    turned = arrays.replace(proj_weight=arrays.proj_weight.at[d].multiply(np.float32(-1.5)))
+    rebuilt = trees.with_parameters(tree, turned)
+    np.testing.assert_array_equal(trees.compile_tree(rebuilt).proj_weight, turned.proj_weight)
+    states = np.random.default_rng(3).normal(size=(4000, 4)).astype(np.float32) * 0.2
+    np.testing.assert_array_equal(rebuilt.predict(states), trees.predict(turned, states))
+    assert not np.array_equal(rebuilt.predict(states), tree.predict(states))
+    moved = arrays.replace(proj_feature=(arrays.proj_feature + 1) % 4)
+    with pytest.raises(GailjaxError, match="features"):
+        trees.with_parameters(tree, moved)
+
+
+@pytest.mark.slow  # compiles the search for oblique trees (about 30 s on 2 cores)
 def test_refining_an_oblique_tree_keeps_what_each_split_reads(expert):
     ex = behavioural_cloning(ENV, expert, depth=2, n_expert_episodes=2, seed=0, split="oblique")
     small = dict(population=8, generations=4, episodes=4, selection_episodes=20)
