@@ -155,7 +155,8 @@ def print_tables(rows: list[dict]) -> None:
     timed = [r for r in rows if r["refined"] and "refine_seconds_warm" in r]
     for r in timed:
         print(
-            f"- refine {r['env']} {r['algorithm']} {r['split']} depth 3: {r['refine_seconds']:.1f} s "
+            f"- refine {r['env']} {r['algorithm']} {r['split']} depth 3: "
+            f"{r['refine_seconds']:.1f} s "
             f"(first call, with compilation), {r['refine_seconds_warm']:.1f} s (again); "
             f"same tree: {r['refine_repeats_bit_for_bit']}"
         )
