@@ -156,8 +156,10 @@ def test_bad_arguments_say_what_is_wrong(expert, extraction):
         refinement.refine(ENV, extraction, expert, seed=0, sigma=0.0)
     with pytest.raises(GailjaxError, match="extraction_or_tree"):
         refinement.refine(ENV, "a tree", expert, seed=0)
-    with pytest.raises(GailjaxError, match="features"):
-        refinement.refine("MountainCar-v0", extraction, gj.zoo_expert("MountainCar-v0"), seed=0)
+    with pytest.raises(GailjaxError, match="weights"):
+        refinement.refine(ENV, extraction, expert, seed=0, weights=True)  # an axis tree
+    with pytest.raises(GailjaxError, match="min_z"):
+        refinement.refine(ENV, extraction, expert, seed=0, min_z=-1.0)
     with pytest.raises(GailjaxError, match="seed"):
         refinement.refine(ENV, extraction, expert, seed=-1)
 
@@ -183,6 +185,7 @@ def test_with_parameters_round_trips_and_rejects_another_structure(extraction):
     assert np.all(np.asarray(arrays.is_split)[layout.split_heap])
 
 
+@pytest.mark.slow  # a whole `gailjax extract` (its own compiled evaluation), about 10 s
 def test_cli_extract_refine_prints_and_writes_before_and_after(tmp_path, capsys):
     import json
 
