@@ -166,3 +166,20 @@ def test_refining_an_oblique_tree_keeps_what_each_split_reads(expert):
     axis = behavioural_cloning(ENV, expert, depth=1, n_expert_episodes=2, seed=0)
     with pytest.raises(GailjaxError, match="weights"):
         refinement.refine(ENV, axis, expert, seed=0, weights=True)
+
+
+def test_report_leaves_walk_and_name_oblique_splits(data):
+    from gailjax.report import leaf_stats
+
+    tree = trees.fit(data.states, data.actions, max_depth=2, ccp_alpha=0.0, split="oblique")
+    arrays = trees.compile_tree(tree)
+    states = np.random.default_rng(4).normal(size=(5000, 4)).astype(np.float32) * 0.2
+    reached = leaf_stats.heap_leaf_index(arrays, states)
+    np.testing.assert_array_equal(
+        np.asarray(arrays.leaf_action)[reached], trees.predict(arrays, states)
+    )
+    names = trees.split_feature_names(arrays, NAMES)
+    conditions = [c for leaf in leaf_stats.leaves(arrays, NAMES) for c in leaf.conditions]
+    used = {names[int(f)] for f in np.asarray(arrays.feature)[np.asarray(arrays.is_split)]}
+    assert any(" + " in n or " - " in n for n in used)  # an oblique split among them
+    assert all(any(c.startswith(n + " ") for n in used) for c in conditions)
