@@ -176,6 +176,8 @@ class _Space:
             on_it = np.flatnonzero(split_direction == direction)
             heaps = self.split_heap[on_it]
             for m in range(thetas.shape[0]):
+                if angles[m, i] == 0:  # unturned: exactly the fitted weights and thresholds
+                    continue
                 u = np.array([np.cos(angle0 + angles[m, i]), np.sin(angle0 + angles[m, i])])
                 w = u / sd
                 w = w / np.linalg.norm(w)

@@ -5,6 +5,7 @@ import json
 import pickle
 import re
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -183,3 +184,42 @@ def test_report_leaves_walk_and_name_oblique_splits(data):
     used = {names[int(f)] for f in np.asarray(arrays.feature)[np.asarray(arrays.is_split)]}
     assert any(" + " in n or " - " in n for n in used)  # an oblique split among them
     assert all(any(c.startswith(n + " ") for n in used) for c in conditions)
+
+
+def test_an_unturned_direction_is_exactly_the_fitted_one(data):
+    # the search's starting point (angle 0) must be the extracted tree itself, bit for bit:
+    # re-normalising and re-rounding the weights would change it (0.9, 0.45 -> 0.89, 0.45)
+    tree = trees.fit(data.states, data.actions, max_depth=3, ccp_alpha=0.0, split="oblique")
+    base = trees.compile_tree(tree)
+    layout = trees.heap_layout(tree)
+    used = np.unique(np.asarray(base.feature)[layout.split_heap])
+    two = (np.asarray(base.proj_weight) != 0).sum(axis=1) == 2
+    rotated = used[two[used]]
+    # weights as the fitter may round them: not of unit length (Acrobot's 0.9, -0.45)
+    weight = np.asarray(base.proj_weight).copy()
+    weight[rotated[0]] = np.float32([0.9, -0.45])
+    base = base.replace(proj_weight=jnp.asarray(weight))
+    states = np.asarray(data.states, np.float64)
+    space = refinement._Space(
+        base=base,
+        split_heap=layout.split_heap,
+        step=np.ones(len(layout.split_heap), np.float32),
+        leaf_owner=layout.leaf_owner,
+        n_leaves=len(layout.leaf_node),
+        n_actions=2,
+        leaves=True,
+        rotated=rotated,
+        mean=states.mean(axis=0),
+        cov=np.cov(states, rowvar=False),
+    )
+    assert space.n_angles >= 1
+    start = space.start()
+    turned = start.copy()
+    turned[len(layout.split_heap)] = 0.2  # the first rotated direction, 0.2 rad
+    stacked = space.stack(np.stack([start, turned]))
+    for field in ("threshold", "proj_weight", "leaf_action", "feature", "proj_feature"):
+        np.testing.assert_array_equal(np.asarray(getattr(stacked, field))[0], getattr(base, field))
+    direction = int(space.rotated[0])
+    assert not np.array_equal(
+        np.asarray(stacked.proj_weight)[1, direction], np.asarray(base.proj_weight)[direction]
+    )
