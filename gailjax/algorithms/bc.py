@@ -29,7 +29,8 @@ def behavioural_cloning(
     ``(s_{t+1}, a_t)`` pairs. The expert episodes come from ``seed``'s ``expert_data`` key
     (:mod:`gailjax.protocol`): the very episodes GAIL, DAgger and VIPER with the same seed
     start from. ``random_state`` (default ``seed``) is scikit-learn's, so several trees can be
-    fitted on the same data (the paper's 3 BC baselines). The same seed gives the same tree.
+    fitted on the same data (the paper's 3 BC baselines). ``split="oblique"`` fits splits on
+    weighted sums of two features (:func:`gailjax.trees.fit`). The same seed gives the same tree.
     """
     env = envs_lib.make(env)
     check_expert_for_env(expert, env)
