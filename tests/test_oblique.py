@@ -123,6 +123,7 @@ def test_refits_keep_the_shapes_and_bad_requests_are_refused(data):
         trees.tree_from_json(damaged)
 
 
+@pytest.mark.slow  # two extractions and two compiled tree rollouts, about 15 s on 2 cores
 def test_an_oblique_depth_1_tree_balances_where_an_axis_one_cannot(expert):
     axis = behavioural_cloning(ENV, expert, depth=1, n_expert_episodes=10, seed=0)
     oblique = behavioural_cloning(
