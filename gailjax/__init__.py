@@ -10,6 +10,7 @@ from gailjax import (
     metrics,
     policies,
     protocol,
+    refinement,
     rollout,
     trees,
 )
@@ -51,6 +52,7 @@ from gailjax.policies import (
     from_function,
 )
 from gailjax.protocol import Evaluation, evaluate_tree, evaluate_trees, expert_test_set
+from gailjax.refinement import Refined, refine
 from gailjax.rollout import Dataset, Trajectories, rollout_batch, to_dataset
 from gailjax.trees import TreeArrays, as_policy, compile_tree, fit, predict, predict_one, rules
 
@@ -69,6 +71,7 @@ __all__ = [
     "Extraction",
     "GAILConfig",
     "Policy",
+    "Refined",
     "Result",
     "ReturnStats",
     "Trajectories",
@@ -108,6 +111,8 @@ __all__ = [
     "protocol",
     "predict",
     "predict_one",
+    "refine",
+    "refinement",
     "rollout",
     "rollout_batch",
     "rules",

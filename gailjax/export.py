@@ -39,8 +39,13 @@ FORMATS = {"python": "policy.py", "c": "policy.c", "json": "policy.json"}
 
 def _arrays(tree) -> trees.TreeArrays:
     if isinstance(tree, DecisionTreeClassifier):
-        return trees.compile_tree(tree)
+        tree = trees.compile_tree(tree)
     if isinstance(tree, trees.TreeArrays):
+        if tree.proj_weight is not None:
+            raise GailjaxError(
+                "tree: an oblique tree (splits on weighted sums of features) cannot be exported "
+                "yet; export an axis-aligned one (--split axis), or use its rules and tree.json"
+            )
         return tree
     raise GailjaxTypeError(
         f"tree: expected TreeArrays or a fitted DecisionTreeClassifier, got {type(tree).__name__}"

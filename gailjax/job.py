@@ -168,11 +168,12 @@ def default_folder(env: str, found: Algorithm | str, depth: int, seed: int) -> P
     return Path("runs") / f"{env}-{name}-depth{depth}-seed{seed}"
 
 
-def save(result: Result, out: str | Path) -> list[Path]:
-    """Write the result's folder (each file atomically); returns the files written."""
+def save(result: Result, out: str | Path, extra: dict | None = None) -> list[Path]:
+    """Write the result's folder (each file atomically), with ``extra`` fields added to
+    results.json (e.g. a refinement); returns the files written."""
     out = prepare_output_folder(Path(out))
     files = {
-        "results.json": json.dumps(result.to_dict(), indent=2).encode(),
+        "results.json": json.dumps({**result.to_dict(), **(extra or {})}, indent=2).encode(),
         "tree.json": json.dumps(trees.tree_to_json(result.extraction.tree)).encode(),
         "tree.pkl": pickle.dumps(result.extraction.tree),
         "rules.txt": (result.rules + "\n").encode(),

@@ -31,6 +31,7 @@ from gailjax.algorithms.base import (
     Extraction,
     IterativeConfig,
     ScheduleConfig,
+    SplitConfig,
     begin,
     extraction_from_candidates,
     fit_round,
@@ -44,7 +45,7 @@ from gailjax.rollout import Dataset, Start, rollout, rollout_batch
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
-class AggreVaTeConfig(ScheduleConfig, IterativeConfig):
+class AggreVaTeConfig(SplitConfig, ScheduleConfig, IterativeConfig):
     """Settings of AggreVaTe with Monte-Carlo cost-to-go."""
 
     n_rollins: int = setting(

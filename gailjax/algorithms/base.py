@@ -97,6 +97,17 @@ def selection_episodes_setting():
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
+class SplitConfig:
+    """Extractors whose trees may split on weighted sums of features (oblique splits)."""
+
+    split: str = setting(
+        "axis",
+        "'oblique': each split may test a weighted sum of two features (see gailjax.trees)",
+        choices=trees.SPLITS,
+    )
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
 class IterativeConfig(TreeConfig):
     """Extractors that refit over rounds and choose among the rounds' trees."""
 
@@ -204,6 +215,7 @@ def fit_round(states, actions, config: TreeConfig, seed: int, sample_weight=None
         ccp_alpha=config.ccp_alpha,
         sample_weight=sample_weight,
         random_state=seed,
+        split=getattr(config, "split", "axis"),
     )
     return tree, trees.compile_tree(tree, config.depth)
 

@@ -8,6 +8,7 @@ from gailjax import protocol, trees
 from gailjax.algorithms.base import (
     Candidate,
     Extraction,
+    SplitConfig,
     TreeConfig,
     begin,
     setting,
@@ -18,7 +19,7 @@ from gailjax.rollout import PAIRINGS, rollout, to_dataset
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
-class BCConfig(TreeConfig):
+class BCConfig(SplitConfig, TreeConfig):
     """Settings of behavioural cloning. The paper's baseline is ``n_expert_episodes=1``."""
 
     n_expert_episodes: int = setting(
@@ -67,6 +68,7 @@ def behavioural_cloning(
         max_depth=config.depth,
         ccp_alpha=config.ccp_alpha,
         random_state=random_state,
+        split=config.split,
     )
     arrays = trees.compile_tree(tree)
     return Extraction(

@@ -26,6 +26,7 @@ from gailjax.algorithms.base import (
     Extraction,
     IterativeConfig,
     ScheduleConfig,
+    SplitConfig,
     begin,
     extraction_from_candidates,
     fit_round,
@@ -39,7 +40,7 @@ from gailjax.rollout import Dataset, rollout
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
-class DAggerConfig(ScheduleConfig, IterativeConfig):
+class DAggerConfig(SplitConfig, ScheduleConfig, IterativeConfig):
     """Settings of DAgger (the defaults are this project's, as in the comparison table)."""
 
     episodes_per_iteration: int = setting(

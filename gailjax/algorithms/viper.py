@@ -28,6 +28,7 @@ from gailjax.algorithms.base import (
     Candidate,
     Extraction,
     IterativeConfig,
+    SplitConfig,
     begin,
     extraction_from_candidates,
     fit_round,
@@ -40,7 +41,7 @@ from gailjax.rollout import Dataset, rollout
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
-class VIPERConfig(IterativeConfig):
+class VIPERConfig(SplitConfig, IterativeConfig):
     """Settings of VIPER (``episodes_per_iteration`` is the VIPER paper's ``n_batch``)."""
 
     episodes_per_iteration: int = setting(
