@@ -3,6 +3,17 @@
 An :class:`EnvSpec` bundles a gymnax environment with its parameters and the human-readable
 names of its observation features and actions. Every report, rule text and plot takes its
 names from here, so they are written once.
+
+Two action kinds share the one spec: discrete (``n_actions`` named actions, an action is an
+int32 index) and continuous (a box ``[action_low, action_high]`` of ``action_dim`` named
+dimensions, an action is a float32 vector ``[action_dim]``). :data:`ENV_NAMES` are the
+discrete environments (as before), :data:`CONTINUOUS_ENV_NAMES` the continuous ones and
+:data:`ALL_ENV_NAMES` both.
+
+gymnax's ``MountainCarContinuous-v0`` differs from gymnasium's in one line (it zeroes a
+negative velocity at the goal instead of at the left wall, so it also ends episodes that
+gymnasium does not); the registry's environment is :class:`ContinuousMountainCar`, gymnax's
+with that line as gymnasium has it (see the parity tests).
 """
 
 from __future__ import annotations
@@ -12,8 +23,10 @@ from typing import Any
 
 import gymnax
 import jax
+import jax.numpy as jnp
 import numpy as np
 from flax import struct
+from gymnax.environments.classic_control import continuous_mountain_car
 
 from gailjax.errors import GailjaxError, GailjaxTypeError
 
@@ -32,14 +45,35 @@ class EnvSpec:
     feature_names: tuple[str, ...] = struct.field(pytree_node=False)
     action_names: tuple[str, ...] = struct.field(pytree_node=False)
     max_steps: int = struct.field(pytree_node=False)
+    # continuous actions: the box bounds, one per action dimension (None: discrete actions)
+    action_low: tuple[float, ...] | None = struct.field(pytree_node=False, default=None)
+    action_high: tuple[float, ...] | None = struct.field(pytree_node=False, default=None)
 
     @property
     def obs_dim(self) -> int:
         return len(self.feature_names)
 
     @property
+    def continuous(self) -> bool:
+        """True for a box of continuous actions, False for discrete actions."""
+        return self.action_low is not None
+
+    @property
     def n_actions(self) -> int:
+        """Discrete: the number of actions. Continuous: the number of action dimensions."""
         return len(self.action_names)
+
+    @property
+    def action_dim(self) -> int:
+        """Continuous: the number of action dimensions (1 for discrete: one index)."""
+        return len(self.action_names) if self.continuous else 1
+
+    @property
+    def action_range(self) -> np.ndarray:
+        """Continuous: ``action_high - action_low`` per dimension, float64."""
+        if not self.continuous:
+            raise GailjaxError(f"env: {self.name} has discrete actions, no action range")
+        return np.asarray(self.action_high, np.float64) - np.asarray(self.action_low, np.float64)
 
 
 # name -> (feature names, action names). Units are in the names so that thresholds read well.
@@ -63,15 +97,50 @@ _KNOWN: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
         ),
         ("torque -1", "torque 0", "torque +1"),
     ),
+    # continuous: one name per action dimension
+    "Pendulum-v1": (("cos(angle)", "sin(angle)", "angular velocity"), ("torque",)),
+    "MountainCarContinuous-v0": (("car position", "car velocity"), ("force",)),
 }
 
-ENV_NAMES: tuple[str, ...] = tuple(_KNOWN)
+ENV_NAMES: tuple[str, ...] = ("CartPole-v1", "MountainCar-v0", "Acrobot-v1")
+"""The discrete environments."""
+CONTINUOUS_ENV_NAMES: tuple[str, ...] = ("Pendulum-v1", "MountainCarContinuous-v0")
+"""The continuous-action environments."""
+ALL_ENV_NAMES: tuple[str, ...] = ENV_NAMES + CONTINUOUS_ENV_NAMES
+
+
+class ContinuousMountainCar(continuous_mountain_car.ContinuousMountainCar):
+    """gymnax's MountainCarContinuous-v0 with gymnasium's wall: a car that hits the left wall
+    (``position == min_position``) with negative velocity stops there. gymnax 1.0.1 instead
+    zeroes a negative velocity at ``position >= goal_position``, which also ends episodes
+    gymnasium continues."""
+
+    def step_env(self, key, state, action, params):
+        force = jnp.clip(action, params.min_action, params.max_action)
+        velocity = (
+            state.velocity + force * params.power - jnp.cos(3 * state.position) * (params.gravity)
+        )
+        velocity = jnp.clip(velocity, -params.max_speed, params.max_speed)
+        position = jnp.clip(state.position + velocity, params.min_position, params.max_position)
+        velocity = jnp.where((position == params.min_position) & (velocity < 0), 0.0, velocity)
+        at_goal = (position >= params.goal_position) & (velocity >= params.goal_velocity)
+        # gymnasium's reward: the action's cost is on the action as given, not the clipped force
+        reward = (-0.1 * action**2 + 100.0 * at_goal).squeeze()
+        state = continuous_mountain_car.EnvState(
+            position=position.squeeze(), velocity=velocity.squeeze(), time=state.time + 1
+        )
+        done = self.is_terminal(state, params)
+        obs = self.get_obs(state)
+        return obs, state, reward, done, {"discount": self.discount(state, params)}
 
 
 @functools.cache
 def _gymnax_env(name: str):
     # One instance per name: the instance is hashed into compiled functions, so reusing it
     # means two `make("CartPole-v1")` calls share compiled rollouts.
+    if name == "MountainCarContinuous-v0":
+        env = ContinuousMountainCar()
+        return env, env.default_params
     env, params = gymnax.make(name)
     return env, params
 
@@ -115,9 +184,11 @@ def make(
     params = default_params if params is None else params
 
     obs_dim = _observation_size(gym_env, params)
-    n_actions = _action_count(gym_env, params)
+    bounds = _action_bounds(gym_env, params)
+    n_actions = len(bounds[0]) if bounds else _action_count(gym_env, params)
     features = tuple(feature_names or known_features or (f"x{i}" for i in range(obs_dim)))
-    actions = tuple(action_names or known_actions or (f"action {i}" for i in range(n_actions)))
+    default_actions = (f"{'action' if bounds is None else 'a'} {i}" for i in range(n_actions))
+    actions = tuple(action_names or known_actions or default_actions)
     if len(features) != obs_dim:
         raise GailjaxError(
             f"feature_names: {len(features)} names given but {name} observations have "
@@ -125,7 +196,8 @@ def make(
         )
     if len(actions) != n_actions:
         raise GailjaxError(
-            f"action_names: {len(actions)} names given but {name} has {n_actions} actions"
+            f"action_names: {len(actions)} names given but {name} has {n_actions} "
+            f"{'actions' if bounds is None else 'action dimensions'}"
         )
     max_steps = int(params.max_steps_in_episode)
     if max_steps < 1:
@@ -137,6 +209,8 @@ def make(
         feature_names=features,
         action_names=actions,
         max_steps=max_steps,
+        action_low=None if bounds is None else bounds[0],
+        action_high=None if bounds is None else bounds[1],
     )
 
 
@@ -154,6 +228,25 @@ def _action_count(env, params) -> int:
     n = getattr(space, "n", None)
     if n is None:
         raise GailjaxError(
-            f"env: gailjax needs a discrete action space, {env} has {type(space).__name__}"
+            f"env: gailjax needs a discrete or box action space, {env} has {type(space).__name__}"
         )
     return int(np.asarray(n))
+
+
+def _action_bounds(env, params) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
+    """A box action space's ``(low, high)`` per dimension; None for a discrete one."""
+    space = env.action_space(params)
+    if getattr(space, "n", None) is not None or not hasattr(space, "low"):
+        return None
+    shape = tuple(space.shape)
+    if len(shape) != 1:
+        raise GailjaxError(
+            f"env: gailjax needs a flat (vector) box of actions, {env} has shape {shape}"
+        )
+    low = np.broadcast_to(np.asarray(space.low, np.float64), shape)
+    high = np.broadcast_to(np.asarray(space.high, np.float64), shape)
+    if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high)) and np.all(low < high)):
+        raise GailjaxError(
+            f"env: gailjax needs finite action bounds low < high, {env} has {low} .. {high}"
+        )
+    return tuple(float(v) for v in low), tuple(float(v) for v in high)

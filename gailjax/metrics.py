@@ -73,10 +73,15 @@ def evaluate(env: str | EnvSpec, policy: Policy, key, n_episodes: int = 100) -> 
 # --- fidelity -------------------------------------------------------------------------------------
 
 
-def policy_actions(policy: Policy, states: jax.Array, key: jax.Array) -> jax.Array:
-    """``policy``'s action for each of ``states [N, obs_dim]``; jittable."""
+def policy_actions(
+    policy: Policy, states: jax.Array, key: jax.Array, action_dim: int | None = None
+) -> jax.Array:
+    """``policy``'s action for each of ``states [N, obs_dim]``: ``[N]`` int32 (discrete,
+    ``action_dim`` None) or ``[N, action_dim]`` float32 (continuous); jittable."""
     keys = jax.random.split(key, states.shape[0])
-    return jax.vmap(lambda s, k: check_action(policy.act(s, k), policy.name))(states, keys)
+    return jax.vmap(lambda s, k: check_action(policy.act(s, k), policy.name, action_dim))(
+        states, keys
+    )
 
 
 def fidelity_batch(

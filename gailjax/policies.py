@@ -55,8 +55,22 @@ def from_function(fn: Callable[[jax.Array], jax.Array], name: str | None = None)
     return Policy(params=(), act_fn=_Plain(fn), name=name or getattr(fn, "__name__", "policy"))
 
 
-def check_action(action: jax.Array, policy_name: str) -> jax.Array:
-    """Trace-time check that a policy returned ONE integer action; returns it as int32."""
+def check_action(action: jax.Array, policy_name: str, action_dim: int | None = None) -> jax.Array:
+    """Trace-time check that a policy returned ONE action: an integer (discrete, ``action_dim``
+    None; returned as int32) or a float vector ``[action_dim]`` (continuous; as float32)."""
+    if action_dim is not None:
+        if jnp.shape(action) != (action_dim,):
+            raise GailjaxError(
+                f"policy {policy_name!r} returned an action of shape {jnp.shape(action)} for one "
+                f"observation; a continuous action is a vector of shape ({action_dim},) (the "
+                "environment's action dimensions; it is vmapped over episodes by the caller)"
+            )
+        if not jnp.issubdtype(jnp.result_type(action), jnp.floating):
+            raise GailjaxTypeError(
+                f"policy {policy_name!r} returned an action of dtype {jnp.result_type(action)}; "
+                "continuous actions are floats"
+            )
+        return jnp.asarray(action, jnp.float32)
     if jnp.shape(action) != ():
         raise GailjaxError(
             f"policy {policy_name!r} returned an action of shape {jnp.shape(action)} for one "
@@ -338,9 +352,286 @@ def expert_from_numpy(
     return _make_expert(values_fn, (), name=name, kind=kind, obs_dim=obs_dim, n_actions=n_actions)
 
 
+# --- Continuous experts: a deterministic action in the box, and a critic where there is one ------
+
+
+@dataclasses.dataclass(frozen=True)
+class _Clipped:
+    """``act_fn`` of a continuous expert: its deterministic action, clipped to the box."""
+
+    action_fn: Callable[[Any, jax.Array], jax.Array]
+    low: tuple[float, ...]
+    high: tuple[float, ...]
+
+    def __call__(self, params, obs, key):
+        del key
+        action = jnp.asarray(self.action_fn(params, obs), jnp.float32)
+        return jnp.clip(action, jnp.asarray(self.low), jnp.asarray(self.high))
+
+
+@struct.dataclass
+class ContinuousExpert(Policy):
+    """A continuous-action expert: ``act(obs) -> [action_dim]`` deterministic and inside
+    ``[action_low, action_high]``, and optionally a critic ``critic_fn(params, obs, action) ->
+    Q(s, a)`` (a scalar). Build with :func:`continuous_expert_from_function`,
+    :func:`continuous_expert_from_flax` or :func:`continuous_expert_from_numpy`."""
+
+    critic_fn: Callable[[Any, jax.Array, jax.Array], jax.Array] | None = struct.field(
+        pytree_node=False, default=None
+    )
+    obs_dim: int = struct.field(pytree_node=False, default=0)
+    action_low: tuple[float, ...] = struct.field(pytree_node=False, default=())
+    action_high: tuple[float, ...] = struct.field(pytree_node=False, default=())
+
+    kind = "continuous"
+
+    @property
+    def action_dim(self) -> int:
+        return len(self.action_low)
+
+    @property
+    def has_critic(self) -> bool:
+        return self.critic_fn is not None
+
+    def q_value(self, obs: jax.Array, action: jax.Array) -> jax.Array:
+        """``Q(s, a)`` of ONE state and action; an error for an expert without a critic."""
+        if self.critic_fn is None:
+            raise GailjaxError(
+                f"expert {self.name!r} has no critic Q(s, a); give one (critic=...) to the "
+                "constructor, or use a setting that needs no action values"
+            )
+        return jnp.asarray(self.critic_fn(self.params, obs, action), jnp.float32).reshape(())
+
+
+def _bounds(action_low, action_high) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    low = np.atleast_1d(np.asarray(action_low, np.float64))
+    high = np.atleast_1d(np.asarray(action_high, np.float64))
+    if low.ndim != 1 or low.shape != high.shape or low.size < 1:
+        raise GailjaxError(
+            f"action_low, action_high: expected two vectors of one shape (action_dim,), got "
+            f"{low.shape} and {high.shape}"
+        )
+    if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high)) and np.all(low < high)):
+        raise GailjaxError(
+            f"action_low, action_high: expected finite bounds with low < high, got {low} .. {high}"
+        )
+    return tuple(map(float, low)), tuple(map(float, high))
+
+
+def _make_continuous(
+    action_fn, params, critic_fn, *, name, obs_dim, action_low, action_high, check=True
+) -> ContinuousExpert:
+    if isinstance(obs_dim, bool) or not isinstance(obs_dim, (int, np.integer)) or obs_dim < 1:
+        raise GailjaxError(f"obs_dim: expected an integer >= 1, got {obs_dim!r}")
+    low, high = _bounds(action_low, action_high)
+    expert = ContinuousExpert(
+        params=params,
+        act_fn=_Clipped(action_fn, low, high),
+        name=name,
+        critic_fn=critic_fn,
+        obs_dim=int(obs_dim),
+        action_low=low,
+        action_high=high,
+    )
+    if check:
+        _probe_continuous(expert)
+    return expert
+
+
+def _probe_continuous(expert: ContinuousExpert) -> None:
+    """Call the actor (and critic) once on a small batch at the boundary: shapes, finiteness."""
+    probe = np.random.default_rng(0).uniform(-0.05, 0.05, (4, expert.obs_dim)).astype(np.float32)
+    key = jax.random.key(0)
+    try:
+        actions = jax.vmap(lambda o: expert.act(o, key))(jnp.asarray(probe))
+    except Exception as err:  # the user's function failed on a correctly shaped batch
+        raise GailjaxError(
+            f"expert {expert.name!r}: calling it on observations of shape ({expert.obs_dim},) "
+            f"failed: {err}"
+        ) from err
+    if actions.shape != (4, expert.action_dim):
+        raise GailjaxError(
+            f"expert {expert.name!r}: expected an action of shape ({expert.action_dim},) per "
+            f"state, got shape {tuple(actions.shape[1:])}"
+        )
+    if not bool(jnp.all(jnp.isfinite(actions))):
+        raise GailjaxError(f"expert {expert.name!r}: returned a non-finite action {actions[0]}")
+    if expert.critic_fn is not None:
+        try:
+            q = jax.vmap(expert.q_value)(jnp.asarray(probe), actions)
+        except Exception as err:
+            raise GailjaxError(
+                f"expert {expert.name!r}: its critic failed on one state and action: {err}"
+            ) from err
+        if not bool(jnp.all(jnp.isfinite(q))):
+            raise GailjaxError(f"expert {expert.name!r}: its critic returned non-finite Q {q}")
+
+
+@dataclasses.dataclass(frozen=True)
+class _PlainCritic:
+    fn: Callable[[jax.Array, jax.Array], jax.Array]
+
+    def __call__(self, params, obs, action):
+        del params
+        return self.fn(obs, action)
+
+
+def continuous_expert_from_function(
+    fn: Callable[[jax.Array], jax.Array],
+    *,
+    obs_dim: int,
+    action_low,
+    action_high,
+    critic: Callable[[jax.Array, jax.Array], jax.Array] | None = None,
+    name: str | None = None,
+) -> ContinuousExpert:
+    """A continuous expert from a pure, jittable ``fn(obs[obs_dim]) -> action[action_dim]``
+    (clipped to ``[action_low, action_high]``) and optionally ``critic(obs, action) -> Q``."""
+    if not callable(fn):
+        raise GailjaxTypeError(f"fn: expected a callable obs -> action, got {type(fn).__name__}")
+    if critic is not None and not callable(critic):
+        raise GailjaxTypeError(f"critic: expected a callable (obs, action) -> Q, got {critic!r}")
+    return _make_continuous(
+        _PlainValues(fn),
+        (),
+        None if critic is None else _PlainCritic(critic),
+        name=name or getattr(fn, "__name__", "expert"),
+        obs_dim=obs_dim,
+        action_low=action_low,
+        action_high=action_high,
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class _FlaxActor:
+    module: Any
+
+    def __call__(self, params, obs):
+        return self.module.apply(params["actor"], obs)
+
+
+@dataclasses.dataclass(frozen=True)
+class _FlaxCritic:
+    module: Any
+
+    def __call__(self, params, obs, action):
+        return self.module.apply(params["critic"], obs, action)
+
+
+def continuous_expert_from_flax(
+    actor,
+    actor_params,
+    *,
+    obs_dim: int,
+    action_low,
+    action_high,
+    critic=None,
+    critic_params=None,
+    name: str | None = None,
+    check: bool = True,
+) -> ContinuousExpert:
+    """A continuous expert from a flax ``actor`` (``actor.apply(actor_params, obs) -> action``)
+    and optionally a flax ``critic`` (``critic.apply(critic_params, obs, action) -> Q``).
+    ``check=False`` skips the boundary probe (for traced params inside ``jit``)."""
+    for arg, module in (("actor", actor), ("critic", critic)):
+        if module is not None and not hasattr(module, "apply"):
+            raise GailjaxTypeError(
+                f"{arg}: expected a flax.linen Module, got {type(module).__name__}"
+            )
+    if (critic is None) != (critic_params is None):
+        raise GailjaxError("critic, critic_params: give both or neither")
+    params = {"actor": actor_params, "critic": critic_params}
+    return _make_continuous(
+        _FlaxActor(actor),
+        params,
+        None if critic is None else _FlaxCritic(critic),
+        name=name or type(actor).__name__,
+        obs_dim=obs_dim,
+        action_low=action_low,
+        action_high=action_high,
+        check=check,
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class _NumpyCritic:
+    """A host critic on a batch ``(obs [B, obs_dim], action [B, action_dim]) -> Q [B]``."""
+
+    fn: Callable[[np.ndarray, np.ndarray], np.ndarray]
+    name: str
+
+    def from_callback(self, obs, action):
+        try:
+            q = np.asarray(self.fn(np.asarray(obs, np.float32), np.asarray(action, np.float32)))
+            return q.astype(np.float32).reshape(np.shape(obs)[:-1])
+        except Exception as err:  # the user's function: anything can go wrong in it
+            _HOST_ERRORS[self.name] = f"{type(err).__name__}: {err}"
+            return np.full(np.shape(obs)[:-1], np.nan, np.float32)
+
+    def __call__(self, params, obs, action):
+        del params
+        out = jax.ShapeDtypeStruct((), jnp.float32)
+        return jax.pure_callback(self.from_callback, out, obs, action, vmap_method="expand_dims")
+
+
+def continuous_expert_from_numpy(
+    fn: Callable[[np.ndarray], np.ndarray],
+    *,
+    obs_dim: int,
+    action_low,
+    action_high,
+    critic: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+    name: str | None = None,
+) -> ContinuousExpert:
+    """A continuous expert from a host function on a batch ``fn(obs[B, obs_dim]) ->
+    action[B, action_dim]`` (e.g. a PyTorch actor), and optionally ``critic(obs[B, obs_dim],
+    action[B, action_dim]) -> Q[B]``; called through ``pure_callback``, once per step for all
+    episodes."""
+    if not callable(fn):
+        raise GailjaxTypeError(f"fn: expected a callable obs batch -> actions, got {fn!r}")
+    name = name or getattr(fn, "__name__", "numpy expert")
+    low, _ = _bounds(action_low, action_high)
+    actor = _NumpyValues(fn, int(obs_dim), len(low), name)
+    actor.host(np.zeros((2, int(obs_dim)), np.float32))  # on the host: its own errors first
+    return _make_continuous(
+        actor,
+        (),
+        None if critic is None else _NumpyCritic(critic, name),
+        name=name,
+        obs_dim=obs_dim,
+        action_low=action_low,
+        action_high=action_high,
+    )
+
+
+def is_continuous(policy: Policy) -> bool:
+    return isinstance(policy, ContinuousExpert)
+
+
 def check_expert_for_env(expert: Policy, env) -> None:
-    """An expert's observation size and action count must match the environment's."""
-    if isinstance(expert, Expert):
+    """An expert's observation size and action count (or box) must match the environment's."""
+    if isinstance(expert, Expert) and env.continuous:
+        raise GailjaxError(
+            f"expert {expert.name!r} has discrete actions, but {env.name} has continuous "
+            "actions; use a continuous expert (e.g. --expert zoo)"
+        )
+    if isinstance(expert, ContinuousExpert):
+        if not env.continuous:
+            raise GailjaxError(
+                f"expert {expert.name!r} has continuous actions, but {env.name} has discrete "
+                "actions"
+            )
+        if expert.obs_dim != env.obs_dim:
+            raise GailjaxError(
+                f"expert {expert.name!r} takes observations of size {expert.obs_dim}, but "
+                f"{env.name} gives size {env.obs_dim}"
+            )
+        if (expert.action_low, expert.action_high) != (env.action_low, env.action_high):
+            raise GailjaxError(
+                f"expert {expert.name!r} acts in [{expert.action_low}, {expert.action_high}], "
+                f"but {env.name}'s actions are in [{env.action_low}, {env.action_high}]"
+            )
+    elif isinstance(expert, Expert):
         if expert.obs_dim != env.obs_dim:
             raise GailjaxError(
                 f"expert {expert.name!r} takes observations of size {expert.obs_dim}, but "
@@ -386,18 +677,49 @@ def acrobot_controller(obs: jax.Array) -> jax.Array:
     return jnp.where(obs[4] < 0.0, 2, 0).astype(jnp.int32)
 
 
+def pendulum_controller(obs: jax.Array) -> jax.Array:
+    """Swing up by energy pumping, then balance with a PD law near the top.
+
+    With ``theta = atan2(sin, cos)`` (0 upright) the dynamics are ``theta'' = 15 sin(theta) +
+    3 u``, so ``E = theta'^2 / 2 + 15 cos(theta)`` is 15 at rest upright and ``dE/dt = 3 u
+    theta'``: pump with ``u = 2 sign(theta' (15 - E))`` and, once ``cos(theta) > 0.85``,
+    balance with ``u = -10 theta - 2 theta'`` (closed loop ``theta'' = -15 theta - 6 theta'``).
+    """
+    theta = jnp.arctan2(obs[1], obs[0])
+    theta_dot = obs[2]
+    energy = 0.5 * theta_dot**2 + 15.0 * jnp.cos(theta)
+    pump = 2.0 * jnp.sign(theta_dot * (15.0 - energy) + 1e-6)
+    balance = -10.0 * theta - 2.0 * theta_dot
+    return jnp.clip(jnp.where(obs[0] > 0.85, balance, pump), -2.0, 2.0)[None]
+
+
+def mountain_car_continuous_controller(obs: jax.Array) -> jax.Array:
+    """Full force in the direction of motion (energy pumping): ``+1`` iff velocity >= 0."""
+    return jnp.where(obs[1] >= 0.0, 1.0, -1.0)[None]
+
+
 _CONTROLLERS = {
     "CartPole-v1": cartpole_controller,
     "MountainCar-v0": mountain_car_controller,
     "Acrobot-v1": acrobot_controller,
 }
+# continuous: (controller, observation size, action box)
+_CONTINUOUS_CONTROLLERS = {
+    "Pendulum-v1": (pendulum_controller, 3, (-2.0,), (2.0,)),
+    "MountainCarContinuous-v0": (mountain_car_continuous_controller, 2, (-1.0,), (1.0,)),
+}
 
 
 def controller(env_name: str) -> Policy:
-    """The built-in closed-form controller for a known environment, as a Policy."""
-    if env_name not in _CONTROLLERS:
-        raise GailjaxError(
-            f"env: no built-in controller for {env_name!r}; available for {', '.join(_CONTROLLERS)}"
+    """The built-in closed-form controller for a known environment, as a Policy (a
+    :class:`ContinuousExpert` without a critic for the continuous environments)."""
+    if env_name in _CONTINUOUS_CONTROLLERS:
+        fn, obs_dim, low, high = _CONTINUOUS_CONTROLLERS[env_name]
+        return continuous_expert_from_function(
+            fn, obs_dim=obs_dim, action_low=low, action_high=high, name=f"{env_name} controller"
         )
+    if env_name not in _CONTROLLERS:
+        known = ", ".join([*_CONTROLLERS, *_CONTINUOUS_CONTROLLERS])
+        raise GailjaxError(f"env: no built-in controller for {env_name!r}; available for {known}")
     fn = _CONTROLLERS[env_name]
     return from_function(fn, name=f"{env_name} controller")

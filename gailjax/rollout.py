@@ -29,7 +29,7 @@ class Trajectories(NamedTuple):
     """A batch of episodes, padded to the environment's step limit ``T``."""
 
     obs: jax.Array  # [E, T, obs_dim] s_t: the state in which actions[:, t] was taken
-    actions: jax.Array  # [E, T] int32 a_t
+    actions: jax.Array  # [E, T] int32 a_t; continuous actions: [E, T, action_dim] float32
     rewards: jax.Array  # [E, T] float32 r_t (0 where mask is False)
     terminated: jax.Array  # [E, T] bool: s_{t+1} is terminal (not a time-limit truncation)
     mask: jax.Array  # [E, T] bool: step t happened
@@ -58,7 +58,7 @@ class Dataset(NamedTuple):
     """Host-side (state, action) pairs, the valid steps of some trajectories."""
 
     states: np.ndarray  # [N, obs_dim] float32
-    actions: np.ndarray  # [N] int32
+    actions: np.ndarray  # [N] int32; continuous actions: [N, action_dim] float32
 
     def __len__(self) -> int:
         return int(self.states.shape[0])
@@ -89,6 +89,7 @@ def rollout_batch(
     ``record_states`` also returns the environment state in which each action was taken.
     """
     gym_env, params = env.env, env.params
+    action_dim = env.action_dim if env.continuous else None
 
     def episode(key_episode, start_obs, start_state, start_done):
         key_reset, key_steps = jax.random.split(key_episode)
@@ -102,7 +103,7 @@ def rollout_batch(
         def step(carry, key_t):
             obs, state, done = carry
             key_act, key_env = jax.random.split(key_t)
-            action = check_action(policy.act(obs, key_act), policy.name)
+            action = check_action(policy.act(obs, key_act), policy.name, action_dim)
             next_obs, next_state, reward, terminated, _ = gym_env.step_env(
                 key_env, state, action, params
             )
@@ -202,8 +203,13 @@ def to_dataset(traj: Trajectories, pairing: Literal["state", "next_state"] = "st
     mask = np.asarray(traj.mask)
     return Dataset(
         states=np.asarray(states, dtype=np.float32)[mask],
-        actions=np.asarray(traj.actions, dtype=np.int32)[mask],
+        actions=np.asarray(traj.actions, dtype=_action_dtype(traj.actions))[mask],
     )
+
+
+def _action_dtype(actions) -> type:
+    """int32 for discrete actions ``[E, T]``, float32 for continuous ``[E, T, action_dim]``."""
+    return np.float32 if np.ndim(actions) == 3 else np.int32
 
 
 class PairBuffer(NamedTuple):
@@ -264,6 +270,21 @@ def as_key(key: jax.Array | int) -> jax.Array:
 
 def _check_actions_in_range(traj: Trajectories, env: EnvSpec, policy: Policy) -> None:
     actions = np.asarray(traj.actions)[np.asarray(traj.mask)]
+    if env.continuous:
+        low, high = np.asarray(env.action_low), np.asarray(env.action_high)
+        if not np.all(np.isfinite(actions)):
+            raise GailjaxError(
+                f"policy {policy.name!r} returned a NaN or inf action in "
+                f"{int((~np.isfinite(actions)).any(axis=-1).sum())} state(s) of {env.name}"
+            )
+        outside = np.any((actions < low) | (actions > high), axis=-1)
+        if outside.any():
+            raise GailjaxError(
+                f"policy {policy.name!r} chose action {actions[outside][0]}, outside {env.name}'s "
+                f"box [{env.action_low}, {env.action_high}]; clip it (gailjax's continuous "
+                "experts and trees do)"
+            )
+        return
     check_labels(policy, actions)  # an expert's NaN or inf values: no action
     bad = (actions < 0) | (actions >= env.n_actions)
     if bad.any():
