@@ -7,10 +7,15 @@ reuses every compiled rollout and fidelity function.
 Exactness: scikit-learn casts inputs to float32 and sends a sample left iff
 ``x[feature] <= threshold`` with a float64 threshold. We store, for each split, the largest
 float32 not above that threshold; for every float32 ``x`` (including +-inf) the comparison in
-float32 is then exactly scikit-learn's. Leaves hold ``classes_[argmax(value)]``, as
-``DecisionTreeClassifier.predict`` does. The tree is stored as a complete binary heap (a leaf
-above full depth is padded with filler splits), so prediction is ``depth`` steps of index
-arithmetic, ``node = 2 node + 1 + (x[f] > t)``, with no branches and no child pointers.
+float32 is then exactly scikit-learn's. A classifier's leaves hold ``classes_[argmax(value)]``,
+as ``DecisionTreeClassifier.predict`` does; a regressor's (continuous actions) hold its leaf
+values, one per output (action dimension), as float32: the prediction is
+``DecisionTreeRegressor.predict`` cast to float32. Both kinds go through the one compiler, the
+one heap walk (:func:`leaf_index`) and the one reading (:func:`walk`).
+
+The tree is stored as a complete binary heap (a leaf above full depth is padded with filler splits),
+so prediction is ``depth`` steps of index arithmetic, ``node = 2 node + 1 + (x[f] > t)``, with no
+branches and no child pointers.
 """
 
 from __future__ import annotations
@@ -23,38 +28,46 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
-from sklearn.tree import DecisionTreeClassifier
+from sklearn.tree import DecisionTreeClassifier, DecisionTreeRegressor
 
 from gailjax.checks import check_depth, check_states
 from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.policies import Policy
 
 PAPER_CCP_ALPHA = 0.013
+KINDS = ("classifier", "regressor")
+SKLEARN_TREES = (DecisionTreeClassifier, DecisionTreeRegressor)
 
 
 @struct.dataclass
 class TreeArrays:
     """A decision tree of depth <= ``max_depth`` laid out as a complete binary heap.
 
-    Split ``i`` (``0 <= i < 2**d - 1``) has children ``2i+1`` (taken iff
-    ``x[feature[i]] <= threshold[i]``) and ``2i+2``; after exactly ``d`` steps a sample reaches
-    heap node ``h`` and is given ``leaf_action[h - (2**d - 1)]``. A scikit-learn leaf above depth
-    ``d`` is padded with filler splits (``is_split`` False) whose descendants all carry its action,
-    so the walk needs no branches and every tree of one depth has the same shapes. A filler
-    split's threshold is ``+inf``: every state goes left there, so each scikit-learn leaf is
-    reached at exactly one heap leaf (its leftmost), which numbers the leaves.
+    Split ``i`` (``0 <= i < 2**d - 1``) has children ``2i+1`` (taken iff ``x[feature[i]] <=
+    threshold[i]``) and ``2i+2``; after exactly ``d`` steps a sample reaches heap node ``h`` and is
+    given ``leaf_action[h - (2**d - 1)]``: an int32 action index (a classifier) or a float32 row of
+    action values ``[action_dim]`` (a regressor). A scikit-learn leaf above depth ``d`` is padded
+    with filler splits (``is_split`` False) whose descendants all carry its action, so the walk
+    needs no branches and every tree of one depth has the same shapes. A filler split's threshold is
+    ``+inf``: every state goes left there, so each scikit-learn leaf is reached at exactly one heap
+    leaf (its leftmost), which numbers the leaves.
     """
 
     feature: jax.Array  # [2**d - 1] int32
     threshold: jax.Array  # [2**d - 1] float32
     is_split: jax.Array  # [2**d - 1] bool: a real scikit-learn split (not filler)
-    leaf_action: jax.Array  # [2**d] int32
+    leaf_action: jax.Array  # [2**d] int32 (classifier) or [2**d, action_dim] float32 (regressor)
     n_features: int = struct.field(pytree_node=False)
 
     @property
     def max_depth(self) -> int:
         """The depth this tree was compiled for (static: from the array shape)."""
-        return int(self.leaf_action.shape[-1]).bit_length() - 1
+        return int(self.feature.shape[-1] + 1).bit_length() - 1
+
+    @property
+    def is_regressor(self) -> bool:
+        """True where leaves hold continuous action values (static: from the dtype)."""
+        return bool(jnp.issubdtype(self.leaf_action.dtype, jnp.floating))
 
     @property
     def n_leaves(self) -> int:
@@ -78,17 +91,25 @@ def fit(
     ccp_alpha: float = PAPER_CCP_ALPHA,
     sample_weight=None,
     random_state: int = 0,
-) -> DecisionTreeClassifier:
-    """Fit a scikit-learn ``DecisionTreeClassifier`` on (state, action) pairs, with checks.
+    kind: str = "classifier",
+) -> DecisionTreeClassifier | DecisionTreeRegressor:
+    """Fit a scikit-learn tree on (state, action) pairs, with checks: a
+    ``DecisionTreeClassifier`` on discrete actions or (``kind="regressor"``) a
+    ``DecisionTreeRegressor`` on continuous ones (squared error; one output per action
+    dimension).
 
     Args:
       states: ``[N, obs_dim]`` finite floats.
-      actions: ``[N]`` integer actions.
+      actions: ``[N]`` integer actions; for a regressor ``[N]`` or ``[N, action_dim]`` finite
+        floats.
       max_depth: maximum depth (>= 1).
       ccp_alpha: minimal cost-complexity pruning (the paper uses 0.013).
       sample_weight: optional ``[N]`` non-negative weights, not all zero.
       random_state: the seed for scikit-learn's feature permutation (ties between splits).
+      kind: ``"classifier"`` (discrete actions) or ``"regressor"`` (continuous actions).
     """
+    if kind not in KINDS:
+        raise GailjaxError(f"kind: expected one of {KINDS}, got {kind!r}")
     max_depth = check_depth(max_depth)
     states = check_states(states, name="states")
     if states.shape[0] == 0:
@@ -96,12 +117,14 @@ def fit(
             "states: the data set is empty; a tree needs at least one (state, action)"
         )
     actions = np.asarray(actions)
-    if actions.ndim != 1 or actions.shape[0] != states.shape[0]:
+    if kind == "regressor":
+        actions = _check_continuous_actions(actions, states.shape[0])
+    elif actions.ndim != 1 or actions.shape[0] != states.shape[0]:
         raise GailjaxError(
             f"actions: expected shape ({states.shape[0]},) to match states {states.shape}, "
             f"got {actions.shape}"
         )
-    if not np.issubdtype(actions.dtype, np.integer):
+    elif not np.issubdtype(actions.dtype, np.integer):
         if not np.all(np.isfinite(actions)) or np.any(actions != np.round(actions)):
             raise GailjaxError(
                 f"actions: expected integer action indices, got dtype {actions.dtype}"
@@ -109,9 +132,9 @@ def fit(
         actions = actions.astype(np.int64)
     if sample_weight is not None:
         sample_weight = np.asarray(sample_weight, dtype=np.float64)
-        if sample_weight.shape != actions.shape:
+        if sample_weight.shape != actions.shape[:1]:
             raise GailjaxError(
-                f"sample_weight: expected shape {actions.shape}, got {sample_weight.shape}"
+                f"sample_weight: expected shape {actions.shape[:1]}, got {sample_weight.shape}"
             )
         if not np.all(np.isfinite(sample_weight)) or np.any(sample_weight < 0):
             raise GailjaxError("sample_weight: weights must be finite and >= 0")
@@ -119,37 +142,60 @@ def fit(
             raise GailjaxError("sample_weight: all weights are zero; nothing to fit")
     if not np.isfinite(ccp_alpha) or ccp_alpha < 0:
         raise GailjaxError(f"ccp_alpha: expected a finite value >= 0, got {ccp_alpha}")
-    tree = DecisionTreeClassifier(
-        max_depth=max_depth, ccp_alpha=float(ccp_alpha), random_state=random_state
-    )
+    estimator = DecisionTreeRegressor if kind == "regressor" else DecisionTreeClassifier
+    tree = estimator(max_depth=max_depth, ccp_alpha=float(ccp_alpha), random_state=random_state)
     return tree.fit(states, actions, sample_weight=sample_weight)
+
+
+def _check_continuous_actions(actions: np.ndarray, n_states: int) -> np.ndarray:
+    if actions.ndim not in (1, 2) or actions.shape[0] != n_states:
+        raise GailjaxError(
+            f"actions: expected shape ({n_states},) or ({n_states}, action_dim) to match the "
+            f"{n_states} states, got {actions.shape}"
+        )
+    if actions.dtype == bool or not np.issubdtype(actions.dtype, np.number):
+        raise GailjaxTypeError(f"actions: expected continuous (float) actions, got {actions.dtype}")
+    actions = actions.astype(np.float64)
+    if not np.all(np.isfinite(actions)):
+        raise GailjaxError("actions: contains NaN or inf; continuous actions must be finite")
+    return actions
 
 
 # --- compiling ------------------------------------------------------------------------------------
 
 
-def compile_tree(tree: DecisionTreeClassifier, max_depth: int | None = None) -> TreeArrays:
+def compile_tree(
+    tree: DecisionTreeClassifier | DecisionTreeRegressor, max_depth: int | None = None
+) -> TreeArrays:
     """Compile a fitted tree into :class:`TreeArrays` padded for ``max_depth``.
 
     ``max_depth`` defaults to the estimator's ``max_depth`` parameter (not the depth it happened
-    to reach), so all refits of one configuration share shapes.
+    to reach), so all refits of one configuration share shapes. A classifier's leaves get its
+    classes (int32), a regressor's its values ``[n_outputs]`` (float32).
     """
-    if not hasattr(tree, "tree_"):
-        raise GailjaxError("tree: expected a fitted sklearn DecisionTreeClassifier")
+    if not isinstance(tree, SKLEARN_TREES) or not hasattr(tree, "tree_"):
+        raise GailjaxError(
+            "tree: expected a fitted sklearn DecisionTreeClassifier or DecisionTreeRegressor"
+        )
     if max_depth is None:
         max_depth = tree.max_depth if tree.max_depth is not None else max(tree.get_depth(), 1)
     max_depth = check_depth(max_depth)
     t = tree.tree_
-    if t.n_outputs != 1:
-        raise GailjaxError("tree: multi-output trees are not supported")
+    regressor = isinstance(tree, DecisionTreeRegressor)
+    if t.n_outputs != 1 and not regressor:
+        raise GailjaxError("tree: multi-output classifiers are not supported")
     if t.max_depth > max_depth:
         raise GailjaxError(f"max_depth: the tree has depth {t.max_depth} > {max_depth}")
     n_splits, n_leaves = 2**max_depth - 1, 2**max_depth
     feature = np.zeros(n_splits, np.int32)
     threshold = np.full(n_splits, np.inf, np.float32)  # filler: every state goes left
     is_split = np.zeros(n_splits, bool)
-    leaf_action = np.zeros(n_leaves, np.int32)
-    node_action = np.asarray(tree.classes_)[np.argmax(t.value[:, 0, :], axis=1)]
+    if regressor:  # one value per output: what DecisionTreeRegressor.predict returns
+        node_action = t.value[:, :, 0].astype(np.float32)
+        leaf_action = np.zeros((n_leaves, t.n_outputs), np.float32)
+    else:
+        node_action = np.asarray(tree.classes_)[np.argmax(t.value[:, 0, :], axis=1)]
+        leaf_action = np.zeros(n_leaves, np.int32)
     node_threshold = float32_floor(t.threshold)
 
     stack = [(0, 0, 0)]  # (sklearn node, heap index, level)
@@ -198,11 +244,12 @@ def leaf_index(tree: TreeArrays, obs: jax.Array) -> jax.Array:
     for _ in range(tree.max_depth):
         go_right = obs[tree.feature[node]] > tree.threshold[node]
         node = 2 * node + 1 + go_right.astype(jnp.int32)
-    return node - (tree.leaf_action.shape[-1] - 1)
+    return node - tree.feature.shape[-1]
 
 
 def predict_one(tree: TreeArrays, obs: jax.Array) -> jax.Array:
-    """The tree's action for ONE observation ``[n_features]``; jittable, vmap it for batches."""
+    """The tree's action for ONE observation ``[n_features]``: an int32 index (classifier) or
+    float32 values ``[action_dim]`` (regressor); jittable, vmap it for batches."""
     return tree.leaf_action[leaf_index(tree, obs)]
 
 
@@ -214,20 +261,21 @@ _leaf_index_batch_jit = jax.jit(jax.vmap(leaf_index, in_axes=(None, 0)))
 
 
 def _checked(tree, states) -> tuple[TreeArrays, np.ndarray, bool]:
-    if isinstance(tree, DecisionTreeClassifier):
+    if isinstance(tree, SKLEARN_TREES):
         tree = compile_tree(tree)
     if not isinstance(tree, TreeArrays):
         raise GailjaxTypeError(
-            f"tree: expected TreeArrays or a fitted DecisionTreeClassifier, got "
-            f"{type(tree).__name__}"
+            f"tree: expected TreeArrays or a fitted DecisionTreeClassifier or "
+            f"DecisionTreeRegressor, got {type(tree).__name__}"
         )
     states = check_states(states, name="states", allow_inf=True, n_features=tree.n_features)
     single = states.ndim == 1
     return tree, states[None] if single else states, single
 
 
-def predict(tree: TreeArrays | DecisionTreeClassifier, states) -> np.ndarray:
-    """Checked batch prediction: exactly ``sklearn``'s ``predict`` on the same states.
+def predict(tree: TreeArrays | DecisionTreeClassifier | DecisionTreeRegressor, states):
+    """Checked batch prediction: exactly ``sklearn``'s ``predict`` on the same states (a
+    regressor's as float32, in scikit-learn's shape: ``[N]`` for one output).
 
     ``states`` is one state ``[n_features]`` or a batch ``[N, n_features]``; +-inf is allowed
     (it goes past every threshold), NaN is an error.
@@ -235,10 +283,12 @@ def predict(tree: TreeArrays | DecisionTreeClassifier, states) -> np.ndarray:
     tree, batch, single = _checked(tree, states)
     # numpy straight into the jitted function: its own host transfer is the cheapest we measured
     out = np.asarray(_predict_batch_jit(tree, batch))
+    if tree.is_regressor and out.shape[-1] == 1:
+        out = out[:, 0]
     return out[0] if single else out
 
 
-def leaf_indices(tree: TreeArrays | DecisionTreeClassifier, states) -> np.ndarray:
+def leaf_indices(tree: TreeArrays | DecisionTreeClassifier | DecisionTreeRegressor, states):
     """The heap leaf each state reaches, checked like :func:`predict`:
     ``tree.leaf_action[leaf_indices(tree, s)] == predict(tree, s)``, and each index is the
     ``heap_leaf`` of one of :func:`leaves`' entries."""
@@ -252,10 +302,41 @@ def _tree_act(tree: TreeArrays, obs: jax.Array, key: jax.Array) -> jax.Array:
     return predict_one(tree, obs)
 
 
-def as_policy(tree: TreeArrays | DecisionTreeClassifier, name: str = "tree") -> Policy:
-    """A compiled tree as a :class:`~gailjax.policies.Policy` (deterministic)."""
-    if isinstance(tree, DecisionTreeClassifier):
+class _ClippedTreeAct(NamedTuple):
+    """``act_fn`` of a regression tree: its leaf values clipped to the action box."""
+
+    low: tuple[float, ...]
+    high: tuple[float, ...]
+
+    def __call__(self, tree: TreeArrays, obs: jax.Array, key: jax.Array) -> jax.Array:
+        del key
+        return jnp.clip(predict_one(tree, obs), jnp.asarray(self.low), jnp.asarray(self.high))
+
+
+def as_policy(
+    tree: TreeArrays | DecisionTreeClassifier | DecisionTreeRegressor,
+    name: str = "tree",
+    *,
+    action_low: Sequence[float] | None = None,
+    action_high: Sequence[float] | None = None,
+) -> Policy:
+    """A compiled tree as a :class:`~gailjax.policies.Policy` (deterministic). A regression
+    tree's actions are clipped to ``[action_low, action_high]`` where given (an
+    :class:`~gailjax.envs.EnvSpec`'s bounds)."""
+    if isinstance(tree, SKLEARN_TREES):
         tree = compile_tree(tree)
+    if (action_low is None) != (action_high is None):
+        raise GailjaxError("action_low, action_high: give both or neither")
+    if action_low is not None:
+        if not tree.is_regressor:
+            raise GailjaxError("action_low, action_high: only a regression tree is clipped")
+        bounds = (tuple(map(float, action_low)), tuple(map(float, action_high)))
+        if len(bounds[0]) != tree.leaf_action.shape[-1] or len(bounds[1]) != len(bounds[0]):
+            raise GailjaxError(
+                f"action_low, action_high: expected {tree.leaf_action.shape[-1]} bounds each "
+                f"(the tree's outputs), got {len(bounds[0])} and {len(bounds[1])}"
+            )
+        return Policy(params=tree, act_fn=_ClippedTreeAct(*bounds), name=name)
     return Policy(params=tree, act_fn=_tree_act, name=name)
 
 
@@ -270,14 +351,14 @@ class Step(NamedTuple):
     feature: int = -1  # "if" / "else": the split's feature
     threshold: float = 0.0  # "if" / "else": x[feature] <= threshold goes left
     heap_leaf: int = -1  # "leaf": its index into leaf_action
-    action: int = -1  # "leaf": its action
+    action: int | tuple[float, ...] = -1  # "leaf": its action (a regressor's: its values)
     number: int = 0  # "leaf": 1, 2, ... left to right
 
 
-def walk(tree: TreeArrays | DecisionTreeClassifier) -> list[Step]:
+def walk(tree: TreeArrays | DecisionTreeClassifier | DecisionTreeRegressor) -> list[Step]:
     """The tree's real splits and leaves in reading order (filler splits skipped): the one
     reading of the heap that :func:`rules`, :func:`leaves` and the report use."""
-    if isinstance(tree, DecisionTreeClassifier):
+    if isinstance(tree, SKLEARN_TREES):
         tree = compile_tree(tree)
     feature = np.asarray(tree.feature)
     threshold = np.asarray(tree.threshold)
@@ -293,7 +374,8 @@ def walk(tree: TreeArrays | DecisionTreeClassifier) -> list[Step]:
             while heap < n_splits:  # filler: its leftmost heap leaf stands for the leaf
                 heap = 2 * heap + 1
             leaf, n_leaves = heap - n_splits, n_leaves + 1
-            action = int(leaf_action[leaf])
+            row = leaf_action[leaf]
+            action = tuple(map(float, row)) if row.ndim else int(row)
             steps.append(Step("leaf", depth, heap_leaf=leaf, action=action, number=n_leaves))
             return
         split = dict(depth=depth, feature=int(feature[heap]), threshold=float(threshold[heap]))
@@ -311,7 +393,7 @@ class Leaf(NamedTuple):
 
     number: int  # 1, 2, ... left to right, as rules(numbered=True) prints them
     heap_leaf: int  # index into TreeArrays.leaf_action (what leaf_indices returns)
-    action: int
+    action: int | tuple[float, ...]  # a regressor's: its action values
     conditions: tuple[str, ...]  # e.g. ("pole angle <= 0.01", "cart velocity > -0.3")
 
 
@@ -326,7 +408,12 @@ def _namer(tree: TreeArrays, feature_names, action_names, precision: int):
         name = fnames[step.feature] if fnames is not None else f"x[{step.feature}]"
         return f"{name} {side} {step.threshold:.{precision}g}"
 
-    def action(a: int) -> str:
+    def action(a) -> str:
+        if isinstance(a, tuple):  # continuous: "torque = -1.73"
+            names = list(action_names) if action_names is not None else []
+            if len(names) != len(a):
+                names = [f"a[{i}]" for i in range(len(a))]
+            return ", ".join(f"{n} = {v:.{precision}g}" for n, v in zip(names, a, strict=True))
         if action_names is not None and 0 <= a < len(action_names):
             return f"{action_names[a]} (action {a})"
         return f"action {a}"
@@ -335,13 +422,13 @@ def _namer(tree: TreeArrays, feature_names, action_names, precision: int):
 
 
 def leaves(
-    tree: TreeArrays | DecisionTreeClassifier,
+    tree: TreeArrays | DecisionTreeClassifier | DecisionTreeRegressor,
     feature_names: Sequence[str] | None = None,
     *,
     precision: int = 4,
 ) -> list[Leaf]:
     """The tree's leaves, left to right, with the conditions on the way to each."""
-    if isinstance(tree, DecisionTreeClassifier):
+    if isinstance(tree, SKLEARN_TREES):
         tree = compile_tree(tree)
     condition, _ = _namer(tree, feature_names, None, precision)
     path: list[str] = []
@@ -356,7 +443,7 @@ def leaves(
 
 
 def rules(
-    tree: TreeArrays | DecisionTreeClassifier,
+    tree: TreeArrays | DecisionTreeClassifier | DecisionTreeRegressor,
     feature_names: Sequence[str] | None = None,
     action_names: Sequence[str] | None = None,
     *,
@@ -365,7 +452,7 @@ def rules(
 ) -> str:
     """The tree as nested ``if``/``else`` text with feature and action names; with
     ``numbered``, each leaf's line ends in ``# leaf k`` (the numbers of :func:`leaves`)."""
-    if isinstance(tree, DecisionTreeClassifier):
+    if isinstance(tree, SKLEARN_TREES):
         tree = compile_tree(tree)
     condition, action = _namer(tree, feature_names, action_names, precision)
     lines = []
@@ -386,14 +473,18 @@ def rules(
 TREE_FORMAT = "gailjax.tree/1"
 
 
-def tree_to_json(tree: DecisionTreeClassifier) -> dict:
-    """A fitted classifier as plain JSON data: its parameters, classes and every node.
+def tree_to_json(tree: DecisionTreeClassifier | DecisionTreeRegressor) -> dict:
+    """A fitted tree as plain JSON data: its kind, parameters, classes (a classifier's) and
+    every node (with its class weights, or a regressor's values per output).
 
     :func:`tree_from_json` rebuilds an estimator that predicts, prints and plots exactly as the
     original; reading it runs no code (unlike a pickle), so a shared results folder is safe.
     """
-    if not isinstance(tree, DecisionTreeClassifier) or not hasattr(tree, "tree_"):
-        raise GailjaxTypeError(f"tree: expected a fitted DecisionTreeClassifier, got {type(tree)}")
+    if not isinstance(tree, SKLEARN_TREES) or not hasattr(tree, "tree_"):
+        raise GailjaxTypeError(
+            f"tree: expected a fitted DecisionTreeClassifier or DecisionTreeRegressor, got "
+            f"{type(tree)}"
+        )
     state = tree.tree_.__getstate__()
     nodes = state["nodes"]
     params = {
@@ -401,6 +492,17 @@ def tree_to_json(tree: DecisionTreeClassifier) -> dict:
         for k, v in tree.get_params().items()
         if v is None or isinstance(v, (bool, int, float, str))
     }
+    if isinstance(tree, DecisionTreeRegressor):
+        return {
+            "format": TREE_FORMAT,
+            "kind": "regressor",
+            "params": params,
+            "n_features": int(tree.n_features_in_),
+            "n_outputs": int(tree.n_outputs_),
+            "max_depth": int(state["max_depth"]),
+            "nodes": {name: nodes[name].tolist() for name in nodes.dtype.names},
+            "values": np.asarray(state["values"])[:, :, 0].tolist(),
+        }
     return {
         "format": TREE_FORMAT,
         "kind": "classifier",
@@ -413,7 +515,7 @@ def tree_to_json(tree: DecisionTreeClassifier) -> dict:
     }
 
 
-def tree_from_json(data, source: str = "tree") -> DecisionTreeClassifier:
+def tree_from_json(data, source: str = "tree") -> DecisionTreeClassifier | DecisionTreeRegressor:
     """The estimator :func:`tree_to_json` wrote, checked field by field (a damaged or crafted
     file gets a clear error naming ``source``, never a half-built tree)."""
     from sklearn.tree._tree import NODE_DTYPE, Tree
@@ -423,9 +525,15 @@ def tree_from_json(data, source: str = "tree") -> DecisionTreeClassifier:
 
     if not isinstance(data, dict) or data.get("format") != TREE_FORMAT:
         raise bad(f"expected format {TREE_FORMAT!r}")
+    regressor = data.get("kind", "classifier") == "regressor"
+    if data.get("kind", "classifier") not in KINDS:
+        raise bad(f"kind: expected one of {KINDS}")
     try:
         n_features = int(data["n_features"])
-        classes = np.asarray(data["classes"], dtype=np.int64)
+        if regressor:  # one "class" per output: the shape of a regressor's values
+            classes = np.arange(int(data["n_outputs"]), dtype=np.int64)
+        else:
+            classes = np.asarray(data["classes"], dtype=np.int64)
         node_lists = data["nodes"]
         values = np.asarray(data["values"], dtype=np.float64)
         params = dict(data["params"])
@@ -453,11 +561,27 @@ def tree_from_json(data, source: str = "tree") -> DecisionTreeClassifier:
         and np.all(np.isfinite(nodes["threshold"][~leaf]))
     ):
         raise bad("nodes: children, features or thresholds out of range")
-    estimator = DecisionTreeClassifier()
+    estimator = DecisionTreeRegressor() if regressor else DecisionTreeClassifier()
     try:
         estimator.set_params(**params)
     except ValueError as err:
         raise bad(f"params: {err}") from err
+    if regressor:
+        n_outputs = classes.size
+        tree = Tree(n_features, np.ones(n_outputs, dtype=np.intp), n_outputs)
+        tree.__setstate__(
+            {
+                "max_depth": max_depth,
+                "node_count": n_nodes,
+                "nodes": nodes,
+                "values": values[:, :, None],
+            }
+        )
+        estimator.tree_ = tree
+        estimator.n_features_in_ = n_features
+        estimator.n_outputs_ = n_outputs
+        estimator.max_features_ = n_features
+        return estimator
     tree = Tree(n_features, np.array([classes.size], dtype=np.intp), 1)
     tree.__setstate__(
         {
