@@ -13,6 +13,7 @@ from gailjax import __version__
 from gailjax.algorithms import ALGORITHMS
 from gailjax.algorithms.gail import FLAG_FIELDS
 from gailjax.checks import check_positive_int, check_seed
+from gailjax.envs import CONTINUOUS_ENV_NAMES as CONTINUOUS
 from gailjax.errors import GailjaxError, GailjaxSettingError
 from gailjax.files import prepare_output_folder, write_atomic
 
@@ -52,7 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     from gailjax import export
-    from gailjax.envs import ENV_NAMES
+    from gailjax.envs import ALL_ENV_NAMES as ENV_NAMES
 
     ex = sub.add_parser(
         "extract",
@@ -102,6 +103,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="final evaluation: the tree's episodes for its reward (fresh, from the protocol's "
         "evaluation stream of --seed), and the expert episodes of the fidelity test set (its "
         "test-set stream)",
+    )
+    ex.add_argument(
+        "--tolerance",
+        type=float,
+        default=None,
+        help="continuous actions (Pendulum-v1, MountainCarContinuous-v0): fidelity counts the "
+        "states where the tree's action is within this fraction of the action range of the "
+        "expert's (default: 0.1)",
     )
     ex.add_argument(
         "--out",
@@ -169,9 +178,11 @@ def build_parser() -> argparse.ArgumentParser:
     tr = sub.add_parser(
         "train-expert",
         parents=[compiling],
-        help="train a DQN expert (reproduces a zoo expert with its seed)",
+        help="train a DQN (discrete) or TD3 (continuous) expert; reproduces a zoo expert",
         description=(
-            "Train a double-DQN expert with the zoo's configuration for --env, evaluate it over "
+            "Train a double-DQN expert (discrete actions) or a TD3 expert (continuous actions: "
+            "Pendulum-v1, MountainCarContinuous-v0) with the zoo's configuration for --env, "
+            "evaluate it over "
             "100 episodes, and write FILE (.msgpack parameters) and its .json metadata beside "
             "it. With the zoo's seed (the default) this reproduces the shipped expert."
         ),
@@ -394,16 +405,23 @@ def cmd_envs(args) -> int:
     from gailjax import envs
     from gailjax.experts import zoo
 
-    for name in envs.ENV_NAMES:
+    for name in envs.ALL_ENV_NAMES:
         spec = envs.make(name)
         print(f"{name}  (episodes up to {spec.max_steps} steps)")
         print(f"  features: {', '.join(spec.feature_names)}")
-        print(f"  actions:  {', '.join(f'{i}={a}' for i, a in enumerate(spec.action_names))}")
+        if spec.continuous:
+            box = zip(spec.action_names, spec.action_low, spec.action_high, strict=True)
+            ranges = ", ".join(f"{a} in [{lo:g}, {hi:g}]" for a, lo, hi in box)
+            print(f"  actions:  continuous, {ranges}")
+        else:
+            print(f"  actions:  {', '.join(f'{i}={a}' for i, a in enumerate(spec.action_names))}")
         path = zoo.zoo_path(name)
         if path.exists():
-            ev = zoo.read_metadata(path)["evaluation"]
+            meta = zoo.read_metadata(path)
+            ev = meta["evaluation"]
+            kind = "TD3" if meta["format"] == zoo.TD3_FORMAT else "DQN"
             print(
-                f"  zoo expert: DQN, return {ev['mean']:.2f} +- {ev['std']:.2f} over "
+                f"  zoo expert: {kind}, return {ev['mean']:.2f} +- {ev['std']:.2f} over "
                 f"{ev['n_episodes']} episodes"
             )
     return 0
@@ -415,6 +433,11 @@ def cmd_extract(args) -> int:
     check_seed(args.seed, "--seed")
     check_positive_int(args.n_eval_episodes, "--n-eval-episodes")
     found, config = config_from_args(args)
+    if args.report and args.env in CONTINUOUS:
+        raise GailjaxError(
+            f"--report: the insight report is not yet written for continuous actions "
+            f"({args.env}); the extract's rules, rewards and fidelities are in results.json"
+        )
     out = args.out or job.default_folder(args.env, found, config.depth, args.seed)
     prepare_output_folder(out)  # before the work, not after it
     _say(f"extracting a depth-{config.depth} tree with {args.algo} (expert: {args.expert}) ...")
@@ -425,6 +448,7 @@ def cmd_extract(args) -> int:
         seed=args.seed,
         n_eval_episodes=args.n_eval_episodes,
         vecnormalize=args.vecnormalize,
+        tolerance=args.tolerance,
     )
     _print_result(result)
     job.save(result, out)
@@ -454,6 +478,13 @@ def _print_result(result) -> None:
     print()
     print(f"reward (tree)            {record.reward}")
     print(f"reward (expert)          {record.expert_reward}")
+    if record.continuous:
+        print(
+            f"fidelity definition      the tree's action within {record.fidelity_tolerance:g} x "
+            "the action range of the expert's (every action dimension)"
+        )
+    else:
+        print("fidelity definition      the tree's action equals the expert's")
     print(
         f"fidelity, expert states  {record.fidelity_expert_states:.2%} "
         f"({record.n_test_pairs} pairs of {record.n_test_episodes} expert test episodes)"
@@ -464,6 +495,15 @@ def _print_result(result) -> None:
             "(s_t+1, a_t) pairs, as the original code measured it)"
         )
     print(f"fidelity, tree's states  {record.fidelity_own_states:.2%}")
+    if record.continuous:
+        print(
+            f"mean |action error|      {record.mean_abs_error_expert_states:.4g} on expert states, "
+            f"{record.mean_abs_error_own_states:.4g} on the tree's states"
+        )
+        print(
+            f"R^2 of the actions       {record.r2_expert_states:.3f} on expert states, "
+            f"{record.r2_own_states:.3f} on the tree's states"
+        )
     print(
         f"trajectory similarity    {record.trajectory_similarity:.4g} (mean per-feature "
         "Wasserstein-1 distance, expert vs tree states; 0 = same)"
@@ -479,6 +519,11 @@ def cmd_report(args) -> int:
     from gailjax.experts.zoo import resolve_expert
 
     results = job.load_results(args.results_dir)
+    if results["env"] in CONTINUOUS:
+        raise GailjaxError(
+            f"RESULTS_DIR: the insight report is not yet written for continuous actions "
+            f"({results['env']}); its rules, rewards and fidelities are in results.json"
+        )
     if args.trust_pickle and not (args.results_dir / "tree.json").exists():
         pickled = args.results_dir / "tree.pkl"
         _say(f"warning: unpickling {pickled} (--trust-pickle): it can run code")

@@ -51,6 +51,7 @@ class Result:
     seed: int
     n_eval_episodes: int
     seconds: float
+    tolerance: float | None = None  # continuous actions: the fidelity tolerance (of the range)
 
     @property
     def algorithm(self) -> str:
@@ -76,7 +77,11 @@ class Result:
                 "vecnormalize": self.vecnormalize,
             },
             "config": ex.config,
-            "evaluation": {"seed": self.seed, "n_episodes": self.n_eval_episodes},
+            "evaluation": {
+                "seed": self.seed,
+                "n_episodes": self.n_eval_episodes,
+                **({} if self.tolerance is None else {"tolerance": self.tolerance}),
+            },
             "metrics": self.record.to_dict(),
             "n_expert_pairs": ex.n_expert_pairs,
             "candidates": [
@@ -117,6 +122,7 @@ def extract(
     seed: int = 0,
     n_eval_episodes: int = 100,
     vecnormalize: str | Path | None = None,
+    tolerance: float | None = None,
     **settings,
 ) -> Result:
     """Extract a tree from ``expert`` on ``env`` and evaluate it by :mod:`gailjax.protocol`.
@@ -127,7 +133,9 @@ def extract(
     ``config`` is an algorithm's config (:class:`~gailjax.algorithms.BCConfig`,
     ``GAILConfig``, ...), or give ``algorithm="gail"`` and its ``settings`` as keywords.
     The evaluation uses ``seed``'s evaluation and test-set streams over ``n_eval_episodes``
-    episodes: no episode the algorithm trained or selected on is measured on.
+    episodes: no episode the algorithm trained or selected on is measured on. With continuous
+    actions, fidelity counts the states where the tree's action is within ``tolerance`` (a
+    fraction of the action range, default 10%) of the expert's.
     """
     from gailjax.checks import check_positive_int
     from gailjax.experts.zoo import resolve_expert
@@ -135,6 +143,14 @@ def extract(
     found, config = resolve(algorithm, config, settings)
     n_eval_episodes = check_positive_int(n_eval_episodes, "n_eval_episodes")
     env = envs_lib.make(env)
+    if tolerance is not None and not env.continuous:
+        raise GailjaxError(
+            f"tolerance: {env.name} has discrete actions; fidelity there is the exact match"
+        )
+    if env.continuous:
+        from gailjax.metrics import DEFAULT_TOLERANCE, check_tolerance
+
+        tolerance = check_tolerance(DEFAULT_TOLERANCE if tolerance is None else tolerance)
     spec = expert if isinstance(expert, str) else None
     if spec is not None:
         expert = resolve_expert(spec, env, vecnormalize=vecnormalize)
@@ -143,7 +159,7 @@ def extract(
     started = time.perf_counter()
     extraction = run_algorithm(found, env, expert, config, seed)
     evaluated = protocol.evaluate_tree(
-        env, expert, extraction, seed=seed, n_episodes=n_eval_episodes
+        env, expert, extraction, seed=seed, n_episodes=n_eval_episodes, tolerance=tolerance
     )
     return Result(
         env=env,
@@ -155,6 +171,7 @@ def extract(
         seed=seed,
         n_eval_episodes=n_eval_episodes,
         seconds=time.perf_counter() - started,
+        tolerance=tolerance,
     )
 
 
@@ -221,6 +238,6 @@ def read_tree(folder: str | Path, trust_pickle: bool = False) -> DecisionTreeCla
         tree = pickle.loads(pickle_path.read_bytes())
     except Exception as err:  # a damaged pickle fails in many ways
         raise GailjaxError(f"RESULTS_DIR: cannot read {pickle_path} ({err})") from err
-    if not isinstance(tree, DecisionTreeClassifier) or not hasattr(tree, "tree_"):
+    if not isinstance(tree, trees.SKLEARN_TREES) or not hasattr(tree, "tree_"):
         raise GailjaxError(f"RESULTS_DIR: {pickle_path} does not hold a fitted tree")
     return tree

@@ -7,6 +7,17 @@ Fidelity of a policy ``pi`` to an expert on states ``s_1..s_N`` with expert acti
 :func:`fidelity_batch` is the one jittable implementation; every algorithm, report and public
 helper below calls it.
 
+Continuous actions (``a_i`` in a box of range ``R = high - low`` per dimension) have no "same
+action"; fidelity within a tolerance ``tau`` (a fraction of the range, default 10%) is
+
+    fidelity_tau = (1/N) * sum_i [ max_j |pi(s_i)_j - a_ij| / R_j <= tau ]
+
+reported with the mean absolute action error ``(1/(N k)) sum_ij |pi(s_i)_j - a_ij|`` and the
+coefficient of determination ``R^2 = 1 - sum (pi(s) - a)^2 / sum (a - mean(a))^2`` (averaged
+over action dimensions, as scikit-learn's ``r2_score``). :func:`action_agreement_batch` is the
+one jittable implementation of the three. :data:`FIDELITY_DEFINITIONS` names both definitions;
+every record that carries a fidelity says which one it used.
+
 :func:`trajectory_similarity` compares where two policies go: the per-feature Wasserstein-1
 distance between the states an expert and a tree visit.
 """
@@ -23,7 +34,7 @@ from scipy import stats
 from gailjax.checks import check_states
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError, GailjaxTypeError
-from gailjax.policies import Expert, Policy, check_action, check_labels
+from gailjax.policies import ContinuousExpert, Expert, Policy, check_action, check_labels
 from gailjax.rollout import Trajectories, rollout
 
 
@@ -71,6 +82,13 @@ def evaluate(env: str | EnvSpec, policy: Policy, key, n_episodes: int = 100) -> 
 
 
 # --- fidelity -------------------------------------------------------------------------------------
+
+DEFAULT_TOLERANCE = 0.1
+FIDELITY_DEFINITIONS = {
+    "exact": "fraction of states where the tree's action equals the expert's",
+    "tolerance": "fraction of states where |tree action - expert action| <= tolerance x the "
+    "action range, in every action dimension",
+}
 
 
 def policy_actions(
@@ -174,9 +192,120 @@ def fidelity(policy: Policy, states, expert_actions, mask=None, *, n_actions=Non
     )
 
 
+class ActionAgreement(NamedTuple):
+    """How close a continuous policy's actions are to the expert's (see the module docstring)."""
+
+    fidelity: jax.Array | float  # within tolerance x range in every dimension
+    mean_abs_error: jax.Array | float  # in the action's units
+    r2: jax.Array | float  # 1 = the expert's actions exactly; 0 = no better than their mean
+
+
+def action_agreement_batch(
+    policy: Policy,
+    states: jax.Array,
+    expert_actions: jax.Array,
+    mask: jax.Array | None,
+    tolerance: jax.Array,
+    key: jax.Array | None = None,
+) -> ActionAgreement:
+    """Tolerance fidelity, mean absolute error and R^2 of a continuous ``policy`` against
+    ``expert_actions [..., action_dim]`` on ``states [..., obs_dim]``; jittable.
+
+    ``tolerance`` is the absolute tolerance per action dimension ``[action_dim]`` (the fraction
+    times the range); ``mask`` (``[...]``, optional) says which entries count.
+    """
+    action_dim = expert_actions.shape[-1]
+    flat_states = states.reshape(-1, states.shape[-1])
+    target = expert_actions.reshape(-1, action_dim).astype(jnp.float32)
+    key = jax.random.key(0) if key is None else key
+    predicted = policy_actions(policy, flat_states, key, action_dim)
+    weight = (
+        jnp.ones(target.shape[0], jnp.float32)
+        if mask is None
+        else mask.reshape(-1).astype(jnp.float32)
+    )
+    total = jnp.maximum(weight.sum(), 1.0)
+    error = jnp.abs(predicted - target)
+    within = jnp.all(error <= tolerance, axis=-1)
+    fidelity = jnp.sum(within * weight) / total
+    mean_abs_error = jnp.sum(error.mean(axis=-1) * weight) / total
+    mean_target = jnp.sum(target * weight[:, None], axis=0) / total
+    ss_tot = jnp.sum(weight[:, None] * (target - mean_target) ** 2, axis=0)
+    ss_res = jnp.sum(weight[:, None] * (predicted - target) ** 2, axis=0)
+    # scikit-learn's convention for a constant target: 1 if predicted exactly, else 0
+    r2 = jnp.where(
+        ss_tot > 0, 1.0 - ss_res / jnp.where(ss_tot > 0, ss_tot, 1.0), (ss_res == 0) * 1.0
+    )
+    return ActionAgreement(fidelity, mean_abs_error, r2.mean())
+
+
+_agreement_jit = jax.jit(action_agreement_batch)
+
+
+def check_tolerance(tolerance) -> float:
+    """A fidelity tolerance: a fraction of the action range in ``(0, 1]``."""
+    if (
+        isinstance(tolerance, bool)
+        or not isinstance(tolerance, (int, float, np.floating))
+        or not 0.0 < float(tolerance) <= 1.0
+    ):
+        raise GailjaxError(
+            f"tolerance: expected a fraction of the action range in (0, 1], got {tolerance!r}"
+        )
+    return float(tolerance)
+
+
+def action_agreement(
+    policy: Policy,
+    states,
+    expert_actions,
+    mask=None,
+    *,
+    action_low,
+    action_high,
+    tolerance: float = DEFAULT_TOLERANCE,
+) -> ActionAgreement:
+    """Checked :func:`action_agreement_batch` for continuous actions: ``states [N, obs_dim]``
+    (or ``[E, T, obs_dim]`` with a ``mask``), ``expert_actions [N, action_dim]``, the action box
+    ``[action_low, action_high]`` and ``tolerance`` as a fraction of its range (default 10%)."""
+    if not isinstance(policy, Policy):
+        raise GailjaxTypeError(f"policy: expected a gailjax Policy, got {type(policy).__name__}")
+    tolerance = check_tolerance(tolerance)
+    states_arr = np.asarray(states, np.float32)
+    actions_arr = np.asarray(expert_actions, np.float32)
+    if states_arr.ndim < 2 or states_arr.size == 0:
+        raise GailjaxError(f"states: expected a non-empty [N, obs_dim], got {states_arr.shape}")
+    check_states(states_arr.reshape(-1, states_arr.shape[-1]), name="states", allow_inf=True)
+    width = _state_width(policy)
+    if width is not None and states_arr.shape[-1] != width:
+        raise GailjaxError(
+            f"states: {policy.name!r} takes states of {width} features, got {states_arr.shape[-1]}"
+        )
+    low = np.atleast_1d(np.asarray(action_low, np.float64))
+    high = np.atleast_1d(np.asarray(action_high, np.float64))
+    if actions_arr.shape != (*states_arr.shape[:-1], low.size):
+        raise GailjaxError(
+            f"expert_actions: expected shape {(*states_arr.shape[:-1], low.size)} (states and "
+            f"{low.size} action dimensions), got {actions_arr.shape}"
+        )
+    if not np.all(np.isfinite(actions_arr)):
+        raise GailjaxError("expert_actions: contains NaN or inf")
+    if mask is not None:
+        mask = np.asarray(mask, bool)
+        if mask.shape != states_arr.shape[:-1]:
+            raise GailjaxError(f"mask: expected shape {states_arr.shape[:-1]}, got {mask.shape}")
+        if not mask.any():
+            raise GailjaxError("mask: no valid state to measure fidelity on")
+    absolute = jnp.asarray(tolerance * (high - low), jnp.float32)
+    out = _agreement_jit(
+        policy, states_arr, actions_arr, None if mask is None else jnp.asarray(mask), absolute
+    )
+    return ActionAgreement(*(float(x) for x in out))
+
+
 def _state_width(policy: Policy) -> int | None:
     """How many features ``policy`` reads, where it says: a compiled tree or an expert."""
-    if isinstance(policy, Expert):
+    if isinstance(policy, (Expert, ContinuousExpert)):
         return policy.obs_dim
     return getattr(policy.params, "n_features", None)
 
@@ -196,6 +325,9 @@ def fidelity_on_trajectories(policy: Policy, traj: Trajectories, labeller: Polic
 
 def _label(labeller: Policy, states: jax.Array) -> jax.Array:
     flat = states.reshape(-1, states.shape[-1])
+    if isinstance(labeller, ContinuousExpert):
+        actions = policy_actions(labeller, flat, jax.random.key(0), labeller.action_dim)
+        return actions.reshape(*states.shape[:-1], labeller.action_dim)
     return policy_actions(labeller, flat, jax.random.key(0)).reshape(states.shape[:-1])
 
 
@@ -207,6 +339,10 @@ def label_states(labeller: Policy, states) -> jax.Array:
     a tree's visited states); one jitted call. An expert with NaN or inf values in any of the
     states is an error."""
     labels = _label_jit(labeller, jnp.asarray(states, jnp.float32))
+    if isinstance(labeller, ContinuousExpert):
+        if not bool(jnp.all(jnp.isfinite(labels))):
+            raise GailjaxError(f"expert {labeller.name!r} returned a NaN or inf action")
+        return labels
     check_labels(labeller, labels)
     return labels
 

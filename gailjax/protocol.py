@@ -31,6 +31,12 @@ Wasserstein-1 distance between those states and the expert's states in episodes 
 start states. One :class:`Evaluation` record carries them, and the CLI's results.json, the
 report's metrics.json and the sweep's rows all serialise it with :meth:`Evaluation.to_dict`.
 
+Continuous actions (a regression tree, a continuous expert): "the same action" becomes "within
+``tolerance`` of the action range" (:data:`gailjax.metrics.FIDELITY_DEFINITIONS`, default 10%),
+and the record adds the mean absolute action error and R^2 on the same two sets of states. Every
+record says which definition its fidelities use (``fidelity_definition``: ``"exact"`` or
+``"tolerance"``, with ``fidelity_tolerance``).
+
 ``pairing="next_state"`` (reproducing the original code) also reports
 ``fidelity_shifted_pairs``: fidelity on the test set's ``(s_{t+1}, a_t)`` pairs, the shifted
 set the original code measured on; ``fidelity_expert_states`` stays the true ``(s_t, a_t)``
@@ -46,7 +52,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from sklearn.tree import DecisionTreeClassifier
+from sklearn.tree import DecisionTreeClassifier, DecisionTreeRegressor
 
 from gailjax import envs as envs_lib
 from gailjax import metrics, trees
@@ -129,9 +135,31 @@ class Evaluation:
     n_test_pairs: int
     pairing: str = "state"
     fidelity_shifted_pairs: float | None = None  # pairing="next_state": on (s_{t+1}, a_t)
+    # which fidelity: "exact" (discrete: the same action) or "tolerance" (continuous: within
+    # fidelity_tolerance x the action range in every dimension)
+    fidelity_definition: str = "exact"
+    fidelity_tolerance: float | None = None
+    # continuous actions only: mean absolute action error and R^2 against the expert's actions
+    mean_abs_error_expert_states: float | None = None
+    mean_abs_error_own_states: float | None = None
+    r2_expert_states: float | None = None
+    r2_own_states: float | None = None
+
+    @property
+    def continuous(self) -> bool:
+        return self.fidelity_definition == "tolerance"
 
     def to_dict(self) -> dict[str, Any]:
         """The one serialised form (results.json, metrics.json, sweep rows)."""
+        continuous = {}
+        if self.continuous:
+            continuous = {
+                "fidelity_tolerance": self.fidelity_tolerance,
+                "mean_abs_error_expert_states": self.mean_abs_error_expert_states,
+                "mean_abs_error_own_states": self.mean_abs_error_own_states,
+                "r2_expert_states": self.r2_expert_states,
+                "r2_own_states": self.r2_own_states,
+            }
         return {
             "protocol": PROTOCOL_VERSION,
             "reward": self.reward.to_dict(),
@@ -144,6 +172,9 @@ class Evaluation:
             "n_test_pairs": self.n_test_pairs,
             "pairing": self.pairing,
             "fidelity_shifted_pairs": self.fidelity_shifted_pairs,
+            "fidelity_definition": self.fidelity_definition,
+            "fidelity_defined_as": metrics.FIDELITY_DEFINITIONS[self.fidelity_definition],
+            **continuous,
         }
 
 
@@ -185,12 +216,40 @@ def _measure_stack(env, expert, arrays, keys, test_set, n_episodes: int):
 _measure_stack_jit = jax.jit(_measure_stack, static_argnames=("n_episodes",))
 
 
-def _as_sklearn(tree) -> DecisionTreeClassifier:
+def _measure_continuous(env, expert, policy, key, test_set, n_episodes: int, tolerance):
+    """:func:`_measure` for continuous actions: agreement within ``tolerance`` (absolute, per
+    action dimension), mean absolute error and R^2, on the test set and on the own states."""
+    own = rollout_batch(env, policy, key, n_episodes)
+    agree = metrics.action_agreement_batch
+    on_test = agree(policy, test_set.obs, test_set.actions, test_set.mask, tolerance)
+    shifted = agree(policy, test_set.next_obs, test_set.actions, test_set.mask, tolerance)
+    labels = metrics.policy_actions(
+        expert, own.obs.reshape(-1, env.obs_dim), jax.random.key(0), env.action_dim
+    ).reshape(own.actions.shape)
+    on_own = agree(policy, own.obs, labels, own.mask, tolerance)
+    unlabelled = jnp.sum(~jnp.all(jnp.isfinite(labels), axis=-1) & own.mask)
+    return own, on_test, shifted.fidelity, on_own, unlabelled
+
+
+def _measure_stack_continuous(env, expert, arrays, keys, test_set, n_episodes: int, tolerance):
+    def one(tree_arrays, key):
+        policy = trees.as_policy(
+            tree_arrays, action_low=env.action_low, action_high=env.action_high
+        )
+        return _measure_continuous(env, expert, policy, key, test_set, n_episodes, tolerance)
+
+    return jax.vmap(one)(arrays, keys)
+
+
+_measure_stack_continuous_jit = jax.jit(_measure_stack_continuous, static_argnames=("n_episodes",))
+
+
+def _as_sklearn(tree) -> DecisionTreeClassifier | DecisionTreeRegressor:
     tree = getattr(tree, "tree", tree)  # an Extraction
-    if not isinstance(tree, DecisionTreeClassifier) or not hasattr(tree, "tree_"):
+    if not isinstance(tree, trees.SKLEARN_TREES) or not hasattr(tree, "tree_"):
         raise GailjaxTypeError(
-            f"tree: expected a fitted DecisionTreeClassifier or an Extraction, got "
-            f"{type(tree).__name__}"
+            f"tree: expected a fitted DecisionTreeClassifier, DecisionTreeRegressor or an "
+            f"Extraction, got {type(tree).__name__}"
         )
     return tree
 
@@ -205,6 +264,7 @@ def evaluate_trees(
     n_episodes: int = 100,
     pairing: str = "state",
     pad_depth: int | None = None,
+    tolerance: float = metrics.DEFAULT_TOLERANCE,
 ) -> list[Evaluated]:
     """Evaluate several trees by the protocol in one batched call; one :class:`Evaluated` each.
 
@@ -219,6 +279,7 @@ def evaluate_trees(
       pairing: the algorithms' pairing; ``"next_state"`` also reports ``fidelity_shifted_pairs``.
       pad_depth: compile every tree padded to this depth (default: the deepest), so stacks of
         mixed depths share compiled code.
+      tolerance: continuous actions: the fidelity tolerance, a fraction of the action range.
     """
     env = envs_lib.make(env)
     check_expert_for_env(expert, env)
@@ -234,6 +295,18 @@ def evaluate_trees(
             raise GailjaxError(
                 f"tree: fitted on {t.n_features_in_} features, {env.name} has {env.obs_dim}"
             )
+        if isinstance(t, DecisionTreeRegressor) != env.continuous:
+            raise GailjaxError(
+                f"tree: a {type(t).__name__} cannot act in {env.name} ("
+                f"{'continuous' if env.continuous else 'discrete'} actions need a "
+                f"{'DecisionTreeRegressor' if env.continuous else 'DecisionTreeClassifier'})"
+            )
+        if env.continuous and t.n_outputs_ != env.action_dim:
+            raise GailjaxError(
+                f"tree: {t.n_outputs_} outputs, {env.name} has {env.action_dim} action dimensions"
+            )
+    if env.continuous:
+        tolerance = metrics.check_tolerance(tolerance)
     natural = [trees.compile_tree(t) for t in sk_trees]
     depth = pad_depth or max(a.max_depth for a in natural)
     arrays = jax.tree.map(
@@ -243,9 +316,23 @@ def evaluate_trees(
             for a, t in zip(natural, sk_trees, strict=True)
         ],
     )
-    own, fid_test, fid_shifted, fid_own, unlabelled = _measure_stack_jit(
-        env, expert, arrays, jnp.stack(keys), test_set, n_episodes
-    )
+    continuous: dict[str, Any] = {}
+    if env.continuous:
+        absolute = jnp.asarray(tolerance * env.action_range, jnp.float32)
+        own, on_test, fid_shifted, on_own, unlabelled = _measure_stack_continuous_jit(
+            env, expert, arrays, jnp.stack(keys), test_set, n_episodes, absolute
+        )
+        fid_test, fid_own = on_test.fidelity, on_own.fidelity
+        continuous = {
+            "mean_abs_error_expert_states": np.asarray(on_test.mean_abs_error),
+            "mean_abs_error_own_states": np.asarray(on_own.mean_abs_error),
+            "r2_expert_states": np.asarray(on_test.r2),
+            "r2_own_states": np.asarray(on_own.r2),
+        }
+    else:
+        own, fid_test, fid_shifted, fid_own, unlabelled = _measure_stack_jit(
+            env, expert, arrays, jnp.stack(keys), test_set, n_episodes
+        )
     if int(np.asarray(unlabelled).sum()):
         raise GailjaxError(nonfinite_message(expert, int(np.asarray(unlabelled).sum())))
     own = jax.tree.map(np.asarray, own)
@@ -271,6 +358,9 @@ def evaluate_trees(
             n_test_pairs=n_test_pairs,
             pairing=pairing,
             fidelity_shifted_pairs=float(fid_shifted[m]) if pairing == "next_state" else None,
+            fidelity_definition="tolerance" if env.continuous else "exact",
+            fidelity_tolerance=tolerance if env.continuous else None,
+            **{name: float(values[m]) for name, values in continuous.items()},
         )
         out.append(Evaluated(record, test_set, expert_episodes, tree_episodes))
     return out
@@ -287,6 +377,7 @@ def evaluate_tree(
     test_set: Trajectories | None = None,
     pairing: str | None = None,
     replicate: int = 0,
+    tolerance: float | None = None,
 ) -> Evaluated:
     """Evaluate one tree (or :class:`~gailjax.algorithms.Extraction`) by the protocol.
 
@@ -295,8 +386,11 @@ def evaluate_tree(
     the fidelity test set, unless ``test_set`` is given. ``pairing`` defaults to the
     extraction's. Pass the seed the tree was extracted with: its evaluation and test episodes
     are then independent of every episode the algorithm trained or selected on.
+    ``tolerance`` (continuous actions) defaults to the extraction's config, else 10%.
     """
     seed = check_seed(seed)
+    if tolerance is None:
+        tolerance = getattr(tree, "config", {}).get("tolerance") or metrics.DEFAULT_TOLERANCE
     if pairing is None:
         pairing = getattr(tree, "config", {}).get("pairing", "state")
     if test_set is None:
@@ -309,5 +403,6 @@ def evaluate_tree(
         test_set,
         n_episodes=n_episodes,
         pairing=pairing,
+        tolerance=tolerance,
     )
     return evaluated

@@ -34,6 +34,7 @@ from gailjax.algorithms.base import (
     IterativeConfig,
     ScheduleConfig,
     extraction_from_candidates,
+    require_discrete,
     setting,
 )
 from gailjax.envs import EnvSpec
@@ -99,6 +100,12 @@ def aggrevate(
     """
     config = AggreVaTeConfig.build(config, **settings)
     env = envs_lib.make(env)
+    require_discrete(
+        env,
+        "aggrevate",
+        "AggreVaTe branches into every action and fits a cost-sensitive classifier over them, "
+        "which needs a finite set of actions",
+    )
     check_expert_for_env(expert, env)
     iterations, n_rollins = config.iterations, config.n_rollins
     keys = protocol.algorithm_keys(seed)

@@ -15,6 +15,7 @@ from typing import Any
 from sklearn.tree import DecisionTreeClassifier
 
 from gailjax import checks
+from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError, GailjaxSettingError, GailjaxTypeError
 from gailjax.metrics import ReturnStats
 from gailjax.policies import Policy
@@ -173,6 +174,9 @@ class Extraction:
     expert_data: Dataset | None = None  # the final expert data set (state, expert action)
     # returns of the expert episodes the algorithm started from (the paper's columns H, I)
     expert_data_returns: tuple[float, ...] = ()
+    # continuous actions: the box a regression tree's actions are clipped to (None: discrete)
+    action_low: tuple[float, ...] | None = None
+    action_high: tuple[float, ...] | None = None
 
     @property
     def selected(self) -> Candidate:
@@ -181,7 +185,41 @@ class Extraction:
 
     @property
     def policy(self) -> Policy:
-        return as_policy(self.arrays, name=f"{self.algorithm} tree")
+        return as_policy(
+            self.arrays,
+            name=f"{self.algorithm} tree",
+            action_low=self.action_low,
+            action_high=self.action_high,
+        )
+
+
+def tree_kind(env: EnvSpec) -> str:
+    """The scikit-learn tree that acts in ``env``: a classifier (discrete actions) or a
+    regressor (continuous actions, one output per action dimension)."""
+    return "regressor" if env.continuous else "classifier"
+
+
+def tree_policy(env: EnvSpec, arrays: TreeArrays, name: str = "tree") -> Policy:
+    """A compiled tree as a policy of ``env``: a regression tree clipped to its action box."""
+    if env.continuous:
+        return as_policy(arrays, name, action_low=env.action_low, action_high=env.action_high)
+    return as_policy(arrays, name)
+
+
+def action_box(env: EnvSpec) -> dict[str, Any]:
+    """The :class:`Extraction` fields of ``env``'s action box (empty for discrete actions)."""
+    if not env.continuous:
+        return {}
+    return {"action_low": env.action_low, "action_high": env.action_high}
+
+
+def require_discrete(env: EnvSpec, algorithm: str, reason: str) -> None:
+    """Refuse continuous actions for ``algorithm``, saying why and what to use instead."""
+    if env.continuous:
+        raise GailjaxError(
+            f"{algorithm}: {env.name} has continuous actions, and {reason}; extract with "
+            "bc or dagger, which work on continuous actions"
+        )
 
 
 def best_candidate(candidates) -> int:
@@ -200,6 +238,8 @@ def extraction_from_candidates(
     history=(),
     best: int | None = None,
     expert_data_returns=(),
+    action_low=None,
+    action_high=None,
 ) -> Extraction:
     """The :class:`Extraction` that returns candidate ``best`` (default: the best by reward)."""
     candidates = tuple(candidates)
@@ -216,4 +256,6 @@ def extraction_from_candidates(
         history=tuple(history),
         expert_data=expert_data,
         expert_data_returns=tuple(float(r) for r in expert_data_returns),
+        action_low=action_low,
+        action_high=action_high,
     )

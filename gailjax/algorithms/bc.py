@@ -1,4 +1,5 @@
-"""Behavioural cloning: fit a tree on the (state, expert action) pairs of expert episodes."""
+"""Behavioural cloning: fit a tree on the (state, expert action) pairs of expert episodes (a
+classifier on discrete actions, a regressor on continuous ones)."""
 
 from __future__ import annotations
 
@@ -6,7 +7,14 @@ import dataclasses
 
 from gailjax import envs as envs_lib
 from gailjax import protocol, trees
-from gailjax.algorithms.base import Candidate, Extraction, TreeConfig, setting
+from gailjax.algorithms.base import (
+    Candidate,
+    Extraction,
+    TreeConfig,
+    action_box,
+    setting,
+    tree_kind,
+)
 from gailjax.envs import EnvSpec
 from gailjax.policies import Policy, check_expert_for_env
 from gailjax.rollout import PAIRINGS, rollout, to_dataset
@@ -64,6 +72,7 @@ def behavioural_cloning(
         max_depth=config.depth,
         ccp_alpha=config.ccp_alpha,
         random_state=random_state,
+        kind=tree_kind(env),
     )
     arrays = trees.compile_tree(tree)
     return Extraction(
@@ -81,4 +90,5 @@ def behavioural_cloning(
         },
         expert_data=data,
         expert_data_returns=tuple(float(r) for r in traj.returns),
+        **action_box(env),
     )

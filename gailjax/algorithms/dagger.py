@@ -12,6 +12,9 @@ Every refitted tree is evaluated on fresh episodes of the selection stream; the 
 best mean return is returned. The first batch is the expert's episodes of the run's
 ``expert_data`` key (the episodes BC with the same seed fits on), later roll-ins come from the
 training stream (:mod:`gailjax.protocol`).
+
+Continuous actions: the same loop with a regression tree (clipped to the action box) and the
+expert's deterministic action as the label; the mixture's coin picks one policy's action.
 """
 
 from __future__ import annotations
@@ -28,8 +31,11 @@ from gailjax.algorithms.base import (
     Extraction,
     IterativeConfig,
     ScheduleConfig,
+    action_box,
     extraction_from_candidates,
     setting,
+    tree_kind,
+    tree_policy,
 )
 from gailjax.envs import EnvSpec
 from gailjax.metrics import evaluate, label_states
@@ -64,12 +70,12 @@ def dagger(
     check_expert_for_env(expert, env)
     keys = protocol.algorithm_keys(seed)
     states, labels, candidates, history = [], [], [], []
-    tree_policy = None
+    current = None
     for i in range(config.iterations):
         key_roll = keys.expert_data if i == 0 else jax.random.fold_in(keys.training, i)
         key_eval = jax.random.fold_in(keys.selection, i)
         beta_i = config.beta_at(i, config.iterations)
-        policy = expert if tree_policy is None else mixture(expert, tree_policy, beta_i)
+        policy = expert if current is None else mixture(expert, current, beta_i)
         traj = rollout(env, policy, key_roll, config.episodes_per_iteration)
         if i == 0:
             expert_returns = np.asarray(traj.returns)
@@ -84,10 +90,11 @@ def dagger(
             max_depth=config.depth,
             ccp_alpha=config.ccp_alpha,
             random_state=seed,
+            kind=tree_kind(env),
         )
         arrays = trees.compile_tree(tree, config.depth)
-        tree_policy = trees.as_policy(arrays)
-        stats = evaluate(env, tree_policy, key_eval, config.selection_episodes)
+        current = tree_policy(env, arrays)
+        stats = evaluate(env, current, key_eval, config.selection_episodes)
         candidates.append(Candidate(f"iteration {i + 1}", tree, arrays, stats))
         history.append(
             {"iteration": i + 1, "beta": beta_i, "n_pairs": len(data), "reward": stats.mean}
@@ -100,4 +107,5 @@ def dagger(
         expert_data=data,
         history=history,
         expert_data_returns=expert_returns,
+        **action_box(env),
     )

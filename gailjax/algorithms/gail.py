@@ -48,6 +48,7 @@ from gailjax.algorithms.base import (
     Extraction,
     TreeConfig,
     extraction_from_candidates,
+    require_discrete,
     selection_episodes_setting,
     setting,
 )
@@ -236,6 +237,12 @@ def gail_group(
     members = [(c, int(s)) for c, s in members]
     configs = [c for c, _ in members]
     _check_group(configs)
+    require_discrete(
+        env,
+        "gail",
+        "gailjax's GAIL is not yet implemented for them (its discriminator's action input, "
+        "generator sampling and acceptance assume a finite set of actions)",
+    )
     check_expert_for_env(expert, env)
     if any(c.uses_cost for c in configs):
         costs_lib.check_expert_has_values(expert, "sample_with_cost / discriminate_with_cost")

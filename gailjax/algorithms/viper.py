@@ -30,6 +30,7 @@ from gailjax.algorithms.base import (
     Extraction,
     IterativeConfig,
     extraction_from_candidates,
+    require_discrete,
     setting,
 )
 from gailjax.envs import EnvSpec
@@ -98,6 +99,13 @@ def viper(
     """
     config = VIPERConfig.build(config, **settings)
     env = envs_lib.make(env)
+    require_discrete(
+        env,
+        "viper",
+        "VIPER's weight max_a Q(s, a) - min_a Q(s, a) and its reduction to a weighted "
+        "classification need a finite set of actions (a continuous version would need the "
+        "critic's spread over the action box and a regression loss VIPER's bound does not cover)",
+    )
     check_expert_for_env(expert, env)
     costs_lib.check_expert_has_values(expert, "VIPER's Q-gap weights")
     depth, n_batch, iterations = config.depth, config.episodes_per_iteration, config.iterations

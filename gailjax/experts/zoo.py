@@ -1,4 +1,6 @@
-"""The expert zoo: one trained DQN per environment, shipped inside the package.
+"""The expert zoo: one trained expert per environment, shipped inside the package: a double
+DQN for each discrete environment, a TD3 actor-critic (:mod:`gailjax.experts.td3`) for each
+continuous one.
 
 Each expert is two files: ``<env>.msgpack`` (the network's parameters, flax serialization) and
 ``<env>.json`` (environment, network, training seed and config, and the return measured over
@@ -18,6 +20,7 @@ import jax.numpy as jnp
 from gailjax import envs as envs_lib
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError, GailjaxFileNotFoundError
+from gailjax.experts import td3
 from gailjax.experts.dqn import DQNConfig, DQNResult, QNetwork, network_expert, train
 from gailjax.files import read_json, write_atomic
 from gailjax.metrics import evaluate
@@ -26,6 +29,7 @@ from gailjax.provenance import versions
 
 ZOO_DIR = Path(__file__).resolve().parent / "zoo"
 FORMAT = "gailjax-dqn-expert/1"
+TD3_FORMAT = "gailjax-td3-expert/1"
 EVAL_EPISODES = 100
 EVAL_SEED = 2024  # the evaluation recorded in the metadata; tests re-evaluate on other seeds
 PRECISE_EVAL_EPISODES = 1000  # recorded too: Acrobot and MountainCar returns are noisy
@@ -80,11 +84,29 @@ ZOO_CONFIGS: dict[str, tuple[DQNConfig, int]] = {
 }
 
 
-def zoo_config(env_name: str) -> tuple[DQNConfig, int]:
+# The continuous environments' TD3 experts: configurations and seeds.
+TD3_ZOO_CONFIGS: dict[str, tuple[td3.TD3Config, int]] = {
+    "Pendulum-v1": (td3.TD3Config(total_steps=20_000, n_evals=10), 0),
+    "MountainCarContinuous-v0": (
+        td3.TD3Config(
+            total_steps=60_000,
+            n_envs=8,
+            n_evals=10,
+            learning_starts=10_000,
+            noise_correlation=0.98,
+            exploration_noise=0.5,
+        ),
+        0,
+    ),
+}
+
+
+def zoo_config(env_name: str) -> tuple[DQNConfig | td3.TD3Config, int]:
+    if env_name in TD3_ZOO_CONFIGS:
+        return TD3_ZOO_CONFIGS[env_name]
     if env_name not in ZOO_CONFIGS:
-        raise GailjaxError(
-            f"env: no zoo expert for {env_name!r}; the zoo has {', '.join(ZOO_CONFIGS)}"
-        )
+        known = ", ".join([*ZOO_CONFIGS, *TD3_ZOO_CONFIGS])
+        raise GailjaxError(f"env: no zoo expert for {env_name!r}; the zoo has {known}")
     return ZOO_CONFIGS[env_name]
 
 
@@ -102,26 +124,46 @@ def metadata_path(path: str | Path) -> Path:
     return Path(path).with_suffix(".json")
 
 
-def save(path: str | Path, env: EnvSpec, result: DQNResult, config: DQNConfig, seed: int) -> dict:
+def save(
+    path: str | Path,
+    env: EnvSpec,
+    result: DQNResult | td3.TD3Result,
+    config: DQNConfig | td3.TD3Config,
+    seed: int,
+) -> dict:
     """Evaluate ``result``'s expert over 100 episodes and write ``path`` + its metadata JSON."""
     path = Path(path)
     if path.suffix != ".msgpack":
         raise GailjaxError(f"out: expert files end in .msgpack, got {path.name!r}")
     stats = evaluate(env, result.expert, EVAL_SEED, EVAL_EPISODES)
     precise = evaluate(env, result.expert, EVAL_SEED + 1, PRECISE_EVAL_EPISODES)
-    module = result.module
-    meta = {
-        "format": FORMAT,
-        "env": env.name,
-        "network": {
+    if isinstance(result, td3.TD3Result):
+        actor = result.actor
+        fmt, algorithm = TD3_FORMAT, "TD3"
+        network = {
+            "type": "TD3 actor + twin critic",
+            "action_low": list(actor.action_low),
+            "action_high": list(actor.action_high),
+            "hidden": list(actor.hidden),
+            "obs_offset": None if actor.obs_offset is None else list(actor.obs_offset),
+            "obs_scale": None if actor.obs_scale is None else list(actor.obs_scale),
+        }
+    else:
+        module = result.module
+        fmt, algorithm = FORMAT, "double DQN"
+        network = {
             "type": "QNetwork",
             "n_actions": module.n_actions,
             "hidden": list(module.hidden),
             "obs_offset": None if module.obs_offset is None else list(module.obs_offset),
             "obs_scale": None if module.obs_scale is None else list(module.obs_scale),
-        },
+        }
+    meta = {
+        "format": fmt,
+        "env": env.name,
+        "network": network,
         "training": {
-            "algorithm": "double DQN",
+            "algorithm": algorithm,
             "seed": seed,
             "config": config.to_dict(),
             "seconds": result.seconds,
@@ -146,8 +188,10 @@ def read_metadata(path: str | Path) -> dict:
             "metadata beside it (as written by `gailjax train-expert`)"
         )
     meta = read_json(meta_file, "expert")
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise GailjaxError(f"expert: {meta_file} is not a gailjax expert (format {FORMAT!r})")
+    if not isinstance(meta, dict) or meta.get("format") not in (FORMAT, TD3_FORMAT):
+        raise GailjaxError(
+            f"expert: {meta_file} is not a gailjax expert (format {FORMAT!r} or {TD3_FORMAT!r})"
+        )
     return meta
 
 
@@ -159,6 +203,8 @@ def load(path: str | Path) -> Expert:
     meta = read_metadata(path)
     env = envs_lib.make(meta["env"])
     net = meta["network"]
+    if meta["format"] == TD3_FORMAT:
+        return _load_td3(path, meta, env)
     module = QNetwork(
         n_actions=int(net["n_actions"]),
         hidden=tuple(net["hidden"]),
@@ -174,13 +220,33 @@ def load(path: str | Path) -> Expert:
     return network_expert(module, params, env, name=name)
 
 
+def _load_td3(path: Path, meta: dict, env: EnvSpec):
+    net = meta["network"]
+    if (tuple(net["action_low"]), tuple(net["action_high"])) != (env.action_low, env.action_high):
+        raise GailjaxError(f"expert: {path}'s action bounds do not match {env.name}'s")
+    actor, critic = td3.make_networks(env, net)
+    obs0 = jnp.zeros(env.obs_dim, jnp.float32)
+    template = {
+        "actor": actor.init(jax.random.key(0), obs0),
+        "critic": critic.init(
+            jax.random.key(0), obs0, jnp.zeros(env.action_dim), method=td3.TwinCritic.both
+        ),
+    }
+    try:
+        params = flax.serialization.from_bytes(template, path.read_bytes())
+    except (ValueError, KeyError) as err:
+        raise GailjaxError(f"expert: {path} does not match its metadata's network: {err}") from err
+    name = f"TD3 expert {meta['env']} (seed {meta['training']['seed']})"
+    return td3.network_expert(actor, critic, params, env, name=name)
+
+
 SB3_PREFIX = "sb3:"
 
 
 def resolve_expert(spec: str, env: str | EnvSpec, vecnormalize: str | Path | None = None):
-    """``"zoo"`` (the shipped DQN), ``"controller"`` (closed-form), a ``.msgpack`` path, or
-    ``"sb3:PATH.zip"`` (a Stable-Baselines3 model, with its ``vecnormalize`` statistics if the
-    model was trained under VecNormalize)."""
+    """``"zoo"`` (the shipped DQN or TD3 expert), ``"controller"`` (closed-form), a ``.msgpack``
+    path, or ``"sb3:PATH.zip"`` (a Stable-Baselines3 model, with its ``vecnormalize``
+    statistics if the model was trained under VecNormalize)."""
     env = envs_lib.make(env)
     if spec.startswith(SB3_PREFIX):
         from gailjax.experts.sb3 import expert_from_sb3
@@ -224,7 +290,8 @@ def train_and_save(
     env = envs_lib.make(env_name)
     config, zoo_seed = zoo_config(env.name)
     if overrides:
-        config = DQNConfig(**{**config.to_dict(), **overrides})
+        config = type(config)(**{**config.to_dict(), **overrides})
     seed = zoo_seed if seed is None else seed
-    result = train(env, config, seed, progress=progress)
+    trainer = td3.train if env.continuous else train
+    result = trainer(env, config, seed, progress=progress)
     return save(path, env, result, config, seed)
