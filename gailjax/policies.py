@@ -561,12 +561,23 @@ class _NumpyCritic:
     name: str
 
     def from_callback(self, obs, action):
-        try:
-            q = np.asarray(self.fn(np.asarray(obs, np.float32), np.asarray(action, np.float32)))
-            return q.astype(np.float32).reshape(np.shape(obs)[:-1])
+        obs, action = np.asarray(obs, np.float32), np.asarray(action, np.float32)
+        batch = np.shape(obs)[:-1]
+        try:  # always a batch [B, ...] for the user's function, even for one state
+            flat_obs = obs.reshape(-1, obs.shape[-1])
+            flat_action = np.broadcast_to(action, (*batch, action.shape[-1])).reshape(
+                flat_obs.shape[0], -1
+            )
+            q = np.asarray(self.fn(flat_obs, flat_action), dtype=np.float32)
+            if q.shape != (flat_obs.shape[0],):
+                raise GailjaxError(
+                    f"critic of {self.name!r}: expected Q of shape ({flat_obs.shape[0]},) for "
+                    f"{flat_obs.shape[0]} states, got {q.shape}"
+                )
+            return q.reshape(batch)
         except Exception as err:  # the user's function: anything can go wrong in it
             _HOST_ERRORS[self.name] = f"{type(err).__name__}: {err}"
-            return np.full(np.shape(obs)[:-1], np.nan, np.float32)
+            return np.full(batch, np.nan, np.float32)
 
     def __call__(self, params, obs, action):
         del params

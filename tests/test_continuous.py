@@ -1,0 +1,267 @@
+"""Continuous actions end to end: the expert contract (BYO and zoo), the TD3 trainer, the
+tolerance fidelity with mean absolute error and R^2, BC and DAgger with regression trees, the
+protocol's record and `gailjax extract --env Pendulum-v1`."""
+
+import json
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from sklearn.metrics import r2_score
+from sklearn.tree import DecisionTreeRegressor
+
+import gailjax as gj
+from gailjax import cli, envs, metrics, policies, protocol, trees
+from gailjax.experts import td3, zoo
+
+PENDULUM_BOX = dict(action_low=(-2.0,), action_high=(2.0,))
+
+
+def _torque(obs):
+    return -3.0 * obs[1:2] - 0.5 * obs[2:3]  # unclipped: the expert clips it
+
+
+def _q(obs, action):
+    return -jnp.sum((action - _torque(obs)) ** 2)
+
+
+# --- the expert contract --------------------------------------------------------------------------
+
+
+class _Actor(nn.Module):
+    @nn.compact
+    def __call__(self, obs):
+        return nn.Dense(1, use_bias=False)(obs)
+
+
+def test_byo_continuous_experts_act_alike_and_clip_to_the_box():
+    states = np.random.default_rng(0).normal(size=(64, 3)).astype(np.float32) * 3
+    from_jax = policies.continuous_expert_from_function(
+        _torque, obs_dim=3, critic=_q, **PENDULUM_BOX
+    )
+    kernel = jnp.array([[0.0], [-3.0], [-0.5]])
+    from_flax = policies.continuous_expert_from_flax(
+        _Actor(), {"params": {"Dense_0": {"kernel": kernel}}}, obs_dim=3, **PENDULUM_BOX
+    )
+    from_numpy = policies.continuous_expert_from_numpy(
+        lambda b: -3.0 * b[:, 1:2] - 0.5 * b[:, 2:3],
+        obs_dim=3,
+        critic=lambda o, a: -np.sum((a - (-3.0 * o[:, 1:2] - 0.5 * o[:, 2:3])) ** 2, axis=1),
+        **PENDULUM_BOX,
+    )
+    expected = np.clip(-3.0 * states[:, 1:2] - 0.5 * states[:, 2:3], -2, 2)
+    assert np.abs(expected).max() == 2.0  # some actions are clipped
+    for expert in (from_jax, from_flax, from_numpy):
+        assert expert.kind == "continuous" and expert.action_dim == 1
+        got = gj.metrics.label_states(expert, states)
+        np.testing.assert_allclose(got, expected, rtol=1e-6, atol=1e-6)
+    a = jnp.array([0.5])
+    for expert in (from_jax, from_numpy):
+        assert expert.has_critic
+        np.testing.assert_allclose(
+            float(expert.q_value(jnp.asarray(states[0]), a)),
+            -float(np.sum((0.5 - (-3.0 * states[0, 1] - 0.5 * states[0, 2])) ** 2)),
+            rtol=1e-5,
+        )
+    assert not from_flax.has_critic
+    with pytest.raises(ValueError, match="has no critic Q"):
+        from_flax.q_value(jnp.zeros(3), a)
+
+
+def test_bad_continuous_experts_are_named_errors():
+    with pytest.raises(ValueError, match=r"expected an action of shape \(1,\) per state"):
+        policies.continuous_expert_from_function(lambda o: o[:2], obs_dim=3, **PENDULUM_BOX)
+    with pytest.raises(ValueError, match="low < high"):
+        policies.continuous_expert_from_function(
+            _torque, obs_dim=3, action_low=(1.0,), action_high=(-1.0,)
+        )
+    wrong_box = policies.continuous_expert_from_function(
+        _torque, obs_dim=3, action_low=(-1.0,), action_high=(1.0,)
+    )
+    with pytest.raises(ValueError, match="Pendulum-v1's actions are in"):
+        gj.behavioural_cloning("Pendulum-v1", wrong_box)
+    with pytest.raises(ValueError, match="has discrete actions, but Pendulum-v1 has continuous"):
+        gj.behavioural_cloning("Pendulum-v1", gj.zoo_expert("CartPole-v1"))
+
+
+# --- the tolerance fidelity, mean absolute error and R^2 ------------------------------------------
+
+
+def test_action_agreement_by_hand_and_against_sklearn():
+    states = np.zeros((5, 3), np.float32)
+    states[:, 0] = np.arange(5)
+    tree = trees.fit(states, [-2.0, -2.0, 1.0, 1.0, 1.0], max_depth=1, kind="regressor")
+    policy = trees.as_policy(tree, **PENDULUM_BOX)  # acts -2, -2, 1, 1, 1
+    expert_actions = np.array([[-1.7], [-1.5], [1.0], [1.45], [0.0]], np.float32)
+    # range 4: tolerance 0.1 -> 0.4; errors 0.3, 0.5, 0, 0.45, 1.0
+    agree = metrics.action_agreement(policy, states, expert_actions, **PENDULUM_BOX)
+    assert agree.fidelity == pytest.approx(2 / 5)
+    assert agree.mean_abs_error == pytest.approx((0.3 + 0.5 + 0 + 0.45 + 1.0) / 5, rel=1e-6)
+    predicted = np.array([[-2.0], [-2.0], [1.0], [1.0], [1.0]])
+    assert agree.r2 == pytest.approx(r2_score(expert_actions, predicted), rel=1e-5)
+    wider = metrics.action_agreement(
+        policy, states, expert_actions, tolerance=0.125, **PENDULUM_BOX
+    )
+    assert wider.fidelity == pytest.approx(4 / 5)  # 0.5 <= 4 * 0.125 now counts too
+    mask = np.array([True, True, False, False, False])
+    masked = metrics.action_agreement(
+        policy, states[None], expert_actions[None], mask[None], **PENDULUM_BOX
+    )
+    assert masked.fidelity == pytest.approx(1 / 2)
+    with pytest.raises(ValueError, match="tolerance: expected a fraction"):
+        metrics.action_agreement(policy, states, expert_actions, tolerance=0, **PENDULUM_BOX)
+    with pytest.raises(ValueError, match="expert_actions: expected shape"):
+        metrics.action_agreement(policy, states, expert_actions[:, 0], **PENDULUM_BOX)
+
+
+def test_two_action_dimensions_must_all_be_within_tolerance():
+    states = np.zeros((2, 2), np.float32)
+    policy = policies.from_function(lambda obs: jnp.array([0.0, 0.0]))
+    expert_actions = np.array([[0.05, 0.05], [0.05, 0.5]], np.float32)
+    agree = metrics.action_agreement(
+        policy, states, expert_actions, action_low=(-1.0, -1.0), action_high=(1.0, 1.0)
+    )
+    assert agree.fidelity == pytest.approx(0.5)
+
+
+# --- extractors and the protocol ------------------------------------------------------------------
+
+
+def test_bc_fits_a_clipped_regression_tree_and_the_record_names_its_fidelity():
+    expert = gj.controller("Pendulum-v1")
+    ex = gj.behavioural_cloning("Pendulum-v1", expert, depth=2, n_expert_episodes=3, seed=1)
+    assert isinstance(ex.tree, DecisionTreeRegressor) and ex.arrays.is_regressor
+    assert (ex.action_low, ex.action_high) == ((-2.0,), (2.0,))
+    again = gj.behavioural_cloning("Pendulum-v1", expert, depth=2, n_expert_episodes=3, seed=1)
+    for a, b in zip(jax.tree.leaves(ex.arrays), jax.tree.leaves(again.arrays), strict=True):
+        np.testing.assert_array_equal(a, b)
+    rec = protocol.evaluate_tree("Pendulum-v1", expert, ex, seed=1, n_episodes=5).record
+    assert rec.fidelity_definition == "tolerance" and rec.fidelity_tolerance == 0.1
+    d = rec.to_dict()
+    assert d["fidelity_definition"] == "tolerance" and "action range" in d["fidelity_defined_as"]
+    for key in ("mean_abs_error_expert_states", "r2_own_states", "fidelity_tolerance"):
+        assert np.isfinite(d[key])
+    # the record's test-set numbers are the checked public function's
+    test_set = protocol.expert_test_set("Pendulum-v1", expert, 1, 5)
+    agree = metrics.action_agreement(
+        ex.policy, test_set.obs, test_set.actions, test_set.mask, **PENDULUM_BOX
+    )
+    assert rec.fidelity_expert_states == pytest.approx(agree.fidelity, abs=1e-6)
+    assert rec.r2_expert_states == pytest.approx(agree.r2, abs=1e-5)
+    strict = protocol.evaluate_tree(
+        "Pendulum-v1", expert, ex, seed=1, n_episodes=5, tolerance=0.01
+    ).record
+    assert strict.fidelity_expert_states < rec.fidelity_expert_states
+    assert strict.reward.mean == rec.reward.mean  # the same episodes, a stricter count
+
+
+def test_discrete_records_say_exact_and_carry_no_continuous_fields():
+    stats = metrics.return_stats([1.0, 2.0])
+    record = protocol.Evaluation(stats, stats, 0.9, 0.8, 0.1, (0.1,), 2, 10)
+    d = record.to_dict()
+    assert d["fidelity_definition"] == "exact" and not record.continuous
+    assert d["fidelity_defined_as"] == metrics.FIDELITY_DEFINITIONS["exact"]
+    assert "r2_own_states" not in d and "fidelity_tolerance" not in d
+
+
+def test_dagger_on_continuous_actions():
+    ex = gj.dagger(
+        "MountainCarContinuous-v0",
+        gj.controller("MountainCarContinuous-v0"),
+        depth=1,
+        iterations=2,
+        episodes_per_iteration=2,
+        selection_episodes=2,
+    )
+    assert ex.arrays.is_regressor and len(ex.candidates) == 2
+    # the controller is bang-bang on the velocity's sign: one split on it reproduces it
+    assert "car velocity" in trees.rules(
+        ex.arrays, envs.make("MountainCarContinuous-v0").feature_names
+    )
+
+
+@pytest.mark.parametrize(
+    "run, reason",
+    [(gj.viper, "finite set of actions"), (gj.aggrevate, "finite set"), (gj.gail, "not yet")],
+)
+def test_discrete_only_extractors_refuse_continuous_actions_with_the_reason(run, reason):
+    with pytest.raises(ValueError, match=f"has continuous actions, and .*{reason}.*bc or dagger"):
+        run("Pendulum-v1", gj.controller("Pendulum-v1"))
+
+
+# --- TD3 and the zoo ------------------------------------------------------------------------------
+
+TINY = td3.TD3Config(
+    total_steps=256,
+    n_envs=2,
+    n_evals=2,
+    eval_episodes=2,
+    learning_starts=64,
+    batch_size=16,
+    updates_per_step=1,
+    hidden=(8,),
+)
+
+
+@pytest.mark.slow  # compiling the trainer alone takes ~10 s on 2 cores
+def test_td3_same_seed_same_parameters_and_a_critic():
+    a = td3.train("Pendulum-v1", TINY, seed=3)
+    b = td3.train("Pendulum-v1", TINY, seed=3)
+    for x, y in zip(jax.tree.leaves(a.params), jax.tree.leaves(b.params), strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert a.eval_returns.shape == (2,) and a.best_eval_return == a.eval_returns.max()
+    assert a.expert.has_critic and a.expert.action_high == (2.0,)
+    obs, action = jnp.array([1.0, 0.0, 0.0]), jnp.array([0.3])
+    q1, q2 = a.critic.apply(a.params["critic"], obs, action, method=td3.TwinCritic.both)
+    assert float(a.expert.q_value(obs, action)) == pytest.approx(min(float(q1), float(q2)))
+    with pytest.raises(ValueError, match="TD3 trains continuous-action experts"):
+        td3.train("CartPole-v1", TINY)
+
+
+TARGETS = {"Pendulum-v1": -160.0, "MountainCarContinuous-v0": 90.0}
+
+
+@pytest.mark.parametrize("name", envs.CONTINUOUS_ENV_NAMES)
+def test_zoo_td3_experts_meet_their_targets(name):
+    meta = zoo.read_metadata(zoo.zoo_path(name))
+    assert meta["format"] == zoo.TD3_FORMAT and meta["training"]["algorithm"] == "TD3"
+    assert meta["evaluation"]["n_episodes"] == 100 and meta["evaluation"]["mean"] >= TARGETS[name]
+    config, seed = zoo.TD3_ZOO_CONFIGS[name]
+    assert meta["training"]["config"] == json.loads(json.dumps(config.to_dict()))
+    expert = gj.zoo_expert(name)
+    assert isinstance(expert, policies.ContinuousExpert) and expert.has_critic
+    again = metrics.evaluate(name, expert, zoo.EVAL_SEED, 100)  # the recorded episodes
+    assert again.mean == pytest.approx(meta["evaluation"]["mean"], rel=1e-5)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", envs.CONTINUOUS_ENV_NAMES)
+def test_train_expert_reproduces_the_td3_zoo_bit_for_bit(tmp_path, name):
+    path = tmp_path / "expert.msgpack"
+    zoo.train_and_save(name, path)
+    assert path.read_bytes() == zoo.zoo_path(name).read_bytes()
+
+
+# --- the command line -----------------------------------------------------------------------------
+
+
+def test_extract_pendulum_prints_rules_reward_and_both_fidelities(tmp_path, capsys):
+    out = tmp_path / "run"
+    argv = ["extract", "--env", "Pendulum-v1", "--depth", "2", "--n-eval-episodes", "4"]
+    assert cli.main([*argv, "--tolerance", "0.2", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "torque = " in text and "reward (tree)" in text and "reward (expert)" in text
+    assert "within 0.2 x the action range" in text
+    assert "fidelity, expert states" in text and "fidelity, tree's states" in text
+    assert "R^2 of the actions" in text
+    results = json.loads((out / "results.json").read_text())
+    assert results["metrics"]["fidelity_definition"] == "tolerance"
+    assert results["metrics"]["fidelity_tolerance"] == 0.2
+    assert results["evaluation"]["tolerance"] == 0.2
+    back = gj.job.read_tree(out)
+    assert isinstance(back, DecisionTreeRegressor)
+    assert trees.rules(back, results["feature_names"], results["action_names"]) == results["rules"]
+    assert cli.main(["extract", "--tolerance", "0.2", "--out", str(tmp_path / "cp")]) == 2
+    assert "CartPole-v1 has discrete actions" in capsys.readouterr().err
