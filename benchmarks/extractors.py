@@ -7,6 +7,13 @@ with fidelity on 100 expert episodes and on the tree's own states. Not asserted.
 
     python benchmarks/extractors.py                          # depth 3, seed 0, 500 episodes
     python benchmarks/extractors.py --depths 1,2,3 --seeds 0,1
+    python benchmarks/extractors.py --envs continuous --algorithms bc,dagger --depths 1,2,3 \
+        --per-depth                                          # Pendulum, MountainCarContinuous
+
+Continuous actions (``--envs continuous``): regression trees; fidelity is the fraction of states
+where the tree's action is within 10% of the action range of the expert's (the row says so), with
+the mean absolute action error and R^2 beside it. GAIL, VIPER and AggreVaTe refuse continuous
+actions and are skipped there.
 """
 
 from __future__ import annotations
@@ -28,6 +35,7 @@ PUBLISHED_VIPER = {  # the sibling study's VIPER row (depth <= 3): return, fidel
     "MountainCar-v0": (-111.2, 0.971),
     "Acrobot-v1": (-84.3, 0.821),
 }
+CONTINUOUS_ALGORITHMS = ("bc", "dagger")  # the others refuse continuous actions
 ALGORITHMS = {
     "bc": lambda env, e, d, s: behavioural_cloning(env, e, depth=d, n_expert_episodes=10, seed=s),
     "gail": lambda env, e, d, s: gail(
@@ -58,14 +66,26 @@ def main(argv=None) -> int:
         description="BC, GAIL, DAgger, VIPER and AggreVaTe on the same zoo experts.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    parser.add_argument("--envs", default="all", help="comma-separated, or 'all'")
+    parser.add_argument(
+        "--envs",
+        default="all",
+        help="comma-separated, 'all' (the discrete ones) or 'continuous' (Pendulum-v1, "
+        "MountainCarContinuous-v0)",
+    )
     parser.add_argument("--algorithms", default=",".join(ALGORITHMS))
     parser.add_argument("--depths", default="3")
     parser.add_argument("--seeds", default="0")
     parser.add_argument("--episodes", type=int, default=500, help="evaluation episodes (>= 500)")
+    parser.add_argument(
+        "--per-depth",
+        action="store_true",
+        help="one row per depth (the best over --seeds) instead of the best over all depths",
+    )
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
     args = parser.parse_args(argv)
-    names = list(envs.ENV_NAMES) if args.envs == "all" else args.envs.split(",")
+    names = {"all": list(envs.ENV_NAMES), "continuous": list(envs.CONTINUOUS_ENV_NAMES)}.get(
+        args.envs, args.envs.split(",")
+    )
     algos = args.algorithms.split(",")
     depths = [int(d) for d in args.depths.split(",")]
     seeds = [int(s) for s in args.seeds.split(",")]
@@ -76,10 +96,18 @@ def main(argv=None) -> int:
         # the protocol's shared test set; every tree below is measured on it, and on the
         # evaluation episodes of its own seed (independent of its training and selection)
         test_set = protocol.expert_test_set(name, expert, seed=0, n_episodes=100)
-        for algo in algos:
+        continuous = envs.make(name).continuous
+        for algo, depth_group in [
+            (a, group)
+            for a in algos
+            for group in ([[d] for d in depths] if args.per_depth else [depths])
+        ]:
+            if continuous and algo not in CONTINUOUS_ALGORITHMS:
+                print(f"{name:<15} {algo:<10} skipped: discrete actions only", flush=True)
+                continue
             started = time.perf_counter()
             best = None
-            for depth in depths:
+            for depth in depth_group:
                 for seed in seeds:
                     ex = ALGORITHMS[algo](name, expert, depth, seed)
                     bc_score = None
@@ -109,27 +137,52 @@ def main(argv=None) -> int:
                     "n_leaves": ex.arrays.n_leaves,
                     "seconds": seconds,
                     "expert_return": m.expert_reward.mean,  # the same start states
+                    "fidelity_definition": m.fidelity_definition,
+                    "fidelity_tolerance": m.fidelity_tolerance,
+                    "mean_abs_error_expert_states": m.mean_abs_error_expert_states,
+                    "r2_expert_states": m.r2_expert_states,
+                    "mean_abs_error_own_states": m.mean_abs_error_own_states,
+                    "r2_own_states": m.r2_own_states,
                 }
             )
             r = rows[-1]
             print(
                 f"{name:<15} {algo:<10} depth {depth}  {r['return_mean']:8.2f} +- "
-                f"{r['return_ci95']:5.2f}  fidelity {r['fidelity_expert_states']:6.1%}  "
-                f"own {r['fidelity_own_states']:6.1%}  ({seconds:.0f} s)",
+                f"{r['return_ci95']:5.2f}  (expert {r['expert_return']:.2f})  fidelity "
+                f"{r['fidelity_expert_states']:6.1%}  own {r['fidelity_own_states']:6.1%}"
+                + (
+                    f"  within {m.fidelity_tolerance:g} of the range; MAE "
+                    f"{m.mean_abs_error_expert_states:.3f}, R^2 {m.r2_expert_states:.2f}"
+                    if continuous
+                    else ""
+                )
+                + f"  ({seconds:.0f} s)",
                 flush=True,
             )
 
     print(
-        "\n| env | algorithm | depth | return (95% CI) | fidelity | own-state fidelity | "
-        "published VIPER |"
+        "\n| env | algorithm | depth | return (95% CI) | expert return | fidelity | "
+        "own-state fidelity | fidelity definition | MAE / R^2 (expert states) | published VIPER |"
     )
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        pr, pf = PUBLISHED_VIPER[r["env"]]
+        published = PUBLISHED_VIPER.get(r["env"])
+        shown = "-" if published is None else f"{published[0]} / {published[1]:.1%}"
+        definition = (
+            "exact match"
+            if r["fidelity_definition"] == "exact"
+            else f"within {r['fidelity_tolerance']:g} x range"
+        )
+        errors = (
+            "-"
+            if r["r2_expert_states"] is None
+            else f"{r['mean_abs_error_expert_states']:.3f} / {r['r2_expert_states']:.2f}"
+        )
         print(
             f"| {r['env']} | {r['algorithm']} | {r['depth']} | {r['return_mean']:.2f} ± "
-            f"{r['return_ci95']:.2f} | {r['fidelity_expert_states']:.1%} | "
-            f"{r['fidelity_own_states']:.1%} | {pr} / {pf:.1%} |"
+            f"{r['return_ci95']:.2f} | {r['expert_return']:.2f} | "
+            f"{r['fidelity_expert_states']:.1%} | {r['fidelity_own_states']:.1%} | "
+            f"{definition} | {errors} | {shown} |"
         )
     info = machine_info()
     args.out.parent.mkdir(parents=True, exist_ok=True)

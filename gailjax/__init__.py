@@ -28,12 +28,14 @@ from gailjax.algorithms import (
     gail,
     viper,
 )
-from gailjax.envs import ENV_NAMES, EnvSpec, make
+from gailjax.envs import ALL_ENV_NAMES, CONTINUOUS_ENV_NAMES, ENV_NAMES, EnvSpec, make
 from gailjax.experts import expert_from_sb3, zoo_expert
 from gailjax.export import to_gymnasium_policy
 from gailjax.job import Result, extract
 from gailjax.metrics import (
+    ActionAgreement,
     ReturnStats,
+    action_agreement,
     evaluate,
     fidelity,
     fidelity_batch,
@@ -41,8 +43,12 @@ from gailjax.metrics import (
     trajectory_similarity,
 )
 from gailjax.policies import (
+    ContinuousExpert,
     Expert,
     Policy,
+    continuous_expert_from_flax,
+    continuous_expert_from_function,
+    continuous_expert_from_numpy,
     controller,
     expert_from_flax,
     expert_from_function,
@@ -57,7 +63,15 @@ __version__ = "0.1.0"
 
 __all__ = [
     "ALGORITHMS",
+    "ALL_ENV_NAMES",
+    "CONTINUOUS_ENV_NAMES",
     "ENV_NAMES",
+    "ActionAgreement",
+    "ContinuousExpert",
+    "action_agreement",
+    "continuous_expert_from_flax",
+    "continuous_expert_from_function",
+    "continuous_expert_from_numpy",
     "AggreVaTeConfig",
     "BCConfig",
     "Candidate",
