@@ -12,8 +12,8 @@ with fidelity on 100 expert episodes and on the tree's own states. Not asserted.
 
 Continuous actions (``--envs continuous``): regression trees; fidelity is the fraction of states
 where the tree's action is within 10% of the action range of the expert's (the row says so), with
-the mean absolute action error and R^2 beside it. GAIL, VIPER and AggreVaTe refuse continuous
-actions and are skipped there.
+the mean absolute action error and R^2 beside it. GAIL and AggreVaTe refuse continuous actions
+and are skipped there; VIPER weighs states by the zoo TD3 expert's critic.
 """
 
 from __future__ import annotations
@@ -35,9 +35,12 @@ PUBLISHED_VIPER = {  # the sibling study's VIPER row (depth <= 3): return, fidel
     "MountainCar-v0": (-111.2, 0.971),
     "Acrobot-v1": (-84.3, 0.821),
 }
-CONTINUOUS_ALGORITHMS = ("bc", "dagger")  # the others refuse continuous actions
+CONTINUOUS_ALGORITHMS = ("bc", "dagger", "viper")  # GAIL and AggreVaTe refuse them
+PRUNING: dict = {}  # --ccp-alpha: the pruning of every fit (default: each config's own)
 ALGORITHMS = {
-    "bc": lambda env, e, d, s: behavioural_cloning(env, e, depth=d, n_expert_episodes=10, seed=s),
+    "bc": lambda env, e, d, s: behavioural_cloning(
+        env, e, depth=d, n_expert_episodes=10, seed=s, **PRUNING
+    ),
     "gail": lambda env, e, d, s: gail(
         env,
         e,
@@ -50,9 +53,9 @@ ALGORITHMS = {
         ),
         seed=s,
     ),
-    "dagger": lambda env, e, d, s: dagger(env, e, depth=d, seed=s),
-    "viper": lambda env, e, d, s: viper(env, e, depth=d, seed=s),
-    "aggrevate": lambda env, e, d, s: aggrevate(env, e, depth=d, seed=s),
+    "dagger": lambda env, e, d, s: dagger(env, e, depth=d, seed=s, **PRUNING),
+    "viper": lambda env, e, d, s: viper(env, e, depth=d, seed=s, **PRUNING),
+    "aggrevate": lambda env, e, d, s: aggrevate(env, e, depth=d, seed=s, **PRUNING),
 }
 
 
@@ -81,8 +84,17 @@ def main(argv=None) -> int:
         action="store_true",
         help="one row per depth (the best over --seeds) instead of the best over all depths",
     )
+    parser.add_argument(
+        "--ccp-alpha",
+        type=float,
+        default=None,
+        help="cost-complexity pruning of every fit (default: each config's, the paper's 0.013; "
+        "for regression trees it is in squared action units, where 0.013 prunes most splits)",
+    )
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
     args = parser.parse_args(argv)
+    if args.ccp_alpha is not None:
+        PRUNING["ccp_alpha"] = args.ccp_alpha
     names = {"all": list(envs.ENV_NAMES), "continuous": list(envs.CONTINUOUS_ENV_NAMES)}.get(
         args.envs, args.envs.split(",")
     )

@@ -12,6 +12,11 @@ Three definitions, by name, all computed from an :class:`~gailjax.policies.Exper
   all -1), and unbounded where the Q-values sum to nearly zero (infinite or NaN at exactly 0;
   as a sampling weight such a state gets 0, see :func:`sampling_weights`). The discriminator
   sees it unnormalised, as at the paper's commit.
+
+Continuous actions (a :class:`~gailjax.policies.ContinuousExpert` with a critic): the analogue
+of ``"viper"`` over the action box, ``c(s) = max_{a in G} Q(s, a) - min_{a in G} Q(s, a)`` on a
+fixed set ``G`` of actions spread over the box (:func:`action_grid`): how much acting badly can
+cost in ``s``, by the expert's own critic (:func:`critic_spreads`).
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ import jax.numpy as jnp
 
 from gailjax.errors import GailjaxError
 from gailjax.hashing import uniform_at
-from gailjax.policies import Expert, Policy
+from gailjax.policies import ContinuousExpert, Expert, Policy
 
 COST_FORMULAS = ("viper", "paper_text", "paper_code")
 
@@ -69,6 +74,42 @@ def draw_with_replacement(key: jax.Array, weights: jax.Array, n_draws: int) -> j
     cdf = jnp.cumsum(weights)
     u = uniform_at(key, jnp.arange(n_draws)).astype(cdf.dtype) * cdf[-1]
     return jnp.minimum(jnp.searchsorted(cdf, u, side="right"), weights.shape[0] - 1)
+
+
+GRID_PER_DIMENSION = 11  # one action dimension: 11 evenly spaced actions, the bounds included
+GRID_SAMPLES = 64  # several dimensions: the box's corners' midpoints are not enough; draw
+
+
+def action_grid(expert: ContinuousExpert) -> jax.Array:
+    """The fixed actions ``G [K, action_dim]`` a critic's spread is taken over: evenly spaced
+    for one action dimension, else ``GRID_SAMPLES`` uniform draws from a fixed key."""
+    low = jnp.asarray(expert.action_low, jnp.float32)
+    high = jnp.asarray(expert.action_high, jnp.float32)
+    if expert.action_dim == 1:
+        return jnp.linspace(low, high, GRID_PER_DIMENSION)
+    unit = jax.random.uniform(jax.random.key(0), (GRID_SAMPLES, expert.action_dim))
+    return low + unit * (high - low)
+
+
+def critic_spreads(expert: ContinuousExpert, states: jax.Array) -> jax.Array:
+    """``max_{a in G} Q(s, a) - min_{a in G} Q(s, a)`` for each of ``states [N, obs_dim]``."""
+    grid = action_grid(expert)
+
+    def spread(obs):
+        q = jax.vmap(lambda a: expert.q_value(obs, a))(grid)
+        return q.max() - q.min()
+
+    return jax.vmap(spread)(states)
+
+
+def check_expert_has_critic(expert: Policy, why: str) -> ContinuousExpert:
+    if not isinstance(expert, ContinuousExpert) or not expert.has_critic:
+        raise GailjaxError(
+            f"expert: {why} needs the expert's critic Q(s, a), but {expert.name!r} has none; "
+            "give one (critic=... in gailjax.continuous_expert_from_function / _flax / "
+            "_numpy; the zoo's TD3 experts have theirs), or extract with bc or dagger"
+        )
+    return expert
 
 
 def check_expert_has_values(expert: Policy, why: str) -> Expert:

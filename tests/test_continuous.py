@@ -182,10 +182,31 @@ def test_dagger_on_continuous_actions():
     )
 
 
-@pytest.mark.parametrize(
-    "run, reason",
-    [(gj.viper, "finite set of actions"), (gj.aggrevate, "finite set"), (gj.gail, "not yet")],
-)
+def test_critic_spread_by_hand_and_viper_on_continuous_actions():
+    from gailjax import costs
+
+    expert = policies.continuous_expert_from_function(_torque, obs_dim=3, critic=_q, **PENDULUM_BOX)
+    grid = np.asarray(costs.action_grid(expert))
+    np.testing.assert_allclose(grid[:, 0], np.linspace(-2, 2, 11), atol=1e-6)
+    states = jnp.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.8]])  # torque 0 and -0.4: on the grid
+    # Q = -(a - torque)^2: its max over the grid is 0 (torque is a grid point), its min at the
+    # far bound: -(2 - 0)^2 = -4 and -(2 + 0.4)^2 = -5.76
+    np.testing.assert_allclose(costs.critic_spreads(expert, states), [4.0, 5.76], atol=1e-5)
+    ex = gj.viper(
+        "Pendulum-v1",
+        expert,
+        depth=2,
+        iterations=2,
+        episodes_per_iteration=2,
+        sample_budget=500,
+        selection_episodes=2,
+    )
+    assert ex.arrays.is_regressor and ex.action_high == (2.0,)
+    with pytest.raises(ValueError, match="needs the expert's critic Q"):
+        gj.viper("Pendulum-v1", gj.controller("Pendulum-v1"))
+
+
+@pytest.mark.parametrize("run, reason", [(gj.aggrevate, "finite set"), (gj.gail, "not yet")])
 def test_discrete_only_extractors_refuse_continuous_actions_with_the_reason(run, reason):
     with pytest.raises(ValueError, match=f"has continuous actions, and .*{reason}.*bc or dagger"):
         run("Pendulum-v1", gj.controller("Pendulum-v1"))

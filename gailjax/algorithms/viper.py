@@ -12,6 +12,14 @@ The first batch is the expert's own ``n_batch`` episodes. Each iteration then
 The returned tree is chosen among all iterations' trees by successive halving: evaluate the
 remaining candidates on fresh episodes, keep the better half by mean return, repeat until one
 is left.
+
+Continuous actions: the same loop with a regression tree, the expert's deterministic action as
+the label, and the weight ``w(s) = max_{a in G} Q(s, a) - min_{a in G} Q(s, a)`` from the
+expert's critic over a fixed grid ``G`` of the action box (:func:`gailjax.costs.critic_spreads`):
+VIPER's "how much the choice matters here", with the argmax over a finite set replaced by the
+critic's range over the box. (VIPER's bound is for the 0-1 loss of a classifier; for squared
+error this weighting is the analogous heuristic, not a proved bound.) An expert without a
+critic is refused.
 """
 
 from __future__ import annotations
@@ -29,13 +37,15 @@ from gailjax.algorithms.base import (
     Candidate,
     Extraction,
     IterativeConfig,
+    action_box,
     extraction_from_candidates,
-    require_discrete,
     setting,
+    tree_kind,
+    tree_policy,
 )
 from gailjax.envs import EnvSpec
 from gailjax.metrics import evaluate, label_states
-from gailjax.policies import Policy, check_expert_for_env
+from gailjax.policies import ContinuousExpert, Policy, check_expert_for_env
 from gailjax.rollout import Dataset, rollout
 
 
@@ -52,8 +62,15 @@ class VIPERConfig(IterativeConfig):
 
 
 def q_gap_weights(expert, states) -> np.ndarray:
-    """VIPER's sample weights ``max_a Q(s, a) - min_a Q(s, a)`` for ``states [N, obs_dim]``."""
-    return np.asarray(costs_lib.action_costs(expert, jnp.asarray(states, jnp.float32), "viper"))
+    """VIPER's sample weights ``max_a Q(s, a) - min_a Q(s, a)`` for ``states [N, obs_dim]``
+    (a continuous expert: its critic's spread over the action grid)."""
+    states = jnp.asarray(states, jnp.float32)
+    if isinstance(expert, ContinuousExpert):
+        return np.asarray(_critic_spreads_jit(expert, states))
+    return np.asarray(costs_lib.action_costs(expert, states, "viper"))
+
+
+_critic_spreads_jit = jax.jit(costs_lib.critic_spreads)
 
 
 def resample(key, weights: np.ndarray, budget: int) -> np.ndarray:
@@ -63,7 +80,7 @@ def resample(key, weights: np.ndarray, budget: int) -> np.ndarray:
     return np.asarray(costs_lib.draw_with_replacement(key, w, budget))
 
 
-def successive_halving(env, candidates, key, n_episodes: int):
+def successive_halving(env: EnvSpec, candidates, key, n_episodes: int):
     """Evaluate the remaining candidates on fresh episodes, keep the better half, repeat.
 
     Returns the index of the winner and every candidate's most recent evaluation.
@@ -75,7 +92,7 @@ def successive_halving(env, candidates, key, n_episodes: int):
         key_round = jax.random.fold_in(key, round_)
         for i in alive:
             latest[i] = evaluate(
-                env, trees.as_policy(candidates[i]), jax.random.fold_in(key_round, i), n_episodes
+                env, tree_policy(env, candidates[i]), jax.random.fold_in(key_round, i), n_episodes
             )
         if len(alive) == 1:
             return alive[0], latest
@@ -99,15 +116,11 @@ def viper(
     """
     config = VIPERConfig.build(config, **settings)
     env = envs_lib.make(env)
-    require_discrete(
-        env,
-        "viper",
-        "VIPER's weight max_a Q(s, a) - min_a Q(s, a) and its reduction to a weighted "
-        "classification need a finite set of actions (a continuous version would need the "
-        "critic's spread over the action box and a regression loss VIPER's bound does not cover)",
-    )
     check_expert_for_env(expert, env)
-    costs_lib.check_expert_has_values(expert, "VIPER's Q-gap weights")
+    if env.continuous:
+        costs_lib.check_expert_has_critic(expert, "VIPER's weights (its critic's spread)")
+    else:
+        costs_lib.check_expert_has_values(expert, "VIPER's Q-gap weights")
     depth, n_batch, iterations = config.depth, config.episodes_per_iteration, config.iterations
     keys = protocol.algorithm_keys(seed)
     traj = rollout(env, expert, keys.expert_data, n_batch)
@@ -127,6 +140,7 @@ def viper(
             max_depth=depth,
             ccp_alpha=config.ccp_alpha,
             random_state=seed,
+            kind=tree_kind(env),
         )
         arrays = trees.compile_tree(tree, depth)
         fitted.append(tree)
@@ -138,7 +152,7 @@ def viper(
                 "n_unique_drawn": int(np.unique(draws).size),
             }
         )
-        own = rollout(env, trees.as_policy(arrays), key_roll, n_batch)
+        own = rollout(env, tree_policy(env, arrays), key_roll, n_batch)
         mask = np.asarray(own.mask)
         visited = np.asarray(own.obs)[mask]
         states.append(visited)
@@ -162,4 +176,5 @@ def viper(
         history=history,
         best=best,  # by successive halving, not by the last evaluation alone
         expert_data_returns=np.asarray(traj.returns),
+        **action_box(env),
     )
