@@ -38,9 +38,15 @@ FORMATS = {"python": "policy.py", "c": "policy.c", "json": "policy.json"}
 
 
 def _arrays(tree) -> trees.TreeArrays:
-    if isinstance(tree, DecisionTreeClassifier):
-        return trees.compile_tree(tree)
+    if isinstance(tree, trees.SKLEARN_TREES):
+        tree = trees.compile_tree(tree)
     if isinstance(tree, trees.TreeArrays):
+        if tree.is_regressor:
+            raise GailjaxError(
+                "tree: export writes classifiers (integer actions) only; a regression tree "
+                "(continuous actions) is not yet exported; its rules are in rules.txt and "
+                "tree.json holds it as data"
+            )
         return tree
     raise GailjaxTypeError(
         f"tree: expected TreeArrays or a fitted DecisionTreeClassifier, got {type(tree).__name__}"
