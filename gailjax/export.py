@@ -27,7 +27,6 @@ from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
-from sklearn.tree import DecisionTreeClassifier
 
 from gailjax import trees
 from gailjax.errors import GailjaxError, GailjaxFileNotFoundError, GailjaxTypeError
