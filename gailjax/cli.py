@@ -13,7 +13,6 @@ from gailjax import __version__
 from gailjax.algorithms import ALGORITHMS
 from gailjax.algorithms.gail import FLAG_FIELDS
 from gailjax.checks import check_positive_int, check_seed
-from gailjax.envs import CONTINUOUS_ENV_NAMES as CONTINUOUS
 from gailjax.errors import GailjaxError, GailjaxSettingError
 from gailjax.files import prepare_output_folder, write_atomic
 
@@ -433,11 +432,6 @@ def cmd_extract(args) -> int:
     check_seed(args.seed, "--seed")
     check_positive_int(args.n_eval_episodes, "--n-eval-episodes")
     found, config = config_from_args(args)
-    if args.report and args.env in CONTINUOUS:
-        raise GailjaxError(
-            f"--report: the insight report is not yet written for continuous actions "
-            f"({args.env}); the extract's rules, rewards and fidelities are in results.json"
-        )
     out = args.out or job.default_folder(args.env, found, config.depth, args.seed)
     prepare_output_folder(out)  # before the work, not after it
     _say(f"extracting a depth-{config.depth} tree with {args.algo} (expert: {args.expert}) ...")
@@ -519,11 +513,6 @@ def cmd_report(args) -> int:
     from gailjax.experts.zoo import resolve_expert
 
     results = job.load_results(args.results_dir)
-    if results["env"] in CONTINUOUS:
-        raise GailjaxError(
-            f"RESULTS_DIR: the insight report is not yet written for continuous actions "
-            f"({results['env']}); its rules, rewards and fidelities are in results.json"
-        )
     if args.trust_pickle and not (args.results_dir / "tree.json").exists():
         pickled = args.results_dir / "tree.pkl"
         _say(f"warning: unpickling {pickled} (--trust-pickle): it can run code")
@@ -547,6 +536,7 @@ def cmd_report(args) -> int:
         seed=evaluation["seed"],
         n_episodes=evaluation["n_episodes"],
         pairing=results["config"].get("pairing", "state"),
+        tolerance=evaluation.get("tolerance"),
     )
     out = prepare_output_folder(args.out or args.results_dir / "report")
     _write_report(results, tree, expert, out, evaluated)

@@ -271,7 +271,7 @@ def test_train_expert_reproduces_the_td3_zoo_bit_for_bit(tmp_path, name):
 def test_extract_pendulum_prints_rules_reward_and_both_fidelities(tmp_path, capsys):
     out = tmp_path / "run"
     argv = ["extract", "--env", "Pendulum-v1", "--depth", "2", "--n-eval-episodes", "4"]
-    assert cli.main([*argv, "--tolerance", "0.2", "--out", str(out)]) == 0
+    assert cli.main([*argv, "--tolerance", "0.2", "--report", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "torque = " in text and "reward (tree)" in text and "reward (expert)" in text
     assert "within 0.2 x the action range" in text
@@ -284,5 +284,11 @@ def test_extract_pendulum_prints_rules_reward_and_both_fidelities(tmp_path, caps
     back = gj.job.read_tree(out)
     assert isinstance(back, DecisionTreeRegressor)
     assert trees.rules(back, results["feature_names"], results["action_names"]) == results["rules"]
+    # the report: the continuous state-action map, and the definition in its metrics
+    metrics_json = json.loads((out / "report" / "metrics.json").read_text())
+    assert metrics_json["fidelity_tolerance"] == 0.2 and "r2_expert_states" in metrics_json
+    assert (out / "report" / "state_action.png").stat().st_size > 10_000
+    assert "within the tolerance" in (out / "report" / "report.md").read_text()
+    assert "torque = " in (out / "report" / "rules.md").read_text()
     assert cli.main(["extract", "--tolerance", "0.2", "--out", str(tmp_path / "cp")]) == 2
     assert "CartPole-v1 has discrete actions" in capsys.readouterr().err

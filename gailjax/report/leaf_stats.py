@@ -16,10 +16,20 @@ from gailjax.errors import GailjaxError
 from gailjax.trees import Leaf, TreeArrays
 
 
-def leaf_statistics(arrays: TreeArrays, leaf_list: Sequence[Leaf], states, expert_actions):
+def leaf_statistics(
+    arrays: TreeArrays, leaf_list: Sequence[Leaf], states, expert_actions, tolerance=None
+):
     """Per leaf: how many of ``states`` reach it and how often the expert's action there is the
-    leaf's action. Returns one dict per leaf (``agreement`` is None for a leaf nobody reaches)."""
-    expert_actions = np.asarray(expert_actions).reshape(-1)
+    leaf's action (continuous actions: within ``tolerance``, absolute per action dimension, in
+    every dimension). Returns one dict per leaf (``agreement`` is None for a leaf nobody
+    reaches)."""
+    continuous = arrays.is_regressor
+    expert_actions = np.asarray(expert_actions)
+    if continuous:
+        expert_actions = expert_actions.reshape(-1, arrays.leaf_action.shape[-1])
+        tolerance = np.asarray(tolerance, np.float32)
+    else:
+        expert_actions = expert_actions.reshape(-1)
     reached = np.atleast_1d(trees.leaf_indices(arrays, states))
     if reached.shape[0] != expert_actions.shape[0]:
         raise GailjaxError(
@@ -30,7 +40,11 @@ def leaf_statistics(arrays: TreeArrays, leaf_list: Sequence[Leaf], states, exper
     for leaf in leaf_list:
         here = reached == leaf.heap_leaf
         n_states = int(here.sum())
-        n_agree = int((expert_actions[here] == leaf.action).sum())
+        if continuous:
+            error = np.abs(expert_actions[here] - np.asarray(leaf.action, np.float32))
+            n_agree = int(np.all(error <= tolerance, axis=-1).sum())
+        else:
+            n_agree = int((expert_actions[here] == leaf.action).sum())
         out.append(
             {
                 "leaf": leaf.number,

@@ -44,10 +44,29 @@ def _save(fig, path: Path) -> Path:
 
 
 def plot_tree_diagram(tree: DecisionTreeClassifier, env: EnvSpec, title: str, path: Path) -> Path:
-    """The tree as boxes: each split's condition, samples, and the class (action) it predicts."""
+    """The tree as boxes: each split's condition, samples, and the class (action) it predicts
+    (a regression tree: the action value it predicts)."""
     n_leaves = tree.get_n_leaves()
     depth = max(tree.get_depth(), 1)
     fig, ax = plt.subplots(figsize=(max(7.0, 3.2 * n_leaves), 1.9 * (depth + 1) + 0.8))
+    if not isinstance(tree, DecisionTreeClassifier):  # a regressor: value = the action
+        plot_tree(
+            tree,
+            feature_names=list(env.feature_names),
+            filled=True,
+            rounded=True,
+            impurity=False,
+            proportion=True,
+            precision=4,
+            fontsize=11,
+            ax=ax,
+        )
+        ax.set_title(
+            f"{title}\nsamples: share of the training pairs reaching a node; value: its "
+            f"{', '.join(env.action_names)}; left branch: condition True",
+            fontsize=12,
+        )
+        return _save(fig, path)
     class_names = [env.action_names[int(c)] for c in tree.classes_]
     plot_tree(
         tree,
@@ -267,4 +286,71 @@ def plot_trajectories(
         f"{env.name}: {n_shown} expert and tree episodes from the same start states", fontsize=13
     )
     fig.tight_layout()
+    return _save(fig, path)
+
+
+def _angle_plane(env: EnvSpec) -> bool:
+    """Pendulum-like observations ``(cos, sin, angular velocity)``: drawn over (angle, velocity)."""
+    return env.obs_dim == 3 and env.feature_names[:2] == ("cos(angle)", "sin(angle)")
+
+
+def plot_continuous_state_action(
+    arrays: TreeArrays, expert, env: EnvSpec, expert_traj: Trajectories, path: Path
+) -> Path:
+    """Continuous actions: the tree's and the expert's action as a colour scale (the action box
+    is the colour range) over the state plane, expert trajectories on top, and their
+    difference. Pendulum is drawn over its (angle, angular velocity) plane (the observation is
+    ``(cos, sin, angular velocity)``); a 2-D observation over its box."""
+    from gailjax.metrics import label_states
+
+    if not env.continuous or env.action_dim != 1:
+        raise GailjaxError("plot: the continuous state-action map is for one action dimension")
+    mask = np.asarray(expert_traj.mask)
+    obs = np.asarray(expert_traj.obs, np.float32)
+    if _angle_plane(env):
+        x_label, y_label = "angle (rad, 0 = upright)", env.feature_names[2]
+        speed = 8.0 if env.name == "Pendulum-v1" else float(np.abs(obs[..., 2]).max() * 1.05)
+        gx, gy = np.meshgrid(np.linspace(-np.pi, np.pi, 361), np.linspace(-speed, speed, 241))
+        grid = np.stack([np.cos(gx), np.sin(gx), gy], axis=-1).reshape(-1, 3)
+        path_x, path_y = np.arctan2(obs[..., 1], obs[..., 0]), obs[..., 2]
+    elif env.obs_dim == 2:
+        x_label, y_label = env.feature_names
+        states = obs[mask]
+        (x_lo, x_hi), (y_lo, y_hi) = _observation_box(env, states, 0, 1)
+        gx, gy = np.meshgrid(np.linspace(x_lo, x_hi, 361), np.linspace(y_lo, y_hi, 241))
+        grid = np.stack([gx, gy], axis=-1).reshape(-1, 2)
+        path_x, path_y = obs[..., 0], obs[..., 1]
+    else:
+        raise GailjaxError(
+            f"plot: the continuous state-action map needs 2-D or Pendulum observations, "
+            f"{env.name} has {env.obs_dim} features"
+        )
+    grid = grid.astype(np.float32)
+    low, high = env.action_low[0], env.action_high[0]
+    tree_action = np.clip(trees.predict(arrays, grid), low, high).reshape(gx.shape)
+    expert_action = np.asarray(label_states(expert, grid))[:, 0].reshape(gx.shape)
+    fig, axes = plt.subplots(1, 3, figsize=(18.0, 5.0), constrained_layout=True)
+    panels = (
+        (expert_action, "expert's action", "coolwarm", (low, high)),
+        (tree_action, "tree's action (its decision regions)", "coolwarm", (low, high)),
+        (
+            tree_action - expert_action,
+            "tree - expert",
+            "PuOr",
+            (-(high - low), high - low),
+        ),
+    )
+    for ax, (values, title, cmap, (vmin, vmax)) in zip(axes, panels, strict=True):
+        mesh = ax.pcolormesh(
+            gx, gy, values, cmap=cmap, vmin=vmin, vmax=vmax, shading="auto", rasterized=True
+        )
+        for e in range(min(obs.shape[0], 10)):
+            valid = mask[e]
+            ax.plot(path_x[e, valid], path_y[e, valid], ".", color="black", ms=1.2, alpha=0.5)
+        ax.set_xlabel(x_label)
+        ax.set_ylabel(y_label)
+        ax.set_title(title)
+        bar = fig.colorbar(mesh, ax=ax)
+        bar.set_label(env.action_names[0])
+    fig.suptitle(f"{env.name}: actions over the state plane (dots: expert episodes)")
     return _save(fig, path)

@@ -94,8 +94,11 @@ def write_report_for_tree(
       algorithm: the extraction algorithm's name.
     """
     env = envs_lib.make(env)
-    if not isinstance(tree, DecisionTreeClassifier) or not hasattr(tree, "tree_"):
-        raise GailjaxTypeError(f"tree: expected a fitted DecisionTreeClassifier, got {type(tree)}")
+    if not isinstance(tree, trees.SKLEARN_TREES) or not hasattr(tree, "tree_"):
+        raise GailjaxTypeError(
+            f"tree: expected a fitted DecisionTreeClassifier or DecisionTreeRegressor, got "
+            f"{type(tree)}"
+        )
     if not isinstance(evaluated, protocol.Evaluated):
         raise GailjaxTypeError(
             f"evaluated: expected a gailjax.protocol.Evaluated, got {type(evaluated).__name__}"
@@ -114,7 +117,13 @@ def write_report_for_tree(
     mask = np.asarray(test_set.mask)
     expert_states = np.asarray(test_set.obs, np.float32)[mask]
     expert_actions = np.asarray(test_set.actions)[mask]
-    leaf_stats = leaves_lib.leaf_statistics(arrays, leaf_list, expert_states, expert_actions)
+    record = evaluated.record
+    tolerance = (
+        record.fidelity_tolerance * env.action_range if record.continuous else None
+    )  # continuous: "agrees" is within the record's tolerance
+    leaf_stats = leaves_lib.leaf_statistics(
+        arrays, leaf_list, expert_states, expert_actions, tolerance
+    )
 
     numbers = {
         **_rounded(evaluated.record.to_dict()),
@@ -139,7 +148,12 @@ def write_report_for_tree(
     rules_md = _rules_markdown(title, rules_text, leaf_list, numbers, env)
     write_atomic(out_dir / "rules.md", rules_md.encode())
     plots.plot_tree_diagram(tree, env, title, out_dir / "tree.png")
-    plots.plot_state_action(arrays, env, test_set, out_dir / "state_action.png")
+    if env.continuous:
+        plots.plot_continuous_state_action(
+            arrays, expert, env, test_set, out_dir / "state_action.png"
+        )
+    else:
+        plots.plot_state_action(arrays, env, test_set, out_dir / "state_action.png")
     plots.plot_trajectories(
         env,
         expert_traj,
@@ -189,6 +203,27 @@ def _numbers_rows(numbers: dict, env) -> list[tuple[str, str]]:
             else []
         ),
         ("fidelity on the tree's own states (fraction)", show(numbers["fidelity_own_states"])),
+        ("fidelity definition", numbers["fidelity_defined_as"]),
+        *(
+            [
+                (
+                    "fidelity tolerance (fraction of the action range)",
+                    show(numbers["fidelity_tolerance"]),
+                ),
+                (
+                    "mean absolute action error, expert states",
+                    show(numbers["mean_abs_error_expert_states"]),
+                ),
+                (
+                    "mean absolute action error, tree's states",
+                    show(numbers["mean_abs_error_own_states"]),
+                ),
+                ("R^2 of the actions, expert states", show(numbers["r2_expert_states"])),
+                ("R^2 of the actions, tree's states", show(numbers["r2_own_states"])),
+            ]
+            if numbers.get("fidelity_tolerance") is not None
+            else []
+        ),
         (
             "trajectory similarity: mean Wasserstein-1 distance",
             show(numbers["trajectory_similarity"]),
@@ -205,6 +240,15 @@ def _numbers_rows(numbers: dict, env) -> list[tuple[str, str]]:
     return rows
 
 
+def action_text(env, action) -> str:
+    """A leaf's action as the report writes it: its name, or ``torque = -1.73``."""
+    if isinstance(action, tuple):
+        return ", ".join(
+            f"{name} = {value:.4g}" for name, value in zip(env.action_names, action, strict=True)
+        )
+    return env.action_names[action]
+
+
 def _leaf_rows(leaf_list, numbers: dict, env) -> list[tuple[str, ...]]:
     rows = []
     for leaf, stats in zip(leaf_list, numbers["leaves"], strict=True):
@@ -213,7 +257,7 @@ def _leaf_rows(leaf_list, numbers: dict, env) -> list[tuple[str, ...]]:
             (
                 show(stats["leaf"]),
                 rule,
-                env.action_names[leaf.action],
+                action_text(env, leaf.action),
                 show(stats["n_states"]),
                 show(stats["share"]),
                 show(stats["agreement"]),
@@ -251,12 +295,16 @@ def _rules_markdown(title, rules_text, leaf_list, numbers, env) -> str:
         agree = (
             "no expert state reaches it"
             if stats["agreement"] is None
-            else "the expert chose the same action in a fraction "
-            f"{show(stats['agreement'])} of them"
+            else (
+                "the expert's action is within the fidelity tolerance of it"
+                if env.continuous
+                else "the expert chose the same action"
+            )
+            + f" in a fraction {show(stats['agreement'])} of them"
         )
         lines.append(
             f"- Leaf {show(stats['leaf'])}: when {when}, the tree chooses "
-            f"**{env.action_names[leaf.action]}**. {show(stats['n_states'])} of the expert's "
+            f"**{action_text(env, leaf.action)}**. {show(stats['n_states'])} of the expert's "
             f"{show(numbers['n_expert_states'])} states reach it; {agree}."
         )
     lines += [
@@ -298,7 +346,10 @@ def _sections(title, settings, rules_text, leaf_list, numbers, env) -> list[tupl
             "evaluation episodes. Fidelity on expert states: the fraction of the expert test "
             "set's (state, action) pairs where the tree picks the expert's action; on the "
             "tree's own states: the same on the states of its evaluation episodes, labelled by "
-            "the expert. Trajectory similarity: per feature, the Wasserstein-1 distance between "
+            "the expert. With continuous actions the tree's action counts as the expert's when "
+            "it is within the tolerance (a fraction of the action range) in every action "
+            "dimension, and the mean absolute action error and R^2 are shown beside it. "
+            "Trajectory similarity: per feature, the Wasserstein-1 distance between "
             "the distributions of states the expert and the tree visit from the same start "
             "states (0 when identical; in the feature's units), and its mean over features. "
             "Leaf statistics and the state-action map use the expert test set.",
