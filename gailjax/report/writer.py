@@ -203,9 +203,9 @@ def _numbers_rows(numbers: dict, env) -> list[tuple[str, str]]:
             else []
         ),
         ("fidelity on the tree's own states (fraction)", show(numbers["fidelity_own_states"])),
-        ("fidelity definition", numbers["fidelity_defined_as"]),
         *(
             [
+                ("fidelity definition", numbers["fidelity_defined_as"]),
                 (
                     "fidelity tolerance (fraction of the action range)",
                     show(numbers["fidelity_tolerance"]),
