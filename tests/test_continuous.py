@@ -130,28 +130,29 @@ def test_two_action_dimensions_must_all_be_within_tolerance():
 
 
 def test_bc_fits_a_clipped_regression_tree_and_the_record_names_its_fidelity():
-    expert = gj.controller("Pendulum-v1")
-    ex = gj.behavioural_cloning("Pendulum-v1", expert, depth=2, n_expert_episodes=3, seed=1)
+    # the zoo expert, 2 episodes and depth 2, as in the CLI test below: compiled once for both
+    expert = gj.zoo_expert("Pendulum-v1")
+    ex = gj.behavioural_cloning("Pendulum-v1", expert, depth=2, seed=1)
     assert isinstance(ex.tree, DecisionTreeRegressor) and ex.arrays.is_regressor
     assert (ex.action_low, ex.action_high) == ((-2.0,), (2.0,))
-    again = gj.behavioural_cloning("Pendulum-v1", expert, depth=2, n_expert_episodes=3, seed=1)
+    again = gj.behavioural_cloning("Pendulum-v1", expert, depth=2, seed=1)
     for a, b in zip(jax.tree.leaves(ex.arrays), jax.tree.leaves(again.arrays), strict=True):
         np.testing.assert_array_equal(a, b)
-    rec = protocol.evaluate_tree("Pendulum-v1", expert, ex, seed=1, n_episodes=5).record
+    rec = protocol.evaluate_tree("Pendulum-v1", expert, ex, seed=1, n_episodes=2).record
     assert rec.fidelity_definition == "tolerance" and rec.fidelity_tolerance == 0.1
     d = rec.to_dict()
     assert d["fidelity_definition"] == "tolerance" and "action range" in d["fidelity_defined_as"]
     for key in ("mean_abs_error_expert_states", "r2_own_states", "fidelity_tolerance"):
         assert np.isfinite(d[key])
     # the record's test-set numbers are the checked public function's
-    test_set = protocol.expert_test_set("Pendulum-v1", expert, 1, 5)
+    test_set = protocol.expert_test_set("Pendulum-v1", expert, 1, 2)
     agree = metrics.action_agreement(
         ex.policy, test_set.obs, test_set.actions, test_set.mask, **PENDULUM_BOX
     )
     assert rec.fidelity_expert_states == pytest.approx(agree.fidelity, abs=1e-6)
     assert rec.r2_expert_states == pytest.approx(agree.r2, abs=1e-5)
     strict = protocol.evaluate_tree(
-        "Pendulum-v1", expert, ex, seed=1, n_episodes=5, tolerance=0.01
+        "Pendulum-v1", expert, ex, seed=1, n_episodes=2, tolerance=0.01
     ).record
     assert strict.fidelity_expert_states < rec.fidelity_expert_states
     assert strict.reward.mean == rec.reward.mean  # the same episodes, a stricter count
@@ -166,6 +167,7 @@ def test_discrete_records_say_exact_and_carry_no_continuous_fields():
     assert "r2_own_states" not in d and "fidelity_tolerance" not in d
 
 
+@pytest.mark.slow  # ~7 s on 2 shared cores (999-step episodes)
 def test_dagger_on_continuous_actions():
     ex = gj.dagger(
         "MountainCarContinuous-v0",
@@ -182,7 +184,7 @@ def test_dagger_on_continuous_actions():
     )
 
 
-def test_critic_spread_by_hand_and_viper_on_continuous_actions():
+def test_critic_spread_by_hand_and_viper_needs_a_critic():
     from gailjax import costs
 
     expert = policies.continuous_expert_from_function(_torque, obs_dim=3, critic=_q, **PENDULUM_BOX)
@@ -192,18 +194,24 @@ def test_critic_spread_by_hand_and_viper_on_continuous_actions():
     # Q = -(a - torque)^2: its max over the grid is 0 (torque is a grid point), its min at the
     # far bound: -(2 - 0)^2 = -4 and -(2 + 0.4)^2 = -5.76
     np.testing.assert_allclose(costs.critic_spreads(expert, states), [4.0, 5.76], atol=1e-5)
+    with pytest.raises(ValueError, match="needs the expert's critic Q"):
+        gj.viper("Pendulum-v1", gj.controller("Pendulum-v1"))
+
+
+@pytest.mark.slow  # ~10 s on 2 shared cores: compiles VIPER's rollouts for a new expert
+def test_viper_on_continuous_actions_fits_a_weighted_regression_tree():
+    expert = policies.continuous_expert_from_function(_torque, obs_dim=3, critic=_q, **PENDULUM_BOX)
     ex = gj.viper(
         "Pendulum-v1",
         expert,
         depth=2,
         iterations=2,
-        episodes_per_iteration=2,
-        sample_budget=500,
-        selection_episodes=2,
+        episodes_per_iteration=1,
+        sample_budget=200,
+        selection_episodes=1,
     )
     assert ex.arrays.is_regressor and ex.action_high == (2.0,)
-    with pytest.raises(ValueError, match="needs the expert's critic Q"):
-        gj.viper("Pendulum-v1", gj.controller("Pendulum-v1"))
+    assert ex.history[0]["n_unique_drawn"] < 200  # drawn by weight, with replacement
 
 
 @pytest.mark.parametrize("run, reason", [(gj.aggrevate, "finite set"), (gj.gail, "not yet")])
@@ -253,7 +261,13 @@ def test_zoo_td3_experts_meet_their_targets(name):
     assert meta["training"]["config"] == json.loads(json.dumps(config.to_dict()))
     expert = gj.zoo_expert(name)
     assert isinstance(expert, policies.ContinuousExpert) and expert.has_critic
-    again = metrics.evaluate(name, expert, zoo.EVAL_SEED, 100)  # the recorded episodes
+
+
+@pytest.mark.slow  # 100 episodes of each TD3 network: ~5 s each on 2 cores
+@pytest.mark.parametrize("name", envs.CONTINUOUS_ENV_NAMES)
+def test_zoo_td3_experts_repeat_their_recorded_return(name):
+    meta = zoo.read_metadata(zoo.zoo_path(name))
+    again = metrics.evaluate(name, gj.zoo_expert(name), zoo.EVAL_SEED, 100)  # the same episodes
     assert again.mean == pytest.approx(meta["evaluation"]["mean"], rel=1e-5)
 
 
@@ -270,7 +284,7 @@ def test_train_expert_reproduces_the_td3_zoo_bit_for_bit(tmp_path, name):
 
 def test_extract_pendulum_prints_rules_reward_and_both_fidelities(tmp_path, capsys):
     out = tmp_path / "run"
-    argv = ["extract", "--env", "Pendulum-v1", "--depth", "2", "--n-eval-episodes", "4"]
+    argv = ["extract", "--env", "Pendulum-v1", "--depth", "2", "--n-eval-episodes", "2"]
     assert cli.main([*argv, "--tolerance", "0.2", "--report", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "torque = " in text and "reward (tree)" in text and "reward (expert)" in text

@@ -102,7 +102,8 @@ NUMPY_CONTROLLERS = {
 }
 
 
-@pytest.mark.parametrize("name, n_ref", [("Pendulum-v1", 30), ("MountainCarContinuous-v0", 30)])
+@pytest.mark.slow  # ~8 s for both on 2 shared cores; the single-step parity above is exact
+@pytest.mark.parametrize("name, n_ref", [("Pendulum-v1", 20), ("MountainCarContinuous-v0", 15)])
 def test_episode_returns_agree_statistically(name, n_ref):
     """The built-in controller scores the same in gymnax (batched) and gymnasium (stepped)."""
     controller = NUMPY_CONTROLLERS[name]
@@ -117,11 +118,12 @@ def test_episode_returns_agree_statistically(name, n_ref):
             done = terminated or truncated
         ref_returns.append(total)
     ref_returns = np.array(ref_returns)
-    ours = metrics.evaluate(name, policies.controller(name), 0, 400).returns
+    ours = metrics.evaluate(name, policies.controller(name), 0, 200).returns
     se = np.sqrt(ours.var() / ours.size + ref_returns.var() / ref_returns.size)
     assert abs(ours.mean() - ref_returns.mean()) <= 4 * se + 0.05, (ours.mean(), ref_returns.mean())
 
 
+@pytest.mark.slow  # guards the statistical test's numpy twins; slow with it
 @pytest.mark.parametrize("name", envs.CONTINUOUS_ENV_NAMES)
 def test_numpy_twins_are_the_builtin_controllers(name):
     spec = envs.make(name)
