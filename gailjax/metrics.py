@@ -159,7 +159,9 @@ def fidelity(policy: Policy, states, expert_actions, mask=None, *, n_actions=Non
     actions_arr = np.asarray(expert_actions)
     if actions_arr.dtype == bool or not np.issubdtype(actions_arr.dtype, np.integer):
         raise GailjaxTypeError(
-            f"expert_actions: expected integer action indices, got dtype {actions_arr.dtype}"
+            f"expert_actions: expected integer action indices, got dtype {actions_arr.dtype} "
+            "(for continuous actions use gailjax.metrics.action_agreement, the fidelity within a "
+            "tolerance)"
         )
     if isinstance(policy, Expert) and n_actions is None:
         n_actions = policy.n_actions
