@@ -27,7 +27,6 @@ from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
-from sklearn.tree import DecisionTreeClassifier
 
 from gailjax import trees
 from gailjax.errors import GailjaxError, GailjaxFileNotFoundError, GailjaxTypeError
@@ -38,9 +37,15 @@ FORMATS = {"python": "policy.py", "c": "policy.c", "json": "policy.json"}
 
 
 def _arrays(tree) -> trees.TreeArrays:
-    if isinstance(tree, DecisionTreeClassifier):
+    if isinstance(tree, trees.SKLEARN_TREES):
         tree = trees.compile_tree(tree)
     if isinstance(tree, trees.TreeArrays):
+        if tree.is_regressor:
+            raise GailjaxError(
+                "tree: export writes classifiers (integer actions) only; a regression tree "
+                "(continuous actions) is not yet exported; its rules are in rules.txt and "
+                "tree.json holds it as data"
+            )
         if tree.proj_weight is not None:
             raise GailjaxError(
                 "tree: an oblique tree (splits on weighted sums of features) cannot be exported "

@@ -276,6 +276,11 @@ def refine(
         seed's test-set stream).
     """
     env = envs_lib.make(env)
+    if env.continuous:
+        raise GailjaxError(
+            f"refine: {env.name} has continuous actions; refinement searches classifier trees "
+            "(discrete actions) only for now"
+        )
     if expert is None:
         from gailjax.experts.zoo import zoo_expert
 

@@ -35,6 +35,7 @@ from gailjax.algorithms.base import (
     begin,
     extraction_from_candidates,
     fit_round,
+    require_discrete,
     scored,
     setting,
 )
@@ -100,6 +101,12 @@ def aggrevate(
     of its fields.
     """
     config, env = begin(AggreVaTeConfig, config, settings, env, expert)
+    require_discrete(
+        env,
+        "aggrevate",
+        "AggreVaTe branches into every action and fits a cost-sensitive classifier over them, "
+        "which needs a finite set of actions",
+    )
     iterations, n_rollins = config.iterations, config.n_rollins
     keys = protocol.algorithm_keys(seed)
     states, labels, weights, candidates, history = [], [], [], [], []

@@ -186,6 +186,9 @@ class Extraction:
     expert_data: Dataset | None = None  # the final expert data set (state, expert action)
     # returns of the expert episodes the algorithm started from (the paper's columns H, I)
     expert_data_returns: tuple[float, ...] = ()
+    # continuous actions: the box a regression tree's actions are clipped to (None: discrete)
+    action_low: tuple[float, ...] | None = None
+    action_high: tuple[float, ...] | None = None
 
     @property
     def selected(self) -> Candidate:
@@ -194,7 +197,41 @@ class Extraction:
 
     @property
     def policy(self) -> Policy:
-        return as_policy(self.arrays, name=f"{self.algorithm} tree")
+        return as_policy(
+            self.arrays,
+            name=f"{self.algorithm} tree",
+            action_low=self.action_low,
+            action_high=self.action_high,
+        )
+
+
+def tree_kind(env: EnvSpec) -> str:
+    """The scikit-learn tree that acts in ``env``: a classifier (discrete actions) or a
+    regressor (continuous actions, one output per action dimension)."""
+    return "regressor" if env.continuous else "classifier"
+
+
+def tree_policy(env: EnvSpec, arrays: TreeArrays, name: str = "tree") -> Policy:
+    """A compiled tree as a policy of ``env``: a regression tree clipped to its action box."""
+    if env.continuous:
+        return as_policy(arrays, name, action_low=env.action_low, action_high=env.action_high)
+    return as_policy(arrays, name)
+
+
+def action_box(env: EnvSpec) -> dict[str, Any]:
+    """The :class:`Extraction` fields of ``env``'s action box (empty for discrete actions)."""
+    if not env.continuous:
+        return {}
+    return {"action_low": env.action_low, "action_high": env.action_high}
+
+
+def require_discrete(env: EnvSpec, algorithm: str, reason: str) -> None:
+    """Refuse continuous actions for ``algorithm``, saying why and what to use instead."""
+    if env.continuous:
+        raise GailjaxError(
+            f"{algorithm}: {env.name} has continuous actions, and {reason}; extract with "
+            "bc or dagger, which work on continuous actions"
+        )
 
 
 def begin(config_class, config, settings: dict, env, expert: Policy):
@@ -206,8 +243,11 @@ def begin(config_class, config, settings: dict, env, expert: Policy):
     return config, env
 
 
-def fit_round(states, actions, config: TreeConfig, seed: int, sample_weight=None):
-    """One round's tree: fitted with the config's depth and pruning, compiled for its depth."""
+def fit_round(
+    states, actions, config: TreeConfig, seed: int, sample_weight=None, kind: str = "classifier"
+):
+    """One round's tree (a classifier, or a regressor for continuous actions: see
+    :func:`tree_kind`): fitted with the config's depth and pruning, compiled for its depth."""
     tree = trees.fit(
         states,
         actions,
@@ -216,13 +256,15 @@ def fit_round(states, actions, config: TreeConfig, seed: int, sample_weight=None
         sample_weight=sample_weight,
         random_state=seed,
         split=getattr(config, "split", "axis"),
+        kind=kind,
     )
     return tree, trees.compile_tree(tree, config.depth)
 
 
 def scored(env: EnvSpec, label: str, tree, arrays: TreeArrays, key, n_episodes: int):
     """A round's tree as a :class:`Candidate`, scored on ``n_episodes`` selection episodes."""
-    return Candidate(label, tree, arrays, evaluate(env, as_policy(arrays), key, n_episodes))
+    stats = evaluate(env, tree_policy(env, arrays), key, n_episodes)
+    return Candidate(label, tree, arrays, stats)
 
 
 def best_candidate(candidates) -> int:
@@ -241,6 +283,8 @@ def extraction_from_candidates(
     history=(),
     best: int | None = None,
     expert_data_returns=(),
+    action_low=None,
+    action_high=None,
 ) -> Extraction:
     """The :class:`Extraction` that returns candidate ``best`` (default: the best by reward)."""
     candidates = tuple(candidates)
@@ -257,4 +301,6 @@ def extraction_from_candidates(
         history=tuple(history),
         expert_data=expert_data,
         expert_data_returns=tuple(float(r) for r in expert_data_returns),
+        action_low=action_low,
+        action_high=action_high,
     )

@@ -1,4 +1,5 @@
-"""Behavioural cloning: fit a tree on the (state, expert action) pairs of expert episodes."""
+"""Behavioural cloning: fit a tree on the (state, expert action) pairs of expert episodes (a
+classifier on discrete actions, a regressor on continuous ones)."""
 
 from __future__ import annotations
 
@@ -10,8 +11,10 @@ from gailjax.algorithms.base import (
     Extraction,
     SplitConfig,
     TreeConfig,
+    action_box,
     begin,
     setting,
+    tree_kind,
 )
 from gailjax.envs import EnvSpec
 from gailjax.policies import Policy
@@ -69,6 +72,7 @@ def behavioural_cloning(
         ccp_alpha=config.ccp_alpha,
         random_state=random_state,
         split=config.split,
+        kind=tree_kind(env),
     )
     arrays = trees.compile_tree(tree)
     return Extraction(
@@ -86,4 +90,5 @@ def behavioural_cloning(
         },
         expert_data=data,
         expert_data_returns=tuple(float(r) for r in traj.returns),
+        **action_box(env),
     )

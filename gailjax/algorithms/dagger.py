@@ -12,6 +12,9 @@ Every refitted tree is evaluated on fresh episodes of the selection stream; the 
 best mean return is returned. The first batch is the expert's episodes of the run's
 ``expert_data`` key (the episodes BC with the same seed fits on), later roll-ins come from the
 training stream (:mod:`gailjax.protocol`).
+
+Continuous actions: the same loop with a regression tree (clipped to the action box) and the
+expert's deterministic action as the label; the mixture's coin picks one policy's action.
 """
 
 from __future__ import annotations
@@ -21,17 +24,20 @@ import dataclasses
 import jax
 import numpy as np
 
-from gailjax import protocol, trees
+from gailjax import protocol
 from gailjax.algorithms.base import (
     Extraction,
     IterativeConfig,
     ScheduleConfig,
     SplitConfig,
+    action_box,
     begin,
     extraction_from_candidates,
     fit_round,
     scored,
     setting,
+    tree_kind,
+    tree_policy,
 )
 from gailjax.envs import EnvSpec
 from gailjax.metrics import label_states
@@ -64,12 +70,12 @@ def dagger(
     config, env = begin(DAggerConfig, config, settings, env, expert)
     keys = protocol.algorithm_keys(seed)
     states, labels, candidates, history = [], [], [], []
-    tree_policy = None
+    current = None
     for i in range(config.iterations):
         key_roll = keys.expert_data if i == 0 else jax.random.fold_in(keys.training, i)
         key_eval = jax.random.fold_in(keys.selection, i)
         beta_i = config.beta_at(i, config.iterations)
-        policy = expert if tree_policy is None else mixture(expert, tree_policy, beta_i)
+        policy = expert if current is None else mixture(expert, current, beta_i)
         traj = rollout(env, policy, key_roll, config.episodes_per_iteration)
         if i == 0:
             expert_returns = np.asarray(traj.returns)
@@ -78,8 +84,8 @@ def dagger(
         states.append(visited)
         labels.append(np.asarray(label_states(expert, traj.obs))[mask])
         data = Dataset(np.concatenate(states), np.concatenate(labels))
-        tree, arrays = fit_round(data.states, data.actions, config, seed)
-        tree_policy = trees.as_policy(arrays)
+        tree, arrays = fit_round(data.states, data.actions, config, seed, kind=tree_kind(env))
+        current = tree_policy(env, arrays)
         candidate = scored(
             env, f"iteration {i + 1}", tree, arrays, key_eval, config.selection_episodes
         )
@@ -100,4 +106,5 @@ def dagger(
         expert_data=data,
         history=history,
         expert_data_returns=expert_returns,
+        **action_box(env),
     )

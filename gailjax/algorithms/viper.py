@@ -12,6 +12,14 @@ The first batch is the expert's own ``n_batch`` episodes. Each iteration then
 The returned tree is chosen among all iterations' trees by successive halving: evaluate the
 remaining candidates on fresh episodes, keep the better half by mean return, repeat until one
 is left.
+
+Continuous actions: the same loop with a regression tree, the expert's deterministic action as
+the label, and the weight ``w(s) = max_{a in G} Q(s, a) - min_{a in G} Q(s, a)`` from the
+expert's critic over a fixed grid ``G`` of the action box (:func:`gailjax.costs.critic_spreads`):
+VIPER's "how much the choice matters here", with the argmax over a finite set replaced by the
+critic's range over the box. (VIPER's bound is for the 0-1 loss of a classifier; for squared
+error this weighting is the analogous heuristic, not a proved bound.) An expert without a
+critic is refused.
 """
 
 from __future__ import annotations
@@ -23,20 +31,23 @@ import jax.numpy as jnp
 import numpy as np
 
 from gailjax import costs as costs_lib
-from gailjax import protocol, trees
+from gailjax import protocol
 from gailjax.algorithms.base import (
     Candidate,
     Extraction,
     IterativeConfig,
     SplitConfig,
+    action_box,
     begin,
     extraction_from_candidates,
     fit_round,
     setting,
+    tree_kind,
+    tree_policy,
 )
 from gailjax.envs import EnvSpec
 from gailjax.metrics import evaluate, label_states
-from gailjax.policies import Policy
+from gailjax.policies import ContinuousExpert, Policy
 from gailjax.rollout import Dataset, rollout
 
 
@@ -53,8 +64,15 @@ class VIPERConfig(SplitConfig, IterativeConfig):
 
 
 def q_gap_weights(expert, states) -> np.ndarray:
-    """VIPER's sample weights ``max_a Q(s, a) - min_a Q(s, a)`` for ``states [N, obs_dim]``."""
-    return np.asarray(costs_lib.action_costs(expert, jnp.asarray(states, jnp.float32), "viper"))
+    """VIPER's sample weights ``max_a Q(s, a) - min_a Q(s, a)`` for ``states [N, obs_dim]``
+    (a continuous expert: its critic's spread over the action grid)."""
+    states = jnp.asarray(states, jnp.float32)
+    if isinstance(expert, ContinuousExpert):
+        return np.asarray(_critic_spreads_jit(expert, states))
+    return np.asarray(costs_lib.action_costs(expert, states, "viper"))
+
+
+_critic_spreads_jit = jax.jit(costs_lib.critic_spreads)
 
 
 def resample(key, weights: np.ndarray, budget: int) -> np.ndarray:
@@ -64,7 +82,7 @@ def resample(key, weights: np.ndarray, budget: int) -> np.ndarray:
     return np.asarray(costs_lib.draw_with_replacement(key, w, budget))
 
 
-def successive_halving(env, candidates, key, n_episodes: int):
+def successive_halving(env: EnvSpec, candidates, key, n_episodes: int):
     """Evaluate the remaining candidates on fresh episodes, keep the better half, repeat.
 
     Returns the index of the winner and every candidate's most recent evaluation.
@@ -76,7 +94,7 @@ def successive_halving(env, candidates, key, n_episodes: int):
         key_round = jax.random.fold_in(key, round_)
         for i in alive:
             latest[i] = evaluate(
-                env, trees.as_policy(candidates[i]), jax.random.fold_in(key_round, i), n_episodes
+                env, tree_policy(env, candidates[i]), jax.random.fold_in(key_round, i), n_episodes
             )
         if len(alive) == 1:
             return alive[0], latest
@@ -99,7 +117,10 @@ def viper(
     its fields.
     """
     config, env = begin(VIPERConfig, config, settings, env, expert)
-    costs_lib.check_expert_has_values(expert, "VIPER's Q-gap weights")
+    if env.continuous:
+        costs_lib.check_expert_has_critic(expert, "VIPER's weights (its critic's spread)")
+    else:
+        costs_lib.check_expert_has_values(expert, "VIPER's Q-gap weights")
     n_batch, iterations = config.episodes_per_iteration, config.iterations
     keys = protocol.algorithm_keys(seed)
     traj = rollout(env, expert, keys.expert_data, n_batch)
@@ -113,7 +134,9 @@ def viper(
         key_roll = jax.random.fold_in(keys.training, i)
         all_states, all_labels = np.concatenate(states), np.concatenate(labels)
         draws = resample(key_draw, np.concatenate(weights), config.sample_budget)
-        tree, arrays = fit_round(all_states[draws], all_labels[draws], config, seed)
+        tree, arrays = fit_round(
+            all_states[draws], all_labels[draws], config, seed, kind=tree_kind(env)
+        )
         fitted.append(tree)
         arrays_list.append(arrays)
         history.append(
@@ -123,7 +146,7 @@ def viper(
                 "n_unique_drawn": int(np.unique(draws).size),
             }
         )
-        own = rollout(env, trees.as_policy(arrays), key_roll, n_batch)
+        own = rollout(env, tree_policy(env, arrays), key_roll, n_batch)
         mask = np.asarray(own.mask)
         visited = np.asarray(own.obs)[mask]
         states.append(visited)
@@ -147,4 +170,5 @@ def viper(
         history=history,
         best=best,  # by successive halving, not by the last evaluation alone
         expert_data_returns=np.asarray(traj.returns),
+        **action_box(env),
     )
