@@ -216,7 +216,9 @@ def test_viper_on_continuous_actions_fits_a_weighted_regression_tree():
 
 @pytest.mark.parametrize("run, reason", [(gj.aggrevate, "finite set"), (gj.gail, "not yet")])
 def test_discrete_only_extractors_refuse_continuous_actions_with_the_reason(run, reason):
-    with pytest.raises(ValueError, match=f"has continuous actions, and .*{reason}.*bc or dagger"):
+    with pytest.raises(
+        ValueError, match=f"has continuous actions, and .*{reason}.*bc, dagger or viper"
+    ):
         run("Pendulum-v1", gj.controller("Pendulum-v1"))
 
 
