@@ -34,6 +34,14 @@ from gailjax import envs as envs_lib
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError
 from gailjax.experts.dqn import _PROGRESS_BARS, _report_progress
+from gailjax.experts.offpolicy import (
+    Best,
+    Replay,
+    empty_replay,
+    keep_best,
+    learn_when_ready,
+    step_and_store,
+)
 from gailjax.policies import ContinuousExpert, continuous_expert_from_flax
 from gailjax.rollout import as_key, rollout_batch
 
@@ -158,16 +166,6 @@ class TD3Config:
         return dataclasses.asdict(self)
 
 
-class Replay(NamedTuple):
-    obs: jax.Array
-    actions: jax.Array
-    rewards: jax.Array
-    next_obs: jax.Array
-    terminated: jax.Array
-    position: jax.Array  # next write index
-    size: jax.Array
-
-
 class TD3Result(NamedTuple):
     expert: ContinuousExpert
     actor: Actor
@@ -265,13 +263,6 @@ class TrainState(NamedTuple):
     noise: jax.Array  # [n_envs, action_dim] the AR(1) exploration noise, unit variance
 
 
-class Best(NamedTuple):
-    """The best deterministic parameters so far, by the mean return of the evaluations."""
-
-    params: Any
-    mean_return: jax.Array
-
-
 @dataclasses.dataclass(frozen=True)
 class _Trainer:
     """TD3 on ``n_envs`` vectorised environments; every method is jittable."""
@@ -319,16 +310,7 @@ class _Trainer:
         obs, env_state = jax.vmap(env.env.reset, in_axes=(0, None))(
             jax.random.split(key_reset, c.n_envs), env.params
         )
-        n = c.buffer_size
-        replay = Replay(
-            obs=jnp.zeros((n, env.obs_dim), jnp.float32),
-            actions=jnp.zeros((n, env.action_dim), jnp.float32),
-            rewards=jnp.zeros(n, jnp.float32),
-            next_obs=jnp.zeros((n, env.obs_dim), jnp.float32),
-            terminated=jnp.zeros(n, bool),
-            position=jnp.int32(0),
-            size=jnp.int32(0),
-        )
+        replay = empty_replay(c.buffer_size, env.obs_dim, (env.action_dim,), jnp.float32)
         learner = Learner(
             actor=actor_params,
             critic=critic_params,
@@ -414,28 +396,14 @@ class _Trainer:
         env, c = self.env, self.config
         key_noise, key_env, key_upd = jax.random.split(step_key, 3)
         action, noise = self.act(state, key_noise)
-        next_obs, env_state, reward, terminated, _, info = jax.vmap(
-            env.env.step, in_axes=(0, 0, 0, None)
-        )(jax.random.split(key_env, c.n_envs), state.env_state, action, env.params)
-        rb, n = state.replay, c.buffer_size
-        write = (rb.position + jnp.arange(c.n_envs)) % n
-        rb = Replay(
-            obs=rb.obs.at[write].set(state.obs),
-            actions=rb.actions.at[write].set(action),
-            rewards=rb.rewards.at[write].set(reward.astype(jnp.float32)),
-            next_obs=rb.next_obs.at[write].set(info["final_observation"]),
-            terminated=rb.terminated.at[write].set(terminated),
-            position=(rb.position + c.n_envs) % n,
-            size=jnp.minimum(rb.size + c.n_envs, n),
+        rb, next_obs, env_state = step_and_store(
+            env, state.replay, state.obs, state.env_state, action, key_env
         )
         env_steps = state.env_steps + c.n_envs
-
-        def learn(learner):
-            keys = jax.random.split(key_upd, c.updates_per_step)
-            learner, _ = jax.lax.scan(lambda l_, k: (self.update(l_, k, rb), None), learner, keys)
-            return learner
-
-        learner = jax.lax.cond(env_steps >= c.learning_starts, learn, lambda l_: l_, state.learner)
+        ready = env_steps >= c.learning_starts
+        learner = learn_when_ready(
+            self.update, state.learner, rb, key_upd, c.updates_per_step, ready
+        )
         return TrainState(learner, rb, next_obs, env_state, env_steps, noise), None
 
     def chunk(self, carry, chunk_key):
@@ -453,11 +421,7 @@ class _Trainer:
             self.env, policy, key_eval, self.config.eval_episodes
         ).returns.mean()
         jax.debug.callback(_report_progress, mean_return)
-        better = mean_return >= best.mean_return
-        best = Best(
-            params=jax.tree.map(lambda b, q: jnp.where(better, q, b), best.params, params),
-            mean_return=jnp.where(better, mean_return, best.mean_return),
-        )
+        best = keep_best(best, params, mean_return)
         return (state, best), mean_return
 
 
