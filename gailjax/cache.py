@@ -91,7 +91,10 @@ def warning() -> str | None:
     """What to tell the user when the cache had entries but none was ever reused: on some
     CPUs JAX rejects its own CPU entries on reload (jax-ml/jax#38445)."""
     s = stats()
-    if s["dir"] and s["entries_at_start"] > 0 and s["misses"] > 0 and s["hits"] == 0:
+    # a workload new to the cache misses too, but writes new entries; entries rejected on
+    # reload are rewritten under the same keys, so the folder does not grow
+    rejected = s["entries"] <= s["entries_at_start"]
+    if s["dir"] and s["entries_at_start"] > 0 and s["misses"] > 0 and s["hits"] == 0 and rejected:
         return (
             f"the compilation cache in {s['dir']} had {s['entries_at_start']} entries but none "
             f"was reused ({s['misses']} misses): this JAX may reject its CPU cache entries on "

@@ -45,7 +45,12 @@ def test_a_cache_that_never_hits_is_reported(monkeypatch):
     monkeypatch.setitem(cache._state, "entries_at_start", 12)
     monkeypatch.setitem(cache._state, "hits", 0)
     monkeypatch.setitem(cache._state, "misses", 5)
+    monkeypatch.setattr(cache, "_entries", lambda folder: 12)  # rewritten, none added
     message = cache.warning()
     assert message and "12 entries but none was reused" in message and "38445" in message
     monkeypatch.setitem(cache._state, "hits", 1)
+    assert cache.warning() is None
+    # a new workload: no hits, but its misses wrote new entries (nothing was rejected)
+    monkeypatch.setitem(cache._state, "hits", 0)
+    monkeypatch.setattr(cache, "_entries", lambda folder: 20)
     assert cache.warning() is None
