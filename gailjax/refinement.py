@@ -48,6 +48,7 @@ from sklearn.tree import DecisionTreeClassifier
 
 from gailjax import envs as envs_lib
 from gailjax import protocol, trees
+from gailjax.algorithms.base import Settings, setting
 from gailjax.checks import check_positive_int, check_seed
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError, GailjaxTypeError
@@ -222,27 +223,48 @@ class _Adam:
 # --- the public function -------------------------------------------------------------------------
 
 
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class RefineConfig(Settings):
+    """Settings of :func:`refine` (the defaults are the ones benchmarks/quality.py uses)."""
+
+    population: int = setting(32, "perturbed trees per generation (antithetic pairs)", check="even")
+    generations: int = setting(40, "evolution-strategy generations", check="positive")
+    episodes: int = setting(16, "training episodes per tree per generation", check="positive")
+    sigma: float = setting(
+        0.1,
+        "threshold noise, in units of each feature's std on expert states",
+        check="positive_number",
+    )
+    learning_rate: float = setting(0.03, "Adam's step size", check="positive_number")
+    leaves: bool = setting(False, "also search the leaf actions", check="flag")
+    leaf_sigma: float = setting(1.0, "noise on the leaf-action logits", check="positive_number")
+    weights: bool = setting(False, "also turn the oblique directions", check="flag")
+    weight_sigma: float = setting(0.1, "noise on the directions' angles", check="positive_number")
+    n_candidates: int = setting(
+        4, "best trees by training return to choose among", check="positive"
+    )
+    selection_episodes: int = setting(
+        300, "selection episodes per candidate (the same for every candidate)", check="positive"
+    )
+    min_z: float = setting(
+        1.0,
+        "a candidate replaces the original only if its paired improvement exceeds min_z "
+        "standard errors (0: the best mean wins)",
+        check="nonnegative",
+    )
+
+
 def refine(
     env: str | EnvSpec,
     extraction_or_tree,
     expert: Policy | None = None,
+    config: RefineConfig | None = None,
     *,
     seed: int,
-    population: int = 32,
-    generations: int = 40,
-    episodes: int = 16,
-    sigma: float = 0.1,
-    learning_rate: float = 0.03,
-    leaves: bool = False,
-    leaf_sigma: float = 1.0,
-    weights: bool = False,
-    weight_sigma: float = 0.1,
-    n_candidates: int = 4,
-    selection_episodes: int = 300,
-    min_z: float = 1.0,
     n_eval_episodes: int = 100,
     test_set=None,
     n_test_episodes: int = 100,
+    **settings,
 ) -> Refined:
     """Search the thresholds (and with ``leaves=True`` the leaf actions) of a tree for return.
 
@@ -275,6 +297,52 @@ def refine(
       test_set: the fidelity test set (default: ``n_test_episodes`` expert episodes of the
         seed's test-set stream).
     """
+    config = RefineConfig.build(config, **settings)
+    env, expert, tree = _inputs(env, extraction_or_tree, expert)
+    seed = check_seed(seed)
+    n_eval_episodes = check_positive_int(n_eval_episodes, "n_eval_episodes")
+    pairing = getattr(extraction_or_tree, "config", {}).get("pairing", "state")
+    keys = protocol.algorithm_keys(seed)
+    space, scale = _search_space(env, expert, extraction_or_tree, tree, keys, config)
+    theta, pool, history = _search(env, space, keys, config)
+    labelled, candidates, selection_means, best = _select(env, space, theta, pool, keys, config)
+    refined_tree = trees.with_parameters(tree, jax.tree.map(lambda x: x[best], candidates))
+    if test_set is None:
+        test_set = protocol.expert_test_set(env, expert, seed, n_test_episodes)
+    key_eval = protocol.evaluation_key(seed)
+    before, after = protocol.evaluate_trees(
+        env,
+        expert,
+        [tree, refined_tree],
+        [key_eval, key_eval],  # the same episodes: a paired before/after comparison
+        test_set,
+        n_episodes=n_eval_episodes,
+        pairing=pairing,
+    )
+    return Refined(
+        tree=refined_tree,
+        arrays=trees.compile_tree(refined_tree, space.base.max_depth),
+        before=before.record,
+        after=after.record,
+        selected=labelled[best][0],
+        selection_returns={
+            label: float(v) for (label, _), v in zip(labelled, selection_means, strict=True)
+        },
+        history=tuple(history),
+        config={
+            "seed": seed,
+            **config.to_dict(),
+            "rotated_directions": [int(d) for d in space.rotated],
+            "n_eval_episodes": n_eval_episodes,
+            "pairing": pairing,
+            "feature_scale": [float(s) for s in scale],
+        },
+        evaluated=after,
+    )
+
+
+def _inputs(env, extraction_or_tree, expert):
+    """The environment, the expert (default: the zoo's) and the tree, checked together."""
     env = envs_lib.make(env)
     if env.continuous:
         raise GailjaxError(
@@ -286,39 +354,17 @@ def refine(
 
         expert = zoo_expert(env.name)
     check_expert_for_env(expert, env)
-    seed = check_seed(seed)
-    population = check_positive_int(population, "population")
-    if population < 2 or population % 2:
-        raise GailjaxError(
-            f"population: expected an even number >= 2 (antithetic pairs), got {population}"
-        )
-    generations = check_positive_int(generations, "generations")
-    episodes = check_positive_int(episodes, "episodes")
-    n_candidates = check_positive_int(n_candidates, "n_candidates")
-    selection_episodes = check_positive_int(selection_episodes, "selection_episodes")
-    n_eval_episodes = check_positive_int(n_eval_episodes, "n_eval_episodes")
-    for name, value in (
-        ("sigma", sigma),
-        ("learning_rate", learning_rate),
-        ("leaf_sigma", leaf_sigma),
-        ("weight_sigma", weight_sigma),
-    ):
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
-            raise GailjaxError(f"{name}: expected a number > 0, got {value!r}")
-        if not np.isfinite(value):
-            raise GailjaxError(f"{name}: expected a finite number, got {value!r}")
-    if isinstance(min_z, bool) or not isinstance(min_z, (int, float)) or not 0 <= min_z < np.inf:
-        raise GailjaxError(f"min_z: expected a finite number >= 0, got {min_z!r}")
     tree = _as_tree(extraction_or_tree)
     if tree.n_features_in_ != env.obs_dim:
         raise GailjaxError(
             f"tree: fitted on {tree.n_features_in_} features, {env.name} has {env.obs_dim}"
         )
-    pairing = getattr(extraction_or_tree, "config", {}).get("pairing", "state")
-    keys = protocol.algorithm_keys(seed)
-    key_search = jax.random.fold_in(keys.training, REFINE_TAG)  # the ES episodes
-    key_noise = jax.random.fold_in(keys.algorithm, REFINE_TAG)  # the ES perturbations
+    return env, expert, tree
 
+
+def _search_space(env, expert, extraction_or_tree, tree, keys, config: RefineConfig):
+    """What the search moves (thresholds, and leaf actions or directions if asked), with each
+    threshold's step in units of its split feature's std on the expert's states."""
     expert_states = getattr(extraction_or_tree, "expert_data", None)
     if expert_states is not None:
         expert_states = np.asarray(expert_states.states)
@@ -329,10 +375,9 @@ def refine(
     # the split features' spread on expert states (an oblique tree's: its projected features)
     split_states = trees.project_states(base, expert_states).astype(np.float64)
     scale = np.maximum(split_states.std(axis=0), MIN_SCALE)
-
     layout = trees.heap_layout(tree, base.max_depth)
     rotated = np.zeros(0, np.int64)
-    if weights:
+    if config.weights:
         if not trees.is_oblique(base):
             raise GailjaxError("weights: an axis-aligned tree has no oblique weights to refine")
         used = np.unique(np.asarray(base.feature)[layout.split_heap])
@@ -349,21 +394,31 @@ def refine(
         leaf_owner=layout.leaf_owner,
         n_leaves=len(layout.leaf_node),
         n_actions=env.n_actions,
-        leaves=bool(leaves),
+        leaves=config.leaves,
     )
     if space.size == 0:
         raise GailjaxError(
             "tree: a single leaf has no threshold to refine; pass leaves=True to search its action"
         )
+    return space, scale
 
+
+def _search(env, space, keys, config: RefineConfig):
+    """The evolution strategy: antithetic noise, rank-normalised fitness, Adam; the whole
+    population rolled out as ONE batched call per generation on training-stream episodes."""
+    key_search = jax.random.fold_in(keys.training, REFINE_TAG)  # the ES episodes
+    key_noise = jax.random.fold_in(keys.algorithm, REFINE_TAG)  # the ES perturbations
+    population = config.population
     theta = space.start()
-    sigmas = np.full(space.size, float(sigma))
-    sigmas[len(space.split_heap) :] = float(leaf_sigma)
-    sigmas[len(space.split_heap) : len(space.split_heap) + space.n_angles] = float(weight_sigma)
-    adam = _Adam(space.size, float(learning_rate))
+    sigmas = np.full(space.size, float(config.sigma))
+    sigmas[len(space.split_heap) :] = float(config.leaf_sigma)
+    sigmas[len(space.split_heap) : len(space.split_heap) + space.n_angles] = float(
+        config.weight_sigma
+    )
+    adam = _Adam(space.size, float(config.learning_rate))
     pool: list[tuple[float, int, np.ndarray]] = []  # (training return, order, theta)
     history = []
-    for g in range(generations):
+    for g in range(config.generations):
         noise = np.asarray(
             jax.random.normal(jax.random.fold_in(key_noise, g), (population // 2, space.size)),
             np.float64,
@@ -371,7 +426,7 @@ def refine(
         noise = np.concatenate([noise, -noise])
         members = np.concatenate([theta[None], theta + sigmas * noise])
         returns, _ = _stack_returns_jit(
-            env, space.stack(members), jax.random.fold_in(key_search, g), episodes
+            env, space.stack(members), jax.random.fold_in(key_search, g), config.episodes
         )
         fitness = np.asarray(returns, np.float64).mean(axis=1)
         for m in range(len(members)):
@@ -387,67 +442,27 @@ def refine(
                 "population_best_return": float(fitness[1:].max()),
             }
         )
+    return theta, pool, history
 
-    # the original, the final centre, and the best few by (noisy) training return; among equal
-    # returns (at a return ceiling, many) the one closest to the original, then the earliest
+
+def _select(env, space, theta, pool, keys, config: RefineConfig):
+    """The original, the final centre, and the best few by (noisy) training return, scored on
+    the same selection episodes; among equal returns (at a return ceiling, many) the one
+    closest to the original, then the earliest."""
     start = space.start()
-    pool.sort(key=lambda p: (-p[0], float(np.sum((p[2] - start) ** 2)), p[1]))
+    pool = sorted(pool, key=lambda p: (-p[0], float(np.sum((p[2] - start) ** 2)), p[1]))
     labelled = [("original", start), ("final centre", theta)]
-    for value, order, member in pool[:n_candidates]:
-        generation, index = divmod(order, population + 1)
+    for value, order, member in pool[: config.n_candidates]:
+        generation, index = divmod(order, config.population + 1)
         what = "centre" if index == 0 else f"member {index}"
         labelled.append((f"generation {generation + 1} {what} ({value:.1f})", member))
     candidates = space.stack(np.stack([t for _, t in labelled]))
-    selection_returns, _ = _stack_returns_jit(env, candidates, keys.selection, selection_episodes)
+    selection_returns, _ = _stack_returns_jit(
+        env, candidates, keys.selection, config.selection_episodes
+    )
     selection_returns = np.asarray(selection_returns, np.float64)
-    selection_means = selection_returns.mean(axis=1)
-    best = _choose(selection_returns, min_z)
-    refined_arrays = jax.tree.map(lambda x: x[best], candidates)
-    refined_tree = trees.with_parameters(tree, refined_arrays)
-
-    if test_set is None:
-        test_set = protocol.expert_test_set(env, expert, seed, n_test_episodes)
-    key_eval = protocol.evaluation_key(seed)
-    before, after = protocol.evaluate_trees(
-        env,
-        expert,
-        [tree, refined_tree],
-        [key_eval, key_eval],  # the same episodes: a paired before/after comparison
-        test_set,
-        n_episodes=n_eval_episodes,
-        pairing=pairing,
-    )
-    return Refined(
-        tree=refined_tree,
-        arrays=trees.compile_tree(refined_tree, base.max_depth),
-        before=before.record,
-        after=after.record,
-        selected=labelled[best][0],
-        selection_returns={
-            label: float(v) for (label, _), v in zip(labelled, selection_means, strict=True)
-        },
-        history=tuple(history),
-        config={
-            "seed": seed,
-            "population": population,
-            "generations": generations,
-            "episodes": episodes,
-            "sigma": float(sigma),
-            "leaf_sigma": float(leaf_sigma),
-            "weights": bool(weights),
-            "weight_sigma": float(weight_sigma),
-            "rotated_directions": [int(d) for d in rotated],
-            "min_z": float(min_z),
-            "learning_rate": float(learning_rate),
-            "leaves": bool(leaves),
-            "n_candidates": n_candidates,
-            "selection_episodes": selection_episodes,
-            "n_eval_episodes": n_eval_episodes,
-            "pairing": pairing,
-            "feature_scale": [float(s) for s in scale],
-        },
-        evaluated=after,
-    )
+    best = _choose(selection_returns, config.min_z)
+    return labelled, candidates, selection_returns.mean(axis=1), best
 
 
 def _choose(returns: np.ndarray, min_z: float) -> int:

@@ -32,7 +32,26 @@ _CHECKS = {
     "depth": checks.check_depth,
     "mixing": lambda value, name: _check_mixing(value, name),
     "seed": checks.check_seed,
+    "positive_number": lambda value, name: _check_positive_number(value, name),
+    "even": lambda value, name: _check_even(value, name),
 }
+
+
+def _check_positive_number(value, name: str) -> float:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not 0 < value < float("inf")
+    ):
+        raise GailjaxError(f"{name}: expected a finite number > 0, got {value!r}")
+    return float(value)
+
+
+def _check_even(value, name: str) -> int:
+    value = checks.check_positive_int(value, name)
+    if value < 2 or value % 2:
+        raise GailjaxError(f"{name}: expected an even number >= 2 (antithetic pairs), got {value}")
+    return value
 
 
 def setting(default, help: str, *, check: str | None = None, choices=(), cli: bool = True):
@@ -43,15 +62,8 @@ def setting(default, help: str, *, check: str | None = None, choices=(), cli: bo
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
-class TreeConfig:
-    """The settings every extractor has: the tree's depth and its pruning."""
-
-    depth: int = setting(3, "maximum tree depth (>= 1)", check="depth")
-    ccp_alpha: float = setting(
-        PAPER_CCP_ALPHA,
-        "cost-complexity pruning of every fit (the paper's 0.013)",
-        check="nonnegative",
-    )
+class Settings:
+    """A frozen config whose fields are :func:`setting` s, each checked when it is made."""
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
@@ -85,6 +97,18 @@ class TreeConfig:
             known = ", ".join(f.name for f in dataclasses.fields(cls))
             raise GailjaxError(f"{cls.__name__}: unknown settings {unknown}; known: {known}")
         return dataclasses.replace(config, **settings) if settings else config
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class TreeConfig(Settings):
+    """The settings every extractor has: the tree's depth and its pruning."""
+
+    depth: int = setting(3, "maximum tree depth (>= 1)", check="depth")
+    ccp_alpha: float = setting(
+        PAPER_CCP_ALPHA,
+        "cost-complexity pruning of every fit (the paper's 0.013)",
+        check="nonnegative",
+    )
 
 
 def selection_episodes_setting():
