@@ -290,53 +290,13 @@ def evaluate_trees(
     keys = list(keys)
     if not sk_trees or len(keys) != len(sk_trees):
         raise GailjaxError(f"keys: expected one key per tree ({len(sk_trees)}), got {len(keys)}")
-    for t in sk_trees:
-        if t.n_features_in_ != env.obs_dim:
-            raise GailjaxError(
-                f"tree: fitted on {t.n_features_in_} features, {env.name} has {env.obs_dim}"
-            )
-        if isinstance(t, DecisionTreeRegressor) != env.continuous:
-            raise GailjaxError(
-                f"tree: a {type(t).__name__} cannot act in {env.name} ("
-                f"{'continuous' if env.continuous else 'discrete'} actions need a "
-                f"{'DecisionTreeRegressor' if env.continuous else 'DecisionTreeClassifier'})"
-            )
-        if env.continuous and t.n_outputs_ != env.action_dim:
-            raise GailjaxError(
-                f"tree: {t.n_outputs_} outputs, {env.name} has {env.action_dim} action dimensions"
-            )
+    _check_trees_for_env(sk_trees, env)
     if env.continuous:
         tolerance = metrics.check_tolerance(tolerance)
-    natural = [trees.compile_tree(t) for t in sk_trees]
-    depth = pad_depth or max(a.max_depth for a in natural)
-    arrays = jax.tree.map(
-        lambda *xs: jnp.stack(xs),
-        *[
-            a if a.max_depth == depth else trees.compile_tree(t, depth)
-            for a, t in zip(natural, sk_trees, strict=True)
-        ],
+    arrays = _stacked(sk_trees, pad_depth)
+    own, fid_test, fid_shifted, fid_own, continuous = _measure_all(
+        env, expert, arrays, keys, test_set, n_episodes, tolerance
     )
-    continuous: dict[str, Any] = {}
-    if env.continuous:
-        absolute = jnp.asarray(tolerance * env.action_range, jnp.float32)
-        own, on_test, fid_shifted, on_own, unlabelled = _measure_stack_continuous_jit(
-            env, expert, arrays, jnp.stack(keys), test_set, n_episodes, absolute
-        )
-        fid_test, fid_own = on_test.fidelity, on_own.fidelity
-        continuous = {
-            "mean_abs_error_expert_states": np.asarray(on_test.mean_abs_error),
-            "mean_abs_error_own_states": np.asarray(on_own.mean_abs_error),
-            "r2_expert_states": np.asarray(on_test.r2),
-            "r2_own_states": np.asarray(on_own.r2),
-        }
-    else:
-        own, fid_test, fid_shifted, fid_own, unlabelled = _measure_stack_jit(
-            env, expert, arrays, jnp.stack(keys), test_set, n_episodes
-        )
-    if int(np.asarray(unlabelled).sum()):
-        raise GailjaxError(nonfinite_message(expert, int(np.asarray(unlabelled).sum())))
-    own = jax.tree.map(np.asarray, own)
-    fid_test, fid_shifted, fid_own = map(np.asarray, (fid_test, fid_shifted, fid_own))
     n_test_pairs = int(np.asarray(test_set.mask).sum())
     expert_by_key: dict[bytes, Trajectories] = {}
     out = []
@@ -364,6 +324,65 @@ def evaluate_trees(
         )
         out.append(Evaluated(record, test_set, expert_episodes, tree_episodes))
     return out
+
+
+def _check_trees_for_env(sk_trees, env: EnvSpec) -> None:
+    for t in sk_trees:
+        if t.n_features_in_ != env.obs_dim:
+            raise GailjaxError(
+                f"tree: fitted on {t.n_features_in_} features, {env.name} has {env.obs_dim}"
+            )
+        if isinstance(t, DecisionTreeRegressor) != env.continuous:
+            raise GailjaxError(
+                f"tree: a {type(t).__name__} cannot act in {env.name} ("
+                f"{'continuous' if env.continuous else 'discrete'} actions need a "
+                f"{'DecisionTreeRegressor' if env.continuous else 'DecisionTreeClassifier'})"
+            )
+        if env.continuous and t.n_outputs_ != env.action_dim:
+            raise GailjaxError(
+                f"tree: {t.n_outputs_} outputs, {env.name} has {env.action_dim} action dimensions"
+            )
+
+
+def _stacked(sk_trees, pad_depth: int | None) -> trees.TreeArrays:
+    """The trees compiled to one depth (default: the deepest) and stacked ``[G, ...]``."""
+    natural = [trees.compile_tree(t) for t in sk_trees]
+    depth = pad_depth or max(a.max_depth for a in natural)
+    return jax.tree.map(
+        lambda *xs: jnp.stack(xs),
+        *[
+            a if a.max_depth == depth else trees.compile_tree(t, depth)
+            for a, t in zip(natural, sk_trees, strict=True)
+        ],
+    )
+
+
+def _measure_all(env: EnvSpec, expert, arrays, keys, test_set, n_episodes: int, tolerance):
+    """The batched measurement of every tree (one jitted call), on the host: its own episodes,
+    fidelity on the test set (true and shifted pairs) and on its own states, and for
+    continuous actions the action errors and R^2."""
+    continuous: dict[str, Any] = {}
+    if env.continuous:
+        absolute = jnp.asarray(tolerance * env.action_range, jnp.float32)
+        own, on_test, fid_shifted, on_own, unlabelled = _measure_stack_continuous_jit(
+            env, expert, arrays, jnp.stack(keys), test_set, n_episodes, absolute
+        )
+        fid_test, fid_own = on_test.fidelity, on_own.fidelity
+        continuous = {
+            "mean_abs_error_expert_states": np.asarray(on_test.mean_abs_error),
+            "mean_abs_error_own_states": np.asarray(on_own.mean_abs_error),
+            "r2_expert_states": np.asarray(on_test.r2),
+            "r2_own_states": np.asarray(on_own.r2),
+        }
+    else:
+        own, fid_test, fid_shifted, fid_own, unlabelled = _measure_stack_jit(
+            env, expert, arrays, jnp.stack(keys), test_set, n_episodes
+        )
+    if int(np.asarray(unlabelled).sum()):
+        raise GailjaxError(nonfinite_message(expert, int(np.asarray(unlabelled).sum())))
+    own = jax.tree.map(np.asarray, own)
+    fid_test, fid_shifted, fid_own = map(np.asarray, (fid_test, fid_shifted, fid_own))
+    return own, fid_test, fid_shifted, fid_own, continuous
 
 
 def evaluate_tree(

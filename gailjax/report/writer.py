@@ -94,6 +94,33 @@ def write_report_for_tree(
       algorithm: the extraction algorithm's name.
     """
     env = envs_lib.make(env)
+    _check_inputs(tree, env, evaluated)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    arrays = trees.compile_tree(tree)
+    leaf_list = trees.leaves(arrays, env.feature_names)
+    numbers = _numbers(arrays, leaf_list, env, evaluated)
+    write_atomic(out_dir / "metrics.json", (json.dumps(numbers, indent=2) + "\n").encode())
+
+    title = f"{algorithm} tree for {env.name} ({arrays.n_leaves} leaves)"
+    rules_text = trees.rules(arrays, env.feature_names, env.action_names, numbered=True)
+    rules_md = _rules_markdown(title, rules_text, leaf_list, numbers, env)
+    write_atomic(out_dir / "rules.md", rules_md.encode())
+    _plots(tree, arrays, env, expert, evaluated, numbers, title, out_dir)
+    settings = {
+        "environment": env.name,
+        "algorithm": algorithm,
+        "expert": expert.name,
+        **{str(k): v for k, v in config.items()},
+    }
+    sections = _sections(title, settings, rules_text, leaf_list, numbers, env)
+    write_atomic(out_dir / "report.md", _render_markdown(sections).encode())
+    html_path = out_dir / "report.html"
+    write_atomic(html_path, _render_html(sections, out_dir).encode())
+    return html_path
+
+
+def _check_inputs(tree, env, evaluated) -> None:
     if not isinstance(tree, trees.SKLEARN_TREES) or not hasattr(tree, "tree_"):
         raise GailjaxTypeError(
             f"tree: expected a fitted DecisionTreeClassifier or DecisionTreeRegressor, got "
@@ -107,27 +134,23 @@ def write_report_for_tree(
         raise GailjaxError(
             f"tree: fitted on {tree.n_features_in_} features, {env.name} has {env.obs_dim}"
         )
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    arrays = trees.compile_tree(tree)
-    test_set = evaluated.test_set
-    expert_traj, tree_traj = evaluated.expert_episodes, evaluated.tree_episodes
 
-    leaf_list = trees.leaves(arrays, env.feature_names)
+
+def _numbers(arrays, leaf_list, env, evaluated) -> dict:
+    """metrics.json: the protocol's record, rounded, and each leaf's share of the expert test
+    set's states and how often the expert agrees there."""
+    test_set, record = evaluated.test_set, evaluated.record
     mask = np.asarray(test_set.mask)
     expert_states = np.asarray(test_set.obs, np.float32)[mask]
     expert_actions = np.asarray(test_set.actions)[mask]
-    record = evaluated.record
-    tolerance = (
-        record.fidelity_tolerance * env.action_range if record.continuous else None
-    )  # continuous: "agrees" is within the record's tolerance
+    # continuous: "agrees" is within the record's tolerance
+    tolerance = record.fidelity_tolerance * env.action_range if record.continuous else None
     leaf_stats = leaves_lib.leaf_statistics(
         arrays, leaf_list, expert_states, expert_actions, tolerance
     )
-
-    numbers = {
-        **_rounded(evaluated.record.to_dict()),
-        "n_episodes": evaluated.record.reward.n_episodes,
+    return {
+        **_rounded(record.to_dict()),
+        "n_episodes": record.reward.n_episodes,
         "n_leaves": arrays.n_leaves,
         "n_expert_states": int(expert_states.shape[0]),
         "leaves": [
@@ -141,38 +164,23 @@ def write_report_for_tree(
             for s in leaf_stats
         ],
     }
-    write_atomic(out_dir / "metrics.json", (json.dumps(numbers, indent=2) + "\n").encode())
 
-    title = f"{algorithm} tree for {env.name} ({arrays.n_leaves} leaves)"
-    rules_text = trees.rules(arrays, env.feature_names, env.action_names, numbered=True)
-    rules_md = _rules_markdown(title, rules_text, leaf_list, numbers, env)
-    write_atomic(out_dir / "rules.md", rules_md.encode())
+
+def _plots(tree, arrays, env, expert, evaluated, numbers, title, out_dir: Path) -> None:
     plots.plot_tree_diagram(tree, env, title, out_dir / "tree.png")
     if env.continuous:
         plots.plot_continuous_state_action(
-            arrays, expert, env, test_set, out_dir / "state_action.png"
+            arrays, expert, env, evaluated.test_set, out_dir / "state_action.png"
         )
     else:
-        plots.plot_state_action(arrays, env, test_set, out_dir / "state_action.png")
+        plots.plot_state_action(arrays, env, evaluated.test_set, out_dir / "state_action.png")
     plots.plot_trajectories(
         env,
-        expert_traj,
-        tree_traj,
+        evaluated.expert_episodes,
+        evaluated.tree_episodes,
         numbers["trajectory_similarity_per_feature"],
         out_dir / "trajectories.png",
     )
-
-    settings = {
-        "environment": env.name,
-        "algorithm": algorithm,
-        "expert": expert.name,
-        **{str(k): v for k, v in config.items()},
-    }
-    sections = _sections(title, settings, rules_text, leaf_list, numbers, env)
-    write_atomic(out_dir / "report.md", _render_markdown(sections).encode())
-    html_path = out_dir / "report.html"
-    write_atomic(html_path, _render_html(sections, out_dir).encode())
-    return html_path
 
 
 def _rounded(value):
