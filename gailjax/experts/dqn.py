@@ -27,10 +27,10 @@ from tqdm.auto import tqdm
 
 from gailjax import envs as envs_lib
 from gailjax.envs import EnvSpec
-from gailjax.errors import GailjaxError
 from gailjax.experts.offpolicy import (
     Best,
     Replay,
+    check_trainer_config,
     empty_replay,
     keep_best,
     learn_when_ready,
@@ -89,25 +89,19 @@ class DQNConfig:
     eval_episodes: int = 32
 
     def __post_init__(self):
-        for name in (
-            "total_steps",
-            "n_envs",
-            "buffer_size",
-            "batch_size",
-            "n_evals",
-            "eval_episodes",
-            "target_update_interval",
-            "updates_per_step",
-        ):
-            if getattr(self, name) < 1:
-                raise GailjaxError(f"{name}: expected >= 1, got {getattr(self, name)}")
-        if self.total_steps < self.n_envs * self.n_evals:
-            raise GailjaxError(
-                f"total_steps: {self.total_steps} is too few for {self.n_envs} environments and "
-                f"{self.n_evals} evaluations"
-            )
-        if not 0.0 < self.gamma <= 1.0:
-            raise GailjaxError(f"gamma: expected 0 < gamma <= 1, got {self.gamma}")
+        check_trainer_config(
+            self,
+            (
+                "total_steps",
+                "n_envs",
+                "buffer_size",
+                "batch_size",
+                "n_evals",
+                "eval_episodes",
+                "target_update_interval",
+                "updates_per_step",
+            ),
+        )
 
     @property
     def steps_per_eval(self) -> int:

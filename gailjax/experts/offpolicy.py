@@ -11,6 +11,22 @@ import jax
 import jax.numpy as jnp
 
 from gailjax.envs import EnvSpec
+from gailjax.errors import GailjaxError
+
+
+def check_trainer_config(config, positive: tuple[str, ...]) -> None:
+    """The checks every off-policy trainer's config shares: counts >= 1, enough steps for the
+    evaluations, and a discount in (0, 1]."""
+    for name in positive:
+        if getattr(config, name) < 1:
+            raise GailjaxError(f"{name}: expected >= 1, got {getattr(config, name)}")
+    if config.total_steps < config.n_envs * config.n_evals:
+        raise GailjaxError(
+            f"total_steps: {config.total_steps} is too few for {config.n_envs} environments and "
+            f"{config.n_evals} evaluations"
+        )
+    if not 0.0 < config.gamma <= 1.0:
+        raise GailjaxError(f"gamma: expected 0 < gamma <= 1, got {config.gamma}")
 
 
 class Replay(NamedTuple):

@@ -37,6 +37,7 @@ from gailjax.experts.dqn import _PROGRESS_BARS, _report_progress
 from gailjax.experts.offpolicy import (
     Best,
     Replay,
+    check_trainer_config,
     empty_replay,
     keep_best,
     learn_when_ready,
@@ -133,25 +134,19 @@ class TD3Config:
     eval_episodes: int = 16
 
     def __post_init__(self):
-        for name in (
-            "total_steps",
-            "n_envs",
-            "buffer_size",
-            "batch_size",
-            "n_evals",
-            "eval_episodes",
-            "updates_per_step",
-            "policy_delay",
-        ):
-            if getattr(self, name) < 1:
-                raise GailjaxError(f"{name}: expected >= 1, got {getattr(self, name)}")
-        if self.total_steps < self.n_envs * self.n_evals:
-            raise GailjaxError(
-                f"total_steps: {self.total_steps} is too few for {self.n_envs} environments and "
-                f"{self.n_evals} evaluations"
-            )
-        if not 0.0 < self.gamma <= 1.0:
-            raise GailjaxError(f"gamma: expected 0 < gamma <= 1, got {self.gamma}")
+        check_trainer_config(
+            self,
+            (
+                "total_steps",
+                "n_envs",
+                "buffer_size",
+                "batch_size",
+                "n_evals",
+                "eval_episodes",
+                "updates_per_step",
+                "policy_delay",
+            ),
+        )
         if not 0.0 <= self.noise_correlation < 1.0:
             raise GailjaxError(
                 f"noise_correlation: expected 0 <= rho < 1, got {self.noise_correlation}"
