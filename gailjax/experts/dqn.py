@@ -30,7 +30,7 @@ from gailjax.envs import EnvSpec
 from gailjax.experts.offpolicy import (
     Best,
     Replay,
-    check_trainer_config,
+    TrainerConfig,
     empty_replay,
     keep_best,
     learn_when_ready,
@@ -62,7 +62,7 @@ class QNetwork(nn.Module):
 
 
 @dataclasses.dataclass(frozen=True)
-class DQNConfig:
+class DQNConfig(TrainerConfig):
     """Static DQN settings (all hashed into the compiled trainer)."""
 
     total_steps: int = 200_000  # environment steps, all parallel environments together
@@ -88,28 +88,16 @@ class DQNConfig:
     n_evals: int = 20
     eval_episodes: int = 32
 
-    def __post_init__(self):
-        check_trainer_config(
-            self,
-            (
-                "total_steps",
-                "n_envs",
-                "buffer_size",
-                "batch_size",
-                "n_evals",
-                "eval_episodes",
-                "target_update_interval",
-                "updates_per_step",
-            ),
-        )
-
-    @property
-    def steps_per_eval(self) -> int:
-        """Vector steps between evaluations."""
-        return self.total_steps // (self.n_envs * self.n_evals)
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+    POSITIVE = (
+        "total_steps",
+        "n_envs",
+        "buffer_size",
+        "batch_size",
+        "n_evals",
+        "eval_episodes",
+        "target_update_interval",
+        "updates_per_step",
+    )
 
 
 class DQNResult(NamedTuple):

@@ -4,6 +4,7 @@ best parameters of the periodic evaluations. Everything is jittable."""
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
@@ -27,6 +28,25 @@ def check_trainer_config(config, positive: tuple[str, ...]) -> None:
         )
     if not 0.0 < config.gamma <= 1.0:
         raise GailjaxError(f"gamma: expected 0 < gamma <= 1, got {config.gamma}")
+
+
+class TrainerConfig:
+    """What an off-policy trainer's frozen config shares (a mixin, no fields): the checks of
+    :func:`check_trainer_config` on the counts named in ``POSITIVE``, the vector steps between
+    evaluations, and a plain dict."""
+
+    POSITIVE: tuple[str, ...] = ()
+
+    def __post_init__(self):
+        check_trainer_config(self, self.POSITIVE)
+
+    @property
+    def steps_per_eval(self) -> int:
+        """Vector steps between evaluations."""
+        return self.total_steps // (self.n_envs * self.n_evals)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
 
 
 class Replay(NamedTuple):

@@ -37,7 +37,7 @@ from gailjax.experts.dqn import _PROGRESS_BARS, _report_progress
 from gailjax.experts.offpolicy import (
     Best,
     Replay,
-    check_trainer_config,
+    TrainerConfig,
     empty_replay,
     keep_best,
     learn_when_ready,
@@ -108,7 +108,7 @@ class TwinCritic(nn.Module):
 
 
 @dataclasses.dataclass(frozen=True)
-class TD3Config:
+class TD3Config(TrainerConfig):
     """Static TD3 settings (all hashed into the compiled trainer). Noise scales are fractions
     of the half-range of each action dimension."""
 
@@ -133,32 +133,23 @@ class TD3Config:
     n_evals: int = 20
     eval_episodes: int = 16
 
+    POSITIVE = (
+        "total_steps",
+        "n_envs",
+        "buffer_size",
+        "batch_size",
+        "n_evals",
+        "eval_episodes",
+        "updates_per_step",
+        "policy_delay",
+    )
+
     def __post_init__(self):
-        check_trainer_config(
-            self,
-            (
-                "total_steps",
-                "n_envs",
-                "buffer_size",
-                "batch_size",
-                "n_evals",
-                "eval_episodes",
-                "updates_per_step",
-                "policy_delay",
-            ),
-        )
+        super().__post_init__()
         if not 0.0 <= self.noise_correlation < 1.0:
             raise GailjaxError(
                 f"noise_correlation: expected 0 <= rho < 1, got {self.noise_correlation}"
             )
-
-    @property
-    def steps_per_eval(self) -> int:
-        """Vector steps between evaluations."""
-        return self.total_steps // (self.n_envs * self.n_evals)
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
 
 
 class TD3Result(NamedTuple):
