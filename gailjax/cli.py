@@ -539,7 +539,6 @@ def _print_result(result) -> None:
 
 def cmd_report(args) -> int:
     from gailjax import envs, job, protocol
-    from gailjax.experts.zoo import resolve_expert
 
     results = job.load_results(args.results_dir)
     if args.trust_pickle and not (args.results_dir / "tree.json").exists():
@@ -547,9 +546,7 @@ def cmd_report(args) -> int:
         _say(f"warning: unpickling {pickled} (--trust-pickle): it can run code")
     tree = job.read_tree(args.results_dir, args.trust_pickle)
     env = envs.make(results["env"])
-    expert = resolve_expert(
-        results["expert"]["spec"], env, vecnormalize=results["expert"].get("vecnormalize")
-    )
+    expert = job.expert_of(results, env)
     evaluation = dict(results["evaluation"])
     if args.n_episodes is not None:
         evaluation["n_episodes"] = check_positive_int(args.n_episodes, "--n-episodes")

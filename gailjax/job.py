@@ -17,6 +17,7 @@ any code from it.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import pickle
 import time
@@ -52,6 +53,10 @@ class Result:
     n_eval_episodes: int
     seconds: float
     tolerance: float | None = None  # continuous actions: the fidelity tolerance (of the range)
+    # the expert's files (a .msgpack, an SB3 zip and its VecNormalize statistics): each as
+    # {"path": absolute, "sha256": ...}, so a report finds them from any folder and refuses
+    # an expert that changed since
+    expert_files: dict | None = None
 
     @property
     def algorithm(self) -> str:
@@ -75,6 +80,7 @@ class Result:
                 "spec": self.expert_spec,
                 "name": self.expert.name,
                 "vecnormalize": self.vecnormalize,
+                **({} if not self.expert_files else {"files": self.expert_files}),
             },
             "config": ex.config,
             "evaluation": {
@@ -172,7 +178,68 @@ def extract(
         n_eval_episodes=n_eval_episodes,
         seconds=time.perf_counter() - started,
         tolerance=tolerance,
+        expert_files=_expert_files(spec, vecnormalize),
     )
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _spec_path(spec: str) -> Path | None:
+    """The file an expert spec names, if it names one."""
+    from gailjax.experts.zoo import SB3_PREFIX
+
+    if spec.startswith(SB3_PREFIX):
+        return Path(spec[len(SB3_PREFIX) :])
+    return Path(spec) if spec.endswith(".msgpack") else None
+
+
+def _expert_files(spec: str | None, vecnormalize) -> dict | None:
+    named = {"expert": None if spec is None else _spec_path(spec)}
+    if vecnormalize is not None:
+        named["vecnormalize"] = Path(vecnormalize)
+    files = {
+        role: {"path": str(path.resolve()), "sha256": _sha256(path)}
+        for role, path in named.items()
+        if path is not None and path.is_file()
+    }
+    return files or None
+
+
+def expert_of(results: dict, env):
+    """The expert a saved ``results.json`` was extracted with, resolved again: a relative file
+    is looked up where it was when the extraction ran (the recorded absolute path) if it is not
+    found from here, and a file whose contents changed since is refused (its numbers would
+    silently describe another expert)."""
+    from gailjax.experts.zoo import SB3_PREFIX, resolve_expert
+
+    recorded = results["expert"]
+    spec, vecnormalize = recorded["spec"], recorded.get("vecnormalize")
+    if spec is None:
+        raise GailjaxError(
+            "RESULTS_DIR: this run's expert was a Python object, not a spec gailjax can load "
+            "again ('zoo', 'controller', a .msgpack file or sb3:FILE.zip)"
+        )
+    files = recorded.get("files") or {}
+    given = {"expert": _spec_path(spec), "vecnormalize": vecnormalize and Path(vecnormalize)}
+    found = {}
+    for role, path in given.items():
+        if path is None:
+            continue
+        entry = files.get(role)
+        if not Path(path).exists() and entry is not None:
+            path = Path(entry["path"])
+        if entry is not None and Path(path).is_file() and _sha256(Path(path)) != entry["sha256"]:
+            raise GailjaxError(
+                f"expert: {path} changed since this run was extracted (sha256 "
+                f"{entry['sha256'][:12]}... recorded, {_sha256(Path(path))[:12]}... now); its "
+                "numbers would describe another expert. Restore the file, or run the extract again"
+            )
+        found[role] = path
+    if "expert" in found:
+        spec = (SB3_PREFIX if spec.startswith(SB3_PREFIX) else "") + str(found["expert"])
+    return resolve_expert(spec, env, vecnormalize=found.get("vecnormalize"))
 
 
 def run_algorithm(found: Algorithm, env: EnvSpec, expert: Policy, config, seed: int):

@@ -3,10 +3,13 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from gailjax import cli
+from gailjax.errors import GailjaxError
 
 
 @pytest.mark.parametrize(
@@ -71,6 +74,45 @@ def test_train_expert_then_extract_from_it(tmp_path, capsys):
     assert cli.main(argv) == 0
     results = json.loads((out / "results.json").read_text())
     assert results["expert"]["spec"] == str(path)
+
+
+def test_a_report_finds_a_relative_expert_from_any_folder_and_refuses_a_changed_one(
+    tmp_path, monkeypatch
+):
+    import shutil
+
+    import jax
+
+    from gailjax import envs, job
+    from gailjax.experts import zoo
+    from gailjax.metrics import policy_actions
+
+    (tmp_path / "experts").mkdir()
+    shipped = Path(zoo.__file__).parent / "zoo" / "CartPole-v1.msgpack"
+    shutil.copy(shipped, tmp_path / "experts" / "mine.msgpack")
+    shutil.copy(shipped.with_suffix(".json"), tmp_path / "experts" / "mine.json")
+    monkeypatch.chdir(tmp_path)
+    result = job.extract("CartPole-v1", "experts/mine.msgpack", depth=1, n_eval_episodes=2)
+    results = json.loads(json.dumps(result.to_dict()))
+    assert results["expert"]["spec"] == "experts/mine.msgpack"
+    assert results["expert"]["files"]["expert"]["path"] == str(
+        tmp_path / "experts" / "mine.msgpack"
+    )
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)  # the relative spec names nothing from here
+    env = envs.make("CartPole-v1")
+    again = job.expert_of(results, env)
+    states = jax.random.normal(jax.random.PRNGKey(0), (64, 4)) * 0.1
+    key = jax.random.PRNGKey(1)
+    assert np.array_equal(
+        policy_actions(again, states, key), policy_actions(result.expert, states, key)
+    )
+    blob = bytearray((tmp_path / "experts" / "mine.msgpack").read_bytes())
+    blob[-1] ^= 1  # the same path, other contents
+    (tmp_path / "experts" / "mine.msgpack").write_bytes(bytes(blob))
+    with pytest.raises(GailjaxError, match="changed since this run was extracted"):
+        job.expert_of(results, env)
 
 
 def test_extract_expert_errors(tmp_path, capsys):
