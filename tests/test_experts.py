@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from gailjax import envs, metrics, policies, rollout
+from gailjax.diagnostics import count_compilations
 from gailjax.experts import dqn, zoo
 
 # --- adapters ----------------------------------------------------------------------------------
@@ -238,6 +239,30 @@ def test_resolve_expert_errors(tmp_path):
     with pytest.raises(FileNotFoundError, match="lone.json is missing"):
         zoo.resolve_expert(str(lone), "CartPole-v1")
     assert zoo.resolve_expert("controller", "CartPole-v1").name == "CartPole-v1 controller"
+
+
+def test_load_checks_the_file_against_its_metadata_without_running_the_network(tmp_path):
+    import flax.serialization
+
+    source = zoo.zoo_path("CartPole-v1")
+    meta = json.loads(source.with_suffix(".json").read_text())
+    wider = dict(meta, network={**meta["network"], "hidden": [64, 64]})
+    (tmp_path / "wider.msgpack").write_bytes(source.read_bytes())
+    (tmp_path / "wider.json").write_text(json.dumps(wider))
+    with pytest.raises(ValueError, match=r"does not match its metadata's network: .* has shape"):
+        zoo.load(tmp_path / "wider.msgpack")
+    params = flax.serialization.msgpack_restore(source.read_bytes())
+    leaves, treedef = jax.tree.flatten(params)
+    leaves[0] = np.full_like(leaves[0], np.nan)
+    (tmp_path / "nan.msgpack").write_bytes(
+        flax.serialization.msgpack_serialize(jax.tree.unflatten(treedef, leaves))
+    )
+    (tmp_path / "nan.json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="non-finite parameters"):
+        zoo.load(tmp_path / "nan.msgpack")
+    with count_compilations() as compiled:  # loading compiles nothing
+        zoo.load(source)
+    assert compiled[0] == 0
 
 
 @pytest.mark.slow

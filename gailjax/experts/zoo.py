@@ -16,6 +16,7 @@ from pathlib import Path
 import flax.serialization
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from gailjax import envs as envs_lib
 from gailjax.envs import EnvSpec
@@ -211,13 +212,10 @@ def load(path: str | Path) -> Expert:
         obs_offset=None if net["obs_offset"] is None else tuple(net["obs_offset"]),
         obs_scale=None if net["obs_scale"] is None else tuple(net["obs_scale"]),
     )
-    template = module.init(jax.random.key(0), jnp.zeros(env.obs_dim, jnp.float32))
-    try:
-        params = flax.serialization.from_bytes(template, path.read_bytes())
-    except (ValueError, KeyError) as err:
-        raise GailjaxError(f"expert: {path} does not match its metadata's network: {err}") from err
+    params = _restore(path, lambda: module.init(jax.random.key(0), jnp.zeros(env.obs_dim)))
     name = f"DQN expert {meta['env']} (seed {meta['training']['seed']})"
-    return network_expert(module, params, env, name=name)
+    # the network is ours and _restore checked its parameters: no probe (start-up time)
+    return network_expert(module, params, env, name=name, check=False)
 
 
 def _load_td3(path: Path, meta: dict, env: EnvSpec):
@@ -226,18 +224,39 @@ def _load_td3(path: Path, meta: dict, env: EnvSpec):
         raise GailjaxError(f"expert: {path}'s action bounds do not match {env.name}'s")
     actor, critic = td3.make_networks(env, net)
     obs0 = jnp.zeros(env.obs_dim, jnp.float32)
-    template = {
-        "actor": actor.init(jax.random.key(0), obs0),
-        "critic": critic.init(
-            jax.random.key(0), obs0, jnp.zeros(env.action_dim), method=td3.TwinCritic.both
-        ),
-    }
+    params = _restore(
+        path,
+        lambda: {
+            "actor": actor.init(jax.random.key(0), obs0),
+            "critic": critic.init(
+                jax.random.key(0), obs0, jnp.zeros(env.action_dim), method=td3.TwinCritic.both
+            ),
+        },
+    )
+    name = f"TD3 expert {meta['env']} (seed {meta['training']['seed']})"
+    return td3.network_expert(actor, critic, params, env, name=name, check=False)
+
+
+def _restore(path: Path, init):
+    """The parameters in ``path``, checked against the network ``init`` would make. Only the
+    shapes of ``init`` are traced (``jax.eval_shape``): running it would compile a dozen
+    small programs, seconds of every command's start-up."""
+    template = jax.eval_shape(init)
     try:
         params = flax.serialization.from_bytes(template, path.read_bytes())
     except (ValueError, KeyError) as err:
         raise GailjaxError(f"expert: {path} does not match its metadata's network: {err}") from err
-    name = f"TD3 expert {meta['env']} (seed {meta['training']['seed']})"
-    return td3.network_expert(actor, critic, params, env, name=name)
+    expected = jax.tree.leaves_with_path(template)
+    got = jax.tree.leaves(params)
+    for (where, want), have in zip(expected, got, strict=True):
+        if tuple(np.shape(have)) != tuple(want.shape):
+            raise GailjaxError(
+                f"expert: {path} does not match its metadata's network: "
+                f"{jax.tree_util.keystr(where)} has shape {np.shape(have)}, expected {want.shape}"
+            )
+    if not all(np.isfinite(leaf).all() for leaf in got):
+        raise GailjaxError(f"expert: {path} holds non-finite parameters (NaN or inf)")
+    return jax.tree.map(lambda x, t: np.asarray(x, t.dtype), params, template)
 
 
 SB3_PREFIX = "sb3:"
