@@ -237,7 +237,10 @@ def _add_sweep(sub, compiling) -> None:
             "finished, so a killed sweep resumes where it stopped. Then writes and prints the "
             "tables (see `gailjax tables`). GAIL runs that share an environment, a depth and "
             "access_to_expert advance in lockstep, --group-size at a time; groups run in "
-            "--workers processes."
+            "--workers processes (--engine local) or as Ray tasks (--engine ray: a local Ray "
+            "instance of --workers CPUs, or the cluster at --address). A group that raises is "
+            "recorded in DIR/errors.jsonl and the sweep goes on; the command then exits with "
+            "status 1, and running it again retries the failed runs."
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
@@ -252,6 +255,18 @@ def _add_sweep(sub, compiling) -> None:
         help="worker processes, one compute thread each (1: run in this process)",
     )
     sw.add_argument("--group-size", type=int, default=16, help="GAIL runs per lockstep group")
+    sw.add_argument(
+        "--engine",
+        choices=["local", "ray"],
+        default="local",
+        help='where groups run: local worker processes, or Ray (pip install "gailjax[ray]")',
+    )
+    sw.add_argument(
+        "--address",
+        default=None,
+        help="--engine ray: the Ray cluster to join (auto, HOST:PORT or ray://HOST:PORT); "
+        "default: start a local Ray instance for this sweep",
+    )
     sw.add_argument(
         "--sequential",
         action="store_true",
@@ -368,6 +383,8 @@ def cmd_sweep(args) -> int:
         raise GailjaxError(f"--workers: expected >= 1, got {args.workers}")
     if args.group_size < 1:
         raise GailjaxError(f"--group-size: expected >= 1, got {args.group_size}")
+    if args.address is not None and args.engine != "ray":
+        raise GailjaxError("--address: only with --engine ray")
     ran = run_grid(
         specs,
         store,
@@ -375,10 +392,20 @@ def cmd_sweep(args) -> int:
         workers=args.workers,
         group_size=args.group_size,
         lockstep=not args.sequential,
+        engine=args.engine,
+        address=args.address,
         **settings["gail"],
     )
     _say(f"sweep: ran {ran} runs")
-    return cmd_tables(argparse.Namespace(dir=args.out))
+    failed = store.failed().keys() & {s.key for s in specs}
+    code = cmd_tables(argparse.Namespace(dir=args.out)) if store.rows() else 0
+    if failed:
+        _say(
+            f"sweep: {len(failed)} runs failed (their errors and tracebacks: "
+            f"{store.errors_path}); run the same command again to retry them"
+        )
+        return 1
+    return code
 
 
 def cmd_tables(args) -> int:
@@ -391,6 +418,12 @@ def cmd_tables(args) -> int:
         _say(f"warning: {message}; skipped (the next sweep into {args.dir} quarantines it)")
     check_protocol(store)
     rows = store.rows()
+    failed = store.failed()
+    if failed:
+        _say(
+            f"tables: {len(failed)} runs failed and have no row (see {store.errors_path}); "
+            "the tables leave them out"
+        )
     if not rows:
         raise GailjaxError(f"DIR: no finished runs in {Store(args.dir).path}")
     out = args.dir / "tables"

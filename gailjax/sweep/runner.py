@@ -5,8 +5,11 @@ A grid is cut into :class:`GroupTask` s: GAIL runs that share an environment, a 
 :func:`gailjax.algorithms.gail.gail_group`, 16 at a time by default; the BC baselines of an
 environment form one task. A task is self-contained and serialisable (:meth:`GroupTask.to_dict`
 / :meth:`GroupTask.from_dict`, plain JSON): :func:`run_task` needs nothing else and returns the
-store rows, so tasks can run in worker processes here (``workers``) or on any engine that moves
-JSON around.
+store rows, so tasks can run in worker processes here (``workers``, the ``"local"`` engine) or
+on a Ray cluster (``engine="ray"``, :mod:`gailjax.sweep.ray_engine`). Either way the driver alone
+writes the store, one row per run as its task returns; a task that raises is recorded in the
+store's error log (:meth:`Store.append_error`) by the same code path on both engines, and the
+sweep goes on.
 
 Evaluation is :mod:`gailjax.protocol`'s, in one batched call per task: one shared test set of
 100 expert episodes per environment (the test-set stream of ``test_seed``) for fidelity, and
@@ -25,10 +28,13 @@ import dataclasses
 import json
 import multiprocessing
 import os
+import socket
 import threading
 import time
+import traceback
 import warnings
 from collections import defaultdict
+from collections.abc import Iterator
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -49,6 +55,7 @@ GROUP_SIZE = 16
 # one compute thread per worker: at these matrix sizes XLA gains little from a second thread,
 # and two single-threaded workers get more done than one two-threaded process
 WORKER_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+ENGINES = ("local", "ray")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -266,6 +273,33 @@ def run_task(task: GroupTask | dict) -> list[dict]:
     return rows
 
 
+def attempt_task(task: GroupTask | dict) -> dict:
+    """:func:`run_task` that reports an exception instead of raising it: ``{"rows": rows}`` or
+    ``{"error": record}`` (see :func:`error_record`). What every engine runs in its workers, so
+    a task that raises is one code path in the driver, whatever the engine."""
+    try:
+        return {"rows": run_task(task)}
+    except Exception as err:
+        return {"error": error_record(task, err)}
+
+
+def error_record(task: GroupTask | dict, err: BaseException) -> dict:
+    """What the store's error log keeps of a failed task: its key, its runs' keys, its whole
+    configuration (:meth:`GroupTask.to_dict`), the error and its traceback, where it ran."""
+    if isinstance(task, dict):
+        task = GroupTask.from_dict(task)
+    return {
+        "key": task.key,
+        "keys": [s.key for s in task.specs],
+        "config": task.to_dict(),
+        "error": f"{type(err).__name__}: {err}",
+        "traceback": "".join(traceback.format_exception(err)),
+        "host": socket.gethostname(),
+        "pid": os.getpid(),
+        "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+
+
 def extraction_metrics(extraction) -> dict:
     """What a row records of the extraction itself, beside the protocol's evaluation: the size
     of its data and tree, the return of the expert episodes it trained on (the paper's columns
@@ -328,15 +362,31 @@ def run_grid(
     group_size: int = GROUP_SIZE,
     lockstep: bool = True,
     progress: bool = True,
+    engine: str = "local",
+    address: str | None = None,
     **gail_settings,
 ) -> int:
-    """Run every spec not yet in ``store``; returns how many ran. Safe to kill and rerun.
+    """Run every spec not yet in ``store``; returns how many rows it wrote. Safe to kill and
+    rerun.
 
     Each finished task's rows are appended (fsync'd) as soon as it returns, by this process
-    only. ``workers > 1`` runs tasks in that many spawned processes, one compute thread each.
+    only. ``engine="local"``: ``workers > 1`` runs tasks in that many spawned processes, one
+    compute thread each. ``engine="ray"``: one Ray task per group (see
+    :mod:`gailjax.sweep.ray_engine`), on a local Ray instance of ``workers`` CPUs, or on the
+    cluster at ``address`` (``"auto"``, ``"HOST:PORT"``, ``"ray://..."``). A task that raises
+    is recorded in the store's error log and the others go on; its runs have no row, so the
+    next sweep retries them (:meth:`Store.failed` lists them).
     """
     if workers < 1:
         raise GailjaxError(f"workers: expected >= 1, got {workers}")
+    if engine not in ENGINES:
+        raise GailjaxError(f"engine: expected one of {ENGINES}, got {engine!r}")
+    if address is not None and engine != "ray":
+        raise GailjaxError(f"address: only for engine 'ray' (got engine {engine!r})")
+    if engine == "ray":
+        from gailjax.sweep import ray_engine
+
+        ray_engine.import_ray()  # not installed: say how, before touching the store
     with store.lock():
         for message in store.repair():
             warnings.warn(f"{message}; that run will be recomputed", stacklevel=2)
@@ -344,10 +394,20 @@ def run_grid(
         plan_options = dict(
             n_eval_episodes=n_eval_episodes, group_size=group_size, lockstep=lockstep
         )
-        return _run_grid(specs, store, workers, progress, {**plan_options, **gail_settings})
+        return _run_grid(
+            specs, store, workers, progress, {**plan_options, **gail_settings}, engine, address
+        )
 
 
-def _run_grid(specs, store: Store, workers: int, progress: bool, plan_options: dict) -> int:
+def _run_grid(
+    specs,
+    store: Store,
+    workers: int,
+    progress: bool,
+    plan_options: dict,
+    engine: str = "local",
+    address: str | None = None,
+) -> int:
     finished = store.finished_keys()
     todo = [s for s in specs if s.key not in finished]
     tasks = plan(todo, **plan_options)
@@ -359,39 +419,68 @@ def _run_grid(specs, store: Store, workers: int, progress: bool, plan_options: d
         smoothing=0.0,
         desc="sweep",
     )
+    written, failed = set(finished), 0
 
-    def finish(rows):
-        for row in rows:
-            store.append(row)
-        bar.update(len(rows))
-
-    try:
-        if workers == 1:
-            for task in tasks:
-                finish(run_task(task))
+    def finish(task: GroupTask, outcome: dict) -> None:
+        nonlocal failed
+        if "error" in outcome:  # the one path for a failed task, whatever the engine
+            store.append_error(outcome["error"])
+            failed += len(task.specs)
+            bar.set_postfix(failed=failed)
         else:
-            # one single-process pool per worker: each runs its own list (see schedule)
-            context = multiprocessing.get_context("spawn")
-            pools = [
-                concurrent.futures.ProcessPoolExecutor(
-                    1, mp_context=context, initializer=_worker_init, initargs=(os.getpid(),)
-                )
-                for _ in range(workers)
-            ]
-            try:
-                futures = [
-                    pool.submit(run_task, task.to_dict())
-                    for pool, worker_tasks in zip(pools, schedule(tasks, workers), strict=False)
-                    for task in worker_tasks
-                ]
-                for future in concurrent.futures.as_completed(futures):
-                    finish(future.result())
-            finally:
-                for pool in pools:
-                    pool.shutdown(cancel_futures=True)
+            # rows are written here only, after their task returned: a task retried after its
+            # worker died reports once; a key already written is never written again
+            for row in outcome["rows"]:
+                if row["key"] not in written:
+                    store.append(row)
+                    written.add(row["key"])
+        bar.update(len(task.specs))
+
+    if engine == "ray":
+        from gailjax.sweep import ray_engine
+
+        outcomes = ray_engine.outcomes(tasks, workers, address)
+    else:
+        outcomes = _local_outcomes(tasks, workers)
+    try:
+        for task, outcome in outcomes:
+            finish(task, outcome)
     finally:
+        outcomes.close()  # stops the engine's workers (and a Ray instance it started)
         bar.close()
-    return len(todo)
+    return len(written) - len(finished)
+
+
+def _local_outcomes(tasks, workers: int) -> Iterator[tuple[GroupTask, dict]]:
+    """``(task, outcome)`` as tasks finish: in this process (``workers == 1``) or in one
+    spawned single-process pool per worker, each running its own list (see schedule)."""
+    if workers == 1:
+        for task in tasks:
+            yield task, attempt_task(task)
+        return
+    context = multiprocessing.get_context("spawn")
+    pools = [
+        concurrent.futures.ProcessPoolExecutor(
+            1, mp_context=context, initializer=_worker_init, initargs=(os.getpid(),)
+        )
+        for _ in range(workers)
+    ]
+    try:
+        futures = {
+            pool.submit(attempt_task, task.to_dict()): task
+            for pool, worker_tasks in zip(pools, schedule(tasks, workers), strict=False)
+            for task in worker_tasks
+        }
+        for future in concurrent.futures.as_completed(futures):
+            task = futures[future]
+            try:
+                outcome = future.result()
+            except Exception as err:  # the worker died (a broken pool): its task failed
+                outcome = {"error": error_record(task, err)}
+            yield task, outcome
+    finally:
+        for pool in pools:
+            pool.shutdown(cancel_futures=True)
 
 
 def check_protocol(store: Store) -> None:

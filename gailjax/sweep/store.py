@@ -8,6 +8,11 @@ and line number and skipped by readers; a writer (:meth:`Store.repair`) moves it
 finished, so the next sweep recomputes it. Running again into the same folder skips every key
 already finished, so a sweep resumes with no lost, duplicated or corrupt rows. A sweep holds
 :meth:`Store.lock` for its lifetime: a second sweep into the same folder is refused.
+
+Runs whose task raised are recorded, the same way (one fsync'd line each, append-only), in
+``errors.jsonl`` beside the rows (:meth:`Store.append_error`): the task's key, its runs' keys,
+its configuration and the traceback. A failed run has no row, so the next sweep retries it;
+:meth:`Store.failed` lists the runs whose latest attempt failed and that have no row yet.
 """
 
 from __future__ import annotations
@@ -24,11 +29,13 @@ from gailjax.errors import GailjaxError
 class Store:
     FILENAME = "runs.jsonl"
     QUARANTINE = "runs.quarantine.jsonl"
+    ERRORS = "errors.jsonl"
     LOCKFILE = ".lock"
 
     def __init__(self, folder: str | Path):
         self.folder = Path(folder)
         self.path = self.folder / self.FILENAME
+        self.errors_path = self.folder / self.ERRORS
         if self.folder.exists() and not self.folder.is_dir():
             raise GailjaxError(f"{self.folder}: exists and is not a folder; choose another --out")
 
@@ -70,17 +77,35 @@ class Store:
         """Write one row durably: a single ``write`` of the whole line, then ``fsync``."""
         if "key" not in row:
             raise GailjaxError("row: every row needs a 'key'")
-        line = (json.dumps(row, sort_keys=True, allow_nan=False) + "\n").encode()
-        self._cut_torn_tail()
-        fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-        try:
-            written = os.write(fd, line)
-            if written != len(line):  # a short write: cut it off again, and say so
-                os.ftruncate(fd, os.fstat(fd).st_size - written)
-                raise OSError(f"short write to {self.path}: {written} of {len(line)} bytes")
-            os.fsync(fd)
-        finally:
-            os.close(fd)
+        _append_line(self.path, json.dumps(row, sort_keys=True, allow_nan=False))
+
+    def append_error(self, record: dict) -> None:
+        """Record a failed task durably in the error log: ``record`` has the task's ``key``,
+        its runs' ``keys``, its ``config`` and the ``traceback`` (see :func:`error_record`)."""
+        if not isinstance(record.get("keys"), list):
+            raise GailjaxError("error record: needs the 'keys' of the runs that failed")
+        _append_line(self.errors_path, json.dumps(record, sort_keys=True, default=str))
+
+    def errors(self) -> list[dict]:
+        """Every complete record of the error log, in order (a torn last line is skipped)."""
+        if not self.errors_path.exists():
+            return []
+        records = []
+        for line in self.errors_path.read_bytes().split(b"\n")[:-1]:
+            try:
+                record = json.loads(line)
+            except (json.JSONDecodeError, UnicodeDecodeError):
+                continue
+            if isinstance(record, dict) and isinstance(record.get("keys"), list):
+                records.append(record)
+        return records
+
+    def failed(self) -> dict[str, dict]:
+        """``run key -> its latest error record``, for the runs that failed and have no row
+        (a later sweep that finished a run removes it from here)."""
+        finished = self.finished_keys()
+        latest = {key: r for r in self.errors() for key in r["keys"]}
+        return {key: r for key, r in latest.items() if key not in finished}
 
     def repair(self) -> list[str]:
         """Cut a torn last line, and move every bad middle line to the quarantine file (kept,
@@ -131,17 +156,36 @@ class Store:
     def _cut_torn_tail(self) -> None:
         """Cut off a torn last line left by a killed writer (only the unterminated tail)."""
         self.folder.mkdir(parents=True, exist_ok=True)
-        if not self.path.exists():
+        _cut_torn_tail(self.path)
+
+
+def _append_line(path: Path, text: str) -> None:
+    """Append ``text`` as one line durably: a torn tail cut off first, then a single
+    ``write`` of the whole line and ``fsync``."""
+    line = (text + "\n").encode()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    _cut_torn_tail(path)
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        written = os.write(fd, line)
+        if written != len(line):  # a short write: cut it off again, and say so
+            os.ftruncate(fd, os.fstat(fd).st_size - written)
+            raise OSError(f"short write to {path}: {written} of {len(line)} bytes")
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _cut_torn_tail(path: Path) -> None:
+    """Cut off a torn last line of ``path`` (only the unterminated tail)."""
+    if not path.exists() or path.stat().st_size == 0:
+        return
+    with open(path, "rb+") as f:
+        f.seek(-1, os.SEEK_END)
+        if f.read(1) == b"\n":
             return
-        size = self.path.stat().st_size
-        if size == 0:
-            return
-        with open(self.path, "rb+") as f:
-            f.seek(-1, os.SEEK_END)
-            if f.read(1) == b"\n":
-                return
-            f.seek(0)
-            data = f.read()
-            f.truncate(data.rfind(b"\n") + 1)
-            f.flush()
-            os.fsync(f.fileno())
+        f.seek(0)
+        data = f.read()
+        f.truncate(data.rfind(b"\n") + 1)
+        f.flush()
+        os.fsync(f.fileno())
