@@ -1,7 +1,11 @@
 """Sweeps on Ray (gailjax.sweep.ray_engine): on a real local Ray instance, shared by the module's
 tests (2 CPUs), a tiny grid gives the local engine's rows, a SIGKILLed Ray worker is retried
 with every row written once, a SIGKILLed driver resumes from the store; a task that raises is
-logged and the others finish (on either engine: one code path)."""
+logged and the others finish (on either engine: one code path).
+
+The default run's Ray test sweeps BC trees only (a GAIL group compiles for ~15-40 s in each
+fresh Ray worker on this 2-core machine); the same check with GAIL groups, the driver SIGKILL
+and the two-node cluster are behind ``slow``."""
 
 import json
 import os
@@ -17,7 +21,7 @@ from test_sweep_runner import FAST, _same_run
 
 from gailjax import cli
 from gailjax.errors import GailjaxError
-from gailjax.sweep import Store, paper_grid
+from gailjax.sweep import Store, paper_grid, ray_engine
 from gailjax.sweep import runner as runner_module
 from gailjax.sweep.runner import run_grid
 
@@ -26,15 +30,15 @@ ray = pytest.importorskip("ray")
 TASK_TITLE = b"ray::gailjax_task"  # the process title Ray gives a worker running our task
 
 
-def _tiny_grid():
-    """MountainCar-v0, depth 1, run 0: two GAIL runs with access to the expert (one lockstep
-    group of 2) and one BC tree: two tasks, the programs test_sweep_runner's tests compile."""
-    specs = paper_grid(envs=("MountainCar-v0",), depths=(1,), runs=(0,), bc_replicates=1)
-    access = [s for s in specs if s.algorithm == "gail" and s.options[1]]
-    return access[:2] + [s for s in specs if s.algorithm == "bc"]
+def _tiny_grid(gail: bool = False):
+    """MountainCar-v0, depth 1, run 0: three BC trees (one task each with group_size=1); with
+    ``gail``, two GAIL runs with access to the expert too (one lockstep group of 2)."""
+    specs = paper_grid(envs=("MountainCar-v0",), depths=(1,), runs=(0,), bc_replicates=3)
+    access = [s for s in specs if s.algorithm == "gail" and s.options[1]][:2] if gail else []
+    return access + [s for s in specs if s.algorithm == "bc"]
 
 
-SWEEP = dict(n_eval_episodes=5, group_size=2, progress=False, **FAST)
+SWEEP = dict(n_eval_episodes=5, progress=False, **FAST)
 
 
 @pytest.fixture(scope="module")
@@ -72,70 +76,7 @@ def _task_pids() -> list[int]:
     return pids
 
 
-def test_ray_rows_equal_local_rows_with_a_worker_killed_mid_task(ray_cluster, tmp_path):
-    specs = _tiny_grid()
-    local = Store(tmp_path / "local")
-    assert run_grid(specs, local, workers=1, **SWEEP) == 3
-    # the same grid on Ray; one worker is SIGKILLed while it runs its task: Ray retries it
-    store, killed, result = Store(tmp_path / "ray"), [], {}
-    sweep = threading.Thread(
-        target=lambda: result.update(ran=run_grid(specs, store, engine="ray", **SWEEP))
-    )
-    sweep.start()
-    deadline = time.time() + 120
-    while not killed and sweep.is_alive() and time.time() < deadline:
-        for pid in _task_pids():
-            os.kill(pid, signal.SIGKILL)
-            killed.append(pid)
-            break
-        time.sleep(0.02)
-    sweep.join(timeout=300)
-    assert killed, "no Ray worker was seen running a task"
-    assert result["ran"] == 3
-    lines = store.path.read_bytes().split(b"\n")
-    keys = [json.loads(line)["key"] for line in lines[:-1]]
-    assert sorted(keys) == sorted(s.key for s in specs)  # every run exactly once
-    assert not store.errors() and not store.failed()
-    by_key = {r["key"]: r for r in local.rows()}
-    for row in store.rows():
-        _same_run(row, by_key[row["key"]])
-    assert ray.is_initialized()  # a Ray the caller started is left running
-
-
-def test_ray_driver_killed_mid_sweep_resumes_from_the_store(ray_cluster, tmp_path):
-    grid = tmp_path / "grid.toml"
-    grid.write_text(
-        'envs = ["MountainCar-v0", "CartPole-v1"]\ndepths = [1]\nruns = [0]\noptions = []\n'
-        "bc_replicates = 2\nn_eval_episodes = 5\n"
-    )
-    out = tmp_path / "sweep"
-    command = [
-        sys.executable, "-m", "gailjax", "sweep", "--grid", str(grid), "--out", str(out),
-        "--engine", "ray", "--address", ray_cluster, "--group-size", "1",
-    ]  # fmt: skip
-    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    store = Store(out)
-    deadline = time.time() + 240
-    while time.time() < deadline and not store.rows() and proc.poll() is None:
-        time.sleep(0.05)
-    os.kill(proc.pid, signal.SIGKILL)  # the driver, mid-sweep
-    proc.wait()
-    partial = store.rows()
-    assert 1 <= len(partial) < 4, "kill the driver after its first task and before its last"
-    # Ray ends the dead driver's workers: none outlives its sweep
-    deadline = time.time() + 30
-    while _task_pids() and time.time() < deadline:
-        time.sleep(0.1)
-    assert not _task_pids()
-    run = subprocess.run(command, capture_output=True, text=True, timeout=300)
-    assert run.returncode == 0, run.stderr
-    assert f"ran {4 - len(partial)} runs" in run.stderr  # only what was missing
-    keys = [r["key"] for r in store.rows()]
-    assert len(keys) == len(set(keys)) == 4
-    assert len(store.path.read_bytes().split(b"\n")) == 5  # 4 lines, nothing torn or twice
-    assert ray.is_initialized()  # the cluster the driver joined is still up
-
-
+# first: it compiles the BC programs in this process, which the next test's local sweep reuses
 def test_a_task_that_raises_is_logged_and_the_others_finish(tmp_path, monkeypatch, capsys):
     grid = tmp_path / "grid.toml"
     grid.write_text(
@@ -171,6 +112,144 @@ def test_a_task_that_raises_is_logged_and_the_others_finish(tmp_path, monkeypatc
     assert "ran 1 runs" in err and "failed" not in err
     assert len(store.rows()) == 3 and not store.failed()
     assert len(store.errors()) == 1  # the log keeps the history
+
+
+def _kill_a_worker_mid_sweep(specs, store, group_size: int) -> tuple[list[int], int]:
+    """Sweep ``specs`` on the module's Ray in a thread and SIGKILL the first worker seen
+    running a task: (the pids killed, the rows the sweep says it wrote)."""
+    killed, result = [], {}
+    sweep = threading.Thread(
+        target=lambda: result.update(
+            ran=run_grid(specs, store, engine="ray", group_size=group_size, **SWEEP)
+        )
+    )
+    sweep.start()
+    deadline = time.time() + 240
+    while not killed and sweep.is_alive() and time.time() < deadline:
+        for pid in _task_pids():
+            os.kill(pid, signal.SIGKILL)
+            killed.append(pid)
+            break
+        time.sleep(0.01)
+    sweep.join(timeout=600)
+    return killed, result.get("ran")
+
+
+def _check_ray_rows(specs, tmp_path, group_size: int) -> None:
+    local = Store(tmp_path / "local")
+    assert run_grid(specs, local, workers=1, group_size=group_size, **SWEEP) == len(specs)
+    store = Store(tmp_path / "ray")
+    killed, ran = _kill_a_worker_mid_sweep(specs, store, group_size)
+    assert killed, "no Ray worker was seen running a task"
+    assert ran == len(specs)
+    lines = store.path.read_bytes().split(b"\n")
+    keys = [json.loads(line)["key"] for line in lines[:-1]]
+    assert sorted(keys) == sorted(s.key for s in specs)  # every run exactly once
+    assert not store.errors() and not store.failed()
+    by_key = {r["key"]: r for r in local.rows()}
+    for row in store.rows():  # the retried task too
+        _same_run(row, by_key[row["key"]])
+    assert ray.is_initialized()  # a Ray the caller started is left running
+
+
+def test_ray_rows_equal_local_rows_with_a_worker_killed_mid_task(ray_cluster, tmp_path):
+    _check_ray_rows(_tiny_grid(), tmp_path, group_size=1)
+
+
+@pytest.mark.slow
+def test_ray_gail_rows_equal_local_rows_with_a_worker_killed_mid_task(ray_cluster, tmp_path):
+    _check_ray_rows(_tiny_grid(gail=True), tmp_path, group_size=2)
+
+
+@pytest.mark.slow
+def test_ray_driver_killed_mid_sweep_resumes_from_the_store(ray_cluster, tmp_path):
+    grid = tmp_path / "grid.toml"
+    grid.write_text(
+        'envs = ["MountainCar-v0", "CartPole-v1"]\ndepths = [1]\nruns = [0]\noptions = []\n'
+        "bc_replicates = 2\nn_eval_episodes = 5\n"
+    )
+    out = tmp_path / "sweep"
+    command = [
+        sys.executable, "-m", "gailjax", "sweep", "--grid", str(grid), "--out", str(out),
+        "--engine", "ray", "--address", ray_cluster, "--group-size", "1",
+    ]  # fmt: skip
+    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    store = Store(out)
+    deadline = time.time() + 240
+    while time.time() < deadline and not store.rows() and proc.poll() is None:
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)  # the driver, mid-sweep
+    proc.wait()
+    partial = store.rows()
+    assert 1 <= len(partial) < 4, "kill the driver after its first task and before its last"
+    # Ray ends the dead driver's workers: none outlives its sweep
+    deadline = time.time() + 30
+    while _task_pids() and time.time() < deadline:
+        time.sleep(0.1)
+    assert not _task_pids()
+    run = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert f"ran {4 - len(partial)} runs" in run.stderr  # only what was missing
+    keys = [r["key"] for r in store.rows()]
+    assert len(keys) == len(set(keys)) == 4
+    assert len(store.path.read_bytes().split(b"\n")) == 5  # 4 lines, nothing torn or twice
+    assert ray.is_initialized()  # the cluster the driver joined is still up
+
+
+def test_task_lists_are_dealt_over_the_nodes_by_their_cpus():
+    class FakeRay:
+        @staticmethod
+        def nodes():
+            return [
+                {"NodeID": "a", "Alive": True, "Resources": {"CPU": 2.0}},
+                {"NodeID": "b", "Alive": True, "Resources": {"CPU": 2.0}},
+                {"NodeID": "dead", "Alive": False, "Resources": {"CPU": 8.0}},
+                {"NodeID": "no-cpu", "Alive": True, "Resources": {}},
+            ]
+
+    assert ray_engine._node_of_each_list(FakeRay, 4) == ["a", "b", "a", "b"]
+    assert ray_engine._node_of_each_list(FakeRay, 5) == ["a", "b", "a", "b", "a"]
+    FakeRay.nodes = staticmethod(lambda: [{"NodeID": "a", "Alive": True, "Resources": {"CPU": 2}}])
+    assert ray_engine._node_of_each_list(FakeRay, 2) == [None, None]  # one node: Ray places
+
+
+TWO_NODES = """
+import json, sys
+from ray.cluster_utils import Cluster
+from gailjax import cache
+from gailjax.sweep import Store, paper_grid
+from gailjax.sweep.runner import run_grid
+cache.enable()
+cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False})
+cluster.add_node(num_cpus=1)
+cluster.wait_for_nodes()
+specs = paper_grid(envs=("MountainCar-v0",), depths=(1,), runs=(0,), bc_replicates=4)
+specs = [s for s in specs if s.algorithm == "bc"]
+try:
+    ran = run_grid(specs, Store(sys.argv[1]), engine="ray", address=cluster.address,
+                   n_eval_episodes=5, group_size=1, progress=False)
+    import ray
+    ray.init(address=cluster.address)
+    from gailjax.sweep import ray_engine
+    nodes = ray_engine._node_of_each_list(ray, 2)
+    ray.shutdown()
+finally:
+    cluster.shutdown()
+print(json.dumps({"ran": ran, "nodes": nodes}))
+"""
+
+
+@pytest.mark.slow
+def test_two_node_cluster_runs_the_grid(tmp_path):
+    run = subprocess.run(
+        [sys.executable, "-c", TWO_NODES, str(tmp_path / "store")],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    result = json.loads(run.stdout.strip().splitlines()[-1])
+    assert result["ran"] == 4 and len(set(result["nodes"])) == 2  # one list on each node
+    keys = [r["key"] for r in Store(tmp_path / "store").rows()]
+    assert len(keys) == len(set(keys)) == 4
 
 
 def test_without_ray_the_error_says_how_to_install_it(tmp_path, monkeypatch):

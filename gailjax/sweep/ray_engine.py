@@ -33,6 +33,7 @@ driver's tasks to Ray and writes the store itself, one row per run as each task 
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Iterator
 
 from gailjax import cache
@@ -66,10 +67,13 @@ def _connect(ray, workers: int, address: str | None) -> bool:
     if ray.is_initialized():
         return False
     try:
-        if address is None:
-            ray.init(num_cpus=workers, include_dashboard=False)
-        else:
-            ray.init(address=address)
+        with warnings.catch_warnings():
+            # Ray starts its processes by fork + exec, which JAX's at-fork warning cannot tell
+            warnings.filterwarnings("ignore", message=r"os\.fork\(\) was called")
+            if address is None:
+                ray.init(num_cpus=workers, include_dashboard=False)
+            else:
+                ray.init(address=address)
     except ConnectionError as err:
         raise GailjaxError(
             f"address: cannot join the Ray cluster at {address!r} ({err}); start one with "
