@@ -14,10 +14,22 @@ Three measurements, in one run of this script, on this machine:
    as single runs (``lockstep=False``), in one single-threaded worker, compiled code excluded
    on both sides (each side is warmed up first).
 
+``--engine both`` runs step 2 on the local engine and then on Ray (a local Ray instance of
+``--workers`` CPUs, started and stopped by the sweep, its start counted), each into a fresh
+store with a fresh, empty compilation cache (both cold: the same cache state), and prints them
+side by side with Ray's overhead, (ray - local) / local of the wall time. Then a scaling table
+on paper from the measured per-task times (each task's wall time in its worker, compilation
+included, from the rows): the critical path (the longest task) and the predicted wall time on
+1, 4, 16 and 64 nodes of 2 cores, by placing the measured tasks longest first onto the least
+loaded core (what ``schedule`` does with its estimates), for this grid and for the same grid
+with 5x the runs (the paper grid with 10 runs instead of 2).
+
     python benchmarks/sweep.py                       # the paper preset's GAIL + BC, all CPUs
     python benchmarks/sweep.py --algorithms all      # also DAgger, VIPER and AggreVaTe
     python benchmarks/sweep.py --preset smoke        # quick
     python benchmarks/sweep.py --compare 0           # skip the one-after-another comparison
+    python benchmarks/sweep.py --engine both         # local and Ray side by side, scaling table
+    python benchmarks/sweep.py --envs MountainCar-v0 # a subset of the preset: one environment
 """
 
 from __future__ import annotations
@@ -25,12 +37,14 @@ from __future__ import annotations
 import argparse
 import concurrent.futures
 import dataclasses
+import heapq
 import json
 import multiprocessing
 import os
 import sys
 import tempfile
 import time
+from collections import defaultdict
 from pathlib import Path
 
 
@@ -78,6 +92,61 @@ def timed_task(task_dict: dict, lockstep: bool) -> dict:
     return {"seconds": time.perf_counter() - started, "runs": len(task.specs)}
 
 
+def sweep_once(engine: str, specs, settings: dict, args, folder: Path) -> dict:
+    """The grid into a fresh store under ``folder`` on ``engine``, with a fresh empty
+    compilation cache (its workers find the folder in the environment): wall time, rows."""
+    from gailjax import cache
+    from gailjax.sweep import Store
+    from gailjax.sweep.runner import run_grid
+
+    store = Store(folder / f"store-{engine}")
+    if store.rows():
+        raise SystemExit(f"error: {store.path} is not empty; the benchmark needs a fresh store")
+    if not os.environ.get(cache.ENV_OFF):
+        os.environ[cache.ENV_DIR] = str(folder / f"cache-{engine}")  # cold, for each engine
+    started = time.perf_counter()
+    ran = run_grid(
+        specs,
+        store,
+        n_eval_episodes=settings["n_eval_episodes"],
+        workers=args.workers,
+        group_size=args.group_size,
+        engine=engine,
+        **settings["gail"],
+    )
+    wall = time.perf_counter() - started
+    return {"engine": engine, "ran": ran, "wall": wall, "rows": store.rows()}
+
+
+def task_seconds(rows) -> dict[str, float]:
+    """Each task's wall time in its worker (compilation included): its rows' shares summed."""
+    tasks: dict[str, float] = defaultdict(float)
+    for r in rows:
+        tasks[r["group"]["key"]] += r["seconds"]
+    return dict(tasks)
+
+
+def makespan(durations, cores: int) -> float:
+    """Wall time of ``durations`` placed longest first onto the least loaded of ``cores``."""
+    loads = [0.0] * cores
+    heapq.heapify(loads)
+    for d in sorted(durations, reverse=True):
+        heapq.heappush(loads, heapq.heappop(loads) + d)
+    return max(loads)
+
+
+def scaling_table(durations, nodes=(1, 4, 16, 64), cores_per_node: int = 2) -> list[dict]:
+    return [
+        {
+            "nodes": n,
+            "cores": n * cores_per_node,
+            "grid_seconds": makespan(durations, n * cores_per_node),
+            "grid_x5_seconds": makespan(list(durations) * 5, n * cores_per_node),
+        }
+        for n in nodes
+    ]
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
@@ -98,21 +167,34 @@ def main(argv=None) -> int:
         "the paper preset also has DAgger, VIPER and AggreVaTe). The speed target is for the "
         "288 GAIL runs + the BC baselines",
     )
-    parser.add_argument("--store", type=Path, default=None, help="store folder (default: temp)")
+    parser.add_argument(
+        "--engine",
+        default="local",
+        choices=["local", "ray", "both"],
+        help="where the grid runs (both: local, then Ray, side by side)",
+    )
+    parser.add_argument(
+        "--envs", default=None, help="only these environments of the preset (comma-separated)"
+    )
+    parser.add_argument(
+        "--store", type=Path, default=None, help="folder for the stores and caches (default: temp)"
+    )
     parser.add_argument(
         "--out", type=Path, default=Path(__file__).parent / "results" / "sweep.json"
     )
     args = parser.parse_args(argv)
 
     from gailjax.provenance import machine_info
-    from gailjax.sweep import Store
     from gailjax.sweep.config import preset
-    from gailjax.sweep.runner import _worker_init, plan, run_grid
+    from gailjax.sweep.runner import _worker_init, plan
 
     specs, settings = preset(args.preset)
     if args.algorithms != "all":
         wanted = set(args.algorithms.split(","))
         specs = [s for s in specs if s.algorithm in wanted]
+    if args.envs:
+        wanted = set(args.envs.split(","))
+        specs = [s for s in specs if s.env in wanted]
     context = multiprocessing.get_context("spawn")
 
     # 1. the 32-wide matmul ceiling, every worker at once
@@ -123,23 +205,14 @@ def main(argv=None) -> int:
     ceiling = sum(per_worker)
     print(f"32-wide matmul ceiling: {ceiling:.1f} GFLOP/s ({args.workers} workers)", flush=True)
 
-    # 2. the whole grid into a fresh store
+    # 2. the whole grid into a fresh store, on each engine asked for
+    engines = ["local", "ray"] if args.engine == "both" else [args.engine]
     with tempfile.TemporaryDirectory() as tmp:
-        store = Store(args.store or Path(tmp) / "store")
-        if store.rows():
-            print(f"error: {store.path} is not empty; the benchmark needs a fresh store")
-            return 2
-        started = time.perf_counter()
-        ran = run_grid(
-            specs,
-            store,
-            n_eval_episodes=settings["n_eval_episodes"],
-            workers=args.workers,
-            group_size=args.group_size,
-            **settings["gail"],
-        )
-        wall = time.perf_counter() - started
-        rows = store.rows()
+        folder = args.store or Path(tmp)
+        sweeps = [sweep_once(engine, specs, settings, args, folder) for engine in engines]
+    for sweep in sweeps:
+        print(f"{sweep['engine']}: {sweep['ran']} runs in {sweep['wall']:.1f} s", flush=True)
+    wall, ran, rows = sweeps[0]["wall"], sweeps[0]["ran"], sweeps[0]["rows"]
     flops = sum(r.get("disc_flops", 0.0) for r in rows)
     worker_seconds: dict[str, float] = {}
     for r in rows:  # a run's share of its task's time, summed per algorithm
@@ -147,6 +220,7 @@ def main(argv=None) -> int:
         worker_seconds[algorithm] = worker_seconds.get(algorithm, 0.0) + r["seconds"]
     n_gail = sum(r["config"]["algorithm"] == "gail" for r in rows)
     grid = {
+        "engine": sweeps[0]["engine"],
         "runs": ran,
         "gail_runs": n_gail,
         "wall_seconds": wall,
@@ -157,11 +231,52 @@ def main(argv=None) -> int:
         "worker_seconds_by_algorithm": worker_seconds,
     }
     print(
-        f"grid: {ran} runs ({n_gail} GAIL) in {wall:.1f} s = {ran / wall:.2f} runs/s; "
-        f"discriminator training {flops / 1e12:.2f} TFLOP at {flops / wall / 1e9:.1f} GFLOP/s "
-        f"({grid['fraction_of_ceiling']:.0%} of the ceiling)",
+        f"grid ({grid['engine']}): {ran} runs ({n_gail} GAIL) in {wall:.1f} s = "
+        f"{ran / wall:.2f} runs/s; discriminator training {flops / 1e12:.2f} TFLOP at "
+        f"{flops / wall / 1e9:.1f} GFLOP/s ({grid['fraction_of_ceiling']:.0%} of the ceiling)",
         flush=True,
     )
+    engines_table = []
+    for sweep in sweeps:
+        tasks = task_seconds(sweep["rows"])
+        engines_table.append(
+            {
+                "engine": sweep["engine"],
+                "runs": sweep["ran"],
+                "wall_seconds": sweep["wall"],
+                "runs_per_second": sweep["ran"] / sweep["wall"],
+                "tasks": len(tasks),
+                "task_seconds": tasks,
+                "worker_seconds": sum(tasks.values()),
+                "critical_path_seconds": max(tasks.values(), default=0.0),
+                "scaling": scaling_table(tasks.values()),
+            }
+        )
+    if len(sweeps) == 2:
+        local, on_ray = engines_table
+        overhead = (on_ray["wall_seconds"] - local["wall_seconds"]) / local["wall_seconds"]
+        print("\n| engine | runs | wall time | runs/s | tasks | worker time, summed |")
+        print("|---|---|---|---|---|---|")
+        for e in engines_table:
+            print(
+                f"| {e['engine']} | {e['runs']} | {e['wall_seconds']:.1f} s | "
+                f"{e['runs_per_second']:.2f} | {e['tasks']} | {e['worker_seconds']:.1f} s |"
+            )
+        print(f"\nRay's overhead: (ray - local) / local = {overhead:+.1%} of the wall time")
+    else:
+        overhead = None
+    for e in engines_table:
+        longest = max(e["task_seconds"], key=e["task_seconds"].get, default="-")
+        print(
+            f"\nscaling on paper, from the {e['engine']} engine's {e['tasks']} task times "
+            f"(critical path: {longest}, {e['critical_path_seconds']:.1f} s):\n"
+        )
+        print("| nodes (2 cores each) | this grid | the grid with 5x the runs |")
+        print("|---|---|---|")
+        for row in e["scaling"]:
+            print(
+                f"| {row['nodes']} | {row['grid_seconds']:.1f} s | {row['grid_x5_seconds']:.1f} s |"
+            )
 
     # 3. lockstep vs one after another, on the same configurations
     comparisons = []
@@ -219,6 +334,8 @@ def main(argv=None) -> int:
                 "ceiling_gflops_per_worker": per_worker,
                 "ceiling_gflops": ceiling,
                 "grid": grid,
+                "engines": engines_table,
+                "ray_overhead": overhead,
                 "lockstep_vs_sequential": comparisons,
                 "machine": machine_info(),
             },

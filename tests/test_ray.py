@@ -14,6 +14,7 @@ import subprocess
 import sys
 import threading
 import time
+import warnings
 from pathlib import Path
 
 import pytest
@@ -44,7 +45,9 @@ SWEEP = dict(n_eval_episodes=5, progress=False, **FAST)
 @pytest.fixture(scope="module")
 def ray_cluster():
     """One local Ray instance for the module (2 CPUs); its GCS address for other drivers."""
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    with warnings.catch_warnings():  # Ray forks and execs its processes: not JAX's concern
+        warnings.filterwarnings("ignore", message=r"os\.fork\(\) was called")
+        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
         yield ray.get_runtime_context().gcs_address
     finally:
