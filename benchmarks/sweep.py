@@ -199,7 +199,7 @@ def main(argv=None) -> int:
 
     # 1. the 32-wide matmul ceiling, every worker at once
     with concurrent.futures.ProcessPoolExecutor(
-        args.workers, mp_context=context, initializer=_worker_init
+        args.workers, mp_context=context, initializer=_worker_init, initargs=(os.getpid(),)
     ) as pool:
         per_worker = list(pool.map(matmul_gflops, [2.0] * args.workers))
     ceiling = sum(per_worker)
@@ -293,7 +293,7 @@ def main(argv=None) -> int:
     chosen = [tasks[0], tasks[-1]][: args.compare] if tasks else []
     chosen = list({t.key: t for t in chosen}.values())
     with concurrent.futures.ProcessPoolExecutor(
-        1, mp_context=context, initializer=_worker_init
+        1, mp_context=context, initializer=_worker_init, initargs=(os.getpid(),)
     ) as pool:
         for task in chosen:
             lock = pool.submit(timed_task, task.to_dict(), True).result()
