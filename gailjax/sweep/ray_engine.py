@@ -105,10 +105,10 @@ def outcomes(
     ray = import_ray()
     from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
+    if not tasks:  # nothing left to run: no Ray to start
+        return
     started = _connect(ray, workers, address)
     try:
-        if not tasks:
-            return
         cpus = workers if started and address is None else ray.cluster_resources().get("CPU", 1)
         lists = [list(t) for t in schedule(tasks, max(int(cpus), 1))]
         nodes = _node_of_each_list(ray, len(lists))
