@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -131,3 +132,25 @@ def test_kill_9_a_real_sweep_then_resume(tmp_path):
     by_key = {r["key"]: r for r in fresh.rows()}
     for row in rows:
         _same_run(row, by_key[row["key"]])
+
+
+def _xla_flags_at_start():
+    """XLA_FLAGS as this process was started with (/proc/self/environ: the exec-time environment)."""
+    pairs = Path("/proc/self/environ").read_bytes().decode(errors="replace").split("\0")
+    return dict(p.split("=", 1) for p in pairs if "=" in p).get("XLA_FLAGS")
+
+
+def test_workers_start_with_one_xla_thread_and_the_driver_keeps_its_environment(monkeypatch):
+    import concurrent.futures
+    import multiprocessing
+
+    from gailjax.sweep.runner import WORKER_XLA_FLAGS, _worker_environment
+
+    monkeypatch.delenv("XLA_FLAGS", raising=False)
+    context = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(1, mp_context=context) as pool:
+        with _worker_environment():
+            future = pool.submit(_xla_flags_at_start)
+        assert "XLA_FLAGS" not in os.environ
+        # there from the start: set later, it would come after gymnax's import started the backend
+        assert future.result() == WORKER_XLA_FLAGS

@@ -24,6 +24,7 @@ configuration after another.
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import dataclasses
 import json
 import multiprocessing
@@ -332,8 +333,9 @@ def _disc_flops(extraction, obs_dim: int) -> float:
 
 
 def _worker_init(driver_pid: int) -> None:
-    if "XLA_FLAGS" not in os.environ:
-        os.environ["XLA_FLAGS"] = WORKER_XLA_FLAGS
+    # XLA_FLAGS must be in a worker's environment when it starts (see _worker_environment):
+    # importing gailjax imports gymnax, which makes arrays, and so starts the CPU backend,
+    # before an initializer could set them
     exit_with_parent(driver_pid)
     if os.environ.get(cache.ENV_DIR):  # the driver uses the cache (it set the folder)
         cache.enable()
@@ -451,6 +453,20 @@ def _run_grid(
     return len(written) - len(finished)
 
 
+@contextlib.contextmanager
+def _worker_environment():
+    """The environment worker processes start with: one XLA compute thread each
+    (:data:`WORKER_XLA_FLAGS`) unless the user set ``XLA_FLAGS``; this process's is restored."""
+    if "XLA_FLAGS" in os.environ:
+        yield
+        return
+    os.environ["XLA_FLAGS"] = WORKER_XLA_FLAGS
+    try:
+        yield
+    finally:
+        os.environ.pop("XLA_FLAGS", None)
+
+
 def _local_outcomes(tasks, workers: int) -> Iterator[tuple[GroupTask, dict]]:
     """``(task, outcome)`` as tasks finish: in this process (``workers == 1``) or in one
     spawned single-process pool per worker, each running its own list (see schedule)."""
@@ -466,11 +482,12 @@ def _local_outcomes(tasks, workers: int) -> Iterator[tuple[GroupTask, dict]]:
         for _ in range(workers)
     ]
     try:
-        futures = {
-            pool.submit(attempt_task, task.to_dict()): task
-            for pool, worker_tasks in zip(pools, schedule(tasks, workers), strict=False)
-            for task in worker_tasks
-        }
+        with _worker_environment():  # a pool starts its process at its first submit
+            futures = {
+                pool.submit(attempt_task, task.to_dict()): task
+                for pool, worker_tasks in zip(pools, schedule(tasks, workers), strict=False)
+                for task in worker_tasks
+            }
         for future in concurrent.futures.as_completed(futures):
             task = futures[future]
             try:
