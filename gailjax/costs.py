@@ -47,8 +47,24 @@ def action_cost(expert: Expert, obs: jax.Array, formula: str = "viper") -> jax.A
 
 
 def action_costs(expert: Expert, states: jax.Array, formula: str = "viper") -> jax.Array:
-    """``c(s)`` for a batch ``[N, obs_dim]``."""
+    """``c(s)`` for a batch ``[N, obs_dim]``; for a continuous expert the critic's spread over
+    the action grid (:func:`critic_spreads`, the continuous ``"viper"``: the only formula)."""
+    if isinstance(expert, ContinuousExpert):
+        check_continuous_formula(formula)
+        return critic_spreads(expert, states)
     return jax.vmap(lambda s: action_cost(expert, s, formula))(states)
+
+
+def check_continuous_formula(formula: str) -> str:
+    """Continuous actions have one cost: the critic's spread (``"viper"``); the paper's two
+    formulas are over a finite set of action values or probabilities."""
+    if formula != "viper":
+        raise GailjaxError(
+            f"cost: {formula!r} is defined over a finite set of actions (the expert's Q-values "
+            "or action probabilities); with continuous actions use cost='viper' (the critic's "
+            "spread max Q - min Q over a grid of the action box)"
+        )
+    return formula
 
 
 def sampling_weights(costs: jax.Array, valid: jax.Array) -> jax.Array:

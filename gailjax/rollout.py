@@ -220,7 +220,7 @@ class PairBuffer(NamedTuple):
     """
 
     states: jax.Array  # [capacity, obs_dim]
-    actions: jax.Array  # [capacity] int32
+    actions: jax.Array  # [capacity] int32; continuous actions: [capacity, action_dim] float32
     count: jax.Array  # int32 scalar
 
     @property
@@ -235,14 +235,25 @@ class PairBuffer(NamedTuple):
         n = int(self.count)  # sliced on the host: a device slice would compile per size
         return Dataset(
             states=np.asarray(self.states, np.float32)[:n],
-            actions=np.asarray(self.actions, np.int32)[:n],
+            actions=np.asarray(self.actions, _buffer_action_dtype(self.actions))[:n],
         )
 
 
-def empty_buffer(capacity: int, obs_dim: int) -> PairBuffer:
+def _buffer_action_dtype(actions) -> type:
+    """int32 for discrete actions ``[capacity]``, float32 for continuous ones."""
+    return np.float32 if np.ndim(actions) == 2 else np.int32
+
+
+def empty_buffer(capacity: int, obs_dim: int, action_dim: int | None = None) -> PairBuffer:
+    """An empty buffer for int32 actions (``action_dim`` None: discrete) or float32 actions
+    ``[action_dim]`` (continuous)."""
+    if action_dim is None:
+        actions = jnp.zeros(capacity, jnp.int32)
+    else:
+        actions = jnp.zeros((capacity, action_dim), jnp.float32)
     return PairBuffer(
         states=jnp.zeros((capacity, obs_dim), jnp.float32),
-        actions=jnp.zeros(capacity, jnp.int32),
+        actions=actions,
         count=jnp.int32(0),
     )
 
@@ -256,7 +267,9 @@ def append_pairs(buffer: PairBuffer, states, actions, mask) -> PairBuffer:
     target = jnp.where(flat_mask, position, buffer.capacity)  # out of range: dropped
     return PairBuffer(
         states=buffer.states.at[target].set(flat_states, mode="drop"),
-        actions=buffer.actions.at[target].set(actions.reshape(-1), mode="drop"),
+        actions=buffer.actions.at[target].set(
+            actions.reshape((-1, *buffer.actions.shape[1:])), mode="drop"
+        ),
         count=jnp.minimum(buffer.count + flat_mask.sum(), buffer.capacity).astype(jnp.int32),
     )
 

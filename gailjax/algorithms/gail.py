@@ -46,11 +46,14 @@ from gailjax import protocol, trees
 from gailjax.algorithms.base import (
     Candidate,
     Extraction,
+    SplitConfig,
     TreeConfig,
+    action_box,
     extraction_from_candidates,
-    require_discrete,
     selection_episodes_setting,
     setting,
+    tree_kind,
+    tree_policy,
 )
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError, GailjaxTypeError
@@ -70,7 +73,7 @@ from gailjax.trees import TreeArrays
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
-class GAILConfig(TreeConfig):
+class GAILConfig(SplitConfig, TreeConfig):
     """Settings of one GAIL run; the defaults are the paper's."""
 
     epochs: int = setting(10, "GAIL epochs", check="positive")
@@ -139,6 +142,7 @@ SHARED_FIELDS = (
     "cost",
     "pairing",
     "generator_chunk",
+    "split",  # a group's trees stack: all axis-aligned, or all oblique (one projection shape)
 )
 FLAG_FIELDS = (
     "own_generator_trajectories",
@@ -190,11 +194,12 @@ class GroupSpec:
         )
 
 
-def disc_input_dim(obs_dim: int) -> int:
-    """Discriminator inputs ``[s, a, c]``: the cost column is 0 unless
-    ``discriminate_with_cost``, so every run has the same network (and the same initial
-    weights for a seed) whatever its options."""
-    return obs_dim + 2
+def disc_input_dim(obs_dim: int, action_dim: int = 1) -> int:
+    """Discriminator inputs ``[s, a, c]``: ``a`` is one column (a discrete action's index) or
+    ``action_dim`` columns (a continuous action, scaled to [-1, 1] by the action box); the
+    cost column is 0 unless ``discriminate_with_cost``, so every run has the same network (and
+    the same initial weights for a seed) whatever its options."""
+    return obs_dim + action_dim + 1
 
 
 def gail(
@@ -237,15 +242,14 @@ def gail_group(
     members = [(c, int(s)) for c, s in members]
     configs = [c for c, _ in members]
     _check_group(configs)
-    require_discrete(
-        env,
-        "gail",
-        "gailjax's GAIL is not yet implemented for them (its discriminator's action input, "
-        "generator sampling and acceptance assume a finite set of actions)",
-    )
     check_expert_for_env(expert, env)
     if any(c.uses_cost for c in configs):
-        costs_lib.check_expert_has_values(expert, "sample_with_cost / discriminate_with_cost")
+        why = "sample_with_cost / discriminate_with_cost"
+        if env.continuous:  # the cost: the critic's spread over the action box (as VIPER's)
+            costs_lib.check_expert_has_critic(expert, f"{why} (the critic's spread)")
+            costs_lib.check_continuous_formula(configs[0].cost)
+        else:
+            costs_lib.check_expert_has_values(expert, why)
     deepest = max(c.depth for c in configs)
     pad_depth = deepest if pad_depth is None else int(pad_depth)
     if pad_depth < deepest:
@@ -280,7 +284,7 @@ class Run:
     config: GAILConfig
     seed: int
     keys: protocol.AlgorithmKeys
-    tree: DecisionTreeClassifier  # the current tree T
+    tree: DecisionTreeClassifier  # the current tree T (a regressor for continuous actions)
     padded: TreeArrays  # T compiled to the group's pad depth
     expert_stats: ReturnStats  # the expert's selection return: the early stop's target
     expert_returns: np.ndarray  # returns of the expert episodes it starts from
@@ -288,6 +292,7 @@ class Run:
     stopped: bool = False
     candidates: list = dataclasses.field(default_factory=list)
     history: list = dataclasses.field(default_factory=list)
+    kind: str = "classifier"  # the tree refitted each epoch: see tree_kind
 
     def score(self, returns, may_stop: bool) -> None:
         """T becomes a candidate with these selection returns; stop early if it matches the
@@ -308,6 +313,8 @@ class Run:
                 max_depth=self.config.depth,
                 ccp_alpha=self.config.ccp_alpha,
                 random_state=self.seed,
+                split=self.config.split,
+                kind=self.kind,
             )
             self.padded = trees.compile_tree(self.tree, pad_depth)
 
@@ -327,6 +334,7 @@ class Run:
             expert_data=buffer.to_dataset(),
             history=self.history,
             expert_data_returns=self.expert_returns,
+            **action_box(env),
         )
 
 
@@ -355,7 +363,7 @@ class Group:
             )
             traj = rollout(env, expert, keys.expert_data, first.n_expert_episodes)
             initial = append_pairs(
-                empty_buffer(capacity, env.obs_dim),
+                empty_buffer(capacity, env.obs_dim, _action_dim(env)),
                 paired_states(traj, first.pairing),
                 traj.actions,
                 traj.mask,
@@ -368,11 +376,14 @@ class Group:
             keys, stats, returns, _ = by_seed[seed]
             tree = _starting_tree(env, jax.random.fold_in(keys.algorithm, 0), config, seed)
             padded = trees.compile_tree(tree, self.pad_depth)
-            runs.append(Run(config, seed, keys, tree, padded, stats, returns))
+            runs.append(Run(config, seed, keys, tree, padded, stats, returns, kind=tree_kind(env)))
         state = GroupState(
             disc=stack_members(
                 [
-                    disc.init(jax.random.fold_in(r.keys.algorithm, 1), disc_input_dim(env.obs_dim))
+                    disc.init(
+                        jax.random.fold_in(r.keys.algorithm, 1),
+                        disc_input_dim(env.obs_dim, _action_dim(env) or 1),
+                    )
                     for r in runs
                 ]
             ),
@@ -478,22 +489,36 @@ def stack_members(items):
 
 
 def _starting_tree(env: EnvSpec, key, config: GAILConfig, seed: int):
-    """T0: a tree fitted on two reset states labelled 0 and 1 (a near-random policy)."""
+    """T0: a tree fitted on two reset states labelled 0 and 1 (a near-random policy); with
+    continuous actions, labelled the action box's two corners ``action_low``, ``action_high``.
+    With ``split="oblique"`` it is an oblique tree too (the two states' one discriminant), so
+    it stacks with the refits."""
     states = jax.vmap(lambda k: env.env.reset_env(k, env.params)[0])(jax.random.split(key, 2))
+    if env.continuous:
+        labels = np.array([env.action_low, env.action_high], np.float32)
+    else:
+        labels = np.array([0, 1])
     return trees.fit(
         np.asarray(states, np.float32),
-        np.array([0, 1]),
+        labels,
         max_depth=config.depth,
         ccp_alpha=config.ccp_alpha,
         random_state=seed,
+        split=config.split,
+        kind=tree_kind(env),
     )
+
+
+def _action_dim(env: EnvSpec) -> int | None:
+    """A continuous action's dimensions (the buffers' action columns); None for discrete."""
+    return env.action_dim if env.continuous else None
 
 
 def _tree_returns(env, arrays, keys, n_episodes: int):
     """Episode returns ``[G, n_episodes]`` of G stacked trees: one batched rollout."""
 
     def returns(tree_arrays, key):
-        return rollout_batch(env, trees.as_policy(tree_arrays), key, n_episodes).returns
+        return rollout_batch(env, tree_policy(env, tree_arrays), key, n_episodes).returns
 
     return jax.vmap(returns)(arrays, keys)
 
@@ -501,15 +526,23 @@ def _tree_returns(env, arrays, keys, n_episodes: int):
 tree_returns = jax.jit(_tree_returns, static_argnames=("n_episodes",))
 
 
-def discriminator_inputs(expert, states, actions, with_cost, spec: GroupSpec):
-    """Discriminator inputs ``[s, a, c]``, the action as its integer index; ``c = c(s)`` where
-    ``with_cost`` (a traced bool), else 0."""
+def discriminator_inputs(expert, states, actions, with_cost, spec: GroupSpec, box=None):
+    """Discriminator inputs ``[s, a, c]``, the action as its integer index, or (continuous
+    actions ``[N, action_dim]``, ``box = (low, high)`` the action box) each dimension scaled
+    to [-1, 1] by the box; ``c = c(s)`` where ``with_cost`` (a traced bool), else 0."""
     if spec.any_cost:
         c = costs_lib.action_costs(expert, states, spec.cost)
         cost = jnp.where(with_cost, c, 0.0)
     else:
         cost = jnp.zeros(states.shape[0], jnp.float32)
-    parts = [states, actions[:, None].astype(jnp.float32), cost[:, None]]
+    if actions.ndim == 1:
+        action_columns = actions[:, None].astype(jnp.float32)
+    else:
+        if box is None:
+            raise GailjaxError("box: continuous actions need the action box (low, high)")
+        low, high = (jnp.asarray(b, jnp.float32) for b in box)
+        action_columns = 2.0 * (actions - low) / (high - low) - 1.0
+    parts = [states, action_columns, cost[:, None]]
     return jnp.concatenate(parts, axis=1)
 
 
@@ -517,9 +550,11 @@ def generator_pairs(env, arrays, data: PairBuffer, key, own_generator, spec: Gro
     """tau_G: T's own rollouts until N pairs (episode after episode) where ``own_generator``,
     else ``(s, T(s))`` on the states of tau_E."""
     on_expert_states = trees.predict_batch(arrays, data.states)
+    if env.continuous:  # the tree's action as its policy takes it: clipped to the box
+        on_expert_states = jnp.clip(on_expert_states, *_box_arrays(env))
     if not spec.any_own_generator:
         return data.states, on_expert_states
-    tree_policy = trees.as_policy(arrays)
+    acting = tree_policy(env, arrays)
 
     def collecting(carry):
         buffer, _ = carry
@@ -528,15 +563,20 @@ def generator_pairs(env, arrays, data: PairBuffer, key, own_generator, spec: Gro
     def collect(carry):
         buffer, key_loop = carry
         key_loop, key_roll = jax.random.split(key_loop)
-        traj = rollout_batch(env, tree_policy, key_roll, spec.generator_chunk)
+        traj = rollout_batch(env, acting, key_roll, spec.generator_chunk)
         states = paired_states(traj, spec.pairing)
         return append_pairs(buffer, states, traj.actions, traj.mask), key_loop
 
     buffer, _ = jax.lax.while_loop(
-        collecting, collect, (empty_buffer(data.capacity, env.obs_dim), key)
+        collecting, collect, (empty_buffer(data.capacity, env.obs_dim, _action_dim(env)), key)
     )
     states = jnp.where(own_generator, buffer.states, data.states)
     return states, jnp.where(own_generator, buffer.actions, on_expert_states)
+
+
+def _box_arrays(env: EnvSpec):
+    """A continuous env's action box as float32 arrays ``(low, high)``."""
+    return jnp.asarray(env.action_low, jnp.float32), jnp.asarray(env.action_high, jnp.float32)
 
 
 class Generated(NamedTuple):
@@ -558,11 +598,12 @@ def generate(env, expert, arrays, data: PairBuffer, key, flags: Flags, spec: Gro
     valid = rows < n
     gen_states, gen_actions = generator_pairs(env, arrays, data, key, flags.own_generator, spec)
     with_cost = flags.discriminate_with_cost
+    box = (env.action_low, env.action_high) if env.continuous else None
     return Generated(
         states=gen_states,
         actions=gen_actions,
-        expert_x=discriminator_inputs(expert, data.states, data.actions, with_cost, spec),
-        gen_x=discriminator_inputs(expert, gen_states, gen_actions, with_cost, spec),
+        expert_x=discriminator_inputs(expert, data.states, data.actions, with_cost, spec, box),
+        gen_x=discriminator_inputs(expert, gen_states, gen_actions, with_cost, spec, box),
         train_rows=valid & (rows >= n_val),
         val_rows=valid & (rows < n_val),
     )
@@ -666,11 +707,14 @@ def _aggregate(env, expert, arrays, data: PairBuffer, key, spec: GroupSpec) -> P
     The expert labels the state the pair stores: ``(s_t, E(s_t))``, or with
     ``pairing="next_state"`` ``(s_{t+1}, E(s_{t+1}))`` as the original code relabels its
     (shifted) stored states."""
-    traj = rollout_batch(env, trees.as_policy(arrays), key, spec.n_extra_episodes)
+    traj = rollout_batch(env, tree_policy(env, arrays), key, spec.n_extra_episodes)
     states = paired_states(traj, spec.pairing)
-    labels = policy_actions(expert, states.reshape(-1, env.obs_dim), key)
+    labels = policy_actions(expert, states.reshape(-1, env.obs_dim), key, _action_dim(env))
     labels = labels.reshape(traj.actions.shape)
-    unlabelled = jnp.sum((labels == NONFINITE_ACTION) & traj.mask)  # the expert's NaN or inf
+    if env.continuous:  # the expert's NaN or inf action
+        unlabelled = jnp.sum(~jnp.all(jnp.isfinite(labels), axis=-1) & traj.mask)
+    else:  # the expert's NaN or inf values
+        unlabelled = jnp.sum((labels == NONFINITE_ACTION) & traj.mask)
     return append_pairs(data, states, labels, traj.mask), unlabelled
 
 
