@@ -214,12 +214,91 @@ def test_viper_on_continuous_actions_fits_a_weighted_regression_tree():
     assert ex.history[0]["n_unique_drawn"] < 200  # drawn by weight, with replacement
 
 
-@pytest.mark.parametrize("run, reason", [(gj.aggrevate, "finite set"), (gj.gail, "not yet")])
-def test_discrete_only_extractors_refuse_continuous_actions_with_the_reason(run, reason):
+def test_discrete_only_extractors_refuse_continuous_actions_with_the_reason():
     with pytest.raises(
-        ValueError, match=f"has continuous actions, and .*{reason}.*bc, dagger or viper"
+        ValueError, match="has continuous actions, and .*finite set.*bc, dagger, viper or gail"
     ):
-        run("Pendulum-v1", gj.controller("Pendulum-v1"))
+        gj.aggrevate("Pendulum-v1", gj.controller("Pendulum-v1"))
+
+
+# --- GAIL on continuous actions -------------------------------------------------------------------
+
+GAIL_TINY = dict(depth=2, epochs=1, disc_steps=10, selection_episodes=2, early_stop=False)
+GAIL_ALL_ON = dict(
+    own_generator_trajectories=True,
+    access_to_expert=True,
+    sample_with_cost=True,
+    discriminate_with_cost=True,
+)
+
+
+def _gail_expert():
+    return policies.continuous_expert_from_function(_torque, obs_dim=3, critic=_q, **PENDULUM_BOX)
+
+
+def _check_continuous_gail(ex, expert, epochs: int):
+    assert isinstance(ex.tree, DecisionTreeRegressor) and ex.arrays.is_regressor
+    assert (ex.action_low, ex.action_high) == ((-2.0,), (2.0,))
+    assert [c.label for c in ex.candidates] == ["start"] + [f"epoch {i + 1}" for i in range(epochs)]
+    assert all(h["n_kept"] > 0 for h in ex.history)
+    assert ex.expert_data.actions.dtype == np.float32
+    assert ex.expert_data.actions.shape == (ex.n_expert_pairs, 1)
+    # every pair of tau_E is (s, E(s)): the expert episode and the DAgger steps' states
+    labels = metrics.label_states(expert, ex.expert_data.states)
+    np.testing.assert_allclose(ex.expert_data.actions, labels, atol=1e-6)
+    # the tree acts inside the box
+    actions = np.asarray(trees.predict(ex.arrays, ex.expert_data.states))
+    assert np.all(np.abs(actions) <= 2.0) and len(np.unique(actions)) > 1
+
+
+def test_gail_on_continuous_actions_refits_clipped_regression_trees():
+    # all four options at once (own rollouts, the DAgger step, the critic's spread as the
+    # cost): one compiled program; the buffer of 2 episodes keeps the discriminator's small
+    expert = _gail_expert()
+    ex = gj.gail("Pendulum-v1", expert, gj.GAILConfig(**GAIL_TINY, **GAIL_ALL_ON), seed=1)
+    _check_continuous_gail(ex, expert, epochs=1)
+    assert ex.n_expert_pairs == 200 * 2  # one expert episode, one tree episode (the DAgger step)
+    # drawn by cost with replacement, then accepted by D: fewer than the 2N rows are kept
+    assert 0 < ex.history[0]["n_kept"] < 2 * 200
+
+
+@pytest.mark.slow  # ~40 s on 2 shared cores: compiles a group of two
+def test_gail_on_continuous_actions_in_a_lockstep_group():
+    from gailjax.algorithms.gail import gail_group
+
+    expert = _gail_expert()
+    tiny = {**GAIL_TINY, "epochs": 2}
+    members = [(gj.GAILConfig(**tiny), 0), (gj.GAILConfig(**tiny, **GAIL_ALL_ON), 1)]
+    plain, all_on = gail_group("Pendulum-v1", expert, members)
+    for ex in (plain, all_on):
+        _check_continuous_gail(ex, expert, epochs=2)
+    assert plain.n_expert_pairs == 200 and all_on.n_expert_pairs == 200 * 3
+    alone = gj.gail("Pendulum-v1", expert, members[1][0], seed=1)  # a member is the run alone
+    for a, b in zip(jax.tree.leaves(alone.arrays), jax.tree.leaves(all_on.arrays), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert [c.reward.mean for c in alone.candidates] == [c.reward.mean for c in all_on.candidates]
+
+
+def test_gail_discriminator_sees_box_scaled_actions_and_costs_need_a_critic():
+    import sys
+
+    gail_module = sys.modules["gailjax.algorithms.gail"]
+    expert = _gail_expert()
+    config = gj.GAILConfig(discriminate_with_cost=True)
+    spec = gail_module.GroupSpec.of([config], 200)
+    states = jnp.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.8], [0.0, 1.0, 0.0]])
+    actions = jnp.array([[-2.0], [0.0], [1.0]])
+    x = gail_module.discriminator_inputs(expert, states, actions, True, spec, ((-2.0,), (2.0,)))
+    assert x.shape == (3, gail_module.disc_input_dim(3, 1)) == (3, 5)
+    np.testing.assert_array_equal(x[:, :3], states)
+    np.testing.assert_allclose(x[:, 3], [-1.0, 0.0, 0.5])  # scaled to [-1, 1] by the box
+    from gailjax import costs
+
+    np.testing.assert_allclose(x[:, 4], costs.critic_spreads(expert, states))  # the critic's
+    with pytest.raises(ValueError, match="needs the expert's critic Q"):
+        gj.gail("Pendulum-v1", gj.controller("Pendulum-v1"), sample_with_cost=True)
+    with pytest.raises(ValueError, match="cost: 'paper_text' is defined over a finite set"):
+        gj.gail("Pendulum-v1", expert, discriminate_with_cost=True, cost="paper_text")
 
 
 # --- TD3 and the zoo ------------------------------------------------------------------------------

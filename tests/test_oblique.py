@@ -230,3 +230,22 @@ def test_an_oblique_tree_is_refused_by_the_code_export(data):
     tree = trees.fit(data.states, data.actions, max_depth=1, split="oblique")
     with pytest.raises(GailjaxError, match="oblique tree .* cannot be exported"):
         export.to_python(tree)
+
+
+def test_gail_takes_split_oblique_from_the_start_and_on_the_command_line(tmp_path, capsys):
+    from gailjax import cli
+    from gailjax.algorithms.gail import gail_group
+
+    with pytest.raises(GailjaxError, match="must share 'split'"):  # one projection per group
+        gail_group(ENV, None, [(gj.GAILConfig(), 0), (gj.GAILConfig(split="oblique"), 1)])
+    out = tmp_path / "gail"
+    argv = ["extract", "--algo", "gail", "--split", "oblique", "--depth", "1", "--epochs", "1"]
+    tiny = ["--disc-steps", "10", "--selection-episodes", "2", "--n-eval-episodes", "2"]
+    assert cli.main([*argv, *tiny, "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert re.search(r"if -?\d\.\d+ [a-z ]+ [+-] \d\.\d+ [a-z ]+ <= ", text)  # a weighted sum
+    results = json.loads((out / "results.json").read_text())
+    assert results["config"]["split"] == "oblique"
+    # the starting tree (two reset states) and the refit are both oblique: they stack
+    tree = gj.job.read_tree(out)
+    assert trees.is_oblique(tree) and trees.compile_tree(tree).proj_weight.shape == (10, 2)

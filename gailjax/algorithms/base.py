@@ -254,8 +254,8 @@ def require_discrete(env: EnvSpec, algorithm: str, reason: str) -> None:
     if env.continuous:
         raise GailjaxError(
             f"{algorithm}: {env.name} has continuous actions, and {reason}; extract with "
-            "bc, dagger or viper (with an expert that has a critic), which work on continuous "
-            "actions"
+            "bc, dagger, viper or gail (viper, and gail's cost options, with an expert that has "
+            "a critic), which work on continuous actions"
         )
 
 

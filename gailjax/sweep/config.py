@@ -24,7 +24,13 @@ from gailjax.algorithms import GAILConfig
 from gailjax.checks import MAX_DEPTH
 from gailjax.envs import ENV_NAMES
 from gailjax.errors import GailjaxError, GailjaxFileNotFoundError
-from gailjax.sweep.grid import OPTION_NAMES, OTHER_ALGORITHMS, RunSpec, paper_grid
+from gailjax.sweep.grid import (
+    OPTION_NAMES,
+    OTHER_ALGORITHMS,
+    RunSpec,
+    check_sweep_env,
+    paper_grid,
+)
 
 PRESETS = {
     "paper": "the paper's grid: 3 envs x depth 1-3 x 16 option combinations x 2 runs (288 GAIL "
@@ -94,6 +100,7 @@ def grid_from_file(path: str | Path) -> tuple[list[RunSpec], dict]:
 
     envs = listing("envs", ENV_NAMES)
     for env in envs:
+        check_sweep_env(env, f"grid: envs in {path}")
         if env not in ENV_NAMES:
             raise GailjaxError(
                 f"grid: envs in {path}: unknown environment {env!r}; known: {', '.join(ENV_NAMES)}"

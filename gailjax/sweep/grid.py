@@ -8,7 +8,7 @@ import json
 from typing import NamedTuple
 
 from gailjax.algorithms.gail import FLAG_FIELDS
-from gailjax.envs import ENV_NAMES
+from gailjax.envs import CONTINUOUS_ENV_NAMES, ENV_NAMES
 from gailjax.errors import GailjaxError
 
 OPTION_NAMES = FLAG_FIELDS  # GAIL's four options, in the paper's column order (C-F)
@@ -86,6 +86,18 @@ OTHER_ALGORITHMS = ("dagger", "viper", "aggrevate")
 ALGORITHMS = ("gail", "bc", *OTHER_ALGORITHMS)
 
 
+def check_sweep_env(env: str, where: str) -> str:
+    """The sweep runs the paper's grid on discrete actions; a continuous env is refused."""
+    if env in CONTINUOUS_ENV_NAMES:
+        raise GailjaxError(
+            f"{where}: {env} has continuous actions; the sweep runs the paper's grid, whose "
+            "runs and tables (exact-match fidelity, the paper's columns, AggreVaTe) are for "
+            f"discrete actions ({', '.join(ENV_NAMES)}); extract continuous trees one at a time "
+            f"with `gailjax extract --env {env} --algo gail` (or bc, dagger, viper)"
+        )
+    return env
+
+
 def paper_grid(
     envs=ENV_NAMES,
     depths=(1, 2, 3),
@@ -100,6 +112,8 @@ def paper_grid(
     for algorithm in others:
         if algorithm not in OTHER_ALGORITHMS:
             raise GailjaxError(f"others: expected some of {OTHER_ALGORITHMS}, got {algorithm!r}")
+    for env in envs:
+        check_sweep_env(env, "envs")
     specs = [
         RunSpec("gail", env, depth, run, Options(*options))
         for env, depth, run in itertools.product(envs, depths, runs)
