@@ -12,8 +12,9 @@ with fidelity on 100 expert episodes and on the tree's own states. Not asserted.
 
 Continuous actions (``--envs continuous``): regression trees; fidelity is the fraction of states
 where the tree's action is within 10% of the action range of the expert's (the row says so), with
-the mean absolute action error and R^2 beside it. GAIL and AggreVaTe refuse continuous actions
-and are skipped there; VIPER weighs states by the zoo TD3 expert's critic.
+the mean absolute action error and R^2 beside it. AggreVaTe refuses continuous actions and is
+skipped there; VIPER weighs states by the zoo TD3 expert's critic, and GAIL's cost options use
+the same critic spread.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ PUBLISHED_VIPER = {  # the sibling study's VIPER row (depth <= 3): return, fidel
     "MountainCar-v0": (-111.2, 0.971),
     "Acrobot-v1": (-84.3, 0.821),
 }
-CONTINUOUS_ALGORITHMS = ("bc", "dagger", "viper")  # GAIL and AggreVaTe refuse them
+CONTINUOUS_ALGORITHMS = ("bc", "dagger", "viper", "gail")  # AggreVaTe refuses them
 PRUNING: dict = {}  # --ccp-alpha: the pruning of every fit (default: each config's own)
 ALGORITHMS = {
     "bc": lambda env, e, d, s: behavioural_cloning(
@@ -50,6 +51,7 @@ ALGORITHMS = {
             access_to_expert=True,
             sample_with_cost=True,
             discriminate_with_cost=True,
+            **PRUNING,
         ),
         seed=s,
     ),

@@ -42,7 +42,7 @@ ALGORITHMS = {
     ),
     "dagger": lambda env, e, d, s, split: dagger(env, e, depth=d, seed=s, split=split),
     "viper": lambda env, e, d, s, split: viper(env, e, depth=d, seed=s, split=split),
-    "gail": lambda env, e, d, s, split: gail(  # axis only
+    "gail": lambda env, e, d, s, split: gail(
         env,
         e,
         GAILConfig(
@@ -51,6 +51,7 @@ ALGORITHMS = {
             access_to_expert=True,
             sample_with_cost=True,
             discriminate_with_cost=True,
+            split=split,
         ),
         seed=s,
     ),
@@ -170,7 +171,7 @@ def main(argv=None) -> int:
     parser.add_argument("--envs", default="all", help="comma-separated, or 'all'")
     parser.add_argument("--algorithms", default="bc,dagger,viper")
     parser.add_argument("--depths", default="1,2,3")
-    parser.add_argument("--splits", default="axis,oblique", help="gail: axis only")
+    parser.add_argument("--splits", default="axis,oblique")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--episodes", type=int, default=500, help="evaluation episodes")
     parser.add_argument("--test-episodes", type=int, default=100, help="fidelity test set")
@@ -209,9 +210,7 @@ def main(argv=None) -> int:
     for name in names:
         expert = zoo.zoo_expert(name)
         test_set = protocol.expert_test_set(name, expert, seed=0, n_episodes=args.test_episodes)
-        for algo, split, depth in (
-            (a, s, d) for a in algos for s in splits for d in depths if a != "gail" or s == "axis"
-        ):
+        for algo, split, depth in ((a, s, d) for a in algos for s in splits for d in depths):
             started = time.perf_counter()
             ex = ALGORITHMS[algo](name, expert, depth, args.seed, split)
             extract_s = time.perf_counter() - started

@@ -18,6 +18,13 @@ set held out from discriminator training):
 The tree returned is the candidate with the highest mean evaluation return over all epochs,
 the starting tree included (Follow-The-Leader).
 
+Continuous actions: the same loop with float actions ``[action_dim]`` in the buffers, the
+discriminator's action columns scaled to [-1, 1] by the action box, regression trees clipped to
+the box (:func:`~gailjax.algorithms.base.tree_kind`), and ``c(s)`` the expert critic's spread
+over a grid of the box (:func:`gailjax.costs.critic_spreads`, as VIPER's weights; cost
+``"viper"`` only). ``split="oblique"`` fits oblique trees from the start (T0 included); a group
+shares its split, so its trees stack with one projection shape.
+
 Lockstep: :func:`gail_group` runs several configurations together (one run is a group of
 one). Per epoch, everything but the scikit-learn fits runs in three jitted calls for the whole
 group: a batched evaluation rollout, :func:`_select_group` (steps 2-4, with the G
