@@ -115,7 +115,8 @@ def fit(
       sample_weight: optional ``[N]`` non-negative weights, not all zero.
       random_state: the seed for scikit-learn's feature permutation (ties between splits).
       split: ``"axis"`` (each split tests one feature) or ``"oblique"`` (a weighted sum of at
-        most ``max_features_per_split`` features: an :class:`ObliqueTreeClassifier`).
+        most ``max_features_per_split`` features: an :class:`ObliqueTreeClassifier`, or for a
+        regressor an :class:`ObliqueTreeRegressor`).
       kind: ``"classifier"`` (discrete actions) or ``"regressor"`` (continuous actions).
     """
     if kind not in KINDS:
@@ -153,11 +154,6 @@ def fit(
     if not np.isfinite(ccp_alpha) or ccp_alpha < 0:
         raise GailjaxError(f"ccp_alpha: expected a finite value >= 0, got {ccp_alpha}")
     split = check_split(split)
-    if split == "oblique" and kind == "regressor":
-        raise GailjaxError(
-            "split: oblique splits are for discrete actions (classifier trees); use "
-            "split='axis' for continuous actions"
-        )
     if split == "oblique":
         k = max_features_per_split
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= k <= 3:
@@ -165,10 +161,11 @@ def fit(
                 f"max_features_per_split: expected 1, 2 or 3 (rules stay readable), got {k!r}"
             )
         k = min(int(k), states.shape[1])
-        oblique = ObliqueTreeClassifier(
+        oblique_class = ObliqueTreeRegressor if kind == "regressor" else ObliqueTreeClassifier
+        oblique = oblique_class(
             max_depth=max_depth, ccp_alpha=float(ccp_alpha), random_state=random_state
         )
-        projection = oblique_directions(states, actions, sample_weight, k)
+        projection = oblique_directions(states, actions, sample_weight, k, kind=kind)
         return oblique.fit(states, actions, sample_weight=sample_weight, projection=projection)
     estimator = DecisionTreeRegressor if kind == "regressor" else DecisionTreeClassifier
     tree = estimator(max_depth=max_depth, ccp_alpha=float(ccp_alpha), random_state=random_state)
@@ -534,11 +531,12 @@ def tree_to_json(tree: DecisionTreeClassifier | DecisionTreeRegressor) -> dict:
             "format": TREE_FORMAT,
             "kind": "regressor",
             "params": params,
-            "n_features": int(tree.n_features_in_),
+            "n_features": int(tree.tree_.n_features),  # of the split features (as a classifier's)
             "n_outputs": int(tree.n_outputs_),
             "max_depth": int(state["max_depth"]),
             "nodes": {name: nodes[name].tolist() for name in nodes.dtype.names},
             "values": np.asarray(state["values"])[:, :, 0].tolist(),
+            **_projection_to_json(tree),
         }
     return {
         "format": TREE_FORMAT,
@@ -619,7 +617,7 @@ def tree_from_json(data, source: str = "tree") -> DecisionTreeClassifier | Decis
         estimator.n_features_in_ = n_features
         estimator.n_outputs_ = n_outputs
         estimator.max_features_ = n_features
-        return estimator
+        return _oblique_from_json(estimator, data, bad)
     tree = Tree(n_features, np.array([classes.size], dtype=np.intp), 1)
     tree.__setstate__(
         {
@@ -791,11 +789,43 @@ class ObliqueTreeClassifier(DecisionTreeClassifier):
         return self.tree_.decision_path(self._projected(X))
 
 
+class ObliqueTreeRegressor(DecisionTreeRegressor):
+    """A ``DecisionTreeRegressor`` (continuous actions) whose splits test weighted sums of a few
+    features: as :class:`ObliqueTreeClassifier`, with each pair's direction the least-squares
+    one of the actions on those features (:func:`oblique_directions` with ``kind="regressor"``).
+    """
+
+    def fit(self, X, y, sample_weight=None, check_input=True, projection=None):
+        X = np.asarray(X, np.float32)
+        if projection is None:
+            projection = oblique_directions(X, y, sample_weight, kind="regressor")
+        self.projection_feature_, self.projection_weight_ = projection
+        super().fit(project_states(self, X), y, sample_weight=sample_weight)
+        self.n_features_in_ = X.shape[1]
+        return self
+
+    def _projected(self, X) -> np.ndarray:
+        return np.ascontiguousarray(project_states(self, np.asarray(X, np.float32)))
+
+    def predict(self, X, check_input=True):
+        values = self.tree_.predict(self._projected(X))  # as DecisionTreeRegressor.predict
+        return values[:, 0] if self.n_outputs_ == 1 else values[:, :, 0]
+
+    def apply(self, X, check_input=True):
+        return self.tree_.apply(self._projected(X))
+
+    def decision_path(self, X, check_input=True):
+        return self.tree_.decision_path(self._projected(X))
+
+
+OBLIQUE_TREES = (ObliqueTreeClassifier, ObliqueTreeRegressor)
+
+
 def is_oblique(tree) -> bool:
     """Whether ``tree`` (estimator or :class:`TreeArrays`) splits on projected features."""
     if isinstance(tree, TreeArrays):
         return tree.proj_weight is not None
-    return isinstance(tree, ObliqueTreeClassifier)
+    return isinstance(tree, OBLIQUE_TREES)
 
 
 def project_states(tree, states) -> np.ndarray:
@@ -836,10 +866,17 @@ def _project_one(tree: TreeArrays, obs: jax.Array) -> jax.Array:
 
 
 def oblique_directions(
-    states, actions, sample_weight=None, max_features_per_split: int = MAX_FEATURES_PER_SPLIT
+    states,
+    actions,
+    sample_weight=None,
+    max_features_per_split: int = MAX_FEATURES_PER_SPLIT,
+    kind: str = "classifier",
 ):
     """The per-tree set of directions: the identity, then for each combination of
-    ``max_features_per_split`` features the first linear discriminant of ``actions`` on them.
+    ``max_features_per_split`` features the first linear discriminant of ``actions`` on them
+    (``kind="regressor"``, continuous actions: the least-squares direction, the weighted linear
+    regression of the actions on them; several action dimensions: the leading left singular
+    vector of the coefficients).
 
     Returns ``(feature [n_directions, k] int32, weight [n_directions, k] float32)``; the number
     of directions depends only on the state width and ``k``, so refits keep their shapes.
@@ -860,6 +897,11 @@ def oblique_directions(
     weights = [[1.0] + [0.0] * (k - 1) for _ in range(d)]
     for combo in combinations(range(d), k) if k >= 2 else ():
         sub = xs[:, combo]
+        if kind == "regressor":
+            direction = _least_squares_direction(sub, y, w, k)
+            features.append(list(combo))
+            weights.append(_rounded_direction(direction, std[list(combo)]))
+            continue
         within = 1e-6 * np.eye(k)
         between = np.zeros((k, k))
         centre = w @ sub
@@ -883,6 +925,28 @@ def oblique_directions(
         features.append(list(combo))
         weights.append([round_significant(w, OBLIQUE_DIGITS) for w in direction])
     return np.asarray(features, np.int32), np.asarray(weights, np.float32)
+
+
+def _least_squares_direction(sub: np.ndarray, y: np.ndarray, w: np.ndarray, k: int) -> np.ndarray:
+    """The (standardised) direction along which ``y`` changes most linearly on ``sub``: the
+    weighted least-squares coefficients (several outputs: their leading left singular vector);
+    the diagonal where ``y`` is constant."""
+    y = np.asarray(y, np.float64).reshape(len(sub), -1)
+    centred = y - w @ y
+    gram = (sub * w[:, None]).T @ sub + 1e-6 * np.eye(k)
+    coef = np.linalg.solve(gram, (sub * w[:, None]).T @ centred)  # [k, n_outputs]
+    if np.max(np.abs(coef)) <= 1e-12:
+        return np.ones(k)
+    return np.linalg.svd(coef)[0][:, 0]
+
+
+def _rounded_direction(direction: np.ndarray, std: np.ndarray) -> list[float]:
+    """A standardised direction in the features' own units, unit length, its largest weight
+    positive, each weight rounded to ``OBLIQUE_DIGITS`` significant digits."""
+    direction = direction / std
+    direction = direction / np.linalg.norm(direction)
+    direction = direction * np.sign(direction[np.argmax(np.abs(direction))])
+    return [round_significant(w, OBLIQUE_DIGITS) for w in direction]
 
 
 def round_significant(x: float, digits: int) -> float:
@@ -942,9 +1006,7 @@ def _projection_to_json(tree) -> dict:
     }
 
 
-def _oblique_from_json(
-    estimator: DecisionTreeClassifier, data: dict, bad
-) -> DecisionTreeClassifier:
+def _oblique_from_json(estimator, data: dict, bad):
     if "projection" not in data:
         return estimator
     try:
@@ -963,7 +1025,8 @@ def _oblique_from_json(
         or not np.all(np.isfinite(weight))
     ):
         raise bad("projection: features, weights or their count out of range")
-    oblique = ObliqueTreeClassifier()
+    regressor = isinstance(estimator, DecisionTreeRegressor)
+    oblique = ObliqueTreeRegressor() if regressor else ObliqueTreeClassifier()
     oblique.set_params(**estimator.get_params())
     oblique.__dict__.update(estimator.__dict__)
     oblique.projection_feature_, oblique.projection_weight_ = feature, weight

@@ -249,3 +249,35 @@ def test_gail_takes_split_oblique_from_the_start_and_on_the_command_line(tmp_pat
     # the starting tree (two reset states) and the refit are both oblique: they stack
     tree = gj.job.read_tree(out)
     assert trees.is_oblique(tree) and trees.compile_tree(tree).proj_weight.shape == (10, 2)
+
+
+def test_an_oblique_regression_tree_finds_a_slanted_switching_line_exactly():
+    # continuous actions switching on a slanted line (as Pendulum's near bang-bang expert)
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(3000, 3)).astype(np.float32)
+    torque = np.where(0.8 * x[:, 0] + 0.6 * x[:, 2] > 0.1, 2.0, -2.0)[:, None]
+    axis = trees.fit(x, torque, max_depth=1, ccp_alpha=0, kind="regressor")
+    oblique = trees.fit(x, torque, max_depth=1, ccp_alpha=0, kind="regressor", split="oblique")
+    assert isinstance(oblique, trees.ObliqueTreeRegressor) and trees.is_oblique(oblique)
+    error = {t: float(np.mean((t.predict(x) - torque[:, 0]) ** 2)) for t in (axis, oblique)}
+    assert error[oblique] < 0.1 * error[axis]  # the least-squares direction is the line's
+    rules = trees.rules(oblique, ["a", "b", "c"], ["torque"])
+    assert re.match(r"if 0\.8\d? a \+ 0\.[56]\d? c <= 0\.\d+:", rules), rules  # ~(0.8, 0.6)
+    # exact against scikit-learn on the projected features, at and beside the threshold
+    arrays = trees.compile_tree(oblique)
+    d, t = int(arrays.feature[0]), float(arrays.threshold[0])
+    (fa, fb), (wa, wb) = np.asarray(arrays.proj_feature)[d], np.asarray(arrays.proj_weight)[d]
+    edge = rng.normal(size=(4000, 3)).astype(np.float32)
+    edge[:, fb] = ((t - float(wa) * edge[:, fa].astype(np.float64)) / float(wb)).astype(np.float32)
+    steps = rng.integers(-3, 4, size=4000)
+    for _ in range(3):
+        edge[steps > 0, fb] = np.nextafter(edge[steps > 0, fb], np.float32(np.inf))
+        edge[steps < 0, fb] = np.nextafter(edge[steps < 0, fb], np.float32(-np.inf))
+        steps = steps - np.sign(steps)
+    states = np.concatenate([x, edge])
+    expected = oblique.predict(states).astype(np.float32)
+    np.testing.assert_array_equal(np.asarray(trees.predict(arrays, states)).reshape(-1), expected)
+    assert len(np.unique(expected[3000:])) == 2  # both sides of the line are reached
+    back = trees.tree_from_json(json.loads(json.dumps(trees.tree_to_json(oblique))))
+    assert isinstance(back, trees.ObliqueTreeRegressor)
+    np.testing.assert_array_equal(back.predict(states), oblique.predict(states))
