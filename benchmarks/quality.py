@@ -36,12 +36,13 @@ from gailjax.provenance import machine_info
 from gailjax.sweep.tables import mean_ci95
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "quality.json"
+PRUNING: dict = {}  # --ccp-alpha: the pruning of every fit (default: each config's own)
 ALGORITHMS = {
     "bc": lambda env, e, d, s, split: behavioural_cloning(
-        env, e, depth=d, n_expert_episodes=10, seed=s, split=split
+        env, e, depth=d, n_expert_episodes=10, seed=s, split=split, **PRUNING
     ),
-    "dagger": lambda env, e, d, s, split: dagger(env, e, depth=d, seed=s, split=split),
-    "viper": lambda env, e, d, s, split: viper(env, e, depth=d, seed=s, split=split),
+    "dagger": lambda env, e, d, s, split: dagger(env, e, depth=d, seed=s, split=split, **PRUNING),
+    "viper": lambda env, e, d, s, split: viper(env, e, depth=d, seed=s, split=split, **PRUNING),
     "gail": lambda env, e, d, s, split: gail(
         env,
         e,
@@ -52,6 +53,7 @@ ALGORITHMS = {
             sample_with_cost=True,
             discriminate_with_cost=True,
             split=split,
+            **PRUNING,
         ),
         seed=s,
     ),
@@ -180,6 +182,13 @@ def main(argv=None) -> int:
     parser.add_argument("--refine-episodes", type=int, default=8, help="per tree per generation")
     parser.add_argument("--leaves", action="store_true", help="also refine the leaf actions")
     parser.add_argument(
+        "--ccp-alpha",
+        type=float,
+        default=None,
+        help="cost-complexity pruning of every fit (default: each config's, the paper's 0.013; "
+        "for regression trees it is in squared action units, where 0.013 prunes most splits)",
+    )
+    parser.add_argument(
         "--no-weights", action="store_true", help="oblique rows: refine thresholds only"
     )
     parser.add_argument(
@@ -198,6 +207,8 @@ def main(argv=None) -> int:
     if args.tables_from:
         print_tables([r for f in args.tables_from for r in json.loads(f.read_text())["rows"]])
         return 0
+    if args.ccp_alpha is not None:
+        PRUNING["ccp_alpha"] = args.ccp_alpha
     if args.quick:
         args.envs, args.algorithms, args.depths = "CartPole-v1", "bc", "1"
         args.episodes, args.test_episodes, args.generations = 50, 20, 5

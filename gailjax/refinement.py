@@ -7,7 +7,9 @@ thresholds, ``s_f`` the standard deviation of feature ``f`` on expert states (fo
 tree, of its projected feature: the weights stay, the thresholds move), so ``z`` is in units of
 each feature's spread. With ``leaves=True`` each scikit-learn leaf also holds action
 logits ``l`` (starting at ``LEAF_MARGIN`` on its extracted action, 0 elsewhere) and plays
-``argmax l``. Each generation ``g`` with centre ``theta`` and ``P/2`` noise vectors ``eps_i``:
+``argmax l``; a regression tree's leaf (continuous actions) holds offsets ``o`` instead and
+plays ``clip(v0 + (high - low) / 2 * o, low, high)``, ``v0`` its extracted action values.
+Each generation ``g`` with centre ``theta`` and ``P/2`` noise vectors ``eps_i``:
 
     members   theta + sigma * eps_i  and  theta - sigma * eps_i          (antithetic pairs)
     fitness   F_m = mean return of member m over ``episodes`` training episodes
@@ -44,11 +46,11 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from sklearn.tree import DecisionTreeClassifier
+from sklearn.tree import DecisionTreeClassifier, DecisionTreeRegressor
 
 from gailjax import envs as envs_lib
 from gailjax import protocol, trees
-from gailjax.algorithms.base import Settings, setting
+from gailjax.algorithms.base import Settings, setting, tree_policy
 from gailjax.checks import check_positive_int, check_seed
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError, GailjaxTypeError
@@ -78,10 +80,18 @@ class Refined(NamedTuple):
     history: tuple[dict[str, Any], ...]  # per generation: centre and population returns
     config: dict[str, Any]
     evaluated: protocol.Evaluated  # the refined tree's evaluation with its episodes
+    # continuous actions: the box a regression tree's actions are clipped to (None: discrete)
+    action_low: tuple[float, ...] | None = None
+    action_high: tuple[float, ...] | None = None
 
     @property
     def policy(self) -> Policy:
-        return trees.as_policy(self.arrays, name="refined tree")
+        return trees.as_policy(
+            self.arrays,
+            name="refined tree",
+            action_low=self.action_low,
+            action_high=self.action_high,
+        )
 
 
 # --- the one batched call: a stack of trees, each on the same episodes ---------------------------
@@ -92,7 +102,7 @@ def _stack_returns(env: EnvSpec, arrays, key, n_episodes: int):
     episodes' start observations ``[M, n_episodes, obs_dim]``; jittable."""
 
     def one(tree_arrays):
-        traj = rollout_batch(env, trees.as_policy(tree_arrays), key, n_episodes)
+        traj = rollout_batch(env, tree_policy(env, tree_arrays), key, n_episodes)
         return traj.returns, traj.obs[:, 0]
 
     return jax.vmap(one)(arrays)
@@ -117,6 +127,9 @@ class _Space:
     n_actions: int
     leaves: bool
     rotated: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
+    # a regression tree (continuous actions): the action box; n_actions is its dimension
+    action_low: np.ndarray | None = None
+    action_high: np.ndarray | None = None
     mean: np.ndarray | None = None  # [n_features] expert-state mean (rotations only)
     cov: np.ndarray | None = None  # [n_features, n_features] expert-state covariance
 
@@ -129,9 +142,13 @@ class _Space:
         n_logits = self.n_leaves * self.n_actions if self.leaves else 0
         return len(self.split_heap) + self.n_angles + n_logits
 
+    @property
+    def regressor(self) -> bool:
+        return self.action_low is not None
+
     def start(self) -> np.ndarray:
         theta = np.zeros(self.size)
-        if self.leaves:
+        if self.leaves and not self.regressor:  # a regressor's leaf offsets start at 0
             logits = np.zeros((self.n_leaves, self.n_actions))
             first_heap_leaf = np.array(
                 [np.argmax(self.leaf_owner == i) for i in range(self.n_leaves)]
@@ -147,8 +164,17 @@ class _Space:
         threshold = np.tile(np.asarray(self.base.threshold, np.float32), (m, 1))
         z = thetas[:, :n_split].astype(np.float32)
         threshold[:, self.split_heap] += self.step * z
-        leaf_action = np.tile(np.asarray(self.base.leaf_action, np.int32), (m, 1))
-        if self.leaves:
+        if self.regressor:
+            leaf_action = np.tile(np.asarray(self.base.leaf_action, np.float32), (m, 1, 1))
+        else:
+            leaf_action = np.tile(np.asarray(self.base.leaf_action, np.int32), (m, 1))
+        if self.leaves and self.regressor:
+            offsets = thetas[:, n_split + self.n_angles :].reshape(m, self.n_leaves, -1)
+            half_range = (self.action_high - self.action_low) / 2
+            values = leaf_action[:, self.first_heap_leaf] + half_range * offsets
+            values = np.clip(values, self.action_low, self.action_high).astype(np.float32)
+            leaf_action = values[:, self.leaf_owner]
+        elif self.leaves:
             logits = thetas[:, n_split + self.n_angles :].reshape(m, self.n_leaves, self.n_actions)
             leaf_action = np.argmax(logits, axis=-1).astype(np.int32)[:, self.leaf_owner]
         tiled = jax.tree.map(lambda x: jnp.tile(x, (m,) + (1,) * x.ndim), self.base)
@@ -156,6 +182,11 @@ class _Space:
         if self.n_angles:
             fields["proj_weight"] = self._rotate(thetas, threshold)
         return tiled.replace(**{k: jnp.asarray(v) for k, v in fields.items()})
+
+    @property
+    def first_heap_leaf(self) -> np.ndarray:
+        """The first heap leaf under each scikit-learn leaf."""
+        return np.array([np.argmax(self.leaf_owner == i) for i in range(self.n_leaves)])
 
     def _rotate(self, thetas: np.ndarray, threshold: np.ndarray) -> np.ndarray:
         """Each rotated direction turned by its angle (in the plane of its two features, in
@@ -338,23 +369,26 @@ def refine(
             "feature_scale": [float(s) for s in scale],
         },
         evaluated=after,
+        action_low=env.action_low if env.continuous else None,
+        action_high=env.action_high if env.continuous else None,
     )
 
 
 def _inputs(env, extraction_or_tree, expert):
     """The environment, the expert (default: the zoo's) and the tree, checked together."""
     env = envs_lib.make(env)
-    if env.continuous:
-        raise GailjaxError(
-            f"refine: {env.name} has continuous actions; refinement searches classifier trees "
-            "(discrete actions) only for now"
-        )
     if expert is None:
         from gailjax.experts.zoo import zoo_expert
 
         expert = zoo_expert(env.name)
     check_expert_for_env(expert, env)
     tree = _as_tree(extraction_or_tree)
+    regressor = isinstance(tree, DecisionTreeRegressor)
+    if regressor != env.continuous:
+        raise GailjaxError(
+            f"tree: a {'regression' if regressor else 'classification'} tree, but {env.name} "
+            f"has {'continuous' if env.continuous else 'discrete'} actions"
+        )
     if tree.n_features_in_ != env.obs_dim:
         raise GailjaxError(
             f"tree: fitted on {tree.n_features_in_} features, {env.name} has {env.obs_dim}"
@@ -393,8 +427,9 @@ def _search_space(env, expert, extraction_or_tree, tree, keys, config: RefineCon
         step=scale[np.asarray(base.feature)[layout.split_heap]].astype(np.float32),
         leaf_owner=layout.leaf_owner,
         n_leaves=len(layout.leaf_node),
-        n_actions=env.n_actions,
+        n_actions=env.action_dim if env.continuous else env.n_actions,
         leaves=config.leaves,
+        **_box(env),
     )
     if space.size == 0:
         raise GailjaxError(
@@ -478,11 +513,20 @@ def _choose(returns: np.ndarray, min_z: float) -> int:
     return best if diff.mean() > 0 and diff.mean() > min_z * se else 0
 
 
-def _as_tree(extraction_or_tree) -> DecisionTreeClassifier:
+def _box(env: EnvSpec) -> dict:
+    if not env.continuous:
+        return {}
+    return {
+        "action_low": np.asarray(env.action_low, np.float32),
+        "action_high": np.asarray(env.action_high, np.float32),
+    }
+
+
+def _as_tree(extraction_or_tree) -> DecisionTreeClassifier | DecisionTreeRegressor:
     tree = getattr(extraction_or_tree, "tree", extraction_or_tree)
-    if not isinstance(tree, DecisionTreeClassifier) or not hasattr(tree, "tree_"):
+    if not isinstance(tree, trees.SKLEARN_TREES) or not hasattr(tree, "tree_"):
         raise GailjaxTypeError(
-            "extraction_or_tree: expected an Extraction or a fitted DecisionTreeClassifier, got "
-            f"{type(extraction_or_tree).__name__}"
+            "extraction_or_tree: expected an Extraction or a fitted DecisionTreeClassifier or "
+            f"DecisionTreeRegressor, got {type(extraction_or_tree).__name__}"
         )
     return tree

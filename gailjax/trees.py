@@ -684,7 +684,8 @@ def heap_layout(tree: DecisionTreeClassifier, max_depth: int | None = None) -> H
 
 
 def with_parameters(tree: DecisionTreeClassifier, arrays: TreeArrays) -> DecisionTreeClassifier:
-    """A copy of ``tree`` with the thresholds and leaf actions of ``arrays``.
+    """A copy of ``tree`` with the thresholds and leaf actions of ``arrays`` (a regressor's
+    leaf values too: each leaf's value becomes its float32 action values, exactly).
 
     ``arrays`` must have ``tree``'s structure (the same ``feature`` and ``is_split`` once
     compiled at ``arrays.max_depth``, and one action across the heap leaves of each
@@ -715,13 +716,26 @@ def with_parameters(tree: DecisionTreeClassifier, arrays: TreeArrays) -> Decisio
         raise GailjaxError(
             "arrays: the heap leaves under one scikit-learn leaf carry different actions"
         )
-    if np.any(leaf_action < 0):
+    regressor = isinstance(tree, DecisionTreeRegressor)
+    if regressor != arrays.is_regressor:
+        raise GailjaxError("arrays: a classifier's arrays for a regressor, or the other way round")
+    if regressor and not np.all(np.isfinite(leaf_action)):
+        raise GailjaxError("arrays: leaf values must be finite")
+    if not regressor and np.any(leaf_action < 0):
         raise GailjaxError("arrays: leaf actions must be >= 0")
     data = tree_to_json(tree)
     if is_oblique(tree):  # the directions may have turned; which features they read may not
         if not np.array_equal(np.asarray(arrays.proj_feature), tree.projection_feature_):
             raise GailjaxError("arrays: the oblique splits read other features than tree's")
         data["projection"]["weight"] = np.asarray(arrays.proj_weight, np.float64).tolist()
+    if regressor:  # each leaf's values are its (float32) action values, stored exactly
+        values = np.asarray(data["values"], np.float64)
+        for node, heap in zip(layout.split_node, layout.split_heap, strict=True):
+            data["nodes"]["threshold"][node] = float(threshold[heap])
+        for node, actions in zip(layout.leaf_node, actions_of_leaf, strict=True):
+            values[node] = actions[0].astype(np.float64)
+        data["values"] = values.tolist()
+        return tree_from_json(data, source="with_parameters")
     old_classes = np.asarray(data["classes"], np.int64)
     classes = np.union1d(old_classes, leaf_action).astype(np.int64)
     values = np.zeros((len(data["values"]), classes.size))

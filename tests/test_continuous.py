@@ -158,6 +158,51 @@ def test_bc_fits_a_clipped_regression_tree_and_the_record_names_its_fidelity():
     assert strict.reward.mean == rec.reward.mean  # the same episodes, a stricter count
 
 
+def test_refine_searches_a_regression_trees_thresholds_and_leaf_values():
+    from gailjax import refinement
+    from gailjax.errors import GailjaxError
+
+    expert = gj.zoo_expert("Pendulum-v1")
+    ex = gj.behavioural_cloning("Pendulum-v1", expert, depth=2, seed=1, ccp_alpha=0)
+    # written back exactly: moved thresholds and new leaf values, compiled back bit for bit
+    arrays = ex.arrays
+    moved = arrays.replace(
+        threshold=arrays.threshold.at[0].add(np.float32(0.3)),
+        leaf_action=jnp.clip(arrays.leaf_action * np.float32(-1.5), -2.0, 2.0),
+    )
+    back = trees.with_parameters(ex.tree, moved)
+    assert isinstance(back, DecisionTreeRegressor)
+    for a, b in zip(jax.tree.leaves(trees.compile_tree(back)), jax.tree.leaves(moved), strict=True):
+        np.testing.assert_array_equal(a, b)
+    states = np.asarray(ex.expert_data.states)
+    np.testing.assert_array_equal(
+        back.predict(states).astype(np.float32).reshape(-1),
+        np.asarray(trees.predict(moved, states)).reshape(-1),
+    )
+    small = dict(population=8, generations=3, episodes=2, selection_episodes=4)
+    r = refinement.refine(
+        "Pendulum-v1",
+        ex,
+        expert,
+        seed=1,
+        leaves=True,
+        n_eval_episodes=2,
+        n_test_episodes=2,
+        **small,
+    )
+    assert isinstance(r.tree, DecisionTreeRegressor)
+    assert r.tree.tree_.feature.tolist() == ex.tree.tree_.feature.tolist()  # the structure kept
+    assert (
+        r.after.fidelity_definition == "tolerance" and r.before.fidelity_definition == "tolerance"
+    )
+    assert r.selection_returns[r.selected] >= r.selection_returns["original"]
+    assert np.all(np.abs(np.asarray(r.arrays.leaf_action)) <= 2.0)  # leaf values stay in the box
+    assert r.action_high == (2.0,) and r.policy.name == "refined tree"
+    classifier = trees.fit(states, (states[:, 0] > 0).astype(int), max_depth=1)
+    with pytest.raises(GailjaxError, match="a classification tree, but Pendulum-v1 has continuous"):
+        refinement.refine("Pendulum-v1", classifier, expert, seed=0)
+
+
 def test_discrete_records_say_exact_and_carry_no_continuous_fields():
     stats = metrics.return_stats([1.0, 2.0])
     record = protocol.Evaluation(stats, stats, 0.9, 0.8, 0.1, (0.1,), 2, 10)
