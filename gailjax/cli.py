@@ -615,6 +615,7 @@ def _refine(args, result, out: Path) -> dict:
         seed=args.seed,
         n_eval_episodes=args.n_eval_episodes,
         test_set=evaluated.test_set,  # the extract's own: "before" repeats its record
+        tolerance=result.tolerance,  # continuous actions: the extract's fidelity tolerance
     )
     seconds = time.perf_counter() - started
     rules = trees.rules(refined.arrays, env.feature_names, env.action_names)

@@ -295,6 +295,7 @@ def refine(
     n_eval_episodes: int = 100,
     test_set=None,
     n_test_episodes: int = 100,
+    tolerance: float | None = None,
     **settings,
 ) -> Refined:
     """Search the thresholds (and with ``leaves=True`` the leaf actions) of a tree for return.
@@ -327,6 +328,8 @@ def refine(
       n_eval_episodes: evaluation episodes for the before/after records.
       test_set: the fidelity test set (default: ``n_test_episodes`` expert episodes of the
         seed's test-set stream).
+      tolerance: continuous actions: the fidelity tolerance, a fraction of the action range
+        (default :data:`gailjax.metrics.DEFAULT_TOLERANCE`).
     """
     config = RefineConfig.build(config, **settings)
     env, expert, tree = _inputs(env, extraction_or_tree, expert)
@@ -349,6 +352,7 @@ def refine(
         test_set,
         n_episodes=n_eval_episodes,
         pairing=pairing,
+        **({} if tolerance is None else {"tolerance": tolerance}),
     )
     return Refined(
         tree=refined_tree,
