@@ -192,6 +192,9 @@ def test_grid_file_errors(tmp_path, capsys):
     bad.write_text('envs = ["Pong"]\n')
     with pytest.raises(ValueError, match="unknown environment 'Pong'"):
         grid_from_file(bad)
+    bad.write_text('envs = ["Pendulum-v1"]\n')  # continuous: refused with the reason
+    with pytest.raises(ValueError, match="Pendulum-v1 has continuous actions; the sweep runs"):
+        grid_from_file(bad)
     bad.write_text("depht = [1]\n")
     with pytest.raises(ValueError, match="unknown keys \\['depht'\\]"):
         grid_from_file(bad)
