@@ -36,13 +36,14 @@ from gailjax.provenance import machine_info
 from gailjax.sweep.tables import mean_ci95
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "quality.json"
+PRUNING: dict = {}  # --ccp-alpha: the pruning of every fit (default: each config's own)
 ALGORITHMS = {
     "bc": lambda env, e, d, s, split: behavioural_cloning(
-        env, e, depth=d, n_expert_episodes=10, seed=s, split=split
+        env, e, depth=d, n_expert_episodes=10, seed=s, split=split, **PRUNING
     ),
-    "dagger": lambda env, e, d, s, split: dagger(env, e, depth=d, seed=s, split=split),
-    "viper": lambda env, e, d, s, split: viper(env, e, depth=d, seed=s, split=split),
-    "gail": lambda env, e, d, s, split: gail(  # axis only
+    "dagger": lambda env, e, d, s, split: dagger(env, e, depth=d, seed=s, split=split, **PRUNING),
+    "viper": lambda env, e, d, s, split: viper(env, e, depth=d, seed=s, split=split, **PRUNING),
+    "gail": lambda env, e, d, s, split: gail(
         env,
         e,
         GAILConfig(
@@ -51,6 +52,8 @@ ALGORITHMS = {
             access_to_expert=True,
             sample_with_cost=True,
             discriminate_with_cost=True,
+            split=split,
+            **PRUNING,
         ),
         seed=s,
     ),
@@ -170,7 +173,7 @@ def main(argv=None) -> int:
     parser.add_argument("--envs", default="all", help="comma-separated, or 'all'")
     parser.add_argument("--algorithms", default="bc,dagger,viper")
     parser.add_argument("--depths", default="1,2,3")
-    parser.add_argument("--splits", default="axis,oblique", help="gail: axis only")
+    parser.add_argument("--splits", default="axis,oblique")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--episodes", type=int, default=500, help="evaluation episodes")
     parser.add_argument("--test-episodes", type=int, default=100, help="fidelity test set")
@@ -178,6 +181,13 @@ def main(argv=None) -> int:
     parser.add_argument("--generations", type=int, default=40)
     parser.add_argument("--refine-episodes", type=int, default=8, help="per tree per generation")
     parser.add_argument("--leaves", action="store_true", help="also refine the leaf actions")
+    parser.add_argument(
+        "--ccp-alpha",
+        type=float,
+        default=None,
+        help="cost-complexity pruning of every fit (default: each config's, the paper's 0.013; "
+        "for regression trees it is in squared action units, where 0.013 prunes most splits)",
+    )
     parser.add_argument(
         "--no-weights", action="store_true", help="oblique rows: refine thresholds only"
     )
@@ -197,6 +207,8 @@ def main(argv=None) -> int:
     if args.tables_from:
         print_tables([r for f in args.tables_from for r in json.loads(f.read_text())["rows"]])
         return 0
+    if args.ccp_alpha is not None:
+        PRUNING["ccp_alpha"] = args.ccp_alpha
     if args.quick:
         args.envs, args.algorithms, args.depths = "CartPole-v1", "bc", "1"
         args.episodes, args.test_episodes, args.generations = 50, 20, 5
@@ -209,9 +221,7 @@ def main(argv=None) -> int:
     for name in names:
         expert = zoo.zoo_expert(name)
         test_set = protocol.expert_test_set(name, expert, seed=0, n_episodes=args.test_episodes)
-        for algo, split, depth in (
-            (a, s, d) for a in algos for s in splits for d in depths if a != "gail" or s == "axis"
-        ):
+        for algo, split, depth in ((a, s, d) for a in algos for s in splits for d in depths):
             started = time.perf_counter()
             ex = ALGORITHMS[algo](name, expert, depth, args.seed, split)
             extract_s = time.perf_counter() - started
