@@ -50,10 +50,11 @@ DROPOUT_RATE = 0.2
 NET = DiscriminatorNet()
 OPTIMIZER = optax.adam(LEARNING_RATE)
 # Rows per gradient chunk: the cost of a training step follows the valid rows, not the buffer.
-# Short chunks for small buffers, long ones (fewer, larger matmuls) for large buffers.
+# Long chunks (fewer, larger matmuls) while they fit, then short ones for the rest: two sizes,
+# so two compiled copies of the gradient (one per tail size cost ~0.6 s of compilation each).
 CHUNK_ROWS = 256
 LONG_CHUNK_ROWS = 2048
-TAIL_ROWS = (64, 128, 256, 512, 768, 1024, 1536)  # sizes of the one last chunk after the long ones
+ROW_ALIGN = 64  # leading rows no member trains on are skipped in whole units of this
 
 
 class DiscState(NamedTuple):
@@ -158,29 +159,27 @@ def train(
 
 class ChunkPlan(NamedTuple):
     """Which rows one training step visits: ``n_long`` chunks of ``long`` rows from ``first``,
-    then tail chunk ``tail_branch - 1`` of ``tails`` at ``tail_start`` (0: none)."""
+    then ``n_short`` chunks of ``short`` rows from ``short_start``."""
 
     first: jax.Array
     n_long: jax.Array
-    tail_branch: jax.Array
-    tail_start: jax.Array
+    n_short: jax.Array
+    short_start: jax.Array
 
 
-def _chunk_plan(expert_w, gen_w, long: int, tails: tuple[int, ...]) -> ChunkPlan:
-    """The rows from the group's first to its last valid one, as long chunks and one tail."""
+def _chunk_plan(expert_w, gen_w, long: int, short: int) -> ChunkPlan:
+    """The rows from the group's first to its last valid one, as long chunks and short ones."""
     total = expert_w.shape[1]
     any_valid = (expert_w > 0) | (gen_w > 0)
     index = jnp.arange(total)[None, :]
     needed = 1 + jnp.max(jnp.where(any_valid, index, -1))
-    # skip leading rows no member trains on (GAIL's held-out 20%), in whole tail units
-    first = jnp.min(jnp.where(any_valid, index, total)) // tails[0] * tails[0]
+    # skip leading rows no member trains on (GAIL's held-out 20%), in whole units
+    first = jnp.min(jnp.where(any_valid, index, total)) // ROW_ALIGN * ROW_ALIGN
     span = jnp.maximum(needed - first, 0)
-    # as many long chunks as fit, then ONE tail chunk: the smallest size that covers the rest
-    # (each chunk has a fixed cost per member and matmul, so fewer, larger chunks are faster)
+    # as many long chunks as fit, then as many short ones as cover the rest
     n_long = span // long
     rest = span - n_long * long
-    tail_branch = jnp.where(rest > 0, 1 + jnp.searchsorted(jnp.array(tails), rest), 0)
-    return ChunkPlan(first, n_long, tail_branch, first + n_long * long)
+    return ChunkPlan(first, n_long, -(-rest // short), first + n_long * long)
 
 
 def train_group(
@@ -201,9 +200,10 @@ def train_group(
     only its own rows and keys, so its result does not depend on the others.
 
     Each step's gradient is the exact full-batch gradient, summed over chunks: as many of
-    ``chunk_rows`` rows (default :func:`chunk_rows_for` the buffer) as fit, then one tail chunk
-    of the smallest of :data:`TAIL_ROWS` that covers the rest. Only rows from the group's first
-    to its last valid row are visited (dynamic trip count and tail size, shared by the group),
+    ``chunk_rows`` rows (default :func:`chunk_rows_for` the buffer) as fit, then chunks of
+    :data:`CHUNK_ROWS` rows (or ``chunk_rows`` if smaller) for the rest: one loop per size, so
+    the gradient is compiled twice whatever the buffer. Only rows from the group's first
+    to its last valid row are visited (dynamic trip counts, shared by the group),
     so a half-empty buffer costs about half as much, with no recompilation. Rows outside a
     member's own valid rows add exact zeros.
     """
@@ -214,7 +214,7 @@ def train_group(
     chex.assert_tree_shape_prefix((state, key), expert_x.shape[:1])
     n_group, rows = expert_x.shape[:2]
     long = chunk_rows_for(rows) if chunk_rows is None else int(chunk_rows)
-    tails = tuple(t for t in TAIL_ROWS if t < long) + (long,)
+    short = min(CHUNK_ROWS, long)
     pad = -(-rows // long) * long - rows + long  # room for a last chunk past the data
 
     def padded(a):
@@ -223,7 +223,7 @@ def train_group(
     expert_x, gen_x = padded(expert_x), padded(gen_x)
     expert_w, gen_w = padded(expert_mask).astype(jnp.float32), padded(gen_mask).astype(jnp.float32)
     n_e, n_g = jnp.maximum(expert_w.sum(1), 1.0), jnp.maximum(gen_w.sum(1), 1.0)
-    first, n_long, tail_branch, tail_start = _chunk_plan(expert_w, gen_w, long, tails)
+    first, n_long, n_short, short_start = _chunk_plan(expert_w, gen_w, long, short)
     chunk_grad = jax.vmap(jax.value_and_grad(_chunk_loss), in_axes=(0, 0, 0, 0, 0, 0, None, 0, 0))
 
     def step(carry, key_step):
@@ -251,8 +251,9 @@ def train_group(
 
         zero = (jnp.zeros(n_group), jax.tree.map(jnp.zeros_like, params))
         acc = jax.lax.fori_loop(0, n_long, lambda i, a: add_rows(first + i * long, long, a), zero)
-        branches = [lambda a: a] + [functools.partial(add_rows, tail_start, t) for t in tails]
-        acc = jax.lax.switch(tail_branch, branches, acc)
+        acc = jax.lax.fori_loop(
+            0, n_short, lambda i, a: add_rows(short_start + i * short, short, a), acc
+        )
         loss, grads = acc
         updates, opt_state = jax.vmap(OPTIMIZER.update)(grads, opt_state, params)
         return (optax.apply_updates(params, updates), opt_state), loss
