@@ -231,13 +231,14 @@ def test_bad_inputs(cartpole_expert):
 
 
 def test_a_lockstep_group_gives_each_member_its_own_run(cartpole_expert):
-    # mixed depths and options in one group; each member as if it had run alone
+    # mixed depths and options in one group, in a buffer larger than any member needs (as the
+    # sweep gives every GAIL task of an env); each member as if it had run alone
     members = [
         (GAILConfig(**{**SMALL, "depth": 1}), 0),
         (GAILConfig(**SMALL, **ALL_ON), 1),
         (GAILConfig(**SMALL, own_generator_trajectories=True, sample_with_cost=True), 1),
     ]
-    together = gail_module.gail_group("CartPole-v1", cartpole_expert, members)
+    together = gail_module.gail_group("CartPole-v1", cartpole_expert, members, capacity=2600)
     for (config, seed), ex in zip(members, together, strict=True):
         alone = gail("CartPole-v1", cartpole_expert, config, seed=seed)
         assert [c.label for c in ex.candidates] == [c.label for c in alone.candidates]
@@ -249,6 +250,8 @@ def test_a_lockstep_group_gives_each_member_its_own_run(cartpole_expert):
         gail_module.gail_group(
             "CartPole-v1", cartpole_expert, [(GAILConfig(epochs=2), 0), (GAILConfig(epochs=3), 0)]
         )
+    with pytest.raises(ValueError, match="capacity: 1999 rows is below the 2000"):
+        gail_module.gail_group("CartPole-v1", cartpole_expert, members, capacity=1999)
 
 
 def test_follow_the_leader_on_hand_made_candidates():

@@ -59,6 +59,10 @@ def test_plan_groups_by_env_depth_and_access_largest_first():
     assert len(gail) == 3 * 3 * 2 and all(len(t.specs) == 16 for t in gail)
     for t in gail:
         assert len({(s.env, s.depth, s.options[1]) for s in t.specs}) == 1
+    # one program set per environment: every GAIL task of an env has the buffer of the
+    # largest (access to the expert: 1 + 10 epochs x 1 episode of max_steps rows)
+    assert len({t.program for t in gail}) == 3
+    assert {t.env: t.capacity for t in gail}["CartPole-v1"] == 11 * 500
     bc = [t for t in tasks if t.algorithm == "bc"]
     assert sum(len(t.specs) for t in bc) == 54 and all(len(t.specs) <= 16 for t in bc)
     others = [t for t in tasks if t.algorithm in ("dagger", "viper", "aggrevate")]

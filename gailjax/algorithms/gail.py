@@ -220,6 +220,7 @@ def gail_group(
     members,
     *,
     pad_depth: int | None = None,
+    capacity: int | None = None,
 ) -> list[Extraction]:
     """Run several GAIL configurations in lockstep; one :class:`Extraction` per member.
 
@@ -231,7 +232,10 @@ def gail_group(
     Each member uses only its own seed's random keys, so its result does not depend on the
     other members (up to float rounding in batched matrix products). A member that stops
     early is frozen while the others go on. Trees are compiled padded to ``pad_depth``
-    (default: the deepest member), so groups of mixed depths share compiled code.
+    (default: the deepest member), so groups of mixed depths share compiled code; likewise the
+    expert buffers hold ``capacity`` rows (default: what the members need at most), so groups
+    with and without ``access_to_expert`` can share it (a larger buffer gives the same results:
+    draws are counter-based and the discriminator visits only valid rows).
     """
     env = envs_lib.make(env)
     members = [(c, int(s)) for c, s in members]
@@ -250,7 +254,10 @@ def gail_group(
     pad_depth = deepest if pad_depth is None else int(pad_depth)
     if pad_depth < deepest:
         raise GailjaxError(f"pad_depth: {pad_depth} is below the deepest member's depth")
-    capacity = max(c.expert_capacity(env.max_steps) for c in configs)
+    needed = max(c.expert_capacity(env.max_steps) for c in configs)
+    capacity = needed if capacity is None else int(capacity)
+    if capacity < needed:
+        raise GailjaxError(f"capacity: {capacity} rows is below the {needed} the members need")
     group = Group(env, expert, GroupSpec.of(configs, capacity), Flags.of(configs), pad_depth)
     runs, state = group.start(members, capacity)
     epochs = configs[0].epochs

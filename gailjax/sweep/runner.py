@@ -1,8 +1,10 @@
 """Run a grid into a store: configurations in lockstep groups, resumable, across worker processes.
 
 A grid is cut into :class:`GroupTask` s: GAIL runs that share an environment, a depth and
-``access_to_expert`` (so their buffers and data sizes match) advance together through
-:func:`gailjax.algorithms.gail.gail_group`, 16 at a time by default; the BC baselines of an
+``access_to_expert`` (so their data sizes match) advance together through
+:func:`gailjax.algorithms.gail.gail_group`, 16 at a time by default; every GAIL task of an
+environment has the same buffer capacity and tree depth padding, so they share one compiled
+program set; the BC baselines of an
 environment form one task. A task is self-contained and serialisable (:meth:`GroupTask.to_dict`
 / :meth:`GroupTask.from_dict`, plain JSON): :func:`run_task` needs nothing else and returns the
 store rows, so tasks can run in worker processes here (``workers``) or on any engine that moves
@@ -61,6 +63,7 @@ class GroupTask:
     n_eval_episodes: int = 100
     gail_settings: tuple[tuple[str, object], ...] = ()  # GAILConfig fields, sorted by name
     pad_depth: int = 3  # trees are compiled padded to this depth (shared compiled code)
+    capacity: int = 0  # GAIL's expert buffer rows (shared compiled code); 0: what the runs need
     test_seed: int = TEST_SEED
     n_test_episodes: int = N_TEST_EPISODES
 
@@ -76,6 +79,7 @@ class GroupTask:
             "n_eval_episodes": self.n_eval_episodes,
             "gail_settings": dict(self.gail_settings),
             "pad_depth": self.pad_depth,
+            "capacity": self.capacity,
             "test_seed": self.test_seed,
             "n_test_episodes": self.n_test_episodes,
         }
@@ -89,15 +93,16 @@ class GroupTask:
             n_eval_episodes=int(d["n_eval_episodes"]),
             gail_settings=tuple(sorted(d["gail_settings"].items())),
             pad_depth=int(d["pad_depth"]),
+            capacity=int(d.get("capacity", 0)),
             test_seed=int(d["test_seed"]),
             n_test_episodes=int(d["n_test_episodes"]),
         )
 
     @property
     def program(self) -> tuple:
-        """What fixes this task's compiled programs: tasks with the same program reuse them."""
-        access = self.specs[0].options.access_to_expert
-        return (self.algorithm, self.env, self.algorithm == "gail" and access)
+        """What fixes this task's compiled programs: tasks with the same program reuse them (a
+        GAIL task's depth and options are traced or padded, its capacity the env's)."""
+        return (self.algorithm, self.env, self.capacity)
 
     def cost_estimate(self) -> float:
         """Relative work, for scheduling: expert-data size (GAIL with access to the expert
@@ -107,7 +112,8 @@ class GroupTask:
         if self.algorithm != "gail":  # run one after another inside the task
             return 3000.0 * len(self.specs)
         steps = make(self.env).max_steps
-        return len(self.specs) * (steps * (6.0 if self.program[2] else 1.0) + 1500.0)
+        access = self.specs[0].options.access_to_expert
+        return len(self.specs) * (steps * (6.0 if access else 1.0) + 1500.0)
 
 
 def schedule(tasks, workers: int) -> list[list[GroupTask]]:
@@ -151,6 +157,12 @@ def plan(
     size = group_size if lockstep else 1
     settings = tuple(sorted(gail_settings.items()))
     pad_depth = max((s.depth for s in specs), default=1)
+    capacity: dict[str, int] = defaultdict(int)  # per env: the largest any GAIL run needs
+    for spec in specs:
+        if spec.algorithm == "gail":
+            config = GAILConfig(**{**gail_settings, **spec.options._asdict()})
+            need = config.expert_capacity(make(spec.env).max_steps)
+            capacity[spec.env] = max(capacity[spec.env], need)
     buckets: dict[tuple, list[RunSpec]] = defaultdict(list)
     for spec in specs:
         if spec.algorithm == "gail":
@@ -167,6 +179,7 @@ def plan(
             n_eval_episodes=n_eval_episodes,
             gail_settings=settings,
             pad_depth=pad_depth,
+            capacity=capacity[key[1]] if key[0] == "gail" else 0,
         )
         for key, members in buckets.items()
         for i in range(0, len(members), size)
@@ -205,7 +218,9 @@ def extract_task(task: GroupTask, expert) -> list:
             (GAILConfig(depth=s.depth, **s.options._asdict(), **settings), s.seed)
             for s in task.specs
         ]
-        return gail_group(task.env, expert, members, pad_depth=task.pad_depth)
+        return gail_group(
+            task.env, expert, members, pad_depth=task.pad_depth, capacity=task.capacity or None
+        )
     if task.algorithm == "bc":
         # the paper's baselines: the very expert episode GAIL's run trains on (the same seed),
         # one tree per replicate, differing by scikit-learn's random_state
