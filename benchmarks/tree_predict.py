@@ -7,6 +7,8 @@ states (default 1M) are classified three ways:
 (a) ``sklearn_tree.predict(states)`` on the float32 numpy array;
 (b) ``gailjax.trees.predict(tree_arrays, states)``: the checked public API, including its NaN
     check and the host->device copy, returning a numpy array;
+(b64) the same on a copy of the states at a 64-byte aligned address, which the CPU backend
+    uses without a host->device copy (numpy's large arrays usually sit 16 bytes past a page);
 (c) ``gailjax.trees._predict_batch_jit(tree_arrays, device_states)`` on a device-resident jax
     array (the path used inside fidelity computations), with ``block_until_ready``.
 
@@ -40,6 +42,15 @@ DEFAULT_OUT = Path(__file__).resolve().parent / "results" / f"{SCRIPT_NAME}.json
 N_FEATURES = 4
 # Roughly the region CartPole-v1 visits before termination: x, x_dot, theta, theta_dot.
 CARTPOLE_HIGH = np.array([2.4, 3.0, 0.21, 3.5], dtype=np.float32)
+
+
+def aligned_copy(a: np.ndarray, align: int = 64) -> np.ndarray:
+    """A C-contiguous copy of ``a`` whose data starts at a multiple of ``align`` bytes."""
+    raw = np.empty(a.nbytes + align, np.uint8)
+    start = (-raw.ctypes.data) % align
+    out = raw[start : start + a.nbytes].view(a.dtype).reshape(a.shape)
+    out[...] = a
+    return out
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -136,6 +147,7 @@ def main(argv=None) -> int:
     tree_arrays = trees.compile_tree(sk_tree)
     states, _ = make_data(args.data, args.n, rng)
     assert states.dtype == np.float32 and states.flags.c_contiguous
+    states_64 = aligned_copy(states)
     device_states = jax.device_put(jnp.asarray(states))
     jax.block_until_ready(device_states)
     print(
@@ -147,10 +159,11 @@ def main(argv=None) -> int:
     # --- identical outputs (checked before any timing) ---
     out_sklearn = np.asarray(sk_tree.predict(states))
     out_public = trees.predict(tree_arrays, states)
+    out_public_64 = trees.predict(tree_arrays, states_64)
     out_device = np.asarray(
         jax.block_until_ready(trees._predict_batch_jit(tree_arrays, device_states))
     )
-    mismatch_public = int((out_public != out_sklearn).sum())
+    mismatch_public = int((out_public != out_sklearn).sum() + (out_public_64 != out_sklearn).sum())
     mismatch_device = int((out_device != out_sklearn).sum())
     identical = mismatch_public == 0 and mismatch_device == 0
     action_counts = {
@@ -166,16 +179,19 @@ def main(argv=None) -> int:
     print("timing ...", flush=True)
     t_sklearn = time_calls(lambda: sk_tree.predict(states), args.repeats)
     t_public = time_calls(lambda: trees.predict(tree_arrays, states), args.repeats)
+    t_public_64 = time_calls(lambda: trees.predict(tree_arrays, states_64), args.repeats)
     t_device = time_calls(
         lambda: jax.block_until_ready(trees._predict_batch_jit(tree_arrays, device_states)),
         args.repeats,
     )
 
     speedup_public = t_sklearn["median_seconds"] / t_public["median_seconds"]
+    speedup_public_64 = t_sklearn["median_seconds"] / t_public_64["median_seconds"]
     speedup_device = t_sklearn["median_seconds"] / t_device["median_seconds"]
     rows = [
         ("(a) sklearn DecisionTreeClassifier.predict", t_sklearn, None),
         ("(b) gailjax.trees.predict (checked, numpy in/out)", t_public, speedup_public),
+        ("(b64) the same, 64-byte aligned numpy states", t_public_64, speedup_public_64),
         ("(c) trees._predict_batch_jit (device array)", t_device, speedup_device),
     ]
     print()
@@ -189,7 +205,11 @@ def main(argv=None) -> int:
             f"{rate:>11.1f} {sp}"
         )
     print("-" * 94)
-    for label, sp in (("(b) public API", speedup_public), ("(c) device path", speedup_device)):
+    for label, sp in (
+        ("(b) public API", speedup_public),
+        ("(b64) public API, aligned", speedup_public_64),
+        ("(c) device path", speedup_device),
+    ):
         met = "MET" if sp >= args.target else "NOT MET"
         print(f"speed-up {label} over sklearn: {sp:.1f}x  (target >= {args.target:g}x: {met})")
 
@@ -210,7 +230,9 @@ def main(argv=None) -> int:
         "action_counts": action_counts,
         "sklearn_predict": t_sklearn,
         "gailjax_predict_public": t_public,
+        "gailjax_predict_public_aligned_64": t_public_64,
         "gailjax_predict_batch_jit_device": t_device,
+        "speedup_public_aligned_64_vs_sklearn": speedup_public_64,
         "speedup_public_vs_sklearn": speedup_public,
         "speedup_device_vs_sklearn": speedup_device,
         "target_speedup": args.target,

@@ -309,6 +309,41 @@ def _checked(tree, states) -> tuple[TreeArrays, np.ndarray, bool]:
     return tree, states[None] if single else states, single
 
 
+ALIGN = 64  # bytes: the CPU backend uses a host array's memory as is from this alignment
+SPLIT_ROWS = 1 << 16  # batches this large start their aligned part on an aligned row
+
+
+def _on_device(batch: np.ndarray) -> jax.Array:
+    """Checked numpy states as a device array. On the CPU backend ``jax.device_put`` of a
+    C-contiguous float32 array aligned to 64 bytes uses its memory without a copy (measured: 16
+    MB in 0.04 ms instead of ~5 ms); others are copied once, as passing numpy to a jitted
+    function would. The caller reads the result before returning, so the alias ends there."""
+    return jax.device_put(np.ascontiguousarray(batch))
+
+
+def _batch_on_device(jitted, tree: TreeArrays, batch: np.ndarray) -> np.ndarray:
+    """``jitted(tree, batch)`` as numpy, from numpy states without a host->device copy where
+    it can: numpy's large arrays usually start 16 bytes past a page, so a large batch is cut
+    at its first row on a 64-byte boundary; the few rows before it (fewer than 64 / gcd) are
+    copied, the rest used in place."""
+    batch = np.ascontiguousarray(batch)
+    skip = _rows_to_alignment(batch)
+    if batch.shape[0] < SPLIT_ROWS or not skip:
+        return np.asarray(jitted(tree, _on_device(batch)))
+    head = np.asarray(jitted(tree, _on_device(batch[:skip].copy())))
+    return np.concatenate([head, np.asarray(jitted(tree, _on_device(batch[skip:])))])
+
+
+def _rows_to_alignment(batch: np.ndarray) -> int:
+    """Rows before the first that starts on an :data:`ALIGN` boundary (0: the first does, or
+    none can)."""
+    row = batch.strides[0]
+    for k in range(ALIGN):
+        if (batch.ctypes.data + k * row) % ALIGN == 0:
+            return k
+    return 0
+
+
 def predict(tree: TreeArrays | DecisionTreeClassifier | DecisionTreeRegressor, states):
     """Checked batch prediction: exactly ``sklearn``'s ``predict`` on the same states (a
     regressor's as float32, in scikit-learn's shape: ``[N]`` for one output).
@@ -317,8 +352,7 @@ def predict(tree: TreeArrays | DecisionTreeClassifier | DecisionTreeRegressor, s
     (it goes past every threshold), NaN is an error.
     """
     tree, batch, single = _checked(tree, states)
-    # numpy straight into the jitted function: its own host transfer is the cheapest we measured
-    out = np.asarray(_predict_batch_jit(tree, batch))
+    out = _batch_on_device(_predict_batch_jit, tree, batch)
     if tree.is_regressor and out.shape[-1] == 1:
         out = out[:, 0]
     return out[0] if single else out
@@ -329,7 +363,7 @@ def leaf_indices(tree: TreeArrays | DecisionTreeClassifier | DecisionTreeRegress
     ``tree.leaf_action[leaf_indices(tree, s)] == predict(tree, s)``, and each index is the
     ``heap_leaf`` of one of :func:`leaves`' entries."""
     tree, batch, single = _checked(tree, states)
-    out = np.asarray(_leaf_index_batch_jit(tree, batch))
+    out = _batch_on_device(_leaf_index_batch_jit, tree, batch)
     return out[0] if single else out
 
 

@@ -250,3 +250,29 @@ def _sklearn_leaves_in_order(tree):
         else:
             stack += [t.children_right[node], t.children_left[node]]
     return out
+
+
+@pytest.mark.parametrize("offset, n_features", [(0, 4), (4, 4), (16, 4), (20, 6), (8, 6)])
+def test_predict_from_numpy_at_any_alignment_and_never_aliased(offset, n_features, monkeypatch):
+    # a 64-byte aligned float32 array goes to the device without a copy (its memory is used
+    # as is), a large unaligned one from its first aligned row (split here at 1000 rows);
+    # views and other dtypes are copied: the same answers every way, and the returned
+    # actions never change when the caller's array does
+    monkeypatch.setattr(trees, "SPLIT_ROWS", 1000)
+    rng = np.random.default_rng(offset)
+    states = rng.normal(size=(4000, n_features)).astype(np.float32)
+    sk = DecisionTreeClassifier(max_depth=3, random_state=0).fit(states, states[:, 0] > 0.1)
+    raw = np.empty(states.nbytes + 128, np.uint8)
+    start = (-raw.ctypes.data) % 64 + offset
+    placed = raw[start : start + states.nbytes].view(np.float32).reshape(states.shape)
+    placed[...] = states
+    assert (placed.ctypes.data % 64 == 0) == (offset == 0)
+    got = trees.predict(sk, placed)
+    np.testing.assert_array_equal(got, sk.predict(states))
+    np.testing.assert_array_equal(trees.predict(sk, placed[::2]), sk.predict(states[::2]))
+    np.testing.assert_array_equal(trees.predict(sk, placed[:999]), sk.predict(states[:999]))
+    np.testing.assert_array_equal(trees.leaf_indices(sk, placed), trees.leaf_indices(sk, states))
+    np.testing.assert_array_equal(trees.predict(sk, states.astype(np.float64)), got)
+    before = got.copy()
+    placed[...] = -placed
+    np.testing.assert_array_equal(got, before)
