@@ -1,15 +1,22 @@
 """The paper's whole grid, lockstep and in worker processes: wall time, runs/s, GFLOP/s.
 
-Three measurements, in one run of this script, on this machine:
+Four measurements, in one run of this script, on this machine:
 
 1. ceiling: a 32-wide matrix product ``[65536, 32] @ [32, 32]`` (the discriminator's hidden
    layer shape), timed in every worker process at once: the FLOP rate this machine gives such
    products with all workers busy;
 2. the grid (``--preset paper``: 288 GAIL runs + 54 BC baselines, with their evaluations) run by
-   ``gailjax.sweep.runner.run_grid`` into a fresh store: wall time (compilation included),
-   runs per second, the discriminators' total training FLOPs (rows x steps x FLOPs per row,
-   from every run's history) and the GFLOP/s that makes;
-3. lockstep vs one-after-another on the same configurations: ``--compare`` tasks of the grid
+   ``gailjax.sweep.runner.run_grid`` into a fresh store, twice, each pass in a fresh process:
+   **cold** with an empty compilation cache (a fresh temporary ``GAILJAX_CACHE_DIR``) and
+   **warm** with the cache the cold pass filled (and a fresh store); for each, wall time
+   (compilation included), runs per second, the discriminators' total training FLOPs (rows x
+   steps x FLOPs per row, from every run's history) and the GFLOP/s that makes;
+3. compile seconds per program set: in one fresh single-threaded process without the cache,
+   one run of each distinct compiled program set of the grid (``GroupTask.program``: one per
+   environment for GAIL, one for BC), with JAX's own monitoring events: backend compilation
+   (``/jax/core/compile/backend_compile_duration``) and tracing + lowering, per jitted
+   function;
+4. lockstep vs one-after-another on the same configurations: ``--compare`` tasks of the grid
    (by default the heaviest and the lightest GAIL groups) run once as a lockstep group and once
    as single runs (``lockstep=False``), in one single-threaded worker, compiled code excluded
    on both sides (each side is warmed up first).
@@ -18,6 +25,9 @@ Three measurements, in one run of this script, on this machine:
     python benchmarks/sweep.py --algorithms all      # also DAgger, VIPER and AggreVaTe
     python benchmarks/sweep.py --preset smoke        # quick
     python benchmarks/sweep.py --compare 0           # skip the one-after-another comparison
+    python benchmarks/sweep.py --quick               # MountainCar-v0, depth 1, run 0: minutes
+    python benchmarks/sweep.py --envs CartPole-v1 --depths 1,2 --runs 1
+    python benchmarks/sweep.py --passes cold         # one pass (cold or warm: warm needs cold)
 """
 
 from __future__ import annotations
@@ -28,10 +38,18 @@ import dataclasses
 import json
 import multiprocessing
 import os
+import subprocess
 import sys
 import tempfile
 import time
+from collections import defaultdict
 from pathlib import Path
+
+COMPILE_EVENTS = {
+    "/jax/core/compile/backend_compile_duration": "compile",
+    "/jax/core/compile/jaxpr_trace_duration": "trace",
+    "/jax/core/compile/jaxpr_to_mlir_module_duration": "lower",
+}
 
 
 def matmul_gflops(seconds: float = 2.0) -> float:
@@ -78,6 +96,118 @@ def timed_task(task_dict: dict, lockstep: bool) -> dict:
     return {"seconds": time.perf_counter() - started, "runs": len(task.specs)}
 
 
+def profile_compilation(task_dicts: list[dict]) -> list[dict]:
+    """Per task (one run of each program set): seconds of tracing, lowering and backend
+    compilation by jitted function, from JAX's monitoring events; run in a fresh process."""
+    from jax import monitoring
+
+    from gailjax.sweep.runner import GroupTask, run_task
+
+    seconds: dict[tuple[str, str], float] = defaultdict(float)
+
+    def listen(event, duration, **kwargs):
+        if event in COMPILE_EVENTS:
+            seconds[(COMPILE_EVENTS[event], str(kwargs.get("fun_name")))] += duration
+
+    monitoring.register_event_duration_secs_listener(listen)
+    out = []
+    for d in task_dicts:
+        seconds.clear()
+        task = GroupTask.from_dict(d)
+        started, cpu = time.perf_counter(), time.process_time()
+        run_task(task)
+        wall, cpu = time.perf_counter() - started, time.process_time() - cpu
+        by_function: dict[str, dict] = defaultdict(lambda: dict(compile=0.0, trace=0.0, lower=0.0))
+        for (kind, name), sec in seconds.items():
+            by_function[name.removeprefix("jit(").removesuffix(")")][kind] += sec
+        totals = {k: sum(f[k] for f in by_function.values()) for k in ("compile", "trace", "lower")}
+        out.append(
+            {
+                "program": [str(p) for p in task.program],
+                "task": task.key,
+                "run_wall_seconds": wall,
+                "run_cpu_seconds": cpu,
+                **{f"{k}_seconds": v for k, v in totals.items()},
+                "functions": dict(sorted(by_function.items(), key=lambda kv: -sum(kv[1].values()))),
+            }
+        )
+    return out
+
+
+def grid_pass(specs, settings, args, store_dir: Path) -> dict:
+    """One pass of the grid into a fresh store, in this process (the driver of its workers)."""
+    from gailjax import cache
+    from gailjax.sweep import Store
+    from gailjax.sweep.runner import run_grid
+
+    folder = cache.enable()  # the folder the parent chose (GAILJAX_CACHE_DIR)
+    store = Store(store_dir)
+    if store.rows():
+        raise SystemExit(f"error: {store.path} is not empty; the benchmark needs a fresh store")
+    started = time.perf_counter()
+    ran = run_grid(
+        specs,
+        store,
+        n_eval_episodes=settings["n_eval_episodes"],
+        workers=args.workers,
+        group_size=args.group_size,
+        progress=False,
+        **settings["gail"],
+    )
+    wall = time.perf_counter() - started
+    rows = store.rows()
+    flops = sum(r.get("disc_flops", 0.0) for r in rows)
+    worker_seconds: dict[str, float] = {}
+    for r in rows:  # a run's share of its task's time, summed per algorithm
+        algorithm = r["config"]["algorithm"]
+        worker_seconds[algorithm] = worker_seconds.get(algorithm, 0.0) + r["seconds"]
+    entries = sum(1 for p in folder.iterdir() if p.is_file()) if folder else 0
+    return {
+        "runs": ran,
+        "gail_runs": sum(r["config"]["algorithm"] == "gail" for r in rows),
+        "wall_seconds": wall,
+        "runs_per_second": ran / wall,
+        "disc_tflop": flops / 1e12,
+        "disc_gflops_per_second": flops / wall / 1e9,
+        "worker_seconds_by_algorithm": worker_seconds,
+        "cache_entries_after": entries,
+    }
+
+
+def select_specs(args):
+    """The grid's specs and settings, narrowed by --envs / --depths / --runs / --algorithms."""
+    from gailjax.sweep.config import preset
+    from gailjax.sweep.grid import paper_grid
+
+    specs, settings = preset(args.preset)
+    if args.preset == "paper" and (args.envs or args.depths or args.runs):
+        from gailjax.envs import ENV_NAMES
+
+        specs = paper_grid(
+            envs=tuple(args.envs.split(",")) if args.envs else ENV_NAMES,
+            depths=tuple(int(d) for d in args.depths.split(",")) if args.depths else (1, 2, 3),
+            runs=tuple(range(args.runs)) if args.runs else (0, 1),
+        )
+    if args.algorithms != "all":
+        wanted = set(args.algorithms.split(","))
+        specs = [s for s in specs if s.algorithm in wanted]
+    return specs, settings
+
+
+def _child(mode: str, payload: dict, env: dict) -> dict:
+    """Run this script in ``mode`` in a fresh process; its last stdout line is JSON."""
+    run = subprocess.run(
+        [sys.executable, __file__, f"--child-{mode}", json.dumps(payload)],
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    if run.returncode != 0:
+        sys.stderr.write(run.stderr[-4000:])
+        raise SystemExit(f"{mode} pass failed (exit status {run.returncode})")
+    return json.loads(run.stdout.strip().splitlines()[-1])
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(
         description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
@@ -98,87 +228,124 @@ def main(argv=None) -> int:
         "the paper preset also has DAgger, VIPER and AggreVaTe). The speed target is for the "
         "288 GAIL runs + the BC baselines",
     )
-    parser.add_argument("--store", type=Path, default=None, help="store folder (default: temp)")
+    parser.add_argument(
+        "--store", type=Path, default=None, help="folder for the passes' stores (default: temp)"
+    )
+    parser.add_argument("--envs", default="", help="paper preset: comma-separated envs only")
+    parser.add_argument("--depths", default="", help="paper preset: comma-separated depths only")
+    parser.add_argument("--runs", type=int, default=0, help="paper preset: runs 0..N-1 only")
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="the paper settings on MountainCar-v0, depth 1, run 0 (16 GAIL + 3 BC runs)",
+    )
+    parser.add_argument(
+        "--passes",
+        default="cold,warm",
+        help="grid passes: cold (empty compilation cache), warm (the cache cold filled)",
+    )
+    parser.add_argument(
+        "--profile", type=int, default=1, help="1: compile seconds per program set; 0: skip"
+    )
+    parser.add_argument("--child-pass", default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--child-profile", default=None, help=argparse.SUPPRESS)
     parser.add_argument(
         "--out", type=Path, default=Path(__file__).parent / "results" / "sweep.json"
     )
     args = parser.parse_args(argv)
 
-    from gailjax.provenance import machine_info
-    from gailjax.sweep import Store
-    from gailjax.sweep.config import preset
-    from gailjax.sweep.runner import _worker_init, plan, run_grid
+    if args.quick:
+        args.envs, args.depths, args.runs = args.envs or "MountainCar-v0", args.depths or "1", 1
+    if args.child_pass is not None:
+        payload = json.loads(args.child_pass)
+        specs, settings = select_specs(args)
+        print(json.dumps(grid_pass(specs, settings, args, Path(payload["store"]))))
+        return 0
+    if args.child_profile is not None:
+        print(json.dumps(profile_compilation(json.loads(args.child_profile))))
+        return 0
 
-    specs, settings = preset(args.preset)
-    if args.algorithms != "all":
-        wanted = set(args.algorithms.split(","))
-        specs = [s for s in specs if s.algorithm in wanted]
+    from gailjax.provenance import machine_info
+    from gailjax.sweep.runner import WORKER_XLA_FLAGS, _worker_init, plan
+
+    specs, settings = select_specs(args)
     context = multiprocessing.get_context("spawn")
+    print(f"grid: {len(specs)} runs ({sum(s.algorithm == 'gail' for s in specs)} GAIL)")
 
     # 1. the 32-wide matmul ceiling, every worker at once
     with concurrent.futures.ProcessPoolExecutor(
-        args.workers, mp_context=context, initializer=_worker_init
+        args.workers, mp_context=context, initializer=_worker_init, initargs=(os.getpid(),)
     ) as pool:
         per_worker = list(pool.map(matmul_gflops, [2.0] * args.workers))
     ceiling = sum(per_worker)
     print(f"32-wide matmul ceiling: {ceiling:.1f} GFLOP/s ({args.workers} workers)", flush=True)
 
-    # 2. the whole grid into a fresh store
-    with tempfile.TemporaryDirectory() as tmp:
-        store = Store(args.store or Path(tmp) / "store")
-        if store.rows():
-            print(f"error: {store.path} is not empty; the benchmark needs a fresh store")
-            return 2
-        started = time.perf_counter()
-        ran = run_grid(
-            specs,
-            store,
-            n_eval_episodes=settings["n_eval_episodes"],
-            workers=args.workers,
-            group_size=args.group_size,
-            **settings["gail"],
-        )
-        wall = time.perf_counter() - started
-        rows = store.rows()
-    flops = sum(r.get("disc_flops", 0.0) for r in rows)
-    worker_seconds: dict[str, float] = {}
-    for r in rows:  # a run's share of its task's time, summed per algorithm
-        algorithm = r["config"]["algorithm"]
-        worker_seconds[algorithm] = worker_seconds.get(algorithm, 0.0) + r["seconds"]
-    n_gail = sum(r["config"]["algorithm"] == "gail" for r in rows)
-    grid = {
-        "runs": ran,
-        "gail_runs": n_gail,
-        "wall_seconds": wall,
-        "runs_per_second": ran / wall,
-        "disc_tflop": flops / 1e12,
-        "disc_gflops_per_second": flops / wall / 1e9,
-        "fraction_of_ceiling": flops / wall / 1e9 / ceiling,
-        "worker_seconds_by_algorithm": worker_seconds,
-    }
-    print(
-        f"grid: {ran} runs ({n_gail} GAIL) in {wall:.1f} s = {ran / wall:.2f} runs/s; "
-        f"discriminator training {flops / 1e12:.2f} TFLOP at {flops / wall / 1e9:.1f} GFLOP/s "
-        f"({grid['fraction_of_ceiling']:.0%} of the ceiling)",
-        flush=True,
+    tasks_all = plan(
+        specs,
+        n_eval_episodes=settings["n_eval_episodes"],
+        group_size=args.group_size,
+        **settings["gail"],
     )
 
-    # 3. lockstep vs one after another, on the same configurations
+    # 2. the grid, cold then warm, each pass in a fresh process with a fresh store
+    passes = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        env = {k: v for k, v in os.environ.items() if k != "GAILJAX_NO_CACHE"}
+        env["GAILJAX_CACHE_DIR"] = str(Path(tmp) / "cache")
+        for name in [p for p in ("cold", "warm") if p in args.passes.split(",")]:
+            store = str(args.store / name) if args.store else str(Path(tmp) / f"store-{name}")
+            forwarded = [a for a in (argv if argv is not None else sys.argv[1:])]
+            payload = {"store": store}
+            run = subprocess.run(
+                [sys.executable, __file__, *forwarded, "--child-pass", json.dumps(payload)],
+                env=env,
+                capture_output=True,
+                text=True,
+            )
+            if run.returncode != 0:
+                sys.stderr.write(run.stderr[-4000:])
+                print(f"error: the {name} pass failed (exit status {run.returncode})")
+                return 1
+            grid = json.loads(run.stdout.strip().splitlines()[-1])
+            grid["fraction_of_ceiling"] = grid["disc_gflops_per_second"] / ceiling
+            passes[name] = grid
+            print(
+                f"{name}: {grid['runs']} runs ({grid['gail_runs']} GAIL) in "
+                f"{grid['wall_seconds']:.1f} s = {grid['runs_per_second']:.2f} runs/s; "
+                f"discriminator training {grid['disc_tflop']:.2f} TFLOP at "
+                f"{grid['disc_gflops_per_second']:.1f} GFLOP/s "
+                f"({grid['fraction_of_ceiling']:.0%} of the ceiling); cache entries "
+                f"{grid['cache_entries_after']}",
+                flush=True,
+            )
+
+    # 3. compile seconds per program set: one single-run task of each, fresh process, no cache
+    profiles = []
+    if args.profile:
+        one_each = {}
+        for t in tasks_all:
+            one_each.setdefault(t.program, dataclasses.replace(t, specs=t.specs[:1]))
+        env = {**os.environ, "GAILJAX_NO_CACHE": "1", "XLA_FLAGS": WORKER_XLA_FLAGS}
+        env.pop("GAILJAX_CACHE_DIR", None)
+        profiles = _child("profile", [t.to_dict() for t in one_each.values()], env)
+        for p in profiles:
+            top = ", ".join(
+                f"{name} {sum(v.values()):.1f}" for name, v in list(p["functions"].items())[:4]
+            )
+            print(
+                f"program {'/'.join(p['program'])}: compile {p['compile_seconds']:.1f} s + "
+                f"trace/lower {p['trace_seconds'] + p['lower_seconds']:.1f} s (one run: "
+                f"{p['run_wall_seconds']:.1f} s wall); top: {top}",
+                flush=True,
+            )
+
+    # 4. lockstep vs one after another, on the same configurations
     comparisons = []
-    tasks = [
-        t
-        for t in plan(
-            specs,
-            n_eval_episodes=settings["n_eval_episodes"],
-            group_size=args.group_size,
-            **settings["gail"],
-        )
-        if t.algorithm == "gail"
-    ]
+    tasks = [t for t in tasks_all if t.algorithm == "gail"]
     chosen = [tasks[0], tasks[-1]][: args.compare] if tasks else []
     chosen = list({t.key: t for t in chosen}.values())
     with concurrent.futures.ProcessPoolExecutor(
-        1, mp_context=context, initializer=_worker_init
+        1, mp_context=context, initializer=_worker_init, initargs=(os.getpid(),)
     ) as pool:
         for task in chosen:
             lock = pool.submit(timed_task, task.to_dict(), True).result()
@@ -200,14 +367,23 @@ def main(argv=None) -> int:
             )
 
     print("\n| measure | value |\n|---|---|")
-    print(f"| runs | {ran} ({n_gail} GAIL + {ran - n_gail} others) |")
-    print(f"| wall time (compilation included) | {wall:.1f} s |")
-    print(f"| runs per second | {ran / wall:.2f} |")
-    print(f"| discriminator training | {flops / 1e12:.2f} TFLOP |")
-    print(f"| achieved | {flops / wall / 1e9:.1f} GFLOP/s |")
+    for name, grid in passes.items():
+        ran, n_gail = grid["runs"], grid["gail_runs"]
+        print(f"| {name}: runs | {ran} ({n_gail} GAIL + {ran - n_gail} others) |")
+        print(f"| {name}: wall time (compilation included) | {grid['wall_seconds']:.1f} s |")
+        print(f"| {name}: runs per second | {grid['runs_per_second']:.2f} |")
+        print(
+            f"| {name}: discriminator | {grid['disc_tflop']:.2f} TFLOP at "
+            f"{grid['disc_gflops_per_second']:.1f} GFLOP/s ({grid['fraction_of_ceiling']:.0%}) |"
+        )
+        for algorithm, seconds in sorted(grid["worker_seconds_by_algorithm"].items()):
+            print(f"| {name}: worker time, {algorithm} | {seconds:.1f} s |")
     print(f"| 32-wide matmul ceiling ({args.workers} workers) | {ceiling:.1f} GFLOP/s |")
-    for algorithm, seconds in sorted(worker_seconds.items()):
-        print(f"| worker time, {algorithm} | {seconds:.1f} s |")
+    for p in profiles:
+        print(
+            f"| compile, program {'/'.join(p['program'])} | {p['compile_seconds']:.1f} s "
+            f"(+ {p['trace_seconds'] + p['lower_seconds']:.1f} s trace/lower) |"
+        )
     for c in comparisons:
         print(f"| lockstep speed-up, {c['task']} | {c['speedup']:.2f}x |")
 
@@ -218,7 +394,8 @@ def main(argv=None) -> int:
                 "args": {k: str(v) for k, v in vars(args).items()},
                 "ceiling_gflops_per_worker": per_worker,
                 "ceiling_gflops": ceiling,
-                "grid": grid,
+                "passes": passes,
+                "compile_per_program": profiles,
                 "lockstep_vs_sequential": comparisons,
                 "machine": machine_info(),
             },
