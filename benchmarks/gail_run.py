@@ -20,12 +20,23 @@ episodes, against the paper's published numbers.
     python benchmarks/gail_run.py                         # CartPole-v1 speed + quality on all 3
     python benchmarks/gail_run.py --speed-envs all        # speed on all three (classic: minutes)
     python benchmarks/gail_run.py --quality-seeds 0       # speed only
+    python benchmarks/gail_run.py --speed-envs none --quality-seeds 0   # the CLI's wall time only
+
+CLI (``--cli-envs``, default CartPole-v1; ``none`` to skip): the wall time of the command line
+itself, Python start-up included, as a user meets it: ``python -m gailjax extract --algo gail
+--all-options --env ENV`` in a fresh process, **cold** (an empty compilation cache: a fresh
+``GAILJAX_CACHE_DIR``) and **warm** (a second fresh process, the cache the first one filled);
+then ``python -m gailjax extract`` (the README's default: BC on CartPole-v1) warm.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -211,6 +222,44 @@ def time_gailjax(name, expert, config, seed):
     return time.perf_counter() - started, extraction
 
 
+def time_cli(arguments: list[str], cache_dir: Path, out: Path) -> float:
+    """Wall seconds of ``python -m gailjax ARGUMENTS --out OUT`` in a fresh process with the
+    compilation cache in ``cache_dir``."""
+    env = {k: v for k, v in os.environ.items() if k != "GAILJAX_NO_CACHE"}
+    env["GAILJAX_CACHE_DIR"] = str(cache_dir)
+    started = time.perf_counter()
+    run = subprocess.run(
+        [sys.executable, "-m", "gailjax", *arguments, "--out", str(out)],
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    seconds = time.perf_counter() - started
+    if run.returncode != 0:
+        raise SystemExit(f"gailjax {' '.join(arguments)} failed:\n{run.stderr[-3000:]}")
+    return seconds
+
+
+def cli_times(name: str) -> dict:
+    """The CLI's all-options GAIL extraction on ``name``, cold then warm; BC's default warm."""
+    gail_args = ["extract", "--algo", "gail", "--all-options", "--env", name]
+    with tempfile.TemporaryDirectory() as tmp:
+        cache_dir, tmp = Path(tmp) / "cache", Path(tmp)
+        cold = time_cli(gail_args, cache_dir, tmp / "cold")
+        warm = time_cli(gail_args, cache_dir, tmp / "warm")
+        time_cli(["extract"], cache_dir, tmp / "bc-fill")
+        bc_warm = time_cli(["extract"], cache_dir, tmp / "bc-warm")
+        entries = sum(1 for p in cache_dir.iterdir() if p.is_file())
+    return {
+        "env": name,
+        "command": "python -m gailjax " + " ".join(gail_args),
+        "gail_all_options_cold_s": cold,
+        "gail_all_options_warm_s": warm,
+        "extract_default_warm_s": bc_warm,
+        "cache_entries": entries,
+    }
+
+
 def quality(name, expert, seeds, n_episodes):
     best = None
     for depth in (1, 2, 3):
@@ -256,9 +305,20 @@ def main(argv=None) -> int:
         help="seeds per depth for the quality table (0: skip it)",
     )
     parser.add_argument("--quality-episodes", type=int, default=500)
+    parser.add_argument(
+        "--cli-envs",
+        default="CartPole-v1",
+        help="comma-separated environments to time the command line on, or 'all' or 'none'",
+    )
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
     args = parser.parse_args(argv)
-    speed_envs = list(envs.ENV_NAMES) if args.speed_envs == "all" else args.speed_envs.split(",")
+
+    def env_list(text):
+        if text == "none":
+            return []
+        return list(envs.ENV_NAMES) if text == "all" else text.split(",")
+
+    speed_envs = env_list(args.speed_envs)
     config = GAILConfig(depth=3, **ALL_ON)
 
     speed = []
@@ -301,6 +361,17 @@ def main(argv=None) -> int:
         )
     print("target: >= 100x")
 
+    cli = []
+    for name in env_list(args.cli_envs):
+        print(f"\ncommand line on {name}: cold, then warm ...", flush=True)
+        cli.append(cli_times(name))
+    for r in cli:
+        print(
+            f"{r['command']}: cold {r['gail_all_options_cold_s']:.1f} s (target <= 15), warm "
+            f"{r['gail_all_options_warm_s']:.1f} s (target <= 5); `gailjax extract` warm "
+            f"{r['extract_default_warm_s']:.1f} s (target <= 5); {r['cache_entries']} cache entries"
+        )
+
     table = []
     if args.quality_seeds > 0:
         print("\nquality: best GAIL tree at depth <= 3, all options, zoo experts ...", flush=True)
@@ -327,7 +398,7 @@ def main(argv=None) -> int:
     info = machine_info()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(
-        json.dumps({"machine": info, "speed": speed, "quality": table}, indent=2) + "\n"
+        json.dumps({"machine": info, "speed": speed, "cli": cli, "quality": table}, indent=2) + "\n"
     )
     print(f"wrote {args.out}")
     return 0
