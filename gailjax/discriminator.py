@@ -50,11 +50,12 @@ DROPOUT_RATE = 0.2
 NET = DiscriminatorNet()
 OPTIMIZER = optax.adam(LEARNING_RATE)
 # Rows per gradient chunk: the cost of a training step follows the valid rows, not the buffer.
-# Long chunks (fewer, larger matmuls) while they fit, then short ones for the rest: two sizes,
-# so two compiled copies of the gradient (one per tail size cost ~0.6 s of compilation each).
+# Long chunks (fewer, larger matmuls) while they fit, then 256-row ones, then 64-row ones for
+# the rest: one loop and one compiled copy of the gradient per size (a copy per tail size, as
+# a switch over sized tails had, cost ~0.6 s of compilation each).
 CHUNK_ROWS = 256
 LONG_CHUNK_ROWS = 2048
-ROW_ALIGN = 64  # leading rows no member trains on are skipped in whole units of this
+ROW_ALIGN = 64  # the smallest chunk; leading rows no member trains on are skipped in these
 
 
 class DiscState(NamedTuple):
@@ -158,28 +159,36 @@ def train(
 
 
 class ChunkPlan(NamedTuple):
-    """Which rows one training step visits: ``n_long`` chunks of ``long`` rows from ``first``,
-    then ``n_short`` chunks of ``short`` rows from ``short_start``."""
+    """Which rows one training step visits: for each chunk size ``sizes[i]`` (largest first),
+    ``counts[i]`` chunks from row ``starts[i]``."""
 
-    first: jax.Array
-    n_long: jax.Array
-    n_short: jax.Array
-    short_start: jax.Array
+    sizes: tuple[int, ...]
+    counts: tuple[jax.Array, ...]
+    starts: tuple[jax.Array, ...]
 
 
-def _chunk_plan(expert_w, gen_w, long: int, short: int) -> ChunkPlan:
-    """The rows from the group's first to its last valid one, as long chunks and short ones."""
+def chunk_sizes(long: int) -> tuple[int, ...]:
+    """The chunk sizes of a step with long chunks of ``long`` rows, largest first."""
+    return (long,) + tuple(size for size in (CHUNK_ROWS, ROW_ALIGN) if size < long)
+
+
+def _chunk_plan(expert_w, gen_w, long: int) -> ChunkPlan:
+    """The rows from the group's first to its last valid one, as chunks of each size."""
     total = expert_w.shape[1]
     any_valid = (expert_w > 0) | (gen_w > 0)
     index = jnp.arange(total)[None, :]
     needed = 1 + jnp.max(jnp.where(any_valid, index, -1))
     # skip leading rows no member trains on (GAIL's held-out 20%), in whole units
     first = jnp.min(jnp.where(any_valid, index, total)) // ROW_ALIGN * ROW_ALIGN
-    span = jnp.maximum(needed - first, 0)
-    # as many long chunks as fit, then as many short ones as cover the rest
-    n_long = span // long
-    rest = span - n_long * long
-    return ChunkPlan(first, n_long, -(-rest // short), first + n_long * long)
+    rest = jnp.maximum(needed - first, 0)
+    # as many chunks of each size as fit, largest first; the smallest covers what is left
+    sizes, counts, starts = chunk_sizes(long), [], []
+    for i, size in enumerate(sizes):
+        count = rest // size if i < len(sizes) - 1 else -(-rest // size)
+        counts.append(count)
+        starts.append(first)
+        first, rest = first + count * size, rest - count * size
+    return ChunkPlan(sizes, tuple(counts), tuple(starts))
 
 
 def train_group(
@@ -200,12 +209,12 @@ def train_group(
     only its own rows and keys, so its result does not depend on the others.
 
     Each step's gradient is the exact full-batch gradient, summed over chunks: as many of
-    ``chunk_rows`` rows (default :func:`chunk_rows_for` the buffer) as fit, then chunks of
-    :data:`CHUNK_ROWS` rows (or ``chunk_rows`` if smaller) for the rest: one loop per size, so
-    the gradient is compiled twice whatever the buffer. Only rows from the group's first
-    to its last valid row are visited (dynamic trip counts, shared by the group),
-    so a half-empty buffer costs about half as much, with no recompilation. Rows outside a
-    member's own valid rows add exact zeros.
+    ``chunk_rows`` rows (default :func:`chunk_rows_for` the buffer) as fit, then of
+    :data:`CHUNK_ROWS` rows, then of :data:`ROW_ALIGN` rows for the rest
+    (:func:`chunk_sizes`): one loop per size, so the gradient is compiled at most three
+    times. Only rows from the group's first to its last valid row are visited (dynamic trip
+    counts, shared by the group), so a half-empty buffer costs about half as much, with no
+    recompilation. Rows outside a member's own valid rows add exact zeros.
     """
     # the shapes this docstring promises, checked once at trace time (free at run time)
     chex.assert_rank([expert_x, gen_x, expert_mask, gen_mask, key], [3, 3, 2, 2, 1])
@@ -214,7 +223,6 @@ def train_group(
     chex.assert_tree_shape_prefix((state, key), expert_x.shape[:1])
     n_group, rows = expert_x.shape[:2]
     long = chunk_rows_for(rows) if chunk_rows is None else int(chunk_rows)
-    short = min(CHUNK_ROWS, long)
     pad = -(-rows // long) * long - rows + long  # room for a last chunk past the data
 
     def padded(a):
@@ -223,7 +231,7 @@ def train_group(
     expert_x, gen_x = padded(expert_x), padded(gen_x)
     expert_w, gen_w = padded(expert_mask).astype(jnp.float32), padded(gen_mask).astype(jnp.float32)
     n_e, n_g = jnp.maximum(expert_w.sum(1), 1.0), jnp.maximum(gen_w.sum(1), 1.0)
-    first, n_long, n_short, short_start = _chunk_plan(expert_w, gen_w, long, short)
+    chunks = _chunk_plan(expert_w, gen_w, long)
     chunk_grad = jax.vmap(jax.value_and_grad(_chunk_loss), in_axes=(0, 0, 0, 0, 0, 0, None, 0, 0))
 
     def step(carry, key_step):
@@ -249,11 +257,13 @@ def train_group(
             )
             return loss + chunk_loss, jax.tree.map(jnp.add, grads, chunk_grads)
 
-        zero = (jnp.zeros(n_group), jax.tree.map(jnp.zeros_like, params))
-        acc = jax.lax.fori_loop(0, n_long, lambda i, a: add_rows(first + i * long, long, a), zero)
-        acc = jax.lax.fori_loop(
-            0, n_short, lambda i, a: add_rows(short_start + i * short, short, a), acc
-        )
+        acc = (jnp.zeros(n_group), jax.tree.map(jnp.zeros_like, params))
+        for size, count, start in zip(*chunks, strict=True):
+
+            def add_chunk(i, a, size=size, start=start):
+                return add_rows(start + i * size, size, a)
+
+            acc = jax.lax.fori_loop(0, count, add_chunk, acc)
         loss, grads = acc
         updates, opt_state = jax.vmap(OPTIMIZER.update)(grads, opt_state, params)
         return (optax.apply_updates(params, updates), opt_state), loss
