@@ -103,6 +103,9 @@ def test_lockstep_rows_equal_one_by_one_rows(tmp_path):
     assert len(table) == 3 and not math.isnan(table[0]["J"])  # BC columns filled
 
 
+# slow: a real CLI sweep killed and resumed (~40 s); the default run keeps the store's kill -9
+# test (test_sweep_store.py) and the CLI resume (test_cli_sweep_grid_file_resume_and_tables)
+@pytest.mark.slow
 def test_kill_9_a_real_sweep_then_resume(tmp_path):
     grid = tmp_path / "grid.toml"
     grid.write_text(GRID_TOML)
