@@ -92,13 +92,14 @@ def check_states(
         )
     with np.errstate(over="ignore"):
         arr = arr.astype(np.float32, copy=False)
-    if np.isnan(arr).any():  # fast check first; locate only on failure
+    # fast check first (a max propagates NaN: one pass, no temporary), locate only on failure
+    if arr.size and np.isnan(arr.max()):
         nan_rows = np.isnan(arr.reshape(-1, arr.shape[-1])).any(axis=-1)
         first = int(np.argmax(nan_rows))
         raise GailjaxError(
             f"{name}: contains NaN ({int(nan_rows.sum())} state(s), first at row {first}); "
             "a NaN state has no place in a decision tree: clean or drop it first"
         )
-    if not allow_inf and np.isinf(arr).any():
+    if not allow_inf and arr.size and (np.isinf(arr.max()) or np.isinf(arr.min())):
         raise GailjaxError(f"{name}: contains +-inf (or values beyond float32 range)")
     return arr

@@ -268,16 +268,42 @@ def float32_floor(threshold) -> np.ndarray:
 # --- predicting -----------------------------------------------------------------------------------
 
 
+# Trees with at most this many (split, feature) pairs walk by selection, the others by gathers:
+# the select walk ran 2-4x faster at every size measured, but its compile time grows with
+# the pairs (1M states, CPU: depth 5 x 6 features 0.49 s, depth 8 x 2 features 1.94 s).
+SELECT_WALK_LIMIT = 192
+
+
 def leaf_index(tree: TreeArrays, obs: jax.Array) -> jax.Array:
     """THE walk: the heap leaf (``0 .. 2**d - 1``) ONE observation ``[n_features]`` reaches,
-    ``node = 2 node + 1 + (x[f] > t)`` for ``d`` steps; jittable, vmap it for batches."""
+    ``node = 2 node + 1 + (x[f] > t)`` for ``d`` steps; jittable, vmap it for batches.
+
+    Small trees (``(2**d - 1) x n_features <= SELECT_WALK_LIMIT``: depth <= 5 on up to 6
+    features) take each step without a gather: the feature a split reads is chosen from the
+    state's features by ``where`` on its index, and the step by ``where`` on the node, so under
+    ``vmap`` the whole walk is element-wise over columns and XLA fuses it into one loop over
+    the states (2-4x faster on CPU than a gather per step; issue 14). The comparisons are the
+    same float32 ``x > t``, so both forms reach the same leaf for every state, NaN and +-inf
+    included."""
     chex.assert_shape(obs, (tree.n_features,))  # one state (trace time); vmap for batches
     obs = _project_one(tree, obs)  # oblique trees: the projection in front of the walk
+    n_splits, n_columns = tree.feature.shape[-1], obs.shape[-1]
     node = jnp.int32(0)
-    for _ in range(tree.max_depth):
-        go_right = obs[tree.feature[node]] > tree.threshold[node]
+    if n_splits * n_columns > SELECT_WALK_LIMIT:
+        for _ in range(tree.max_depth):
+            go_right = obs[tree.feature[node]] > tree.threshold[node]
+            node = 2 * node + 1 + go_right.astype(jnp.int32)
+        return node - n_splits
+    columns = [obs[j] for j in range(n_columns)]
+    for level in range(tree.max_depth):
+        go_right = jnp.bool_(False)
+        for k in range(2**level - 1, 2 ** (level + 1) - 1):  # the splits of this level
+            x = columns[0]
+            for j in range(1, n_columns):
+                x = jnp.where(tree.feature[k] == j, columns[j], x)
+            go_right = go_right | ((node == k) & (x > tree.threshold[k]))
         node = 2 * node + 1 + go_right.astype(jnp.int32)
-    return node - tree.feature.shape[-1]
+    return node - n_splits
 
 
 def predict_one(tree: TreeArrays, obs: jax.Array) -> jax.Array:
@@ -307,7 +333,7 @@ def _checked(tree, states) -> tuple[TreeArrays, np.ndarray, bool]:
 
 
 ALIGN = 64  # bytes: the CPU backend uses a host array's memory as is from this alignment
-SPLIT_ROWS = 1 << 16  # batches this large start their aligned part on an aligned row
+PIECE_ROWS = 1 << 16  # the smallest piece of a large batch used in place
 
 
 def _on_device(batch: np.ndarray) -> jax.Array:
@@ -319,16 +345,44 @@ def _on_device(batch: np.ndarray) -> jax.Array:
 
 
 def _batch_on_device(jitted, tree: TreeArrays, batch: np.ndarray) -> np.ndarray:
-    """``jitted(tree, batch)`` as numpy, from numpy states without a host->device copy where
-    it can: numpy's large arrays usually start 16 bytes past a page, so a large batch is cut
-    at its first row on a 64-byte boundary; the few rows before it (fewer than 64 / gcd) are
-    copied, the rest used in place."""
+    """``jitted(tree, batch)`` as numpy, from numpy states, without a host->device copy of
+    the bulk and with few compiled shapes (issue 14).
+
+    The body of a large batch, from its first row on a 64-byte boundary (numpy's large arrays
+    usually start 16 bytes past a page), is used in place: a multiple of :data:`PIECE_ROWS`
+    rows, a row count XLA vectorises well (a batch of 999,997 rows in one call took 2.5x as
+    long as one of 2**20), and few compiled shapes. The rows before and after it are copied
+    into one zero-padded array of a power-of-two size (at least 64 rows), so any N runs at
+    most two programs. An array that cannot be aligned (a row stride that is no multiple of 4
+    bytes) is copied first. The result is a new, writable array, as scikit-learn's is.
+    """
     batch = np.ascontiguousarray(batch)
+    n = batch.shape[0]
     skip = _rows_to_alignment(batch)
-    if batch.shape[0] < SPLIT_ROWS or not skip:
-        return np.asarray(jitted(tree, _on_device(batch)))
-    head = np.asarray(jitted(tree, _on_device(batch[:skip].copy())))
-    return np.concatenate([head, np.asarray(jitted(tree, _on_device(batch[skip:])))])
+    if (batch.ctypes.data + skip * batch.strides[0]) % ALIGN and n >= PIECE_ROWS:
+        batch, skip = _aligned_copy(batch), 0
+    body = (n - skip) // PIECE_ROWS * PIECE_ROWS if n - skip >= PIECE_ROWS else 0
+    skip = skip if body else 0  # a small batch is copied whole into the padded array
+    end = skip + body
+    body_out = jitted(tree, _on_device(batch[skip:end])) if body else None
+    rest_rows = n - body
+    if not rest_rows:
+        return np.array(body_out)
+    padded = np.zeros((max(64, 1 << (rest_rows - 1).bit_length()),) + batch.shape[1:], batch.dtype)
+    padded[:skip], padded[skip:rest_rows] = batch[:skip], batch[end:]
+    rest = np.asarray(jitted(tree, jax.device_put(padded)))
+    if not body:
+        return rest[:n].copy()
+    return np.concatenate([rest[:skip], np.asarray(body_out), rest[skip:rest_rows]])
+
+
+def _aligned_copy(batch: np.ndarray) -> np.ndarray:
+    """A C-contiguous copy of ``batch`` whose data starts on an :data:`ALIGN` boundary."""
+    raw = np.empty(batch.nbytes + ALIGN, np.uint8)
+    start = (-raw.ctypes.data) % ALIGN
+    out = raw[start : start + batch.nbytes].view(batch.dtype).reshape(batch.shape)
+    out[...] = batch
+    return out
 
 
 def _rows_to_alignment(batch: np.ndarray) -> int:

@@ -180,7 +180,7 @@ def test_json_loads_back_bit_for_bit_and_rejects_damage():
     ):
         export.tree_arrays_from_json(data, "src")
     data["threshold"] = data["threshold"][:-1]
-    with pytest.raises(GailjaxError, match="shapes of a depth-5 tree"):
+    with pytest.raises(GailjaxError, match="shapes of a depth-8 tree"):
         export.tree_arrays_from_json(data, "src")
 
 

@@ -21,9 +21,10 @@ def _expert_data(name, n_episodes=5):
 
 
 def _trees_for(obs_dim, rng):
-    """Trees with a variety of shapes: real controller data, random labels, several depths."""
+    """Trees with a variety of shapes: real controller data, random labels, several depths
+    (depth 8 on 4 or 6 features walks by gathers, the others by selection)."""
     out = []
-    for depth in (1, 2, 3, 5):
+    for depth in (1, 2, 3, 5, 8):
         X = rng.normal(size=(3000, obs_dim)).astype(np.float32)
         y = rng.integers(0, 3, size=3000)
         out.append(trees.fit(X, y, max_depth=depth, ccp_alpha=0.0, random_state=depth))
@@ -81,6 +82,21 @@ def test_compiled_equals_sklearn_at_thresholds_inf_and_huge(obs_dim):
         arrays = trees.compile_tree(tree)
         states = _edge_states(tree, obs_dim, rng)
         np.testing.assert_array_equal(trees.predict(arrays, states), _sklearn_predict(tree, states))
+
+
+def test_both_forms_of_the_walk_reach_the_same_leaf(monkeypatch):
+    # the gather walk and the select walk (trees.SELECT_WALK_LIMIT) on the same trees and
+    # edge states: the same leaf for every state
+    rng = np.random.default_rng(11)
+    for tree in _trees_for(4, rng)[:8]:
+        arrays = trees.compile_tree(tree)
+        states = _edge_states(tree, 4, rng)
+        walk = jax.jit(jax.vmap(trees.leaf_index, in_axes=(None, 0)))
+        by_select = np.asarray(walk(arrays, states))
+        monkeypatch.setattr(trees, "SELECT_WALK_LIMIT", 0)
+        walk = jax.jit(jax.vmap(trees.leaf_index, in_axes=(None, 0)))
+        np.testing.assert_array_equal(np.asarray(walk(arrays, states)), by_select)
+        monkeypatch.undo()
 
 
 def test_huge_float64_inputs_cast_like_sklearn():
@@ -255,10 +271,11 @@ def _sklearn_leaves_in_order(tree):
 @pytest.mark.parametrize("offset, n_features", [(0, 4), (4, 4), (16, 4), (20, 6), (8, 6)])
 def test_predict_from_numpy_at_any_alignment_and_never_aliased(offset, n_features, monkeypatch):
     # a 64-byte aligned float32 array goes to the device without a copy (its memory is used
-    # as is), a large unaligned one from its first aligned row (split here at 1000 rows);
-    # views and other dtypes are copied: the same answers every way, and the returned
-    # actions never change when the caller's array does
-    monkeypatch.setattr(trees, "SPLIT_ROWS", 1000)
+    # as is), a large unaligned one from its first aligned row, in pieces of 1024 << k rows
+    # here, the rows before and after them padded; views and other dtypes are copied: the
+    # same answers every way, and the returned actions never change when the caller's array
+    # does
+    monkeypatch.setattr(trees, "PIECE_ROWS", 1024)
     rng = np.random.default_rng(offset)
     states = rng.normal(size=(4000, n_features)).astype(np.float32)
     sk = DecisionTreeClassifier(max_depth=3, random_state=0).fit(states, states[:, 0] > 0.1)
