@@ -1,0 +1,138 @@
+"""Where the discriminator's time goes, in one single-threaded process (as a sweep worker
+runs): the lockstep trainer alone against the 32-wide matmul ceiling, with and without its
+dropout hash, at several chunk sizes; and the hidden layer's product in the layouts issue 14
+asked about (batched per member, a loop of 2-D products, block-diagonal packs of 2-16
+members), each as useful GFLOP/s (the FLOPs of the 32-wide products, not of the packed ones).
+
+    python benchmarks/disc_layouts.py
+    python benchmarks/disc_layouts.py --group 16 --rows 2200 --features 6 --steps 100
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import os
+import platform
+import time
+from pathlib import Path
+
+DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "disc_layouts.json"
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--group", type=int, default=16, help="members trained in lockstep")
+    p.add_argument("--rows", type=int, default=2200, help="valid rows per member and side")
+    p.add_argument("--features", type=int, default=6, help="discriminator input width")
+    p.add_argument("--steps", type=int, default=100, help="Adam steps per timed call")
+    p.add_argument("--repeats", type=int, default=3, help="timed calls (the minimum is kept)")
+    p.add_argument("--chunks", default="1024,2048,4096", help="long-chunk sizes to try")
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    return p.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    # one compute thread, as gailjax.sweep's workers (set before jax starts its backend)
+    os.environ.setdefault(
+        "XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+    )
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from gailjax import discriminator as disc
+    from gailjax.provenance import versions
+
+    def best(fn, *a, repeats=args.repeats):
+        jax.block_until_ready(fn(*a))
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            jax.block_until_ready(fn(*a))
+            times.append(time.perf_counter() - start)
+        return min(times)
+
+    mm = jax.jit(lambda a, b: a @ b)
+    big, small = jnp.ones((65536, 32)), jnp.ones((32, 32))
+    ceiling = 2 * 65536 * 32 * 32 / best(mm, big, small, repeats=30) / 1e9
+    print(f"32-wide matmul ceiling, one thread: {ceiling:.1f} GFLOP/s", flush=True)
+
+    g, r, d, steps = args.group, args.rows, args.features, args.steps
+    state = jax.vmap(lambda k: disc.init(k, d))(jax.random.split(jax.random.key(0), g))
+    x = jax.random.normal(jax.random.key(2), (g, r, d))
+    mask = jnp.ones((g, r), bool)
+    keys = jax.random.split(jax.random.key(1), g)
+    flops = g * 2 * r * steps * disc.flops_per_row_step(d)
+    trainer_rows = []
+    original_mask = disc.dropout_keep_mask
+    variants = [(int(c), True) for c in args.chunks.split(",")] + [(None, False)]
+    for chunk, dropout in variants:
+        disc.dropout_keep_mask = (
+            original_mask if dropout else (lambda seed, first, shape: jnp.ones(shape, bool))
+        )
+        fn = jax.jit(
+            lambda s, xe, me, xg, mg, k, c=chunk: disc.train_group(s, xe, me, xg, mg, k, steps, c)
+        )
+        seconds = best(fn, state, x, mask, x, mask, keys)
+        rate = flops / seconds / 1e9
+        name = f"trainer, chunks of {chunk or disc.chunk_rows_for(r)}" + (
+            "" if dropout else ", no dropout"
+        )
+        trainer_rows.append(
+            {"variant": name, "seconds": seconds, "gflops": rate, "fraction": rate / ceiling}
+        )
+        line = f"{name:44s} {seconds:7.3f} s  {rate:6.1f} GFLOP/s  {rate / ceiling:4.0%}"
+        print(line, flush=True)
+    disc.dropout_keep_mask = original_mask
+
+    rows, h = 4096, 32  # one long chunk: 2 x 2048 rows per member
+    useful = 2 * g * rows * h * h
+    hx = jax.random.normal(jax.random.key(3), (g, rows, h))
+    hw = jax.random.normal(jax.random.key(4), (g, h, h))
+    loop = jax.jit(lambda a, b: jnp.stack([a[i] @ b[i] for i in range(g)]))
+    layout_rows = []
+
+    def record(name, seconds):
+        rate = useful / seconds / 1e9
+        layout_rows.append({"layout": name, "seconds": seconds, "useful_gflops": rate})
+        print(f"{name:44s} {seconds * 1e3:7.3f} ms {rate:6.1f} useful GFLOP/s", flush=True)
+
+    batched = jax.jit(lambda a, b: jnp.einsum("gri,gij->grj", a, b))
+    record(f"batched [{g},{rows},{h}] @ [{g},{h},{h}]", best(batched, hx, hw, repeats=30))
+    record(f"a loop of {g} 2-D products", best(loop, hx, hw, repeats=30))
+    for p in (2, 4, 8, 16):
+        if g % p:
+            continue
+        packed_x = hx.reshape(g // p, p, rows, h).transpose(0, 2, 1, 3).reshape(g // p, rows, p * h)
+        packed_w = np.zeros((g // p, p * h, p * h), np.float32)
+        blocks = np.asarray(hw).reshape(g // p, p, h, h)
+        for i in range(p):
+            packed_w[:, i * h : (i + 1) * h, i * h : (i + 1) * h] = blocks[:, i]
+        name = f"block-diagonal packs of {p}: [{g // p},{rows},{p * h}]"
+        record(name, best(batched, packed_x, jnp.asarray(packed_w), repeats=30))
+
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(
+        json.dumps(
+            {
+                "args": {k: str(v) for k, v in vars(args).items()},
+                "when": dt.datetime.now(dt.UTC).isoformat(),
+                "platform": platform.platform(),
+                "cpus": os.cpu_count(),
+                "versions": versions(),
+                "ceiling_gflops": ceiling,
+                "trainer": trainer_rows,
+                "layouts": layout_rows,
+            },
+            indent=2,
+        )
+    )
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
