@@ -232,11 +232,13 @@ def test_bad_inputs(cartpole_expert):
 
 def test_a_lockstep_group_gives_each_member_its_own_run(cartpole_expert):
     # mixed depths and options in one group, in a buffer larger than any member needs (as the
-    # sweep gives every GAIL task of an env); each member as if it had run alone
+    # sweep gives every GAIL task of an env); each member as if it had run alone (the two
+    # depth-1 members, one cost option each and no rollouts of their own, share one compiled
+    # program set when alone: which options are on is traced)
     members = [
-        (GAILConfig(**{**SMALL, "depth": 1}), 0),
+        (GAILConfig(**{**SMALL, "depth": 1}, discriminate_with_cost=True), 0),
         (GAILConfig(**SMALL, **ALL_ON), 1),
-        (GAILConfig(**SMALL, own_generator_trajectories=True, sample_with_cost=True), 1),
+        (GAILConfig(**{**SMALL, "depth": 1}, sample_with_cost=True), 1),
     ]
     together = gail_module.gail_group("CartPole-v1", cartpole_expert, members, capacity=2600)
     for (config, seed), ex in zip(members, together, strict=True):
