@@ -79,6 +79,23 @@ def test_plan_groups_by_env_depth_and_access_largest_first():
         plan(paper_grid(), depht=2)  # a misspelt GAIL setting fails before any work
 
 
+def test_an_idle_worker_takes_the_smallest_task_of_the_busiest_list():
+    from gailjax.sweep.runner import _next_task, schedule
+
+    tasks = plan(paper_grid(), n_eval_episodes=100)
+    lists = schedule(tasks, 2)
+    assert sorted(t.key for ts in lists for t in ts) == sorted(t.key for t in tasks)
+    own = list(lists[0])
+    taken = [_next_task(lists, 0) for _ in own]
+    assert taken == own and lists[0] == []  # its own list first, in schedule's order
+    other = list(lists[1])
+    assert _next_task(lists, 0) is other[-1]  # then the busiest list's last (smallest) task
+    assert lists[1] == other[:-1]
+    while _next_task(lists, 1) is not None:
+        pass
+    assert lists == [[], []] and _next_task(lists, 0) is None
+
+
 def test_lockstep_rows_equal_one_by_one_rows(tmp_path):
     specs = [s for s in paper_grid(envs=("MountainCar-v0",), depths=(1,), runs=(0,))]
     access = [s for s in specs if s.algorithm == "gail" and s.options[1]]

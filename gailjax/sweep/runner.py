@@ -482,34 +482,82 @@ def _worker_environment():
         os.environ.pop("XLA_FLAGS", None)
 
 
+IN_FLIGHT_PER_WORKER = 2  # one running, one queued behind it: a worker never waits on the driver
+
+
+def _next_task(lists: list[list[GroupTask]], worker: int) -> GroupTask | None:
+    """The next task for ``worker``: the front of its own list (largest first, as
+    :func:`schedule` ordered it), or, once that is empty, the back of the list with the most
+    estimated work left (its smallest task: the least work moved away from the programs that
+    worker has compiled). None when every list is empty."""
+    if lists[worker]:
+        return lists[worker].pop(0)
+    busiest = max(lists, key=lambda ts: sum(t.cost_estimate() for t in ts))
+    return busiest.pop() if busiest else None
+
+
 def _local_outcomes(tasks, workers: int) -> Iterator[tuple[GroupTask, dict]]:
     """``(task, outcome)`` as tasks finish: in this process (``workers == 1``) or in one
-    spawned single-process pool per worker, each running its own list (see schedule)."""
+    spawned single-process pool per worker. Each worker runs its own list (see
+    :func:`schedule`) and, when that is done, takes tasks from the list with the most work left
+    (:func:`_next_task`). The cost estimates are rough: the paper preset's cold pass took
+    595 s where the best packing of its tasks' measured times onto 2 workers was 484 s
+    (2026-12-14, before this)."""
     if workers == 1:
         for task in tasks:
             yield task, attempt_task(task)
         return
     context = multiprocessing.get_context("spawn")
+    lists = schedule(tasks, workers)
     pools = [
         concurrent.futures.ProcessPoolExecutor(
             1, mp_context=context, initializer=_worker_init, initargs=(os.getpid(),)
         )
-        for _ in range(workers)
+        for _ in lists
     ]
+    running: dict[concurrent.futures.Future, tuple[GroupTask, int]] = {}
+    broken: set[int] = set()  # workers whose process died: nothing more is sent to them
+
+    def feed(worker: int) -> None:
+        """Keep ``worker`` supplied while tasks are left and its process lives."""
+        while worker not in broken and (
+            sum(w == worker for _, w in running.values()) < IN_FLIGHT_PER_WORKER
+        ):
+            task = _next_task(lists, worker)
+            if task is None:
+                return
+            try:
+                future = pools[worker].submit(attempt_task, task.to_dict())
+            except concurrent.futures.BrokenExecutor:  # its process died meanwhile
+                broken.add(worker)
+                lists[worker].insert(0, task)  # left for a living worker to take
+                return
+            running[future] = (task, worker)
+
     try:
         with _worker_environment():  # a pool starts its process at its first submit
-            futures = {
-                pool.submit(attempt_task, task.to_dict()): task
-                for pool, worker_tasks in zip(pools, schedule(tasks, workers), strict=False)
-                for task in worker_tasks
-            }
-        for future in concurrent.futures.as_completed(futures):
-            task = futures[future]
-            try:
-                outcome = future.result()
-            except Exception as err:  # the worker died (a broken pool): its task failed
-                outcome = {"error": error_record(task, err)}
-            yield task, outcome
+            for worker in range(len(pools)):
+                feed(worker)
+        while running:
+            done, _ = concurrent.futures.wait(
+                running, return_when=concurrent.futures.FIRST_COMPLETED
+            )
+            finished = []
+            for future in done:
+                task, worker = running.pop(future)
+                try:
+                    outcome = future.result()
+                except Exception as err:  # the worker died (a broken pool): its task failed
+                    outcome = {"error": error_record(task, err)}
+                    if isinstance(err, concurrent.futures.BrokenExecutor):
+                        broken.add(worker)
+                finished.append((task, outcome))
+            for worker in range(len(pools)):  # before yielding: no worker waits on the store
+                feed(worker)
+            if not running:  # every process died: what is left fails, for a rerun to retry
+                dead = RuntimeError("every sweep worker process died before this task ran")
+                finished += [(t, {"error": error_record(t, dead)}) for ts in lists for t in ts]
+            yield from finished
     finally:
         for pool in pools:
             pool.shutdown(cancel_futures=True)
