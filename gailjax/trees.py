@@ -366,7 +366,7 @@ def _batch_on_device(jitted, tree: TreeArrays, batch: np.ndarray) -> np.ndarray:
     end = skip + body
     body_out = jitted(tree, _on_device(batch[skip:end])) if body else None
     rest_rows = n - body
-    if not rest_rows:
+    if body and not rest_rows:
         return np.array(body_out)
     padded = np.zeros((max(64, 1 << (rest_rows - 1).bit_length()),) + batch.shape[1:], batch.dtype)
     padded[:skip], padded[skip:rest_rows] = batch[:skip], batch[end:]

@@ -288,6 +288,8 @@ def test_predict_from_numpy_at_any_alignment_and_never_aliased(offset, n_feature
     np.testing.assert_array_equal(got, sk.predict(states))
     np.testing.assert_array_equal(trees.predict(sk, placed[::2]), sk.predict(states[::2]))
     np.testing.assert_array_equal(trees.predict(sk, placed[:999]), sk.predict(states[:999]))
+    assert trees.predict(sk, placed[:0]).shape == (0,)  # an empty batch: an empty answer
+    assert trees.leaf_indices(sk, placed[:0]).shape == (0,)
     np.testing.assert_array_equal(trees.leaf_indices(sk, placed), trees.leaf_indices(sk, states))
     np.testing.assert_array_equal(trees.predict(sk, states.astype(np.float64)), got)
     before = got.copy()
