@@ -500,9 +500,9 @@ def _local_outcomes(tasks, workers: int) -> Iterator[tuple[GroupTask, dict]]:
     """``(task, outcome)`` as tasks finish: in this process (``workers == 1``) or in one
     spawned single-process pool per worker. Each worker runs its own list (see
     :func:`schedule`) and, when that is done, takes tasks from the list with the most work left
-    (:func:`_next_task`). The cost estimates are rough: the paper preset's cold pass took
-    595 s where the best packing of its tasks' measured times onto 2 workers was 484 s
-    (2026-12-14, before this)."""
+    (:func:`_next_task`). The cost estimates are rough: without stealing, the paper preset's
+    cold pass took 530.9 s where the best packing of its tasks' measured times onto 2 workers
+    was 420.3 s; with it, 406.9 s against 394.6 s (``benchmarks/sweep.py``, 2026-12-14)."""
     if workers == 1:
         for task in tasks:
             yield task, attempt_task(task)
