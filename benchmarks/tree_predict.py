@@ -86,6 +86,12 @@ def parse_args(argv=None) -> argparse.Namespace:
         default=5.0,
         help="speed-up over sklearn that is reported as the target",
     )
+    p.add_argument(
+        "--walks",
+        default="3x4,3x6,5x6,8x2",
+        help="DEPTHxFEATURES trees on which the two forms of the walk (selection, gathers) are "
+        "timed on 2**20 device-resident states, each with its compile time; '' skips them",
+    )
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="where to write the JSON results")
     args = p.parse_args(argv)
     for name in ("n", "fit_n", "repeats"):
@@ -213,7 +219,10 @@ def main(argv=None) -> int:
         met = "MET" if sp >= args.target else "NOT MET"
         print(f"speed-up {label} over sklearn: {sp:.1f}x  (target >= {args.target:g}x: {met})")
 
+    walks = compare_walks(args.walks, args.repeats, args.seed)
+
     result = {
+        "walks": walks,
         "benchmark": SCRIPT_NAME,
         "timestamp_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
         "argv": sys.argv[1:] if argv is None else list(argv),
@@ -246,6 +255,56 @@ def main(argv=None) -> int:
         print("ERROR: gailjax and sklearn predictions differ", file=sys.stderr)
         return 1
     return 0
+
+
+def compare_walks(spec: str, repeats: int, seed: int) -> list[dict]:
+    """Both forms of ``trees.leaf_index`` on random trees, fresh ``jit`` each (the limit is
+    read at trace time), and one tree's walk on 2**20 rows against 2**20 - 3 rows."""
+    rows, first = [], None
+    rng = np.random.default_rng(seed)
+    if spec:
+        print("\nthe walk by selection against the walk by gathers, 2**20 device-resident states:")
+    for item in filter(None, spec.split(",")):
+        depth, n_features = (int(v) for v in item.split("x"))
+        X = rng.normal(size=(5000, n_features)).astype(np.float32)
+        tree = trees.compile_tree(
+            trees.fit(X, rng.integers(0, 3, 5000), max_depth=depth, ccp_alpha=0.0)
+        )
+        states = jax.device_put(rng.normal(size=(1 << 20, n_features)).astype(np.float32))
+        row = {"depth": depth, "n_features": n_features}
+        limit = trees.SELECT_WALK_LIMIT
+        outputs = []
+        for form, lim in (("select", 1 << 30), ("gather", 0)):
+            trees.SELECT_WALK_LIMIT = lim
+            fn = jax.jit(lambda t, s: trees.predict_batch(t, s))  # a new trace per form
+            start = time.perf_counter()
+            compiled = fn.lower(tree, states).compile()
+            row[f"{form}_compile_seconds"] = time.perf_counter() - start
+            outputs.append(np.asarray(compiled(tree, states)))
+            t = time_calls(
+                lambda c=compiled, a=tree, b=states: jax.block_until_ready(c(a, b)), repeats
+            )
+            row[f"{form}_median_seconds"] = t["median_seconds"]
+        trees.SELECT_WALK_LIMIT = limit
+        row["identical"] = bool(np.array_equal(*outputs))
+        rows.append(row)
+        first = first or (tree, states)
+        select_ms = 1e3 * row["select_median_seconds"]
+        select_compile = row["select_compile_seconds"]
+        print(
+            f"  depth {depth} x {n_features} features: select "
+            f"{select_ms:.1f} ms (compile {select_compile:.2f} s), "
+            f"gather {1e3 * row['gather_median_seconds']:.1f} ms "
+            f"(compile {row['gather_compile_seconds']:.2f} s), same leaves: {row['identical']}"
+        )
+    if first:  # the row count: why predict uses a body of a multiple of 65536 rows
+        tree, states = first
+        jitted = trees._predict_batch_jit
+        for name, batch in (("2**20 rows", states), ("2**20 - 3 rows", states[: (1 << 20) - 3])):
+            t = time_calls(lambda a=tree, b=batch: jax.block_until_ready(jitted(a, b)), repeats)
+            rows.append({"row_count": name, "median_seconds": t["median_seconds"]})
+            print(f"  the first tree on {name}: {1e3 * t['median_seconds']:.1f} ms")
+    return rows
 
 
 if __name__ == "__main__":

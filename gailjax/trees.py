@@ -269,8 +269,9 @@ def float32_floor(threshold) -> np.ndarray:
 
 
 # Trees with at most this many (split, feature) pairs walk by selection, the others by gathers:
-# the select walk ran 2-4x faster at every size measured, but its compile time grows with
-# the pairs (1M states, CPU: depth 5 x 6 features 0.49 s, depth 8 x 2 features 1.94 s).
+# the select walk ran 2-5x faster at every size measured, but its compile time grows with the
+# pairs (`python benchmarks/tree_predict.py`, 2**20 states on a 2-core CPU: depth 5 x 6
+# features 0.37-0.43 s, depth 8 x 2 features 1.25-1.40 s, against 0.18-0.33 s by gathers).
 SELECT_WALK_LIMIT = 192
 
 
@@ -282,7 +283,7 @@ def leaf_index(tree: TreeArrays, obs: jax.Array) -> jax.Array:
     features) take each step without a gather: the feature a split reads is chosen from the
     state's features by ``where`` on its index, and the step by ``where`` on the node, so under
     ``vmap`` the whole walk is element-wise over columns and XLA fuses it into one loop over
-    the states (2-4x faster on CPU than a gather per step; issue 14). The comparisons are the
+    the states (2-5x faster on CPU than a gather per step; issue 14). The comparisons are the
     same float32 ``x > t``, so both forms reach the same leaf for every state, NaN and +-inf
     included."""
     chex.assert_shape(obs, (tree.n_features,))  # one state (trace time); vmap for batches
@@ -350,11 +351,12 @@ def _batch_on_device(jitted, tree: TreeArrays, batch: np.ndarray) -> np.ndarray:
 
     The body of a large batch, from its first row on a 64-byte boundary (numpy's large arrays
     usually start 16 bytes past a page), is used in place: a multiple of :data:`PIECE_ROWS`
-    rows, a row count XLA vectorises well (a batch of 999,997 rows in one call took 2.5x as
-    long as one of 2**20), and few compiled shapes. The rows before and after it are copied
-    into one zero-padded array of a power-of-two size (at least 64 rows), so any N runs at
-    most two programs. An array that cannot be aligned (a row stride that is no multiple of 4
-    bytes) is copied first. The result is a new, writable array, as scikit-learn's is.
+    rows, a row count XLA vectorises well (2**20 - 3 rows in one call took 5x as long as
+    2**20 in ``benchmarks/tree_predict.py``), and few compiled shapes. The rows before and
+    after it are copied into one zero-padded array of a power-of-two size (at least 64 rows),
+    so any N runs at most two programs. An array that cannot be aligned (a row stride that is
+    no multiple of 4 bytes) is copied first. The result is a new, writable array, as
+    scikit-learn's is.
     """
     batch = np.ascontiguousarray(batch)
     n = batch.shape[0]
