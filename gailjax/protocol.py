@@ -348,8 +348,8 @@ def _stacked(sk_trees, pad_depth: int | None) -> trees.TreeArrays:
     """The trees compiled to one depth (default: the deepest) and stacked ``[G, ...]``."""
     natural = [trees.compile_tree(t) for t in sk_trees]
     depth = pad_depth or max(a.max_depth for a in natural)
-    return jax.tree.map(
-        lambda *xs: jnp.stack(xs),
+    return jax.tree.map(  # stacked on the host: jnp.stack would compile a program per field
+        lambda *xs: jax.device_put(np.stack([np.asarray(x) for x in xs])),
         *[
             a if a.max_depth == depth else trees.compile_tree(t, depth)
             for a, t in zip(natural, sk_trees, strict=True)

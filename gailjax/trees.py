@@ -244,11 +244,13 @@ def compile_tree(
             k = max_depth - level
             first = heap * 2**k + 2**k - 1 - n_splits
             leaf_action[first : first + 2**k] = node_action[node]
+    # device_put, not jnp.asarray: the arrays are fresh and typed, and jnp.asarray of a numpy
+    # array compiles a small copy program per shape (~10 ms each, in every process)
     return TreeArrays(
-        feature=jnp.asarray(feature),
-        threshold=jnp.asarray(threshold),
-        is_split=jnp.asarray(is_split),
-        leaf_action=jnp.asarray(leaf_action),
+        feature=jax.device_put(feature),
+        threshold=jax.device_put(threshold),
+        is_split=jax.device_put(is_split),
+        leaf_action=jax.device_put(leaf_action),
         n_features=int(tree.n_features_in_),
         **_projection_fields(tree),
     )
@@ -1093,8 +1095,8 @@ def _projection_fields(tree) -> dict:
     if not is_oblique(tree):
         return {}
     return {
-        "proj_feature": jnp.asarray(tree.projection_feature_, jnp.int32),
-        "proj_weight": jnp.asarray(tree.projection_weight_, jnp.float32),
+        "proj_feature": jax.device_put(np.array(tree.projection_feature_, np.int32)),
+        "proj_weight": jax.device_put(np.array(tree.projection_weight_, np.float32)),
     }
 
 
