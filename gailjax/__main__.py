@@ -1,5 +1,3 @@
-import sys
+from gailjax.cli import console
 
-from gailjax.cli import main
-
-sys.exit(main())
+console()

@@ -4,9 +4,11 @@
 from __future__ import annotations
 
 import argparse
+import atexit
 import dataclasses
 import os
 import sys
+import threading
 from pathlib import Path
 
 from gailjax import __version__
@@ -702,5 +704,30 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
 
+def console() -> None:
+    """The ``gailjax`` command: :func:`main`, then an exit that skips the interpreter's
+    teardown. Freeing the modules jax, scikit-learn and gymnax bring in takes ~0.6 s after
+    the work is done (`benchmarks/cold_start.py`); nothing gailjax writes waits for it. The
+    exit handlers (``atexit``: logging, Ray, multiprocessing, temporary folders) still run,
+    and where a Python thread other than this one is still alive, the exit is the usual one."""
+    try:
+        code = main()
+    except SystemExit as done:  # argparse's --help and usage errors
+        code = done.code
+    if code is None:
+        code = 0
+    if not isinstance(code, int):  # a message: the usual exit prints it
+        sys.exit(code)
+    if any(t is not threading.main_thread() and not t.daemon for t in threading.enumerate()):
+        sys.exit(code)
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe: nothing left to write to
+            pass
+    atexit._run_exitfuncs()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console()

@@ -38,6 +38,14 @@ def test_help_is_complete(capsys):
     )
     assert run.returncode == 0, run.stderr
     assert "usage: gailjax" in run.stdout
+    # an error through the real entry point: its code and its message survive the fast exit
+    run = subprocess.run(
+        [sys.executable, "-m", "gailjax", "extract", "--depth", "0"],
+        capture_output=True,
+        text=True,
+    )
+    assert run.returncode == 2
+    assert "--depth: a tree needs depth >= 1" in run.stderr
     expected = {
         "extract": ("--env", "--depth", "--seed", "--out", "--ccp-alpha", "--pairing"),
         "envs": (),
@@ -53,6 +61,42 @@ def test_help_is_complete(capsys):
         assert f"usage: gailjax {command}" in out
         for flag in flags:
             assert flag in out, (command, flag)
+
+
+def test_the_command_exits_without_teardown_only_when_nothing_is_left(monkeypatch):
+    # gailjax.cli.console: the exit handlers run, then os._exit with main's code; a usage
+    # error's code passes through; a live non-daemon thread gets the usual exit instead
+    import threading
+
+    calls = []
+    monkeypatch.setattr(cli.atexit, "_run_exitfuncs", lambda: calls.append("atexit"))
+    monkeypatch.setattr(cli.os, "_exit", lambda code: calls.append(("_exit", code)))
+    for code, expected in ((0, 0), (2, 2), (None, 0)):
+        monkeypatch.setattr(cli, "main", lambda code=code: code)
+        calls.clear()
+        cli.console()
+        assert calls == ["atexit", ("_exit", expected)]
+
+    def usage_error():
+        raise SystemExit(2)
+
+    monkeypatch.setattr(cli, "main", usage_error)
+    calls.clear()
+    cli.console()
+    assert calls == ["atexit", ("_exit", 2)]
+
+    release = threading.Event()
+    worker = threading.Thread(target=release.wait)
+    worker.start()
+    try:
+        monkeypatch.setattr(cli, "main", lambda: 3)
+        calls.clear()
+        with pytest.raises(SystemExit) as exit_info:
+            cli.console()
+        assert exit_info.value.code == 3 and calls == []
+    finally:
+        release.set()
+        worker.join()
 
 
 def test_envs_lists_names(capsys):
