@@ -60,7 +60,7 @@ from gailjax.checks import check_positive_int, check_seed
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.policies import NONFINITE_ACTION, Policy, check_expert_for_env, nonfinite_message
-from gailjax.rollout import Trajectories, rollout, rollout_batch
+from gailjax.rollout import Trajectories, rollout, rollout_batch, stack_members
 
 STREAMS = ("training", "algorithm", "selection", "evaluation", "test_set")
 TAGS = {name: zlib.crc32(f"gailjax protocol: {name}".encode()) for name in STREAMS}
@@ -348,12 +348,11 @@ def _stacked(sk_trees, pad_depth: int | None) -> trees.TreeArrays:
     """The trees compiled to one depth (default: the deepest) and stacked ``[G, ...]``."""
     natural = [trees.compile_tree(t) for t in sk_trees]
     depth = pad_depth or max(a.max_depth for a in natural)
-    return jax.tree.map(  # stacked on the host: jnp.stack would compile a program per field
-        lambda *xs: jax.device_put(np.stack([np.asarray(x) for x in xs])),
-        *[
+    return stack_members(
+        [
             a if a.max_depth == depth else trees.compile_tree(t, depth)
             for a, t in zip(natural, sk_trees, strict=True)
-        ],
+        ]
     )
 
 

@@ -274,6 +274,35 @@ def append_pairs(buffer: PairBuffer, states, actions, mask) -> PairBuffer:
     )
 
 
+def initial_buffer(capacity: int, traj: Trajectories, pairing: str = "state") -> PairBuffer:
+    """A buffer of ``capacity`` rows holding ``traj``'s valid pairs (:func:`paired_states`):
+    one compiled program (per shape) instead of a dozen eager operations compiled one by one."""
+    action_dim = traj.actions.shape[2] if traj.actions.ndim == 3 else None
+    return _initial_buffer_jit(traj, capacity, action_dim, pairing)
+
+
+def _initial_buffer(traj: Trajectories, capacity: int, action_dim, pairing: str) -> PairBuffer:
+    buffer = empty_buffer(capacity, traj.obs.shape[-1], action_dim)
+    return append_pairs(buffer, paired_states(traj, pairing), traj.actions, traj.mask)
+
+
+_initial_buffer_jit = jax.jit(_initial_buffer, static_argnums=(1, 2, 3))
+
+
+def stack_members(items):
+    """Pytrees (compiled trees, buffers, discriminator states) stacked on a new leading
+    member axis ``[G, ...]``. Stacked on the host (the CPU backend shares numpy's memory),
+    because ``jnp.stack`` compiles a program per field and shape in every process; PRNG keys
+    (no numpy form) are stacked with ``jnp.stack``."""
+
+    def stack(*xs):
+        if jax.dtypes.issubdtype(xs[0].dtype, jax.dtypes.prng_key):
+            return jnp.stack(xs)
+        return jax.device_put(np.stack([np.asarray(x) for x in xs]))
+
+    return jax.tree.map(stack, *items)
+
+
 def as_key(key: jax.Array | int) -> jax.Array:
     """Accept a PRNG key or an integer seed."""
     if isinstance(key, (int, np.integer)):

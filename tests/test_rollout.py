@@ -200,3 +200,34 @@ def test_not_a_policy_and_bad_counts():
             rollout.rollout("CartPole-v1", policies.controller("CartPole-v1"), 0, n)
     with pytest.raises(ValueError, match="pairing"):
         rollout.to_dataset(rollout.rollout(COUNTER, policies.from_function(up), 0, 1), "s_t")
+
+
+def test_initial_buffer_and_host_stacking_match_the_eager_forms():
+    # rollout.initial_buffer (one program) holds what empty_buffer + append_pairs hold, for
+    # both pairings; stack_members stacks on the host what jnp.stack stacks, keys included
+    spec = envs.make("CartPole-v1")
+    traj = rollout.rollout(spec, policies.controller("CartPole-v1"), 0, 3)
+    for pairing in ("state", "next_state"):
+        eager = rollout.append_pairs(
+            rollout.empty_buffer(2000, spec.obs_dim),
+            rollout.paired_states(traj, pairing),
+            traj.actions,
+            traj.mask,
+        )
+        jitted = rollout.initial_buffer(2000, traj, pairing)
+        assert int(jitted.count) == int(np.asarray(traj.mask).sum()) > 0
+        for a, b in zip(jitted, eager, strict=True):
+            assert a.dtype == b.dtype and np.array_equal(np.asarray(a), np.asarray(b))
+    items = [
+        {"x": jnp.arange(3.0) + i, "n": jnp.int32(i), "key": jax.random.key(i)} for i in range(4)
+    ]
+    stacked = rollout.stack_members(items)
+    assert stacked["x"].shape == (4, 3) and stacked["n"].dtype == jnp.int32
+    for name in ("x", "n"):
+        assert np.array_equal(
+            np.asarray(stacked[name]), np.stack([np.asarray(i[name]) for i in items])
+        )
+    assert np.array_equal(
+        jax.random.key_data(stacked["key"]),
+        jax.random.key_data(jnp.stack([i["key"] for i in items])),
+    )

@@ -72,9 +72,11 @@ from gailjax.rollout import (
     PairBuffer,
     append_pairs,
     empty_buffer,
+    initial_buffer,
     paired_states,
     rollout,
     rollout_batch,
+    stack_members,
 )
 from gailjax.trees import TreeArrays
 
@@ -376,12 +378,7 @@ class Group:
                 env, expert, jax.random.fold_in(keys.selection, 0), first.selection_episodes
             )
             traj = rollout(env, expert, keys.expert_data, first.n_expert_episodes)
-            initial = append_pairs(
-                empty_buffer(capacity, env.obs_dim, _action_dim(env)),
-                paired_states(traj, first.pairing),
-                traj.actions,
-                traj.mask,
-            )
+            initial = initial_buffer(capacity, traj, first.pairing)
             by_seed[seed] = (keys, stats, np.asarray(traj.returns), initial)
         if first.cost == "paper_code" and self.spec.any_cost:
             _warn_about_paper_code_costs(expert, by_seed[members[0][1]][3], env)
@@ -495,11 +492,6 @@ def _check_group(configs) -> None:
                 f"members: a lockstep group must share {field!r}, got {sorted(values, key=str)}; "
                 "run configurations that differ in it as separate groups"
             )
-
-
-def stack_members(items):
-    """Pytrees stacked on a new leading member axis ``[G, ...]``."""
-    return jax.tree.map(lambda *xs: jnp.stack(xs), *items)
 
 
 def _starting_tree(env: EnvSpec, key, config: GAILConfig, seed: int):
