@@ -1,66 +1,100 @@
 """gailjax: readable decision trees extracted from black-box RL policies, with batched JAX
 rollouts and vectorised fidelity."""
 
-from gailjax import (
-    algorithms,
-    envs,
-    experts,
-    export,
-    job,
-    metrics,
-    policies,
-    protocol,
-    refinement,
-    rollout,
-    trees,
-)
-from gailjax.algorithms import (
-    ALGORITHMS,
-    AggreVaTeConfig,
-    BCConfig,
-    Candidate,
-    DAggerConfig,
-    Extraction,
-    GAILConfig,
-    VIPERConfig,
-    aggrevate,
-    behavioural_cloning,
-    dagger,
-    gail,
-    viper,
-)
-from gailjax.diagnostics import count_compilations
-from gailjax.envs import ALL_ENV_NAMES, CONTINUOUS_ENV_NAMES, ENV_NAMES, EnvSpec, make
-from gailjax.experts import expert_from_sb3, zoo_expert
-from gailjax.export import to_gymnasium_policy
-from gailjax.job import Result, extract
-from gailjax.metrics import (
-    ActionAgreement,
-    ReturnStats,
-    action_agreement,
-    evaluate,
-    fidelity,
-    fidelity_batch,
-    fidelity_on_trajectories,
-    trajectory_similarity,
-)
-from gailjax.policies import (
-    ContinuousExpert,
-    Expert,
-    Policy,
-    continuous_expert_from_flax,
-    continuous_expert_from_function,
-    continuous_expert_from_numpy,
-    controller,
-    expert_from_flax,
-    expert_from_function,
-    expert_from_numpy,
-    from_function,
-)
-from gailjax.protocol import Evaluation, evaluate_tree, evaluate_trees, expert_test_set
-from gailjax.refinement import Refined, refine
-from gailjax.rollout import Dataset, Trajectories, rollout_batch, to_dataset
-from gailjax.trees import TreeArrays, as_policy, compile_tree, fit, predict, predict_one, rules
+import importlib
+
+_WHERE = {  # each public name and the module it lives in: imported on first use
+    "algorithms": "gailjax.algorithms",
+    "envs": "gailjax.envs",
+    "experts": "gailjax.experts",
+    "export": "gailjax.export",
+    "job": "gailjax.job",
+    "metrics": "gailjax.metrics",
+    "policies": "gailjax.policies",
+    "protocol": "gailjax.protocol",
+    "refinement": "gailjax.refinement",
+    "rollout": "gailjax.rollout",
+    "trees": "gailjax.trees",
+    "ALGORITHMS": "gailjax.algorithms",
+    "AggreVaTeConfig": "gailjax.algorithms",
+    "BCConfig": "gailjax.algorithms",
+    "Candidate": "gailjax.algorithms",
+    "DAggerConfig": "gailjax.algorithms",
+    "Extraction": "gailjax.algorithms",
+    "GAILConfig": "gailjax.algorithms",
+    "VIPERConfig": "gailjax.algorithms",
+    "aggrevate": "gailjax.algorithms",
+    "behavioural_cloning": "gailjax.algorithms",
+    "dagger": "gailjax.algorithms",
+    "gail": "gailjax.algorithms",
+    "viper": "gailjax.algorithms",
+    "count_compilations": "gailjax.diagnostics",
+    "ALL_ENV_NAMES": "gailjax.envs",
+    "CONTINUOUS_ENV_NAMES": "gailjax.envs",
+    "ENV_NAMES": "gailjax.envs",
+    "EnvSpec": "gailjax.envs",
+    "make": "gailjax.envs",
+    "expert_from_sb3": "gailjax.experts",
+    "zoo_expert": "gailjax.experts",
+    "to_gymnasium_policy": "gailjax.export",
+    "Result": "gailjax.job",
+    "extract": "gailjax.job",
+    "ActionAgreement": "gailjax.metrics",
+    "ReturnStats": "gailjax.metrics",
+    "action_agreement": "gailjax.metrics",
+    "evaluate": "gailjax.metrics",
+    "fidelity": "gailjax.metrics",
+    "fidelity_batch": "gailjax.metrics",
+    "fidelity_on_trajectories": "gailjax.metrics",
+    "trajectory_similarity": "gailjax.metrics",
+    "ContinuousExpert": "gailjax.policies",
+    "Expert": "gailjax.policies",
+    "Policy": "gailjax.policies",
+    "continuous_expert_from_flax": "gailjax.policies",
+    "continuous_expert_from_function": "gailjax.policies",
+    "continuous_expert_from_numpy": "gailjax.policies",
+    "controller": "gailjax.policies",
+    "expert_from_flax": "gailjax.policies",
+    "expert_from_function": "gailjax.policies",
+    "expert_from_numpy": "gailjax.policies",
+    "from_function": "gailjax.policies",
+    "Evaluation": "gailjax.protocol",
+    "evaluate_tree": "gailjax.protocol",
+    "evaluate_trees": "gailjax.protocol",
+    "expert_test_set": "gailjax.protocol",
+    "Refined": "gailjax.refinement",
+    "refine": "gailjax.refinement",
+    "Dataset": "gailjax.rollout",
+    "Trajectories": "gailjax.rollout",
+    "rollout_batch": "gailjax.rollout",
+    "to_dataset": "gailjax.rollout",
+    "TreeArrays": "gailjax.trees",
+    "as_policy": "gailjax.trees",
+    "compile_tree": "gailjax.trees",
+    "fit": "gailjax.trees",
+    "predict": "gailjax.trees",
+    "predict_one": "gailjax.trees",
+    "rules": "gailjax.trees",
+}
+
+
+def __getattr__(name: str):
+    """The public names load lazily, so ``import gailjax`` (and ``gailjax --help``) does not
+    import JAX, scikit-learn or gymnax until a name that needs them is used."""
+    module = _WHERE.get(name)
+    if module is None:
+        raise AttributeError(f"module 'gailjax' has no attribute {name!r}")
+    if module == f"gailjax.{name}":
+        value = importlib.import_module(module)
+    else:
+        value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_WHERE))
+
 
 __version__ = "0.1.0"
 

@@ -12,11 +12,10 @@ import threading
 from pathlib import Path
 
 from gailjax import __version__
-from gailjax.algorithms import ALGORITHMS
-from gailjax.algorithms.gail import FLAG_FIELDS
 from gailjax.checks import check_positive_int, check_seed
 from gailjax.errors import GailjaxError, GailjaxSettingError
 from gailjax.files import prepare_output_folder, write_atomic
+from gailjax.settings import ALGORITHM_INFO, ALL_ENV_NAMES, EXPORT_FORMATS, FLAG_FIELDS
 
 EPILOG = """examples:
   gailjax extract                                   # CartPole-v1 zoo DQN, BC, depth 3, seed 0
@@ -53,20 +52,18 @@ def build_parser() -> argparse.ArgumentParser:
         "~/.cache/gailjax/jax-VERSION), where compiled programs are kept for later commands",
     )
 
-    from gailjax import export
-
     _add_extract(sub, compiling)
     _add_report(sub, compiling)
     _add_train_expert(sub, compiling)
     _add_sweep(sub, compiling)
     _add_tables(sub)
-    export.add_parser(sub)
+    _add_export(sub)
     _add_envs(sub)
     return parser
 
 
 def _add_extract(sub, compiling) -> None:
-    from gailjax.envs import ALL_ENV_NAMES as ENV_NAMES
+    ENV_NAMES = ALL_ENV_NAMES
 
     ex = sub.add_parser(
         "extract",
@@ -104,9 +101,9 @@ def _add_extract(sub, compiling) -> None:
     ex.add_argument(
         "--algo",
         default="bc",
-        choices=list(ALGORITHMS),
+        choices=list(ALGORITHM_INFO),
         help="extraction algorithm: "
-        + ", ".join(f"{a.name} ({a.label}, {a.title})" for a in ALGORITHMS.values()),
+        + ", ".join(f"{a.name} ({a.label}, {a.title})" for a in ALGORITHM_INFO.values()),
     )
     ex.add_argument("--seed", type=int, default=0, help="random seed (same seed, same tree)")
     ex.add_argument(
@@ -199,7 +196,7 @@ def _add_report(sub, compiling) -> None:
 
 
 def _add_train_expert(sub, compiling) -> None:
-    from gailjax.envs import ALL_ENV_NAMES as ENV_NAMES
+    ENV_NAMES = ALL_ENV_NAMES
 
     tr = sub.add_parser(
         "train-expert",
@@ -291,6 +288,49 @@ def _add_tables(sub) -> None:
     tb.set_defaults(func=cmd_tables)
 
 
+def _add_export(sub) -> None:
+    parser = sub.add_parser(
+        "export",
+        help="write an extracted tree as dependency-free Python, C or JSON",
+        description=(
+            "Write the tree of RESULTS_DIR (an output folder of `gailjax extract`; its tree.json "
+            "is read, no pickle) as a dependency-free Python function `def policy(obs) -> int`, "
+            "a C function `int policy(const float *obs)`, or JSON (features, thresholds, "
+            "leaves, action names). All three decide exactly as the scikit-learn tree."
+        ),
+    )
+    parser.add_argument(
+        "results_dir",
+        type=Path,
+        metavar="RESULTS_DIR",
+        help="an output folder of `gailjax extract` (or its tree.json)",
+    )
+    parser.add_argument(
+        "--format",
+        choices=list(EXPORT_FORMATS),
+        default="python",
+        help="what to write (default: python)",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="output file (default: RESULTS_DIR/policy.py, policy.c or policy.json)",
+    )
+    parser.add_argument(
+        "--name",
+        default="policy",
+        help="the function's name in the python and c formats (default: policy)",
+    )
+    parser.set_defaults(func=cmd_export)
+
+
+def cmd_export(args) -> int:
+    from gailjax import export
+
+    return export.cmd_export(args)
+
+
 def _add_envs(sub) -> None:
     ls = sub.add_parser(
         "envs", help="list the built-in environments, their features, actions and zoo experts"
@@ -304,7 +344,7 @@ def _add_envs(sub) -> None:
 def config_fields() -> dict[str, list]:
     """Every CLI field of every algorithm's config: ``name -> [(algorithm, field), ...]``."""
     fields: dict[str, list] = {}
-    for a in ALGORITHMS.values():
+    for a in ALGORITHM_INFO.values():
         for f in dataclasses.fields(a.config):
             if f.metadata.get("cli", True):
                 fields.setdefault(f.name, []).append((a.name, f))
@@ -312,9 +352,9 @@ def config_fields() -> dict[str, list]:
 
 
 def _group_title(names) -> str:
-    if len(names) == len(ALGORITHMS):
+    if len(names) == len(ALGORITHM_INFO):
         return "tree options (every --algo)"
-    return f"{' / '.join(ALGORITHMS[n].label for n in names)} options"
+    return f"{' / '.join(ALGORITHM_INFO[n].label for n in names)} options"
 
 
 def add_config_flags(parser: argparse.ArgumentParser) -> None:
@@ -353,7 +393,7 @@ def config_from_args(args):
     error naming the flag; a flag of another algorithm is ignored with a warning."""
     from gailjax.job import resolve
 
-    found = ALGORITHMS[args.algo]
+    found = ALGORITHM_INFO[args.algo]
     own = {f.name for f in dataclasses.fields(found.config)}
     given = {name for name in config_fields() if name in vars(args)}
     foreign = sorted(given - own)

@@ -27,8 +27,7 @@ import jax.numpy as jnp
 from gailjax.errors import GailjaxError
 from gailjax.hashing import uniform_at
 from gailjax.policies import ContinuousExpert, Expert, Policy
-
-COST_FORMULAS = ("viper", "paper_text", "paper_code")
+from gailjax.settings import COST_FORMULAS
 
 
 def action_cost(expert: Expert, obs: jax.Array, formula: str = "viper") -> jax.Array:

@@ -29,6 +29,9 @@ from flax import struct
 from gymnax.environments.classic_control import continuous_mountain_car
 
 from gailjax.errors import GailjaxError, GailjaxTypeError
+from gailjax.settings import ALL_ENV_NAMES as ALL_ENV_NAMES
+from gailjax.settings import CONTINUOUS_ENV_NAMES as CONTINUOUS_ENV_NAMES
+from gailjax.settings import ENV_NAMES
 
 
 @struct.dataclass
@@ -101,12 +104,6 @@ _KNOWN: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "Pendulum-v1": (("cos(angle)", "sin(angle)", "angular velocity"), ("torque",)),
     "MountainCarContinuous-v0": (("car position", "car velocity"), ("force",)),
 }
-
-ENV_NAMES: tuple[str, ...] = ("CartPole-v1", "MountainCar-v0", "Acrobot-v1")
-"""The discrete environments."""
-CONTINUOUS_ENV_NAMES: tuple[str, ...] = ("Pendulum-v1", "MountainCarContinuous-v0")
-"""The continuous-action environments."""
-ALL_ENV_NAMES: tuple[str, ...] = ENV_NAMES + CONTINUOUS_ENV_NAMES
 
 
 class ContinuousMountainCar(continuous_mountain_car.ContinuousMountainCar):

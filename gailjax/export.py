@@ -20,7 +20,6 @@ scikit-learn, see :mod:`gailjax.trees`): a sample goes left iff ``float32(x[f]) 
 
 from __future__ import annotations
 
-import argparse
 import json
 from collections.abc import Sequence
 from pathlib import Path
@@ -31,9 +30,9 @@ import numpy as np
 from gailjax import trees
 from gailjax.errors import GailjaxError, GailjaxFileNotFoundError, GailjaxTypeError
 from gailjax.files import read_json, write_atomic
+from gailjax.settings import EXPORT_FORMATS as FORMATS
 
 EXPORT_FORMAT = "gailjax.tree-arrays/1"
-FORMATS = {"python": "policy.py", "c": "policy.c", "json": "policy.json"}
 
 
 def _arrays(tree) -> trees.TreeArrays:
@@ -454,43 +453,7 @@ def to_gymnasium_policy(tree_or_results_dir) -> TreePolicy:
     return TreePolicy(_arrays(tree_or_results_dir))
 
 
-# --- the command line: `gailjax export` -----------------------------------------------------
-
-
-def add_parser(subparsers) -> argparse.ArgumentParser:
-    """Add ``gailjax export`` to the CLI's subparsers."""
-    parser = subparsers.add_parser(
-        "export",
-        help="write an extracted tree as dependency-free Python, C or JSON",
-        description=(
-            "Write the tree of RESULTS_DIR (an output folder of `gailjax extract`; its tree.json "
-            "is read, no pickle) as a dependency-free Python function `def policy(obs) -> int`, "
-            "a C function `int policy(const float *obs)`, or JSON (features, thresholds, "
-            "leaves, action names). All three decide exactly as the scikit-learn tree."
-        ),
-    )
-    parser.add_argument(
-        "results_dir",
-        type=Path,
-        metavar="RESULTS_DIR",
-        help="an output folder of `gailjax extract` (or its tree.json)",
-    )
-    parser.add_argument(
-        "--format", choices=list(FORMATS), default="python", help="what to write (default: python)"
-    )
-    parser.add_argument(
-        "--out",
-        type=Path,
-        default=None,
-        help="output file (default: RESULTS_DIR/policy.py, policy.c or policy.json)",
-    )
-    parser.add_argument(
-        "--name",
-        default="policy",
-        help="the function's name in the python and c formats (default: policy)",
-    )
-    parser.set_defaults(func=cmd_export)
-    return parser
+# --- the command line: `gailjax export` (its flags: gailjax.cli) ---------------------------
 
 
 def cmd_export(args) -> int:

@@ -23,6 +23,7 @@ from gailjax.checks import check_positive_int
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.policies import Policy, check_action, check_labels
+from gailjax.settings import PAIRINGS as PAIRINGS
 
 
 class Trajectories(NamedTuple):
@@ -178,9 +179,6 @@ def rollout(
     traj = _rollout_jit(env, policy, as_key(key), n_episodes, record_states=record_states)
     _check_actions_in_range(traj, env, policy)
     return traj
-
-
-PAIRINGS = ("state", "next_state")
 
 
 def paired_states(traj: Trajectories, pairing: Literal["state", "next_state"] = "state"):

@@ -33,9 +33,9 @@ from sklearn.tree import DecisionTreeClassifier, DecisionTreeRegressor
 from gailjax.checks import check_depth, check_states
 from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.policies import Policy
+from gailjax.settings import PAPER_CCP_ALPHA as PAPER_CCP_ALPHA
+from gailjax.settings import SPLITS
 
-PAPER_CCP_ALPHA = 0.013
-SPLITS = ("axis", "oblique")  # "oblique": see "oblique splits" at the end of this module
 MAX_FEATURES_PER_SPLIT = 2
 OBLIQUE_DIGITS = 2  # significant digits of an oblique split's weights
 KINDS = ("classifier", "regressor")

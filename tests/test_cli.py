@@ -63,6 +63,24 @@ def test_help_is_complete(capsys):
             assert flag in out, (command, flag)
 
 
+def test_help_imports_neither_jax_nor_scikit_learn_nor_gymnax():
+    # gailjax.settings holds what the parser needs; `import gailjax` loads names on first use
+    script = (
+        "import sys, contextlib, io\n"
+        "from gailjax import cli\n"
+        "for argv in (['--help'], ['extract', '--help'], ['sweep', '--help']):\n"
+        "    with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):\n"
+        "        cli.main(argv)\n"
+        "heavy = [m for m in ('jax', 'sklearn', 'gymnax', 'flax', 'optax') if m in sys.modules]\n"
+        "print(heavy)\n"
+        "import gailjax\n"
+        "print(gailjax.GAILConfig is gailjax.algorithms.GAILConfig, 'jax' in sys.modules)\n"
+    )
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.split("\n")[:2] == ["[]", "True True"]
+
+
 def test_the_command_exits_without_teardown_only_when_nothing_is_left(monkeypatch):
     # gailjax.cli.console: the exit handlers run, then os._exit with main's code; a usage
     # error's code passes through; a live non-daemon thread gets the usual exit instead

@@ -25,6 +25,7 @@ from gailjax.algorithms.dagger import DAggerConfig, dagger
 from gailjax.algorithms.gail import GAILConfig, gail
 from gailjax.algorithms.viper import VIPERConfig, viper
 from gailjax.errors import GailjaxError
+from gailjax.settings import ALGORITHM_INFO
 
 
 class Algorithm(NamedTuple):
@@ -37,15 +38,17 @@ class Algorithm(NamedTuple):
     title: str
 
 
+_RUN = {
+    "bc": behavioural_cloning,
+    "gail": gail,
+    "dagger": dagger,
+    "viper": viper,
+    "aggrevate": aggrevate,
+}
+# names, configs, labels and titles from gailjax.settings (what the CLI lists without JAX)
 ALGORITHMS: dict[str, Algorithm] = {
-    a.name: a
-    for a in (
-        Algorithm("bc", behavioural_cloning, BCConfig, "BC", "behavioural cloning"),
-        Algorithm("gail", gail, GAILConfig, "GAIL", "the paper's Algorithm 1"),
-        Algorithm("dagger", dagger, DAggerConfig, "DAgger", "Ross et al. 2011"),
-        Algorithm("viper", viper, VIPERConfig, "VIPER", "Bastani et al. 2018"),
-        Algorithm("aggrevate", aggrevate, AggreVaTeConfig, "AggreVaTe", "Ross & Bagnell 2014"),
-    )
+    name: Algorithm(name, _RUN[name], info.config, info.label, info.title)
+    for name, info in ALGORITHM_INFO.items()
 }
 
 

@@ -20,8 +20,6 @@ function. The best tree by mean return is returned.
 
 from __future__ import annotations
 
-import dataclasses
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -29,34 +27,17 @@ import numpy as np
 from gailjax import protocol, trees
 from gailjax.algorithms.base import (
     Extraction,
-    IterativeConfig,
-    ScheduleConfig,
-    SplitConfig,
     begin,
     extraction_from_candidates,
     fit_round,
     require_discrete,
     scored,
-    setting,
 )
 from gailjax.envs import EnvSpec
 from gailjax.metrics import label_states
 from gailjax.policies import Policy, mixture
 from gailjax.rollout import Dataset, Start, rollout, rollout_batch
-
-
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class AggreVaTeConfig(SplitConfig, ScheduleConfig, IterativeConfig):
-    """Settings of AggreVaTe with Monte-Carlo cost-to-go."""
-
-    n_rollins: int = setting(
-        256, "roll-in episodes (one branched state each) per round", check="positive"
-    )
-    min_weight: float = setting(
-        1.0,
-        "added to each state's weight max Q - min Q, so states where the actions tie still count",
-        check="nonnegative",
-    )
+from gailjax.settings import AggreVaTeConfig
 
 
 def branch_returns(env: EnvSpec, expert: Policy, obs, env_states, key) -> jax.Array:

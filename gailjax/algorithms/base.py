@@ -1,10 +1,7 @@
-"""What every extraction algorithm shares: its frozen config's base and fields, the beta
-schedules of the DAgger family, and the :class:`Extraction` it returns.
-
-A config is a frozen, keyword-only dataclass whose fields carry their own help, choices and
-checks (:func:`setting`); ``__post_init__`` checks every field from that metadata, so a bad
-value fails where the config is made, with the field's name. The CLI builds its flags from the
-same fields (``gailjax.cli``), so each default lives in one place: the config.
+"""What every extraction algorithm shares: the :class:`Extraction` it returns, its
+candidates, and the steps every run begins and ends with. The configs, their fields and the
+beta schedules of the DAgger family live in :mod:`gailjax.settings` (importable without JAX,
+so the command line's help is instant) and are re-exported here.
 """
 
 from __future__ import annotations
@@ -14,171 +11,23 @@ from typing import Any
 
 from sklearn.tree import DecisionTreeClassifier
 
-from gailjax import checks, trees
 from gailjax import envs as envs_lib
+from gailjax import trees
 from gailjax.envs import EnvSpec
-from gailjax.errors import GailjaxError, GailjaxSettingError, GailjaxTypeError
+from gailjax.errors import GailjaxError
 from gailjax.metrics import ReturnStats, evaluate
 from gailjax.policies import Policy, check_expert_for_env
 from gailjax.rollout import Dataset
-from gailjax.trees import PAPER_CCP_ALPHA, TreeArrays, as_policy
-
-# what a setting's ``check`` names: the function that validates (and normalises) its value
-_CHECKS = {
-    "positive": checks.check_positive_int,
-    "nonnegative": checks.check_nonnegative,
-    "unit": checks.check_unit_interval,
-    "flag": checks.check_flag,
-    "depth": checks.check_depth,
-    "mixing": lambda value, name: _check_mixing(value, name),
-    "seed": checks.check_seed,
-    "positive_number": lambda value, name: _check_positive_number(value, name),
-    "even": lambda value, name: _check_even(value, name),
-}
-
-
-def _check_positive_number(value, name: str) -> float:
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, (int, float))
-        or not 0 < value < float("inf")
-    ):
-        raise GailjaxError(f"{name}: expected a finite number > 0, got {value!r}")
-    return float(value)
-
-
-def _check_even(value, name: str) -> int:
-    value = checks.check_positive_int(value, name)
-    if value < 2 or value % 2:
-        raise GailjaxError(f"{name}: expected an even number >= 2 (antithetic pairs), got {value}")
-    return value
-
-
-def setting(default, help: str, *, check: str | None = None, choices=(), cli: bool = True):
-    """A config field with its documentation: ``help`` (also the CLI flag's help), ``check``
-    (a key of ``_CHECKS``), ``choices`` (allowed values) and ``cli`` (False: no CLI flag)."""
-    meta = {"help": help, "check": check, "choices": tuple(choices), "cli": cli}
-    return dataclasses.field(default=default, metadata=meta)
-
-
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class Settings:
-    """A frozen config whose fields are :func:`setting` s, each checked when it is made."""
-
-    def __post_init__(self):
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if f.metadata.get("choices") and value not in f.metadata["choices"]:
-                raise GailjaxSettingError(
-                    f.name, f"{f.name}: expected one of {f.metadata['choices']}, got {value!r}"
-                )
-            check = f.metadata.get("check")
-            if check and not (value is None and f.default is None):
-                try:
-                    object.__setattr__(self, f.name, _CHECKS[check](value, f.name))
-                except GailjaxError as err:
-                    raise GailjaxSettingError(f.name, str(err)) from None
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def build(cls, config=None, **settings):
-        """``config`` (default: the defaults) with ``settings`` replaced; an unknown setting or
-        a config of another algorithm is an error naming it."""
-        if config is None:
-            config = cls()
-        elif not isinstance(config, cls):
-            raise GailjaxTypeError(
-                f"config: expected a {cls.__name__}, got {type(config).__name__}"
-            )
-        unknown = sorted(set(settings) - {f.name for f in dataclasses.fields(cls)})
-        if unknown:
-            known = ", ".join(f.name for f in dataclasses.fields(cls))
-            raise GailjaxError(f"{cls.__name__}: unknown settings {unknown}; known: {known}")
-        return dataclasses.replace(config, **settings) if settings else config
-
-
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class TreeConfig(Settings):
-    """The settings every extractor has: the tree's depth and its pruning."""
-
-    depth: int = setting(3, "maximum tree depth (>= 1)", check="depth")
-    ccp_alpha: float = setting(
-        PAPER_CCP_ALPHA,
-        "cost-complexity pruning of every fit (the paper's 0.013)",
-        check="nonnegative",
-    )
-
-
-def selection_episodes_setting():
-    return setting(
-        50,
-        "episodes that score each candidate tree for selection (and GAIL's early stop): from "
-        "the protocol's selection stream, never the reported evaluation",
-        check="positive",
-    )
-
-
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class SplitConfig:
-    """Extractors whose trees may split on weighted sums of features (oblique splits)."""
-
-    split: str = setting(
-        "axis",
-        "'oblique': each split may test a weighted sum of two features (see gailjax.trees)",
-        choices=trees.SPLITS,
-    )
-
-
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class IterativeConfig(TreeConfig):
-    """Extractors that refit over rounds and choose among the rounds' trees."""
-
-    iterations: int = setting(10, "rounds of data collection (one tree each)", check="positive")
-    selection_episodes: int = selection_episodes_setting()
-
-
-BETA_SCHEDULES = ("constant", "linear", "exponential")
-
-
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class ScheduleConfig:
-    """The expert/tree mixture ``beta_i E + (1 - beta_i) T`` of the DAgger family:
-
-    constant:     beta_i = beta                 (beta = 0: the tree alone after the first batch)
-    linear:       beta_i = max(0, 1 - i / iterations)
-    exponential:  beta_i = decay ** i
-
-    and ``beta_0 = 1`` always (the first round is the expert alone).
-    """
-
-    beta_schedule: str = setting(
-        "exponential", "mixture schedule (beta_0 = 1)", choices=BETA_SCHEDULES
-    )
-    beta: float = setting(0.0, "beta of the constant schedule", check="mixing")
-    decay: float = setting(0.5, "beta_i = decay**i (the exponential schedule)", check="mixing")
-
-    def beta_at(self, iteration: int, iterations: int) -> float:
-        return beta_schedule(self.beta_schedule, iteration, iterations, self.beta, self.decay)
-
-
-def _check_mixing(value, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
-        raise GailjaxError(f"beta and decay must be in [0, 1], got {name}={value!r}")
-    return float(value)
-
-
-def beta_schedule(schedule: str, iteration: int, iterations: int, beta: float, decay: float):
-    """``beta_i`` of :class:`ScheduleConfig`'s schedules (``beta_0 = 1`` always)."""
-    checks.check_choice(schedule, BETA_SCHEDULES, "beta_schedule")
-    if iteration == 0:
-        return 1.0
-    if schedule == "constant":
-        return beta
-    if schedule == "linear":
-        return max(0.0, 1.0 - iteration / iterations)
-    return decay**iteration
+from gailjax.settings import BETA_SCHEDULES as BETA_SCHEDULES
+from gailjax.settings import IterativeConfig as IterativeConfig
+from gailjax.settings import ScheduleConfig as ScheduleConfig
+from gailjax.settings import Settings as Settings
+from gailjax.settings import SplitConfig as SplitConfig
+from gailjax.settings import TreeConfig
+from gailjax.settings import beta_schedule as beta_schedule
+from gailjax.settings import selection_episodes_setting as selection_episodes_setting
+from gailjax.settings import setting as setting
+from gailjax.trees import TreeArrays, as_policy
 
 
 @dataclasses.dataclass(frozen=True)

@@ -3,46 +3,18 @@ classifier on discrete actions, a regressor on continuous ones)."""
 
 from __future__ import annotations
 
-import dataclasses
-
 from gailjax import protocol, trees
 from gailjax.algorithms.base import (
     Candidate,
     Extraction,
-    SplitConfig,
-    TreeConfig,
     action_box,
     begin,
-    setting,
     tree_kind,
 )
 from gailjax.envs import EnvSpec
 from gailjax.policies import Policy
-from gailjax.rollout import PAIRINGS, rollout, to_dataset
-
-
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class BCConfig(SplitConfig, TreeConfig):
-    """Settings of behavioural cloning. The paper's baseline is ``n_expert_episodes=1``."""
-
-    n_expert_episodes: int = setting(
-        10,
-        "expert episodes to learn from (the expert_data key of --seed: the episodes every "
-        "algorithm with the same seed starts from)",
-        check="positive",
-    )
-    pairing: str = setting(
-        "state",
-        "'next_state' reproduces the original code's shifted (s_{t+1}, a_t) pairs",
-        choices=PAIRINGS,
-    )
-    random_state: int | None = setting(
-        None,
-        "scikit-learn's random_state (default: the seed), so several trees can be fitted on "
-        "the same data",
-        check="seed",
-        cli=False,
-    )
+from gailjax.rollout import rollout, to_dataset
+from gailjax.settings import BCConfig
 
 
 def behavioural_cloning(

@@ -19,23 +19,17 @@ expert's deterministic action as the label; the mixture's coin picks one policy'
 
 from __future__ import annotations
 
-import dataclasses
-
 import jax
 import numpy as np
 
 from gailjax import protocol
 from gailjax.algorithms.base import (
     Extraction,
-    IterativeConfig,
-    ScheduleConfig,
-    SplitConfig,
     action_box,
     begin,
     extraction_from_candidates,
     fit_round,
     scored,
-    setting,
     tree_kind,
     tree_policy,
 )
@@ -43,15 +37,7 @@ from gailjax.envs import EnvSpec
 from gailjax.metrics import label_states
 from gailjax.policies import Policy, mixture
 from gailjax.rollout import Dataset, rollout
-
-
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class DAggerConfig(SplitConfig, ScheduleConfig, IterativeConfig):
-    """Settings of DAgger (the defaults are this project's, as in the comparison table)."""
-
-    episodes_per_iteration: int = setting(
-        10, "episodes rolled in (and labelled by the expert) per round", check="positive"
-    )
+from gailjax.settings import DAggerConfig
 
 
 def dagger(

@@ -53,12 +53,8 @@ from gailjax import protocol, trees
 from gailjax.algorithms.base import (
     Candidate,
     Extraction,
-    SplitConfig,
-    TreeConfig,
     action_box,
     extraction_from_candidates,
-    selection_episodes_setting,
-    setting,
     tree_kind,
     tree_policy,
 )
@@ -68,7 +64,6 @@ from gailjax.hashing import uniform_at
 from gailjax.metrics import ReturnStats, evaluate, policy_actions, return_stats
 from gailjax.policies import NONFINITE_ACTION, Policy, check_expert_for_env, nonfinite_message
 from gailjax.rollout import (
-    PAIRINGS,
     PairBuffer,
     append_pairs,
     empty_buffer,
@@ -78,87 +73,8 @@ from gailjax.rollout import (
     rollout_batch,
     stack_members,
 )
+from gailjax.settings import FLAG_FIELDS, SHARED_FIELDS, GAILConfig
 from gailjax.trees import TreeArrays
-
-
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class GAILConfig(SplitConfig, TreeConfig):
-    """Settings of one GAIL run; the defaults are the paper's."""
-
-    epochs: int = setting(10, "GAIL epochs", check="positive")
-    disc_steps: int = setting(500, "discriminator steps per epoch", check="positive")
-    n_expert_episodes: int = setting(
-        1, "expert episodes to learn from (the paper: 1)", check="positive"
-    )
-    n_extra_episodes: int = setting(
-        1,
-        "tree episodes labelled by the expert per epoch (with access_to_expert)",
-        check="positive",
-    )
-    selection_episodes: int = selection_episodes_setting()
-    own_generator_trajectories: bool = setting(
-        False,
-        "generator pairs from the tree's own rollouts, not (s, T(s)) on expert states",
-        check="flag",
-    )
-    access_to_expert: bool = setting(
-        False,
-        "add the tree's visited states, labelled by the expert, each epoch (DAgger step)",
-        check="flag",
-    )
-    sample_with_cost: bool = setting(
-        False,
-        "resample the pool with replacement, probability proportional to the action cost",
-        check="flag",
-    )
-    discriminate_with_cost: bool = setting(
-        False, "give the discriminator the action cost as an extra feature", check="flag"
-    )
-    cost: str = setting(
-        "viper",
-        "action cost: max Q - min Q (viper), the paper's text or the paper's code formula",
-        choices=costs_lib.COST_FORMULAS,
-    )
-    pairing: str = setting(
-        "state",
-        "'next_state' reproduces the original code's shifted (s_{t+1}, a_t) pairs",
-        choices=PAIRINGS,
-    )
-    early_stop: bool = setting(
-        True, "stop when a tree matches the expert's selection return", check="flag"
-    )
-    generator_chunk: int = setting(
-        16, "episodes per rollout call while collecting tau_G", check="positive", cli=False
-    )
-
-    @property
-    def uses_cost(self) -> bool:
-        return self.sample_with_cost or self.discriminate_with_cost
-
-    def expert_capacity(self, max_steps: int) -> int:
-        """Room for tau_E at its largest: the initial episodes plus every DAgger step's."""
-        extra = self.epochs * self.n_extra_episodes if self.access_to_expert else 0
-        return (self.n_expert_episodes + extra) * max_steps
-
-
-# the settings every member of a lockstep group shares (they fix shapes and compiled code)
-SHARED_FIELDS = (
-    "epochs",
-    "disc_steps",
-    "n_expert_episodes",
-    "n_extra_episodes",
-    "selection_episodes",
-    "cost",
-    "pairing",
-    "generator_chunk",
-    "split",  # a group's trees stack: all axis-aligned, or all oblique (one projection shape)
-)
-FLAG_FIELDS = (
-    "own_generator_trajectories",
-    "access_to_expert",
-    "sample_with_cost",
-    "discriminate_with_cost",
-)
 
 
 class Flags(NamedTuple):

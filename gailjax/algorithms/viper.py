@@ -24,8 +24,6 @@ critic is refused.
 
 from __future__ import annotations
 
-import dataclasses
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -35,13 +33,10 @@ from gailjax import protocol
 from gailjax.algorithms.base import (
     Candidate,
     Extraction,
-    IterativeConfig,
-    SplitConfig,
     action_box,
     begin,
     extraction_from_candidates,
     fit_round,
-    setting,
     tree_kind,
     tree_policy,
 )
@@ -49,18 +44,7 @@ from gailjax.envs import EnvSpec
 from gailjax.metrics import evaluate, label_states
 from gailjax.policies import ContinuousExpert, Policy
 from gailjax.rollout import Dataset, rollout
-
-
-@dataclasses.dataclass(frozen=True, kw_only=True)
-class VIPERConfig(SplitConfig, IterativeConfig):
-    """Settings of VIPER (``episodes_per_iteration`` is the VIPER paper's ``n_batch``)."""
-
-    episodes_per_iteration: int = setting(
-        10, "the tree's episodes per round (VIPER's n_batch)", check="positive"
-    )
-    sample_budget: int = setting(
-        20_000, "pairs resampled (by Q-gap weight) for each round's fit", check="positive"
-    )
+from gailjax.settings import VIPERConfig
 
 
 def q_gap_weights(expert, states) -> np.ndarray:
