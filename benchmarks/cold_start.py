@@ -63,10 +63,9 @@ print(json.dumps({
     "second_call": t4 - t3, "first_call_events": first, "second_call_events": dict(events),
     "end": time.time(),
 }), flush=True)
-if exit_kind == "console":  # the command's own exit (gailjax.cli.console)
-    import atexit
-    atexit._run_exitfuncs()
-    os._exit(0)
+if exit_kind == "console":  # the command's own exit: gailjax.cli.console after a main
+    cli.main = lambda: 0      # that has nothing left to do
+    cli.console()
 """
 
 
@@ -79,9 +78,10 @@ def _env(cache_dir: Path, code: Path | None = None) -> dict:
 
 def wall(argv: list[str], cache_dir: Path, out: Path, code: Path | None = None) -> float:
     started = time.perf_counter()
-    subprocess.run(
+    subprocess.run(  # from the output's folder: `-m` puts the working folder first on the path
         [sys.executable, "-m", "gailjax", *argv, "--out", str(out)],
         env=_env(cache_dir, code),
+        cwd=out.parent,
         check=True,
         capture_output=True,
     )
@@ -98,6 +98,7 @@ def probe(argv: list[str], cache_dir: Path, folder: Path, exit_kind: str) -> dic
     run = subprocess.run(
         [sys.executable, "-c", PROBE, json.dumps(argv), str(folder), exit_kind],
         env=_env(cache_dir),
+        cwd=folder.parent,
         check=True,
         capture_output=True,
         text=True,

@@ -2,6 +2,7 @@
 rollouts and vectorised fidelity."""
 
 import importlib
+import importlib.util
 
 _WHERE = {  # each public name and the module it lives in: imported on first use
     "algorithms": "gailjax.algorithms",
@@ -82,8 +83,10 @@ def __getattr__(name: str):
     """The public names load lazily, so ``import gailjax`` (and ``gailjax --help``) does not
     import JAX, scikit-learn or gymnax until a name that needs them is used."""
     module = _WHERE.get(name)
-    if module is None:
-        raise AttributeError(f"module 'gailjax' has no attribute {name!r}")
+    if module is None:  # any other submodule (gailjax.costs, gailjax.checks, ...)
+        if name.startswith("_") or importlib.util.find_spec(f"gailjax.{name}") is None:
+            raise AttributeError(f"module 'gailjax' has no attribute {name!r}")
+        module = f"gailjax.{name}"
     if module == f"gailjax.{name}":
         value = importlib.import_module(module)
     else:

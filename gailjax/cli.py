@@ -746,10 +746,12 @@ def main(argv: list[str] | None = None) -> int:
 
 def console() -> None:
     """The ``gailjax`` command: :func:`main`, then an exit that skips the interpreter's
-    teardown. Freeing the modules jax, scikit-learn and gymnax bring in takes ~0.6 s after
+    teardown. Freeing the modules jax, scikit-learn and gymnax bring in takes 0.6-1.2 s after
     the work is done (`benchmarks/cold_start.py`); nothing gailjax writes waits for it. The
-    exit handlers (``atexit``: logging, Ray, multiprocessing, temporary folders) still run,
-    and where a Python thread other than this one is still alive, the exit is the usual one."""
+    exit handlers (``atexit``: logging, Ray, multiprocessing, temporary folders) still run.
+    The exit is the usual one where a non-daemon Python thread is still alive (daemon
+    threads end with the process, as they do at the usual exit), and where the exit code is
+    a message."""
     try:
         code = main()
     except SystemExit as done:  # argparse's --help and usage errors
@@ -760,12 +762,14 @@ def console() -> None:
         sys.exit(code)
     if any(t is not threading.main_thread() and not t.daemon for t in threading.enumerate()):
         sys.exit(code)
+    atexit._run_exitfuncs()
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
-        except (OSError, ValueError):  # a closed pipe: nothing left to write to
+        except (BrokenPipeError, ValueError):  # the reader has gone, or the stream is closed
             pass
-    atexit._run_exitfuncs()
+        except OSError:  # e.g. a full disk: the output is lost, so say so (as Python does)
+            code = code or 120
     os._exit(code)
 
 

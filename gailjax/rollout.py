@@ -288,10 +288,10 @@ _initial_buffer_jit = jax.jit(_initial_buffer, static_argnums=(1, 2, 3))
 
 
 def stack_members(items):
-    """Pytrees (compiled trees, buffers, discriminator states) stacked on a new leading
-    member axis ``[G, ...]``. Stacked on the host (the CPU backend shares numpy's memory),
-    because ``jnp.stack`` compiles a program per field and shape in every process; PRNG keys
-    (no numpy form) are stacked with ``jnp.stack``."""
+    """Pytrees of device arrays (compiled trees, buffers, discriminator states) stacked on a
+    new leading member axis ``[G, ...]``, outside ``jit`` only. Stacked with numpy on the host
+    and put on the device once, because ``jnp.stack`` compiles a program per field and shape
+    in every process; PRNG keys (no numpy form) are stacked with ``jnp.stack``."""
 
     def stack(*xs):
         if jax.dtypes.issubdtype(xs[0].dtype, jax.dtypes.prng_key):

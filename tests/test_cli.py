@@ -103,6 +103,19 @@ def test_the_command_exits_without_teardown_only_when_nothing_is_left(monkeypatc
     cli.console()
     assert calls == ["atexit", ("_exit", 2)]
 
+    class Full:  # a stream whose last flush fails (a full disk): the exit says so
+        def flush(self):
+            raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(cli, "main", lambda: 0)
+    monkeypatch.setattr(cli.sys, "stdout", Full())
+    calls.clear()
+    cli.console()
+    assert calls == ["atexit", ("_exit", 120)]
+    monkeypatch.undo()
+    monkeypatch.setattr(cli.atexit, "_run_exitfuncs", lambda: calls.append("atexit"))
+    monkeypatch.setattr(cli.os, "_exit", lambda code: calls.append(("_exit", code)))
+
     release = threading.Event()
     worker = threading.Thread(target=release.wait)
     worker.start()
