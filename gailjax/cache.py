@@ -22,7 +22,7 @@ from jax import monitoring
 
 ENV_DIR = "GAILJAX_CACHE_DIR"
 ENV_OFF = "GAILJAX_NO_CACHE"
-# programs that compile faster than this are not worth a disk entry (a load takes 20-50 ms)
+# programs that compile faster than this are not worth a disk entry (a load took 30-55 ms here)
 MIN_COMPILE_SECONDS = 0.1
 
 _state = {"dir": None, "entries_at_start": 0, "hits": 0, "misses": 0, "listening": False}

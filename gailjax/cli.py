@@ -63,7 +63,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _add_extract(sub, compiling) -> None:
-    ENV_NAMES = ALL_ENV_NAMES
 
     ex = sub.add_parser(
         "extract",
@@ -78,7 +77,7 @@ def _add_extract(sub, compiling) -> None:
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    ex.add_argument("--env", default="CartPole-v1", choices=ENV_NAMES, help="environment")
+    ex.add_argument("--env", default="CartPole-v1", choices=ALL_ENV_NAMES, help="environment")
     ex.add_argument(
         "--expert",
         default="zoo",
@@ -196,7 +195,6 @@ def _add_report(sub, compiling) -> None:
 
 
 def _add_train_expert(sub, compiling) -> None:
-    ENV_NAMES = ALL_ENV_NAMES
 
     tr = sub.add_parser(
         "train-expert",
@@ -211,7 +209,7 @@ def _add_train_expert(sub, compiling) -> None:
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    tr.add_argument("--env", default="CartPole-v1", choices=ENV_NAMES, help="environment")
+    tr.add_argument("--env", default="CartPole-v1", choices=ALL_ENV_NAMES, help="environment")
     tr.add_argument(
         "--seed", type=int, default=None, help="training seed (default: the zoo expert's seed)"
     )

@@ -275,16 +275,16 @@ def append_pairs(buffer: PairBuffer, states, actions, mask) -> PairBuffer:
 def initial_buffer(capacity: int, traj: Trajectories, pairing: str = "state") -> PairBuffer:
     """A buffer of ``capacity`` rows holding ``traj``'s valid pairs (:func:`paired_states`):
     one compiled program (per shape) instead of a dozen eager operations compiled one by one."""
-    action_dim = traj.actions.shape[2] if traj.actions.ndim == 3 else None
-    return _initial_buffer_jit(traj, capacity, action_dim, pairing)
+    return _initial_buffer_jit(traj, capacity, pairing)
 
 
-def _initial_buffer(traj: Trajectories, capacity: int, action_dim, pairing: str) -> PairBuffer:
+def _initial_buffer(traj: Trajectories, capacity: int, pairing: str) -> PairBuffer:
+    action_dim = traj.actions.shape[2] if traj.actions.ndim == 3 else None  # continuous: [E, T, A]
     buffer = empty_buffer(capacity, traj.obs.shape[-1], action_dim)
     return append_pairs(buffer, paired_states(traj, pairing), traj.actions, traj.mask)
 
 
-_initial_buffer_jit = jax.jit(_initial_buffer, static_argnums=(1, 2, 3))
+_initial_buffer_jit = jax.jit(_initial_buffer, static_argnums=(1, 2))
 
 
 def stack_members(items):
