@@ -1,11 +1,15 @@
-"""Where the discriminator's time goes, in one single-threaded process (as a sweep worker
-runs): the lockstep trainer alone against the 32-wide matmul ceiling, with and without its
-dropout hash, at several chunk sizes; and the hidden layer's product in the layouts issue 14
+"""Where the discriminator's time goes, in one process on one CPU (as a sweep worker runs):
+the lockstep trainer alone against the 32-wide matmul ceiling, with and without its dropout
+hash, at several chunk sizes; and the hidden layer's product in the layouts issue 14
 asked about (batched per member, a loop of 2-D products, block-diagonal packs of 2-16
 members), each as useful GFLOP/s (the FLOPs of the 32-wide products, not of the packed ones).
+``--ops`` also profiles one call of the default trainer and prints where its time goes, per
+XLA operation (JAX's profiler with XLA's CPU trace events, from a Perfetto trace), each with
+what it computes (the root of its fused computation, from the compiled program's HLO).
 
     python benchmarks/disc_layouts.py
     python benchmarks/disc_layouts.py --group 16 --rows 2200 --features 6 --steps 100
+    python benchmarks/disc_layouts.py --ops
 """
 
 from __future__ import annotations
@@ -29,16 +33,24 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--steps", type=int, default=100, help="Adam steps per timed call")
     p.add_argument("--repeats", type=int, default=3, help="timed calls (the minimum is kept)")
     p.add_argument("--chunks", default="1024,2048,4096", help="long-chunk sizes to try")
+    p.add_argument(
+        "--ops", action="store_true", help="profile the default trainer per XLA operation"
+    )
     p.add_argument("--out", type=Path, default=DEFAULT_OUT)
     return p.parse_args(argv)
 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    # one compute thread, as gailjax.sweep's workers (set before jax starts its backend)
+    # one CPU, as gailjax.sweep's workers (before jax starts its backend, which sizes its thread
+    # pool by the CPUs the process may use; the flags alone do not confine it)
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
     os.environ.setdefault(
         "XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
     )
+    if args.ops:  # XLA's CPU runtime emits an event per operation only with this flag
+        os.environ["XLA_FLAGS"] += " --xla_cpu_enable_xprof_traceme=true"
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -58,7 +70,7 @@ def main(argv=None) -> int:
     mm = jax.jit(lambda a, b: a @ b)
     big, small = jnp.ones((65536, 32)), jnp.ones((32, 32))
     ceiling = 2 * 65536 * 32 * 32 / best(mm, big, small, repeats=30) / 1e9
-    print(f"32-wide matmul ceiling, one thread: {ceiling:.1f} GFLOP/s", flush=True)
+    print(f"32-wide matmul ceiling, one CPU: {ceiling:.1f} GFLOP/s", flush=True)
 
     g, r, d, steps = args.group, args.rows, args.features, args.steps
     state = jax.vmap(lambda k: disc.init(k, d))(jax.random.split(jax.random.key(0), g))
@@ -87,6 +99,10 @@ def main(argv=None) -> int:
         line = f"{name:44s} {seconds:7.3f} s  {rate:6.1f} GFLOP/s  {rate / ceiling:4.0%}"
         print(line, flush=True)
     disc.dropout_keep_mask = original_mask
+    op_rows = []
+    if args.ops:
+        fn = jax.jit(lambda s, xe, me, xg, mg, k: disc.train_group(s, xe, me, xg, mg, k, steps))
+        op_rows = profile_ops(fn, (state, x, mask, x, mask, keys))
 
     rows, h = 4096, 32  # one long chunk: 2 x 2048 rows per member
     useful = 2 * g * rows * h * h
@@ -126,12 +142,84 @@ def main(argv=None) -> int:
                 "ceiling_gflops": ceiling,
                 "trainer": trainer_rows,
                 "layouts": layout_rows,
+                "ops": op_rows,
             },
             indent=2,
         )
     )
     print(f"wrote {args.out}")
     return 0
+
+
+def _describe_ops(hlo: str) -> dict[str, str]:
+    """Each instruction of a compiled HLO module's text -> its result shape and what it
+    computes (for a fusion, the root of its fused computation)."""
+    import re
+
+    roots, instructions = {}, {}
+    computation = None
+    for line in hlo.splitlines():
+        head = re.match(r"^%?([\w.-]+) \(", line)
+        if head and line.rstrip().endswith("{"):
+            computation = head.group(1)
+            continue
+        m = re.match(r"^\s*(ROOT )?%([\w.-]+) = (\S+) ([\w-]+)\(([^)]*)\)(.*)", line)
+        if not m:
+            continue
+        root, name, shape, op, operands, rest = m.groups()
+        called = re.search(r"calls=%([\w.-]+)", rest)
+        operand_shapes = re.findall(r"(\w+\[[\d,]*\])", operands)
+        what = f"{op}({', '.join(operand_shapes)})" if operand_shapes else op
+        instructions[name] = (shape.split("{")[0], what, called.group(1) if called else None)
+        if root and computation:
+            roots[computation] = what
+    return {
+        name: f"{shape} {roots.get(called, what) if called else what}"
+        for name, (shape, what, called) in instructions.items()
+    }
+
+
+def profile_ops(fn, args, top: int = 20) -> list[dict]:
+    """One profiled call of ``fn``: its time per XLA operation, largest first."""
+    import collections
+    import gzip
+    import tempfile
+
+    import jax
+
+    described = _describe_ops(fn.lower(*args).compile().as_text())
+    jax.block_until_ready(fn(*args))
+    with tempfile.TemporaryDirectory() as folder:
+        jax.profiler.start_trace(folder, create_perfetto_trace=True)
+        jax.block_until_ready(fn(*args))
+        jax.profiler.stop_trace()
+        (trace,) = Path(folder).rglob("*.trace.json.gz")
+        events = json.loads(gzip.decompress(trace.read_bytes()))
+    events = events["traceEvents"] if isinstance(events, dict) else events
+    micros, calls = collections.Counter(), collections.Counter()
+    for e in events:
+        if e.get("ph") == "X" and e.get("name") in described:
+            micros[e["name"]] += e.get("dur", 0)
+            calls[e["name"]] += 1
+    total = sum(micros.values())
+    print(f"the default trainer, one call, per XLA operation ({total / 1e3:.1f} ms in all):")
+    rows = []
+    for name, us in micros.most_common(top):
+        rows.append(
+            {
+                "op": name,
+                "ms": us / 1e3,
+                "share": us / total,
+                "calls": calls[name],
+                "computes": described[name],
+            }
+        )
+        print(
+            f"  {us / 1e3:8.2f} ms {us / total:5.1%} x{calls[name]:<5d} {name:26s} "
+            f"{described[name][:90]}",
+            flush=True,
+        )
+    return rows
 
 
 if __name__ == "__main__":

@@ -249,7 +249,7 @@ def _add_sweep(sub, compiling) -> None:
         "--workers",
         type=int,
         default=os.cpu_count() or 1,
-        help="worker processes, one compute thread each (1: run in this process)",
+        help="worker processes, each on one CPU (1: run in this process)",
     )
     sw.add_argument("--group-size", type=int, default=16, help="GAIL runs per lockstep group")
     sw.add_argument(

@@ -164,7 +164,7 @@ def _xla_flags_at_start():
     return dict(p.split("=", 1) for p in pairs if "=" in p).get("XLA_FLAGS")
 
 
-def test_workers_start_with_one_xla_thread_and_the_driver_keeps_its_environment(monkeypatch):
+def test_workers_start_with_the_worker_xla_flags_and_the_driver_keeps_its_environment(monkeypatch):
     import concurrent.futures
     import multiprocessing
 
@@ -178,3 +178,26 @@ def test_workers_start_with_one_xla_thread_and_the_driver_keeps_its_environment(
         assert "XLA_FLAGS" not in os.environ
         # there from the start: set later, it would come after gymnax's import started the backend
         assert future.result() == WORKER_XLA_FLAGS
+
+
+@pytest.mark.skipif(
+    not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2,
+    reason="needs Linux CPU masks and at least 2 CPUs",
+)
+def test_each_worker_process_starts_on_its_own_cpu_and_the_driver_keeps_its_cpus():
+    import concurrent.futures
+    import multiprocessing
+
+    from gailjax.sweep.runner import _on_one_cpu
+
+    before = os.sched_getaffinity(0)
+    cpus = sorted(before)
+    context = multiprocessing.get_context("spawn")
+    seen = []
+    for worker in range(len(cpus) + 1):  # one more than the CPUs: the first CPU again
+        with concurrent.futures.ProcessPoolExecutor(1, mp_context=context) as pool:
+            with _on_one_cpu(worker):  # the pool starts its process at this first submit
+                future = pool.submit(os.sched_getaffinity, 0)
+            assert os.sched_getaffinity(0) == before
+            seen.append(future.result())
+    assert seen == [{c} for c in cpus] + [{cpus[0]}]

@@ -10,8 +10,9 @@ driver's tasks to Ray and writes the store itself, one row per run as each task 
   included). With one (``"auto"``, ``"HOST:PORT"``, ``"ray://HOST:10001"``) the sweep joins that
   cluster and uses all its CPUs. A process that already called ``ray.init`` keeps its Ray: the
   sweep runs on it and leaves it running.
-- A task: ``num_cpus=1``, one XLA compute thread (``XLA_FLAGS``, through the task's runtime
-  environment, as the local workers have it), the persistent compilation cache turned on in the
+- A task: ``num_cpus=1`` (Ray's accounting: XLA's CPU runtime may still use every core of
+  the node, as the local engine's workers would unpinned), the local workers' ``XLA_FLAGS``
+  through the task's runtime environment, the persistent compilation cache turned on in the
   worker when the driver uses it: the folder is the node's own (``$GAILJAX_CACHE_DIR`` in the
   environment its ``ray start`` ran in, else ``~/.cache/gailjax/jax-VERSION``), so a node
   compiles each program set once, whichever of its workers runs the task.

@@ -55,8 +55,9 @@ from gailjax.sweep.store import Store
 TEST_SEED = 0  # the sweep's shared expert test set: protocol.expert_test_set(env, expert, 0)
 N_TEST_EPISODES = 100
 GROUP_SIZE = 16
-# one compute thread per worker: at these matrix sizes XLA gains little from a second thread,
-# and two single-threaded workers get more done than one two-threaded process
+# XLA's single-thread flags for the workers (Eigen's products on one thread). They do not confine
+# a process to one core on jax 0.10's CPU runtime: the local engine pins each worker to one CPU
+# (_on_one_cpu), which does
 WORKER_XLA_FLAGS = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 ENGINES = ("local", "ray")
 
@@ -387,8 +388,8 @@ def run_grid(
     rerun.
 
     Each finished task's rows are appended (fsync'd) as soon as it returns, by this process
-    only. ``engine="local"``: ``workers > 1`` runs tasks in that many spawned processes, one
-    compute thread each. ``engine="ray"``: one Ray task per group (see
+    only. ``engine="local"``: ``workers > 1`` runs tasks in that many spawned processes, each on
+    one CPU. ``engine="ray"``: one Ray task per group (see
     :mod:`gailjax.sweep.ray_engine`), on a local Ray instance of ``workers`` CPUs, or on the
     cluster at ``address`` (``"auto"``, ``"HOST:PORT"``, ``"ray://..."``). A task that raises
     is recorded in the store's error log and the others go on; its runs have no row, so the
@@ -470,8 +471,8 @@ def _run_grid(
 
 @contextlib.contextmanager
 def _worker_environment():
-    """The environment worker processes start with: one XLA compute thread each
-    (:data:`WORKER_XLA_FLAGS`) unless the user set ``XLA_FLAGS``; this process's is restored."""
+    """The environment worker processes start with: :data:`WORKER_XLA_FLAGS` unless the user
+    set ``XLA_FLAGS``; this process's is restored."""
     if "XLA_FLAGS" in os.environ:
         yield
         return
@@ -480,6 +481,28 @@ def _worker_environment():
         yield
     finally:
         os.environ.pop("XLA_FLAGS", None)
+
+
+@contextlib.contextmanager
+def _on_one_cpu(worker: int):
+    """Processes started inside this block run on one CPU of this process's set, chosen by
+    ``worker`` in turn (a new process inherits the starting thread's CPU mask).
+
+    XLA's CPU runtime sizes its thread pool by the CPUs a process may use, and no flag
+    confines it (``WORKER_XLA_FLAGS`` alone left a worker at 1.86 CPU seconds per second).
+    Unpinned, each of N workers runs N threads on N cores. On this 2-core machine the
+    pinned workers ran ``benchmarks/sweep.py --quick`` 13% faster cold and 6% warm
+    (2 alternated pairs, 2026-12-17), with identical rows."""
+    if not hasattr(os, "sched_setaffinity"):  # not Linux: the OS places them
+        yield
+        return
+    mask = os.sched_getaffinity(0)
+    cpus = sorted(mask)
+    os.sched_setaffinity(0, {cpus[worker % len(cpus)]})
+    try:
+        yield
+    finally:
+        os.sched_setaffinity(0, mask)
 
 
 IN_FLIGHT_PER_WORKER = 2  # one running, one queued behind it: a worker never waits on the driver
@@ -500,9 +523,11 @@ def _local_outcomes(tasks, workers: int) -> Iterator[tuple[GroupTask, dict]]:
     """``(task, outcome)`` as tasks finish: in this process (``workers == 1``) or in one
     spawned single-process pool per worker. Each worker runs its own list (see
     :func:`schedule`) and, when that is done, takes tasks from the list with the most work left
-    (:func:`_next_task`). The cost estimates are rough: without stealing, the paper preset's
-    cold pass took 530.9 s where the best packing of its tasks' measured times onto 2 workers
-    was 420.3 s; with it, 406.9 s against 394.6 s (``benchmarks/sweep.py``, 2026-12-14)."""
+    (:func:`_next_task`). Worker ``w`` runs on one CPU, the ``w``-th of this process's (in
+    turn, if there are more workers than CPUs). The cost estimates are rough: without
+    stealing, the paper preset's cold pass took 530.9 s where the best packing of its tasks'
+    measured times onto 2 workers was 420.3 s; with it, 406.9 s against 394.6 s
+    (``benchmarks/sweep.py``, 2026-12-14)."""
     if workers == 1:
         for task in tasks:
             yield task, attempt_task(task)
@@ -537,7 +562,8 @@ def _local_outcomes(tasks, workers: int) -> Iterator[tuple[GroupTask, dict]]:
     try:
         with _worker_environment():  # a pool starts its process at its first submit
             for worker in range(len(pools)):
-                feed(worker)
+                with _on_one_cpu(worker):
+                    feed(worker)
         while running:
             done, _ = concurrent.futures.wait(
                 running, return_when=concurrent.futures.FIRST_COMPLETED
