@@ -11,14 +11,14 @@ Four measurements, in one run of this script, on this machine:
    **warm** with the cache the cold pass filled (and a fresh store); for each, wall time
    (compilation included), runs per second, the discriminators' total training FLOPs (rows x
    steps x FLOPs per row, from every run's history) and the GFLOP/s that makes;
-3. compile seconds per program set: in one fresh single-threaded process without the cache,
+3. compile seconds per program set: in one fresh process on one CPU, without the cache,
    one run of each distinct compiled program set of the grid (``GroupTask.program``: one per
    environment for GAIL, one for BC), with JAX's own monitoring events: backend compilation
    (``/jax/core/compile/backend_compile_duration``) and tracing + lowering, per jitted
    function;
 4. lockstep vs one-after-another on the same configurations: ``--compare`` tasks of the grid
    (by default the heaviest and the lightest GAIL groups) run once as a lockstep group and once
-   as single runs (``lockstep=False``), in one single-threaded worker, compiled code excluded
+   as single runs (``lockstep=False``), in one worker on one CPU, compiled code excluded
    on both sides (each side is warmed up first).
 
     python benchmarks/sweep.py                       # the paper preset's GAIL + BC, all CPUs
@@ -370,17 +370,25 @@ def main(argv=None) -> int:
         return 0
 
     from gailjax.provenance import machine_info
-    from gailjax.sweep.runner import WORKER_XLA_FLAGS, _worker_init, plan
+    from gailjax.sweep.runner import WORKER_XLA_FLAGS, _on_one_cpu, _worker_init, plan
 
     specs, settings = select_specs(args)
     context = multiprocessing.get_context("spawn")
     print(f"grid: {len(specs)} runs ({sum(s.algorithm == 'gail' for s in specs)} GAIL)")
 
-    # 1. the 32-wide matmul ceiling, every worker at once
-    with concurrent.futures.ProcessPoolExecutor(
-        args.workers, mp_context=context, initializer=_worker_init, initargs=(os.getpid(),)
-    ) as pool:
-        per_worker = list(pool.map(matmul_gflops, [2.0] * args.workers))
+    # 1. the 32-wide matmul ceiling, every worker at once, each on its own CPU as the grid's
+    pools, measuring = [], []
+    for worker in range(args.workers):
+        pools.append(
+            concurrent.futures.ProcessPoolExecutor(
+                1, mp_context=context, initializer=_worker_init, initargs=(os.getpid(),)
+            )
+        )
+        with _on_one_cpu(worker):  # a pool starts its process at its first submit
+            measuring.append(pools[-1].submit(matmul_gflops, 2.0))
+    per_worker = [f.result() for f in measuring]
+    for pool in pools:
+        pool.shutdown()
     ceiling = sum(per_worker)
     print(f"32-wide matmul ceiling: {ceiling:.1f} GFLOP/s ({args.workers} workers)", flush=True)
 
@@ -437,7 +445,8 @@ def main(argv=None) -> int:
             one_each.setdefault(t.program, dataclasses.replace(t, specs=t.specs[:1]))
         env = {**os.environ, "GAILJAX_NO_CACHE": "1", "XLA_FLAGS": WORKER_XLA_FLAGS}
         env.pop("GAILJAX_CACHE_DIR", None)
-        profiles = _child("profile", [t.to_dict() for t in one_each.values()], env)
+        with _on_one_cpu(0):  # the child starts on one CPU, as a sweep worker
+            profiles = _child("profile", [t.to_dict() for t in one_each.values()], env)
         for p in profiles:
             top = ", ".join(
                 f"{name} {sum(v.values()):.1f}" for name, v in list(p["functions"].items())[:4]
@@ -454,9 +463,12 @@ def main(argv=None) -> int:
     tasks = [t for t in tasks_all if t.algorithm == "gail"]
     chosen = [tasks[0], tasks[-1]][: args.compare] if tasks else []
     chosen = list({t.key: t for t in chosen}.values())
-    with concurrent.futures.ProcessPoolExecutor(
-        1, mp_context=context, initializer=_worker_init, initargs=(os.getpid(),)
-    ) as pool:
+    with (
+        concurrent.futures.ProcessPoolExecutor(
+            1, mp_context=context, initializer=_worker_init, initargs=(os.getpid(),)
+        ) as pool,
+        _on_one_cpu(0),
+    ):  # its process starts at the first submit, on one CPU
         for task in chosen:
             lock = pool.submit(timed_task, task.to_dict(), True).result()
             seq = pool.submit(timed_task, task.to_dict(), False).result()

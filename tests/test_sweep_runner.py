@@ -180,11 +180,51 @@ def test_workers_start_with_the_worker_xla_flags_and_the_driver_keeps_its_enviro
         assert future.result() == WORKER_XLA_FLAGS
 
 
-@pytest.mark.skipif(
+ONE_CPU_EACH = pytest.mark.skipif(
     not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2,
     reason="needs Linux CPU masks and at least 2 CPUs",
 )
-def test_each_worker_process_starts_on_its_own_cpu_and_the_driver_keeps_its_cpus():
+
+
+@ONE_CPU_EACH
+def test_each_sweep_worker_starts_on_its_own_cpu_and_the_driver_keeps_its_cpus(monkeypatch):
+    import concurrent.futures
+
+    from gailjax.sweep import runner
+
+    starts = []  # the driver thread's CPU mask when each worker's process would start
+
+    class Recording:
+        """A worker pool that records the mask at its first submit (when a real pool starts
+        its process, which inherits that mask) and finishes every task at once."""
+
+        def __init__(self, *args, **kwargs):
+            self.started = False
+
+        def submit(self, fn, *args):
+            if not self.started:
+                starts.append(os.sched_getaffinity(0))
+                self.started = True
+            done = concurrent.futures.Future()
+            done.set_result({"rows": []})
+            return done
+
+        def shutdown(self, cancel_futures=False):
+            pass
+
+    monkeypatch.setattr(runner.concurrent.futures, "ProcessPoolExecutor", Recording)
+    before = os.sched_getaffinity(0)
+    cpus = sorted(before)
+    tasks = plan(paper_grid(envs=("MountainCar-v0",), depths=(1, 2, 3)), n_eval_episodes=5)
+    workers = len(cpus) + 1  # one more than the CPUs: the first CPU again
+    outcomes = list(runner._local_outcomes(tasks, workers))
+    assert sorted(t.key for t, _ in outcomes) == sorted(t.key for t in tasks)
+    assert starts == [{c} for c in cpus] + [{cpus[0]}]
+    assert os.sched_getaffinity(0) == before
+
+
+@ONE_CPU_EACH
+def test_a_process_started_on_one_cpu_keeps_that_cpu():
     import concurrent.futures
     import multiprocessing
 
@@ -193,11 +233,9 @@ def test_each_worker_process_starts_on_its_own_cpu_and_the_driver_keeps_its_cpus
     before = os.sched_getaffinity(0)
     cpus = sorted(before)
     context = multiprocessing.get_context("spawn")
-    seen = []
-    for worker in range(len(cpus) + 1):  # one more than the CPUs: the first CPU again
-        with concurrent.futures.ProcessPoolExecutor(1, mp_context=context) as pool:
-            with _on_one_cpu(worker):  # the pool starts its process at this first submit
-                future = pool.submit(os.sched_getaffinity, 0)
-            assert os.sched_getaffinity(0) == before
-            seen.append(future.result())
-    assert seen == [{c} for c in cpus] + [{cpus[0]}]
+    with concurrent.futures.ProcessPoolExecutor(1, mp_context=context) as pool:
+        with _on_one_cpu(1):  # the pool starts its process at this first submit
+            future = pool.submit(os.sched_getaffinity, 0)
+        assert os.sched_getaffinity(0) == before
+        assert future.result() == {cpus[1]}
+        assert pool.submit(os.sched_getaffinity, 0).result() == {cpus[1]}  # still, later

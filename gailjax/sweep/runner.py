@@ -491,8 +491,10 @@ def _on_one_cpu(worker: int):
     XLA's CPU runtime sizes its thread pool by the CPUs a process may use, and no flag
     confines it (``WORKER_XLA_FLAGS`` alone left a worker at 1.86 CPU seconds per second).
     Unpinned, each of N workers runs N threads on N cores. On this 2-core machine the
-    pinned workers ran ``benchmarks/sweep.py --quick`` 13% faster cold and 6% warm
-    (2 alternated pairs, 2026-12-17), with identical rows."""
+    pinned workers ran ``benchmarks/sweep.py --quick`` 13% faster cold and 7% warm
+    (2 alternated pairs, 2026-12-17), with identical rows. Threads this thread starts inside
+    the block (the pool's manager and queue feeder threads) keep the one CPU for their lives;
+    they only wait on pipes."""
     if not hasattr(os, "sched_setaffinity"):  # not Linux: the OS places them
         yield
         return
