@@ -152,8 +152,8 @@ def main(argv=None) -> int:
 
 
 def _describe_ops(hlo: str) -> dict[str, str]:
-    """Each instruction of a compiled HLO module's text -> its result shape and what it
-    computes (for a fusion, the root of its fused computation)."""
+    """Each instruction of a compiled HLO module's text -> its result shape and its operation
+    (for a fusion, the root operation of its fused computation)."""
     import re
 
     roots, instructions = {}, {}
@@ -163,16 +163,14 @@ def _describe_ops(hlo: str) -> dict[str, str]:
         if head and line.rstrip().endswith("{"):
             computation = head.group(1)
             continue
-        m = re.match(r"^\s*(ROOT )?%([\w.-]+) = (\S+) ([\w-]+)\(([^)]*)\)(.*)", line)
+        m = re.match(r"^\s*(ROOT )?%([\w.-]+) = (\S+) ([\w-]+)\((.*)", line)
         if not m:
             continue
-        root, name, shape, op, operands, rest = m.groups()
+        root, name, shape, op, rest = m.groups()
         called = re.search(r"calls=%([\w.-]+)", rest)
-        operand_shapes = re.findall(r"(\w+\[[\d,]*\])", operands)
-        what = f"{op}({', '.join(operand_shapes)})" if operand_shapes else op
-        instructions[name] = (shape.split("{")[0], what, called.group(1) if called else None)
+        instructions[name] = (shape.split("{")[0], op, called.group(1) if called else None)
         if root and computation:
-            roots[computation] = what
+            roots[computation] = op
     return {
         name: f"{shape} {roots.get(called, what) if called else what}"
         for name, (shape, what, called) in instructions.items()
