@@ -14,6 +14,15 @@ def _stack(items):
     return jax.tree.map(lambda *xs: jnp.stack(xs), *items)
 
 
+@jax.jit
+def _reference_step(state, ex, ex_mask, gx, gx_mask, step_key):
+    """One Adam step on the unchunked full-batch BCE gradient: the reference the chunked
+    trainers must match (jitted: op by op it took longer than the training under test)."""
+    grads = jax.grad(discriminator.bce_loss)(state.params, ex, ex_mask, gx, gx_mask, step_key)
+    updates, _ = discriminator.OPTIMIZER.update(grads, state.opt_state, state.params)
+    return optax.apply_updates(state.params, updates)
+
+
 def test_discriminator_separates_a_separable_case():
     rng = np.random.default_rng(0)
     expert_x = jnp.asarray(rng.normal(2.0, 0.5, size=(300, 3)), jnp.float32)
@@ -50,11 +59,7 @@ def test_discriminator_loss_is_optax_bce_and_chunks_give_the_full_batch_gradient
     # one chunked training step == one Adam step on the full-batch gradient (same dropout masks)
     key = jax.random.key(3)
     new_state, _ = discriminator.train(state, ex, mask, gx, mask, key, steps=1)
-    grads = jax.grad(discriminator.bce_loss)(
-        state.params, ex, mask, gx, mask, jax.random.split(key, 1)[0]
-    )
-    updates, _ = discriminator.OPTIMIZER.update(grads, state.opt_state, state.params)
-    manual = optax.apply_updates(state.params, updates)
+    manual = _reference_step(state, ex, mask, gx, mask, jax.random.split(key, 1)[0])
     for a, b in zip(jax.tree.leaves(new_state.params), jax.tree.leaves(manual), strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
 
@@ -93,11 +98,8 @@ def test_group_training_gives_each_member_its_full_batch_gradient(rows, valid, c
     keys = jax.random.split(jax.random.key(4), n_group)
     group, _ = discriminator.train_group(_stack(states), ex, masks, gx, masks, keys, 1, chunk_rows)
     for m in range(n_group):
-        grads = jax.grad(discriminator.bce_loss)(
-            states[m].params, ex[m], masks[m], gx[m], masks[m], jax.random.split(keys[m], 1)[0]
-        )
-        updates, _ = discriminator.OPTIMIZER.update(grads, states[m].opt_state, states[m].params)
-        manual = optax.apply_updates(states[m].params, updates)
+        step_key = jax.random.split(keys[m], 1)[0]
+        manual = _reference_step(states[m], ex[m], masks[m], gx[m], masks[m], step_key)
         got = jax.tree.map(lambda a, m=m: a[m], group.params)
         for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(manual), strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
