@@ -188,6 +188,7 @@ def grid_pass(specs, settings, args, store_dir: Path, engine: str = "local") -> 
         "cache_entries_after": entries,
         "engine": engine,
         "task_seconds": task_seconds(rows),
+        "gail_stopped_early": sum(bool(r["algorithm_config"].get("stopped_early")) for r in rows),
     }
 
 
@@ -288,6 +289,8 @@ def select_specs(args):
     if args.algorithms != "all":
         wanted = set(args.algorithms.split(","))
         specs = [s for s in specs if s.algorithm in wanted]
+    if args.disc_steps:  # the same grid, its discriminators trained for fewer steps
+        settings = {**settings, "gail": {**settings["gail"], "disc_steps": args.disc_steps}}
     return specs, settings
 
 
@@ -341,6 +344,13 @@ def main(argv=None) -> int:
         "--quick",
         action="store_true",
         help="the paper settings on MountainCar-v0, depth 1, run 0 (16 GAIL + 3 BC runs)",
+    )
+    parser.add_argument(
+        "--disc-steps",
+        type=int,
+        default=0,
+        help="override the preset's discriminator steps per epoch (e.g. 1: what the grid costs "
+        "without its discriminators' arithmetic, the rest of the floor); 0: the preset's",
     )
     parser.add_argument(
         "--passes",
@@ -425,6 +435,8 @@ def main(argv=None) -> int:
                     return 1
                 grid = json.loads(run.stdout.strip().splitlines()[-1])
                 grid["fraction_of_ceiling"] = grid["disc_gflops_per_second"] / ceiling
+                # no pass can be faster than its discriminators' arithmetic at the ceiling
+                grid["disc_seconds_at_ceiling"] = grid["disc_tflop"] * 1e3 / ceiling
                 passes[label] = grid
                 print(
                     f"{label}: {grid['runs']} runs ({grid['gail_runs']} GAIL) in "
@@ -499,6 +511,11 @@ def main(argv=None) -> int:
             f"| {name}: discriminator | {grid['disc_tflop']:.2f} TFLOP at "
             f"{grid['disc_gflops_per_second']:.1f} GFLOP/s ({grid['fraction_of_ceiling']:.0%}) |"
         )
+        print(
+            f"| {name}: that arithmetic at the ceiling (a floor) | "
+            f"{grid['disc_seconds_at_ceiling']:.1f} s |"
+        )
+        print(f"| {name}: GAIL runs stopped early | {grid['gail_stopped_early']} |")
         for algorithm, seconds in sorted(grid["worker_seconds_by_algorithm"].items()):
             print(f"| {name}: worker time, {algorithm} | {seconds:.1f} s |")
     print(f"| 32-wide matmul ceiling ({args.workers} workers) | {ceiling:.1f} GFLOP/s |")
