@@ -179,13 +179,10 @@ def test_discriminate_with_cost_adds_the_cost_for_expert_and_generator_states(ca
 
 
 def test_next_state_pairing_really_shifts_the_pairs(cartpole_expert):
-    config = dict(depth=2, epochs=1, disc_steps=5, selection_episodes=4)
-    s = gail(
-        "CartPole-v1", cartpole_expert, GAILConfig(**config, pairing="state"), seed=0
-    ).expert_data
-    n = gail(
-        "CartPole-v1", cartpole_expert, GAILConfig(**config, pairing="next_state"), seed=0
-    ).expert_data
+    # SMALL: the state-paired run shares its compiled programs with the tests above
+    s = gail("CartPole-v1", cartpole_expert, GAILConfig(**SMALL, pairing="state"), seed=0)
+    n = gail("CartPole-v1", cartpole_expert, GAILConfig(**SMALL, pairing="next_state"), seed=0)
+    s, n = s.expert_data, n.expert_data
     # the same expert episode; next_state pairs each action with the state it led to
     np.testing.assert_array_equal(n.states[:-1], s.states[1:])
     np.testing.assert_array_equal(n.actions, s.actions)
@@ -210,7 +207,7 @@ def test_later_epochs_and_runs_compile_nothing(cartpole_expert):
             seed=1,
         )
     assert compiled[0] == 0
-    config = GAILConfig(depth=2, epochs=4, disc_steps=10, selection_episodes=5, **ALL_ON)
+    config = GAILConfig(**SMALL, **ALL_ON)  # compiled by test_same_seed_same_tree, or now
     gail("CartPole-v1", cartpole_expert, config, seed=0)
     with count_compilations() as compiled:
         gail("CartPole-v1", cartpole_expert, config, seed=3)
