@@ -213,17 +213,18 @@ def test_zoo_metadata_is_complete():
 
 
 def test_save_and_load_round_trip(tmp_path):
-    result = dqn.train("MountainCar-v0", TINY, seed=1)
-    path = tmp_path / "mc.msgpack"
-    meta = zoo.save(path, envs.make("MountainCar-v0"), result, TINY, 1)
+    # CartPole-v1 and TINY, as test_dqn_same_seed_same_parameters: the trainer compiles once
+    result = dqn.train("CartPole-v1", TINY, seed=1)
+    path = tmp_path / "cp.msgpack"
+    meta = zoo.save(path, envs.make("CartPole-v1"), result, TINY, 1)
     loaded = zoo.load(path)
-    states = jnp.asarray(np.random.default_rng(0).normal(size=(100, 2)) * [0.5, 0.05], jnp.float32)
+    states = jnp.asarray(np.random.default_rng(0).normal(size=(100, 4)) * 0.1, jnp.float32)
     np.testing.assert_array_equal(
         jax.vmap(loaded.values)(states), jax.vmap(result.expert.values)(states)
     )
     assert (
         meta["evaluation"]["mean"]
-        == metrics.evaluate("MountainCar-v0", loaded, zoo.EVAL_SEED, 100).mean
+        == metrics.evaluate("CartPole-v1", loaded, zoo.EVAL_SEED, 100).mean
     )
 
 
