@@ -362,8 +362,8 @@ def _batch_on_device(jitted, tree: TreeArrays, batch: np.ndarray) -> np.ndarray:
     """
     batch = np.ascontiguousarray(batch)
     n = batch.shape[0]
-    skip = _rows_to_alignment(batch)
-    if (batch.ctypes.data + skip * batch.strides[0]) % ALIGN and n >= PIECE_ROWS:
+    skip = _rows_to_alignment(batch) if n >= PIECE_ROWS else 0  # small: copied whole anyway
+    if n >= PIECE_ROWS and (batch.ctypes.data + skip * batch.strides[0]) % ALIGN:
         batch, skip = _aligned_copy(batch), 0
     body = (n - skip) // PIECE_ROWS * PIECE_ROWS if n - skip >= PIECE_ROWS else 0
     skip = skip if body else 0  # a small batch is copied whole into the padded array
@@ -392,9 +392,9 @@ def _aligned_copy(batch: np.ndarray) -> np.ndarray:
 def _rows_to_alignment(batch: np.ndarray) -> int:
     """Rows before the first that starts on an :data:`ALIGN` boundary (0: the first does, or
     none can)."""
-    row = batch.strides[0]
+    row, data = batch.strides[0], batch.ctypes.data
     for k in range(ALIGN):
-        if (batch.ctypes.data + k * row) % ALIGN == 0:
+        if (data + k * row) % ALIGN == 0:
             return k
     return 0
 

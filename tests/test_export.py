@@ -194,13 +194,15 @@ def test_gymnasium_policy_walks_like_predict():
         policy(np.zeros(3))
 
 
-def test_tree_replayed_in_gymnasium_returns_what_gailjax_measures():
-    """A depth-2 tree in gymnasium's own CartPole (float64 physics) against gailjax's evaluation
+# 100 episodes a side in the default run (~18k gymnasium steps, each a call of the policy);
+# 300 with -m slow, for a 1.7x narrower interval
+@pytest.mark.parametrize("n", [100, pytest.param(300, marks=pytest.mark.slow)])
+def test_tree_replayed_in_gymnasium_returns_what_gailjax_measures(n):
+    """A depth-1 tree in gymnasium's own CartPole (float64 physics) against gailjax's evaluation
     in gymnax (float32): the mean returns agree within their 99.9% interval."""
     spec = gj.make("CartPole-v1")
     data = rollout.to_dataset(rollout.rollout(spec, policies.controller(spec.name), 1, 5))
     tree = trees.fit(data.states, data.actions, max_depth=1, ccp_alpha=0.0)
-    n = 300
     ours = np.asarray(rollout.rollout(spec, trees.as_policy(tree), 2, n).returns)
     policy = gj.to_gymnasium_policy(tree)
     env = gymnasium.make("CartPole-v1")
