@@ -384,14 +384,22 @@ class EpochKeys(NamedTuple):
 
 
 def epoch_keys(keys, epoch: int) -> EpochKeys:
-    def stack(make):
-        return jnp.stack([jax.random.fold_in(make(k), epoch) for k in keys])
+    """Epoch ``epoch``'s keys of every member (``keys``: each member's
+    :class:`~gailjax.protocol.AlgorithmKeys`), in one jitted call: op by op, its 8 fold-ins per
+    member took a fifth of a compiled paper task's time."""
+    names = ("selection", "training", "algorithm")
+    selection, training, algorithm = (jnp.stack([getattr(k, n) for k in keys]) for n in names)
+    return _epoch_keys(selection, training, algorithm, jnp.int32(epoch))
 
+
+@jax.jit
+def _epoch_keys(selection, training, algorithm, epoch) -> EpochKeys:
+    fold = jax.vmap(jax.random.fold_in, in_axes=(0, None))
     return EpochKeys(
-        selection=stack(lambda k: k.selection),
-        generator=stack(lambda k: jax.random.fold_in(k.training, 0)),
-        aggregate=stack(lambda k: jax.random.fold_in(k.training, 1)),
-        internal=stack(lambda k: jax.random.fold_in(k.algorithm, 2)),
+        selection=fold(selection, epoch),
+        generator=fold(fold(training, 0), epoch),
+        aggregate=fold(fold(training, 1), epoch),
+        internal=fold(fold(algorithm, 2), epoch),
     )
 
 
