@@ -7,12 +7,13 @@ For each command (``--commands``: ``default`` is the README's ``gailjax extract`
 * **cold** and **warm** wall time of ``python -m gailjax ...`` in fresh processes (the first
   with the cache empty, then ``--repeats`` with the cache it filled; the median is printed);
 * in one more fresh process with the warm cache, the parts: Python's own start, importing the
-  dependencies gailjax is built on (jax, scikit-learn, gymnax, flax, optax), importing gailjax's
-  command line, the command's first call (with JAX's monitoring events: tracing, lowering,
-  backend compilation and loads from the cache), the same command called again in that process
-  (nothing left to trace or compile: the run's own work, host and device), and the time from
-  the end of the command to the end of the process, with the usual interpreter exit and with
-  the command's own (``gailjax.cli.console``, which skips the teardown).
+  dependencies gailjax is built on (jax, scikit-learn, gymnax as ``gailjax._gymnax`` imports it,
+  flax, optax), importing gailjax's command line, the command's first call (with JAX's
+  monitoring events: tracing, lowering, backend compilation and loads from the cache), the same
+  command called again in that process (nothing left to trace or compile: the run's own work,
+  host and device), and the time from the end of the command to the end of the process, with the
+  usual interpreter exit and with the command's own (``gailjax.cli.console``, which skips the
+  teardown).
 
 The floor printed is Python's start + the dependencies' imports + the second call: what any
 run of the same work pays on this machine even if nothing were traced, lowered, compiled or
@@ -43,7 +44,11 @@ PROBE = r"""
 import collections, json, os, sys, time
 argv, folder, exit_kind = json.loads(sys.argv[1]), sys.argv[2], sys.argv[3]
 t0 = time.perf_counter()
-import jax, sklearn.tree, gymnax, flax.linen, optax
+import jax, sklearn.tree, flax.linen, optax
+try:  # gymnax as gailjax imports it: without its renderers' plotting libraries
+    import gailjax._gymnax
+except ImportError:  # a baseline from before gailjax._gymnax
+    import gymnax
 t1 = time.perf_counter()
 from jax import monitoring
 events = collections.Counter()

@@ -21,13 +21,12 @@ from __future__ import annotations
 import functools
 from typing import Any
 
-import gymnax
 import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
-from gymnax.environments.classic_control import continuous_mountain_car
 
+from gailjax._gymnax import continuous_mountain_car, gymnax
 from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.settings import ALL_ENV_NAMES as ALL_ENV_NAMES
 from gailjax.settings import CONTINUOUS_ENV_NAMES as CONTINUOUS_ENV_NAMES

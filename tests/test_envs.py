@@ -1,5 +1,8 @@
 """gailjax.envs: the registry, and parity of the gymnax dynamics with gymnasium's."""
 
+import subprocess
+import sys
+
 import gymnasium
 import gymnax
 import jax
@@ -152,3 +155,26 @@ def test_episode_returns_agree_statistically(name, n_ref):
     assert abs(ours.mean() - ref_returns.mean()) <= 4 * se + 1e-9, (ours.mean(), ref_returns.mean())
     # the step limits agree too
     assert ours.max() <= envs.make(name).max_steps
+
+
+def test_gymnax_imports_without_its_renderers_libraries():
+    """gailjax imports gymnax without matplotlib.pyplot or seaborn (issue 14: ~0.7 s of every
+    start); a gymnax renderer still draws, and a later import of either is the real module."""
+    code = """
+import sys
+import gailjax.envs
+print(sorted(m for m in ("matplotlib.pyplot", "seaborn") if m in sys.modules))
+import jax, matplotlib
+matplotlib.use("Agg")
+import gymnax
+env, params = gymnax.make("Catch-bsuite")
+_, state = env.reset(jax.random.key(0), params)
+fig, _ = env.render(state, params)
+import matplotlib.pyplot as plt, seaborn
+print(type(fig).__name__, type(plt).__name__, type(seaborn).__name__, len(seaborn.color_palette()))
+"""
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120
+    ).stdout.split("\n")
+    assert out[0] == "[]"
+    assert out[1] == "Figure module module 10"
