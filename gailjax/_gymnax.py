@@ -26,6 +26,8 @@ class _Deferred(types.ModuleType):
     """A module that imports ``name`` on its first attribute read and forwards reads to it."""
 
     def __getattr__(self, attr: str):
+        if sys.modules.get(self.__name__) is self:  # read while gymnax is still importing
+            del sys.modules[self.__name__]
         return getattr(importlib.import_module(self.__name__), attr)
 
 

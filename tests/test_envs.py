@@ -178,3 +178,22 @@ print(type(fig).__name__, type(plt).__name__, type(seaborn).__name__, len(seabor
     ).stdout.split("\n")
     assert out[0] == "[]"
     assert out[1] == "Figure module module 10"
+
+
+def test_a_deferred_module_read_during_the_import_window(tmp_path, monkeypatch):
+    """A stand-in whose attribute is read while it still stands in sys.modules imports the
+    real module (no recursion), as it does once the window has closed."""
+    from gailjax._gymnax import _deferred
+
+    (tmp_path / "gj_probe_module.py").write_text("VALUE = 3\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, "gj_probe_module", raising=False)
+    with _deferred(("gj_probe_module",)):
+        import gj_probe_module as inside
+
+        assert type(inside).__name__ == "_Deferred"
+        assert inside.VALUE == 3
+    assert type(sys.modules["gj_probe_module"]).__name__ == "module"
+    with _deferred(("gj_probe_other",)):
+        pass
+    assert "gj_probe_other" not in sys.modules
