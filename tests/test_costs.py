@@ -45,3 +45,22 @@ def test_cost_formulas_by_hand():
     assert float(costs.action_cost(expert, jnp.array([-1.0, 0.0]), "paper_code")) == pytest.approx(
         5 / 10
     )
+
+
+def test_costs_of_the_rows_in_use_only():
+    """c(s) of a buffer's first n rows (in whole chunks) equals action_costs there and is 0
+    past them, per member under vmap."""
+    expert = policies.expert_from_function(
+        lambda o: jnp.array([1.0, 3.0, 6.0]) * o[0] + o[1] ** 2, obs_dim=2, n_actions=3
+    )
+    chunk = costs.COST_CHUNK_ROWS
+    states = jnp.asarray(np.random.default_rng(0).normal(size=(3, 2 * chunk + 7, 2)), jnp.float32)
+    n = jnp.array([0, chunk + 1, 2 * chunk + 7])
+    got = np.asarray(jax.jit(jax.vmap(costs.action_costs_of_rows))(expert, states, n))
+    full = np.asarray(jax.vmap(lambda s: costs.action_costs(expert, s))(states))
+    assert not got[0].any()  # no rows in use: no chunk computed
+    # (equal to float32 rounding: jitted and fused, against op by op)
+    np.testing.assert_allclose(got[1, : 2 * chunk], full[1, : 2 * chunk], rtol=1e-6)  # 2 chunks
+    assert not got[1, 2 * chunk :].any()
+    np.testing.assert_allclose(got[2], full[2], rtol=1e-6)  # the last, partial chunk too
+    assert full[1, 2 * chunk :].all()  # the zeros above are not the costs themselves

@@ -305,7 +305,7 @@ def test_acceptance_follows_the_discriminator(cartpole_expert):
             "bias": jnp.full_like(last["bias"], bias),
         }
         _, _, keep, info = gail_module.accept(
-            cartpole_expert, forced, data, gen, jax.random.key(2), flags.sample_with_cost, spec
+            forced, data, gen, jax.random.key(2), flags.sample_with_cost, spec
         )
         return int(keep.sum()), float(info["mean_p_expert"])
 

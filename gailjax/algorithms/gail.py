@@ -456,12 +456,14 @@ def _tree_returns(env, arrays, keys, n_episodes: int):
 tree_returns = jax.jit(_tree_returns, static_argnames=("n_episodes",))
 
 
-def discriminator_inputs(expert, states, actions, with_cost, spec: GroupSpec, box=None):
+def discriminator_inputs(expert, states, actions, with_cost, spec: GroupSpec, box=None, costs=None):
     """Discriminator inputs ``[s, a, c]``, the action as its integer index, or (continuous
     actions ``[N, action_dim]``, ``box = (low, high)`` the action box) each dimension scaled
-    to [-1, 1] by the box; ``c = c(s)`` where ``with_cost`` (a traced bool), else 0."""
+    to [-1, 1] by the box; ``c = c(s)`` where ``with_cost`` (a traced bool), else 0. ``costs``:
+    c(s) of the rows if already computed (:func:`generate` computes them once, for the rows in
+    use)."""
     if spec.any_cost:
-        c = costs_lib.action_costs(expert, states, spec.cost)
+        c = costs_lib.action_costs(expert, states, spec.cost) if costs is None else costs
         cost = jnp.where(with_cost, c, 0.0)
     else:
         cost = jnp.zeros(states.shape[0], jnp.float32)
@@ -518,6 +520,8 @@ class Generated(NamedTuple):
     gen_x: jax.Array  # discriminator inputs of tau_G
     train_rows: jax.Array  # rows the discriminator trains on (valid, past the held-out 20%)
     val_rows: jax.Array  # the held-out first 20% of valid rows (only reported)
+    expert_costs: jax.Array | None  # c(s) of tau_E's valid rows (0 past them); None: no costs
+    gen_costs: jax.Array | None  # c(s) of tau_G's valid rows
 
 
 def generate(env, expert, arrays, data: PairBuffer, key, flags: Flags, spec: GroupSpec):
@@ -529,17 +533,25 @@ def generate(env, expert, arrays, data: PairBuffer, key, flags: Flags, spec: Gro
     gen_states, gen_actions = generator_pairs(env, arrays, data, key, flags.own_generator, spec)
     with_cost = flags.discriminate_with_cost
     box = (env.action_low, env.action_high) if env.continuous else None
+    expert_c = gen_c = None
+    if spec.any_cost:  # once per epoch, for the valid rows only (both sides have n)
+        expert_c = costs_lib.action_costs_of_rows(expert, data.states, n, spec.cost)
+        gen_c = costs_lib.action_costs_of_rows(expert, gen_states, n, spec.cost)
     return Generated(
         states=gen_states,
         actions=gen_actions,
-        expert_x=discriminator_inputs(expert, data.states, data.actions, with_cost, spec, box),
-        gen_x=discriminator_inputs(expert, gen_states, gen_actions, with_cost, spec, box),
+        expert_x=discriminator_inputs(
+            expert, data.states, data.actions, with_cost, spec, box, expert_c
+        ),
+        gen_x=discriminator_inputs(expert, gen_states, gen_actions, with_cost, spec, box, gen_c),
         train_rows=valid & (rows >= n_val),
         val_rows=valid & (rows < n_val),
+        expert_costs=expert_c,
+        gen_costs=gen_c,
     )
 
 
-def accept(expert, params, data, gen: Generated, key, sample_with_cost, spec: GroupSpec):
+def accept(params, data, gen: Generated, key, sample_with_cost, spec: GroupSpec):
     """Step 4 for one member: the pool, cost sampling, and acceptance with probability D(x)."""
     gen_states, gen_actions, expert_x, gen_x, val_rows = (
         gen.states,
@@ -559,9 +571,8 @@ def accept(expert, params, data, gen: Generated, key, sample_with_cost, spec: Gr
     pool_x = jnp.concatenate([expert_x, gen_x])
     pool_valid = jnp.concatenate([valid, valid])
     if spec.any_cost:
-        weights = costs_lib.sampling_weights(
-            costs_lib.action_costs(expert, pool_states, spec.cost), pool_valid
-        )
+        pool_costs = jnp.concatenate([gen.expert_costs, gen.gen_costs])  # valid rows' c(s)
+        weights = costs_lib.sampling_weights(pool_costs, pool_valid)
         draws = costs_lib.draw_with_replacement(key_draw, weights, pool_states.shape[0])
         pool_states = jnp.where(sample_with_cost, pool_states[draws], pool_states)
         pool_actions = jnp.where(sample_with_cost, pool_actions[draws], pool_actions)
@@ -610,7 +621,7 @@ def _select_group(
     )
     disc_state = _where_member(active, trained, disc_state)
     pool_states, pool_actions, keep, info = jax.vmap(
-        lambda p, d, g, k, s: accept(expert, p, d, g, k, s, spec)
+        lambda p, d, g, k, s: accept(p, d, g, k, s, spec)
     )(disc_state.params, data, gen, key_accept, flags.sample_with_cost)
     info = {
         "disc_loss_first": disc_metrics.loss_first,
