@@ -27,6 +27,7 @@ import jax.numpy as jnp
 from gailjax.errors import GailjaxError
 from gailjax.hashing import uniform_at
 from gailjax.policies import ContinuousExpert, Expert, Policy
+from gailjax.rows import over_rows
 from gailjax.settings import COST_FORMULAS
 
 
@@ -54,31 +55,14 @@ def action_costs(expert: Expert, states: jax.Array, formula: str = "viper") -> j
     return jax.vmap(lambda s: action_cost(expert, s, formula))(states)
 
 
-COST_CHUNK_ROWS = 256  # rows per expert call in action_costs_of_rows
-
-
 def action_costs_of_rows(
     expert: Expert, states: jax.Array, n_rows: jax.Array, formula: str = "viper"
 ) -> jax.Array:
     """:func:`action_costs` of the first ``n_rows`` rows of ``states`` ``[N, obs_dim]``
-    (``n_rows`` traced: a buffer's valid rows), in whole chunks of :data:`COST_CHUNK_ROWS`;
+    (``n_rows`` traced: a buffer's valid rows), in whole chunks (:func:`gailjax.rows.over_rows`);
     the rows past those chunks get 0. The expert's network runs on the rows in use, not on the
-    whole buffer (a GAIL buffer holds ~4x the pairs it uses, and c(s) was most of an epoch's
-    time without the discriminator's arithmetic). Each chunk's rows are those of the same
-    chunk of ``states`` padded to whole chunks, whatever ``N``."""
-    total = states.shape[0]
-    padded_total = -(-total // COST_CHUNK_ROWS) * COST_CHUNK_ROWS
-    padded = jnp.pad(states, [(0, padded_total - total), (0, 0)])
-    n_chunks = (jnp.clip(n_rows, 0, total) + COST_CHUNK_ROWS - 1) // COST_CHUNK_ROWS
-
-    def chunk(i, out):
-        start = i * COST_CHUNK_ROWS
-        rows = jax.lax.dynamic_slice_in_dim(padded, start, COST_CHUNK_ROWS)
-        c = action_costs(expert, rows, formula).astype(out.dtype)
-        return jax.lax.dynamic_update_slice_in_dim(out, c, start, 0)
-
-    out = jax.lax.fori_loop(0, n_chunks, chunk, jnp.zeros(padded_total, jnp.float32))
-    return out[:total]
+    whole buffer."""
+    return over_rows(lambda rows: action_costs(expert, rows, formula), states, n_rows)
 
 
 def check_continuous_formula(formula: str) -> str:

@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import optax
 
 from gailjax.hashing import hash_bits
+from gailjax.rows import over_rows, rows_in_use
 
 LEARNING_RATE = 1e-3
 
@@ -273,8 +274,10 @@ def train_group(
 
     step_keys = jax.vmap(lambda k: jax.random.split(k, steps), out_axes=1)(key)  # [steps, G]
     (params, opt_state), losses = jax.lax.scan(step, (state.params, state.opt_state), step_keys)
-    p_e = jax.vmap(prob_expert)(params, expert_x)
-    p_g = jax.vmap(prob_expert)(params, gen_x)
+    # D on each member's rows in use only (0 past them, where the masks are 0 too)
+    in_use = jax.vmap(rows_in_use)(expert_w, gen_w)
+    p_e = jax.vmap(prob_expert_of_rows)(params, expert_x, in_use)
+    p_g = jax.vmap(prob_expert_of_rows)(params, gen_x, in_use)
     correct = jnp.sum((p_e > 0.5) * expert_w, 1) / n_e + jnp.sum((p_g < 0.5) * gen_w, 1) / n_g
     metrics = DiscMetrics(loss_first=losses[0], loss_last=losses[-1], accuracy=correct / 2)
     return DiscState(params, opt_state), metrics
@@ -290,3 +293,9 @@ def flops_per_row_step(input_dim: int, hidden: int = 32) -> int:
 def prob_expert(params, x: jax.Array) -> jax.Array:
     """``D(x)``: the probability that each row is expert data (dropout off)."""
     return jax.nn.sigmoid(NET.apply(params, x))
+
+
+def prob_expert_of_rows(params, x: jax.Array, n_rows: jax.Array) -> jax.Array:
+    """:func:`prob_expert` of the first ``n_rows`` rows of ``x`` (traced), 0 past them
+    (:func:`gailjax.rows.over_rows`): a buffer's rows in use, not the whole buffer."""
+    return over_rows(lambda rows: prob_expert(params, rows), x, n_rows)

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gailjax import costs, policies
+from gailjax import costs, policies, rows
 
 
 def test_sample_with_cost_draws_with_replacement_proportional_to_cost():
@@ -53,7 +53,7 @@ def test_costs_of_the_rows_in_use_only():
     expert = policies.expert_from_function(
         lambda o: jnp.array([1.0, 3.0, 6.0]) * o[0] + o[1] ** 2, obs_dim=2, n_actions=3
     )
-    chunk = costs.COST_CHUNK_ROWS
+    chunk = rows.ROW_CHUNK
     states = jnp.asarray(np.random.default_rng(0).normal(size=(3, 2 * chunk + 7, 2)), jnp.float32)
     n = jnp.array([0, chunk + 1, 2 * chunk + 7])
     got = np.asarray(jax.jit(jax.vmap(costs.action_costs_of_rows))(expert, states, n))

@@ -103,3 +103,20 @@ def test_group_training_gives_each_member_its_full_batch_gradient(rows, valid, c
         got = jax.tree.map(lambda a, m=m: a[m], group.params)
         for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(manual), strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
+
+
+def test_d_of_the_rows_in_use_only():
+    """D on a buffer's rows in use equals prob_expert there, is 0 past them, and the rows in
+    use of masks with gaps end at the last marked row."""
+    from gailjax import rows
+
+    params = discriminator.init(jax.random.key(0), 6).params
+    x = jax.random.normal(jax.random.key(1), (2 * rows.ROW_CHUNK + 9, 6))
+    mask = jnp.zeros(x.shape[0], bool).at[jnp.array([3, rows.ROW_CHUNK + 4])].set(True)
+    n = rows.rows_in_use(mask, jnp.zeros_like(mask))
+    assert int(n) == rows.ROW_CHUNK + 5
+    assert int(rows.rows_in_use(jnp.zeros_like(mask))) == 0
+    got = np.asarray(jax.jit(discriminator.prob_expert_of_rows)(params, x, n))
+    full = np.asarray(jax.jit(discriminator.prob_expert)(params, x))
+    np.testing.assert_allclose(got[: 2 * rows.ROW_CHUNK], full[: 2 * rows.ROW_CHUNK], rtol=1e-6)
+    assert not got[2 * rows.ROW_CHUNK :].any() and full[2 * rows.ROW_CHUNK :].all()

@@ -552,23 +552,21 @@ def generate(env, expert, arrays, data: PairBuffer, key, flags: Flags, spec: Gro
 
 
 def accept(params, data, gen: Generated, key, sample_with_cost, spec: GroupSpec):
-    """Step 4 for one member: the pool, cost sampling, and acceptance with probability D(x)."""
-    gen_states, gen_actions, expert_x, gen_x, val_rows = (
-        gen.states,
-        gen.actions,
-        gen.expert_x,
-        gen.gen_x,
-        gen.val_rows,
-    )
+    """Step 4 for one member: the pool, cost sampling, and acceptance with probability D(x).
+
+    D and c(s) are computed once, on the valid rows of tau_E and tau_G; a drawn pool row
+    takes the values of the row it was drawn from."""
     key_draw, key_expert, key_gen, key_drawn = jax.random.split(key, 4)
     n = data.count
     rows = jnp.arange(data.capacity)
     valid = rows < n
+    p_e = disc.prob_expert_of_rows(params, gen.expert_x, n)
+    p_g = disc.prob_expert_of_rows(params, gen.gen_x, n)
     # acceptance coins by row (counter-based): the same for a run in any buffer size
     coins = jnp.concatenate([uniform_at(key_expert, rows), uniform_at(key_gen, rows)])
-    pool_states = jnp.concatenate([data.states, gen_states])
-    pool_actions = jnp.concatenate([data.actions, gen_actions])
-    pool_x = jnp.concatenate([expert_x, gen_x])
+    pool_states = jnp.concatenate([data.states, gen.states])
+    pool_actions = jnp.concatenate([data.actions, gen.actions])
+    p_expert = jnp.concatenate([p_e, p_g])
     pool_valid = jnp.concatenate([valid, valid])
     if spec.any_cost:
         pool_costs = jnp.concatenate([gen.expert_costs, gen.gen_costs])  # valid rows' c(s)
@@ -576,16 +574,13 @@ def accept(params, data, gen: Generated, key, sample_with_cost, spec: GroupSpec)
         draws = costs_lib.draw_with_replacement(key_draw, weights, pool_states.shape[0])
         pool_states = jnp.where(sample_with_cost, pool_states[draws], pool_states)
         pool_actions = jnp.where(sample_with_cost, pool_actions[draws], pool_actions)
-        pool_x = jnp.where(sample_with_cost, pool_x[draws], pool_x)
+        p_expert = jnp.where(sample_with_cost, p_expert[draws], p_expert)
         draw_index = jnp.arange(pool_states.shape[0])
         pool_valid = jnp.where(sample_with_cost, draw_index < 2 * n, pool_valid)  # 2N draws
         coins = jnp.where(sample_with_cost, uniform_at(key_drawn, draw_index), coins)
-    p_expert = disc.prob_expert(params, pool_x)
     keep = pool_valid & (coins < p_expert)
 
-    p_e = disc.prob_expert(params, expert_x)
-    p_g = disc.prob_expert(params, gen_x)
-    w = val_rows.astype(jnp.float32)
+    w = gen.val_rows.astype(jnp.float32)
     correct = jnp.sum(w * (p_e > 0.5)) + jnp.sum(w * (p_g < 0.5))
     info = {
         "disc_heldout_accuracy": correct / jnp.maximum(2 * w.sum(), 1.0),
