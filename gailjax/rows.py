@@ -15,24 +15,30 @@ import jax.numpy as jnp
 ROW_CHUNK = 256  # rows per call of the function
 
 
-def over_rows(fn, rows: jax.Array, n_rows: jax.Array, chunk: int = ROW_CHUNK) -> jax.Array:
+def over_rows(
+    fn,
+    rows: jax.Array,
+    n_rows: jax.Array,
+    out_shape: tuple[int, ...] = (),
+    dtype=jnp.float32,
+    chunk: int = ROW_CHUNK,
+) -> jax.Array:
     """``fn`` of the first ``n_rows`` rows of ``rows`` ``[N, ...]``, in whole chunks of
     ``chunk`` rows; 0 for the rows past those chunks. ``fn`` maps ``[chunk, ...]`` rows to
-    ``[chunk, ...]`` outputs, row by row; ``n_rows`` may be traced (and batched under vmap).
-    A chunk's rows are those of the same chunk of ``rows`` padded to whole chunks, whatever
-    ``N``; jittable."""
+    ``[chunk, *out_shape]`` values of ``dtype``, row by row (given, so that ``fn`` is traced
+    once); ``n_rows`` may be traced (and batched under vmap). A chunk's rows are those of the
+    same chunk of ``rows`` padded to whole chunks, whatever ``N``; jittable."""
     total = rows.shape[0]
     padded_total = -(-total // chunk) * chunk
     padded = jnp.pad(rows, [(0, padded_total - total)] + [(0, 0)] * (rows.ndim - 1))
     n_chunks = (jnp.clip(n_rows, 0, total) + chunk - 1) // chunk
-    out_shape = jax.eval_shape(fn, jax.ShapeDtypeStruct((chunk,) + rows.shape[1:], rows.dtype))
 
     def one_chunk(i, out):
         start = i * chunk
-        values = fn(jax.lax.dynamic_slice_in_dim(padded, start, chunk))
+        values = fn(jax.lax.dynamic_slice_in_dim(padded, start, chunk)).astype(dtype)
         return jax.lax.dynamic_update_slice_in_dim(out, values, start, 0)
 
-    out0 = jnp.zeros((padded_total,) + out_shape.shape[1:], out_shape.dtype)
+    out0 = jnp.zeros((padded_total, *out_shape), dtype)
     return jax.lax.fori_loop(0, n_chunks, one_chunk, out0)[:total]
 
 
