@@ -1,7 +1,7 @@
 """A row-wise function over the rows a fixed-size buffer uses, not over the whole buffer.
 
 GAIL's buffers have a fixed capacity (nothing recompiles as the data grows) and use a prefix
-of it: in the paper grid ~850-1350 of 5500 rows in CartPole-v1's early epochs. A function of
+of it: 837-1336 of 5500 rows in a paper-grid CartPole-v1 task's last epoch. A function of
 each row (the expert's action costs, the discriminator's output) computed on the whole buffer
 costs ~4x what the rows in use need. :func:`over_rows` computes it chunk by chunk, for as many
 chunks as the rows in use fill (a traced trip count: no recompilation), and leaves 0 past them.
