@@ -118,8 +118,9 @@ def test_access_to_expert_adds_exactly_the_visited_states_labelled_by_the_expert
 
 
 def test_expert_set_grows_only_with_access_to_expert(cartpole_expert):
+    # SMALL without options, and with all four: the programs of the tests above
     off = gail("CartPole-v1", cartpole_expert, GAILConfig(**SMALL), seed=0)
-    on = gail("CartPole-v1", cartpole_expert, GAILConfig(**SMALL, access_to_expert=True), seed=0)
+    on = gail("CartPole-v1", cartpole_expert, GAILConfig(**SMALL, **ALL_ON), seed=0)
     assert off.n_expert_pairs == 500  # one expert episode of CartPole
     assert on.n_expert_pairs > 500
     sizes = [h["n_expert_pairs"] for h in on.history]
@@ -129,9 +130,11 @@ def test_expert_set_grows_only_with_access_to_expert(cartpole_expert):
 def test_sample_with_cost_pool_is_a_weighted_resample(cartpole_expert):
     env = envs.make("CartPole-v1")
     start = rollout.rollout(env, cartpole_expert, 0, 1)
-    data = rollout.append_pairs(rollout.empty_buffer(1000, 4), start.obs, start.actions, start.mask)
+    # the shapes and program of test_same_seed_same_tree's runs (SMALL, every option compiled
+    # in: 2000 rows), with only sample_with_cost on (which options are on is traced)
+    data = rollout.append_pairs(rollout.empty_buffer(2000, 4), start.obs, start.actions, start.mask)
     tree = trees.compile_tree(
-        trees.fit(np.asarray(start.obs[0]), np.asarray(start.actions[0]), max_depth=2)
+        trees.fit(np.asarray(start.obs[0]), np.asarray(start.actions[0]), max_depth=2), 2
     )
     config = GAILConfig(**SMALL, sample_with_cost=True)
     one = gail_module.stack_members  # a group of one member
@@ -145,7 +148,7 @@ def test_sample_with_cost_pool_is_a_weighted_resample(cartpole_expert):
         jax.random.key(2)[None],
         gail_module.Flags.of([config]),
         jnp.array([True]),
-        gail_module.GroupSpec.of([config], 1000),
+        gail_module.GroupSpec.of([GAILConfig(**SMALL, **ALL_ON)], 2000),
     )
     pool_states, keep = np.asarray(pool_states)[0, :1000], np.asarray(keep)[0]  # the 2N draws
     unique = np.unique(pool_states, axis=0)
@@ -190,22 +193,12 @@ def test_next_state_pairing_really_shifts_the_pairs(cartpole_expert):
 
 
 def test_later_epochs_and_runs_compile_nothing(cartpole_expert):
-    options = dict(
-        own_generator_trajectories=True, sample_with_cost=True, discriminate_with_cost=True
-    )
-    gail(
-        "CartPole-v1",
-        cartpole_expert,
-        GAILConfig(depth=2, epochs=1, disc_steps=10, selection_episodes=5, **options),
-        seed=0,
-    )
+    # epochs are a loop on the host: a run of 1 epoch compiles what one of 6 needs (SMALL
+    # without access_to_expert, whose buffer does not grow with the epochs: the programs of
+    # test_follow_the_leader_returns_the_best_candidate)
+    gail("CartPole-v1", cartpole_expert, GAILConfig(**{**SMALL, "epochs": 1}), seed=0)
     with count_compilations() as compiled:
-        gail(
-            "CartPole-v1",
-            cartpole_expert,
-            GAILConfig(depth=2, epochs=6, disc_steps=10, selection_episodes=5, **options),
-            seed=1,
-        )
+        gail("CartPole-v1", cartpole_expert, GAILConfig(**{**SMALL, "epochs": 6}), seed=1)
     assert compiled[0] == 0
     config = GAILConfig(**SMALL, **ALL_ON)  # compiled by test_same_seed_same_tree, or now
     gail("CartPole-v1", cartpole_expert, config, seed=0)

@@ -147,13 +147,15 @@ def test_sweep_task_through_json_pairs_bc_with_gail_and_measures_no_training_epi
 ):
     from gailjax.sweep import runner
 
+    # GAIL's shapes are the CLI test's above (depth 2, all options, TINY_GAIL, 20 evaluation
+    # episodes): its compiled programs serve this test too
     specs = [
-        RunSpec("gail", "MountainCar-v0", 1, 1, (True, True, True, False)),
+        RunSpec("gail", "MountainCar-v0", 2, 1, (True, True, True, True)),
         *[RunSpec("bc", "MountainCar-v0", 1, 1, replicate=r) for r in range(3)],
     ]
     spy = StartSpy(monkeypatch, runner, "extract_task")
     rows = []
-    for task in plan(specs, n_eval_episodes=5, epochs=2, disc_steps=5):
+    for task in plan(specs, n_eval_episodes=20, epochs=2, disc_steps=5, selection_episodes=3):
         wire = json.loads(json.dumps(task.to_dict()))  # what a distributed engine would carry
         assert GroupTask.from_dict(wire) == task
         spy.phase = "training"
