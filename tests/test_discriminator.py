@@ -80,13 +80,14 @@ def test_dropout_mask_keeps_80_percent_independently():
     np.testing.assert_array_equal(shifted, keep[100:150])  # a row's mask depends on its index only
 
 
-# the default run: one chunk, and two chunks with a tail; -m slow adds one long chunk and its tail
+# chunk plans (long / 256 / 64 rows): 700 rows, 0 / 2 / 2; 3000 rows at 2048, 1 / 1 / 1 past
+# skipped leading rows; -m slow adds 3000 rows at 1024, 1 / 0 / 4 from an unaligned start
 @pytest.mark.parametrize(
     "rows, valid, chunk_rows",
     [
         (700, (0, 600), None),
-        (3000, (700, 1900), 1024),
-        pytest.param(3000, (300, 2600), 2048, marks=pytest.mark.slow),
+        (3000, (300, 2600), 2048),
+        pytest.param(3000, (700, 1900), 1024, marks=pytest.mark.slow),
     ],
 )
 def test_group_training_gives_each_member_its_full_batch_gradient(rows, valid, chunk_rows):

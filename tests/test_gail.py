@@ -20,6 +20,7 @@ ALL_ON = dict(
     discriminate_with_cost=True,
 )
 SMALL = dict(depth=2, epochs=3, disc_steps=25, selection_episodes=8)
+ONE_DEEP = {**SMALL, "depth": 1}
 
 
 @pytest.fixture(scope="module")
@@ -193,12 +194,14 @@ def test_next_state_pairing_really_shifts_the_pairs(cartpole_expert):
 
 
 def test_later_epochs_and_runs_compile_nothing(cartpole_expert):
-    # epochs are a loop on the host: a run of 1 epoch compiles what one of 6 needs (SMALL
-    # without access_to_expert, whose buffer does not grow with the epochs: the programs of
-    # test_follow_the_leader_returns_the_best_candidate)
-    gail("CartPole-v1", cartpole_expert, GAILConfig(**{**SMALL, "epochs": 1}), seed=0)
+    # a run of 1 epoch compiles what one of 6 needs, own rollouts and cost draws included
+    # (no access_to_expert: the buffer does not grow with the epochs); depth 1, so that the
+    # lockstep test's members alone below reuse these programs
+    options = dict(ALL_ON, access_to_expert=False)
+    one_epoch, six = ({**ONE_DEEP, **options, "epochs": n} for n in (1, 6))
+    gail("CartPole-v1", cartpole_expert, GAILConfig(**one_epoch), seed=0)
     with count_compilations() as compiled:
-        gail("CartPole-v1", cartpole_expert, GAILConfig(**{**SMALL, "epochs": 6}), seed=1)
+        gail("CartPole-v1", cartpole_expert, GAILConfig(**six), seed=1)
     assert compiled[0] == 0
     config = GAILConfig(**SMALL, **ALL_ON)  # compiled by test_same_seed_same_tree, or now
     gail("CartPole-v1", cartpole_expert, config, seed=0)
@@ -223,12 +226,12 @@ def test_bad_inputs(cartpole_expert):
 def test_a_lockstep_group_gives_each_member_its_own_run(cartpole_expert):
     # mixed depths and options in one group, in a buffer larger than any member needs (as the
     # sweep gives every GAIL task of an env); each member as if it had run alone (the two
-    # depth-1 members, one cost option each and no rollouts of their own, share one compiled
-    # program set when alone: which options are on is traced)
+    # depth-1 members, their own rollouts and one cost option each, share one compiled program
+    # set when alone, the later-epochs test's: which options are on is traced)
     members = [
-        (GAILConfig(**{**SMALL, "depth": 1}, discriminate_with_cost=True), 0),
+        (GAILConfig(**ONE_DEEP, own_generator_trajectories=True, discriminate_with_cost=True), 0),
         (GAILConfig(**SMALL, **ALL_ON), 1),
-        (GAILConfig(**{**SMALL, "depth": 1}, sample_with_cost=True), 1),
+        (GAILConfig(**ONE_DEEP, own_generator_trajectories=True, sample_with_cost=True), 1),
     ]
     together = gail_module.gail_group("CartPole-v1", cartpole_expert, members, capacity=2600)
     for (config, seed), ex in zip(members, together, strict=True):

@@ -99,9 +99,9 @@ def test_an_idle_worker_takes_the_smallest_task_of_the_busiest_list():
 def test_lockstep_rows_equal_one_by_one_rows(tmp_path):
     specs = [s for s in paper_grid(envs=("MountainCar-v0",), depths=(1,), runs=(0,))]
     access = [s for s in specs if s.algorithm == "gail" and s.options[1]]
-    # a group of 3 (the first run alone first, to resume) + BC; each GAIL run has a cost option,
-    # so the three runs alone share one compiled program set (which options are on is traced)
-    specs = [access[1], access[3], access[2]] + [s for s in specs if s.algorithm == "bc"][:1]
+    # a group of 3 (the first run alone first, to resume) + BC; access[0] has no cost option:
+    # alone it compiles without the cost code, in the group with it switched off
+    specs = [access[1], access[0], access[2]] + [s for s in specs if s.algorithm == "bc"][:1]
     lockstep, single = Store(tmp_path / "lockstep"), Store(tmp_path / "single")
     assert run_grid(specs[:1], lockstep, n_eval_episodes=5, progress=False, **FAST) == 1
     # resumes: only the rest runs, then nothing
