@@ -225,13 +225,14 @@ def test_bad_inputs(cartpole_expert):
 
 def test_a_lockstep_group_gives_each_member_its_own_run(cartpole_expert):
     # mixed depths and options in one group, in a buffer larger than any member needs (as the
-    # sweep gives every GAIL task of an env); each member as if it had run alone (the two
-    # depth-1 members, their own rollouts and one cost option each, share one compiled program
-    # set when alone, the later-epochs test's: which options are on is traced)
+    # sweep gives every GAIL task of an env); each member as if it had run alone, the last one
+    # without the own rollouts and costs that the group compiles in. Alone, each reuses the
+    # programs of a test above (the later-epochs test's, test_same_seed_same_tree's and the
+    # follow-the-leader test's): which options are on is traced
     members = [
         (GAILConfig(**ONE_DEEP, own_generator_trajectories=True, discriminate_with_cost=True), 0),
         (GAILConfig(**SMALL, **ALL_ON), 1),
-        (GAILConfig(**ONE_DEEP, own_generator_trajectories=True, sample_with_cost=True), 1),
+        (GAILConfig(**SMALL), 1),
     ]
     together = gail_module.gail_group("CartPole-v1", cartpole_expert, members, capacity=2600)
     for (config, seed), ex in zip(members, together, strict=True):
