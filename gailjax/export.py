@@ -21,6 +21,8 @@ scikit-learn, see :mod:`gailjax.trees`): a sample goes left iff ``float32(x[f]) 
 from __future__ import annotations
 
 import json
+import keyword
+import string
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -116,16 +118,65 @@ def _short(t32) -> str:
     return f"{float(t32):.6g}"
 
 
-def _comment(text: str) -> str:
-    return " ".join(str(text).split())
-
-
-def _prepared(tree, feature_names, action_names, function_name: str):
+def _prepared(tree, feature_names, action_names, function_name: str, language: str):
     """What every code writer starts from: the arrays, the names and the nested tree."""
     arrays = _arrays(tree)
     features, actions = _names(arrays, feature_names, action_names)
-    _check_identifier(function_name)
+    _check_identifier(function_name, language)
     return arrays, features, actions, _walk(arrays)
+
+
+# Generated code holds names from a results folder, which may be anyone's. A name reaches a
+# writer's output only through that language's one function (_py_text, _c_text) or, in
+# Python, as repr-quoted data; the rest is the writer's own text, numbers and the function
+# name, an identifier checked here.
+
+# what the Python module itself defines or calls: a function of that name would replace it
+_PYTHON_MODULE_NAMES = frozenset({"FEATURE_NAMES", "ACTION_NAMES", "len", "float", "ValueError"})
+_C_KEYWORDS = frozenset(
+    "auto break case char const continue default do double else enum extern float for goto if "
+    "inline int long register restrict return short signed sizeof static struct switch typedef "
+    "union unsigned void volatile while alignas alignof bool constexpr false nullptr "
+    "static_assert thread_local true typeof typeof_unqual asm".split()
+)
+# C files are often built as C++ (Arduino sketches, C++ projects): its keywords are refused too
+_CPP_KEYWORDS = frozenset(
+    "and and_eq bitand bitor catch char8_t char16_t char32_t class compl concept const_cast "
+    "consteval constinit co_await co_return co_yield decltype delete dynamic_cast explicit "
+    "export friend mutable namespace new noexcept not not_eq operator or or_eq private "
+    "protected public reinterpret_cast requires static_cast template this throw try typeid "
+    "typename using virtual wchar_t xor xor_eq".split()
+)
+
+
+def _check_identifier(name: str, language: str) -> None:
+    """``--name`` (``function_name``) is an ASCII identifier that ``language`` ("python" or
+    "c") lets the generated file define: not a keyword, nor a name the language reserves or
+    the file itself uses."""
+    if not (isinstance(name, str) and name.isidentifier() and name.isascii()):
+        raise GailjaxError(
+            f"--name: {name!r} is not a valid function name (an ASCII identifier: letters, "
+            "digits and _, not starting with a digit)"
+        )
+    why = None
+    if language == "python":
+        if keyword.iskeyword(name):
+            why = "a Python keyword"
+        elif name in _PYTHON_MODULE_NAMES:
+            why = f"a name the module uses ({', '.join(sorted(_PYTHON_MODULE_NAMES))})"
+        elif name.startswith("__") and name.endswith("__"):
+            why = "reserved (Python's __special__ names)"
+    else:
+        if name in _C_KEYWORDS:
+            why = "a C keyword"
+        elif name in _CPP_KEYWORDS:
+            why = "a C++ keyword (C files are often compiled as C++)"
+        elif name.startswith("__") or (name[0] == "_" and name[1:2].isupper()):
+            why = "reserved (C reserves names that start with __ or _ and a capital letter)"
+        elif name == "main":
+            why = "reserved (a C program's entry point)"
+    if why:
+        raise GailjaxError(f"--name: {name!r} is {why}; choose another function name")
 
 
 # --- Python ---------------------------------------------------------------------------------
@@ -140,31 +191,33 @@ def to_python(
     function_name: str = "policy",
 ) -> str:
     """A dependency-free Python module defining ``function_name(obs) -> int``."""
-    arrays, features, actions, root = _prepared(tree, feature_names, action_names, function_name)
+    arrays, features, actions, root = _prepared(
+        tree, feature_names, action_names, function_name, "python"
+    )
     used = sorted(_used_features(root))
     body: list[str] = []
 
     def emit(node, depth):
         pad = "    " * depth
         if node[0] == "leaf":
-            body.append(f"{pad}return {node[1]}  # {_comment(actions[node[1]])}")
+            body.append(f"{pad}return {node[1]}  # {_py_text(actions[node[1]])}")
             return
         _, f, t32, left, right = node
         cond = f"x{f} <= {python_threshold(t32)!r}"
-        body.append(f"{pad}if {cond}:  # {_comment(features[f])} <= {_short(t32)}")
+        body.append(f"{pad}if {cond}:  # {_py_text(features[f])} <= {_short(t32)}")
         emit(left, depth + 1)
-        body.append(f"{pad}else:  # {_comment(features[f])} > {_short(t32)}")
+        body.append(f"{pad}else:  # {_py_text(features[f])} > {_short(t32)}")
         emit(right, depth + 1)
 
     emit(root, 1)
-    where = f" for {env_name}" if env_name else ""
+    where = f" for {_py_text(env_name)}" if env_name else ""
     lines = [
         f'"""A decision tree policy{where}, exported by gailjax ({arrays.n_leaves} leaves).',
         "",
         f"{function_name}(obs) -> int takes a sequence of {arrays.n_features} numbers:",
-        *[f"  obs[{i}]: {_comment(name)}" for i, name in enumerate(features)],
+        *[f"  obs[{i}]: {_py_text(name)}" for i, name in enumerate(features)],
         "and returns an action:",
-        *[f"  {a} = {_comment(n)}" for a, n in enumerate(actions)],
+        *[f"  {a} = {_py_text(n)}" for a, n in enumerate(actions)],
         "",
         "It decides exactly as the tree scikit-learn fitted (which compares float32 values):",
         "each threshold below is the largest float64 whose float32 rounding is at most the",
@@ -197,9 +250,15 @@ def _used_features(node) -> set[int]:
     return {node[1]} | _used_features(node[3]) | _used_features(node[4])
 
 
-def _check_identifier(name: str) -> None:
-    if not (isinstance(name, str) and name.isidentifier() and name.isascii()):
-        raise GailjaxError(f"--name: {name!r} is not a valid function name")
+def _py_text(text) -> str:
+    """A name as the Python module's docstring and comments show it: one line of printable
+    characters, with ``?`` for a quote, a backslash or any character that is not printable
+    (control, format, surrogate, separator), and one space for a run of whitespace. The exact
+    names are the module's data, ``FEATURE_NAMES`` and ``ACTION_NAMES`` (repr-quoted)."""
+    return " ".join(
+        "".join(ch if ch.isprintable() and ch not in '"\\' else "?" for ch in word)
+        for word in str(text).split()
+    )
 
 
 # --- C --------------------------------------------------------------------------------------
@@ -226,18 +285,20 @@ def to_c(
     function_name: str = "policy",
 ) -> str:
     """A C99 source file defining ``int function_name(const float *obs)``."""
-    arrays, features, actions, root = _prepared(tree, feature_names, action_names, function_name)
+    arrays, features, actions, root = _prepared(
+        tree, feature_names, action_names, function_name, "c"
+    )
     body: list[str] = []
 
     def emit(node, depth):
         pad = "    " * depth
         if node[0] == "leaf":
-            body.append(f"{pad}return {node[1]}; /* {_c_comment(actions[node[1]])} */")
+            body.append(f"{pad}return {node[1]}; /* {_c_text(actions[node[1]])} */")
             return
         _, f, t32, left, right = node
         body.append(
             f"{pad}if (obs[{f}] <= {c_float_literal(t32)}) {{ "
-            f"/* {_c_comment(features[f])} <= {_short(t32)} */"
+            f"/* {_c_text(features[f])} <= {_short(t32)} */"
         )
         emit(left, depth + 1)
         body.append(f"{pad}}} else {{")
@@ -245,14 +306,14 @@ def to_c(
         body.append(f"{pad}}}")
 
     emit(root, 1)
-    where = f" for {env_name}" if env_name else ""
+    where = f" for {_c_text(env_name)}" if env_name else ""
     lines = [
         f"/* A decision tree policy{where}, exported by gailjax ({arrays.n_leaves} leaves).",
         " *",
         f" * int {function_name}(const float *obs) reads obs[0 .. {arrays.n_features - 1}]:",
-        *[f" *   obs[{i}]: {_c_comment(name)}" for i, name in enumerate(features)],
+        *[f" *   obs[{i}]: {_c_text(name)}" for i, name in enumerate(features)],
         " * and returns an action:",
-        *[f" *   {a} = {_c_comment(n)}" for a, n in enumerate(actions)],
+        *[f" *   {a} = {_c_text(n)}" for a, n in enumerate(actions)],
         " *",
         " * It decides exactly as the tree scikit-learn fitted: the comparisons are in float",
         " * against exact hexadecimal float thresholds. A NaN feature goes to the right child.",
@@ -270,8 +331,20 @@ def to_c(
     return "\n".join(lines) + "\n"
 
 
-def _c_comment(text: str) -> str:
-    return _comment(text).replace("*/", "* /")
+# printable ASCII less "*" and "\\" (no "*/" or "/*" can form, no line splice) and "?" (no
+# trigraph): nothing in a comment made of these can end it or reach the code
+_C_COMMENT_CHARS = frozenset(
+    string.ascii_letters + string.digits + " !\"#$%&'()+,-./:;<=>@[]^_`{|}~"
+)
+
+
+def _c_text(text) -> str:
+    """A name as the C file's comments show it: characters of a whitelist (printable ASCII
+    but ``*``, ``\\`` and ``?``), ``_`` for any other, one space for a run of whitespace."""
+    return " ".join(
+        "".join(ch if ch in _C_COMMENT_CHARS else "_" for ch in word)
+        for word in str(text).split()
+    )
 
 
 # --- JSON -------------------------------------------------------------------------------------

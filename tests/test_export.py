@@ -1,10 +1,13 @@
 """gailjax.export: the tree as Python, C and JSON decides exactly as scikit-learn; the tree back
 in a plain gymnasium loop returns what gailjax's own evaluation says."""
 
+import ast
+import io
 import json
 import re
 import shutil
 import subprocess
+import tokenize
 from pathlib import Path
 
 import gymnasium
@@ -252,3 +255,177 @@ def test_extract_an_sb3_model_then_export_it(tmp_path, capsys):
     assert [from_json(s) for s in states[:50]] == list(tree.predict(states[:50]))
     assert cli.main(["export", str(tmp_path / "nothing")]) == 2
     assert "no such folder or file" in capsys.readouterr().err
+
+
+# --- issue 34: names from a shared results folder are data, never code ---------------------------
+
+X4 = np.random.default_rng(11).normal(size=(300, 4)).astype(np.float32)
+SMALL_TREE = trees.fit(X4, (X4[:, 0] + X4[:, 2] > 0).astype(int) + (X4[:, 1] > 1), max_depth=3)
+PLAIN = (["a", "b", "c", "d"], ["l", "m", "r"])
+
+
+def _results_folder(folder: Path, env, feature_names, action_names) -> Path:
+    folder.mkdir()
+    (folder / "tree.json").write_text(json.dumps(trees.tree_to_json(SMALL_TREE)))
+    results = {"env": env, "feature_names": feature_names, "action_names": action_names}
+    (folder / "results.json").write_text(json.dumps(results))
+    return folder
+
+
+def _hostile(marker: Path) -> list[str]:
+    """Names that end a docstring, a comment or a string and run code (each writes marker)."""
+    run = f'open({str(marker)!r}, "w").close()'
+    return [
+        f'x"""\n{run}\n"""',
+        f'x""";{run};"""',
+        f"x'''\n{run}\n'''",
+        f"x\r{run}\r",
+        f"x\\\n{run}",
+        f"x\n{run}  # \x00\u2028\u0085\ud800",
+        "x */\n#include \"/etc/hostname\"\nint injected(void) { return 1; } /*",
+        "x */ int injected2(void) { return 2; } /* ??/",
+        "\u202e\ufeffx\x1b[2J\\N{",
+    ]
+
+
+def _python_shape(source: str, name: str = "policy") -> str:
+    """The module with its docstring and name data blanked: what runs."""
+    module = ast.parse(source)
+    docstring, features, actions, function = module.body
+    assert isinstance(docstring.value, ast.Constant) and isinstance(docstring.value.value, str)
+    assert [t.id for t in features.targets] == ["FEATURE_NAMES"]
+    assert [t.id for t in actions.targets] == ["ACTION_NAMES"]
+    assert isinstance(function, ast.FunctionDef) and function.name == name
+    for node in (features, actions):
+        assert all(isinstance(e, ast.Constant) for e in node.value.elts)
+        node.value = ast.Constant(None)
+    return ast.dump(ast.Module(body=[function], type_ignores=[]))
+
+
+def test_python_export_of_hostile_names_runs_no_code(tmp_path, capsys):
+    """Issue 34 item 1: names with quotes, newlines, NUL, surrogates... become data."""
+    marker = tmp_path / "ran"
+    hostile = _hostile(marker)
+    plain_source = export.to_python(SMALL_TREE, *PLAIN)
+    # the env name alone went into the docstring as it was: `import policy` ran it
+    folder = _results_folder(tmp_path / "env-only", hostile[0], *PLAIN)
+    assert cli.main(["export", str(folder), "--format", "python"]) == 0, capsys.readouterr()
+    exec(compile((folder / "policy.py").read_text(), "policy.py", "exec"), {})
+    assert not marker.exists()
+    for i, name in enumerate(hostile):
+        features, actions = [name, f"{name}1", "c", "d"], ["l", name, f"r{name}"]
+        folder = _results_folder(tmp_path / f"run{i}", name, features, actions)
+        assert cli.main(["export", str(folder), "--format", "python"]) == 0, capsys.readouterr()
+        source = (folder / "policy.py").read_text(encoding="utf-8")
+        # the same program as for plain names; the names kept exactly, as data
+        assert _python_shape(source) == _python_shape(plain_source)
+        namespace: dict = {}
+        exec(compile(source, "policy.py", "exec"), namespace)
+        assert not marker.exists(), name
+        assert set(namespace) == {"__builtins__", "__doc__", "FEATURE_NAMES", "ACTION_NAMES"} | {
+            "policy"
+        }
+        assert namespace["FEATURE_NAMES"] == tuple(features)
+        assert namespace["ACTION_NAMES"] == tuple(actions)
+        policy = namespace["policy"]
+        assert [policy(list(map(float, s))) for s in X4[:50]] == list(SMALL_TREE.predict(X4[:50]))
+        # the docstring and comments say the names, sanitised: printable, on one line
+        comments = [
+            tok.string
+            for tok in tokenize.generate_tokens(io.StringIO(source).readline)
+            if tok.type == tokenize.COMMENT
+        ]
+        for text in [namespace["__doc__"], *comments]:
+            assert all(ch.isprintable() or ch == "\n" for ch in text), repr(text)
+            assert '"' not in text and "\\" not in text
+
+
+def _c_code(source: str) -> str:
+    """What a C compiler sees once comments are gone: the source has no string literals, and
+    (checked by _c_lexes_plainly) no line splice or trigraph, so a regex finds its comments."""
+    return re.sub(r"/\*.*?\*/", " ", source, flags=re.S)
+
+
+def _c_lexes_plainly(source: str) -> bool:
+    return source.isascii() and "\\" not in source and "??" not in source
+
+
+def test_c_export_of_hostile_names_injects_no_code(tmp_path, capsys):
+    """Issue 34 item 2: `*/`, newlines, `#include` in any name stay inside their comment."""
+    hostile = _hostile(tmp_path / "ran")
+    plain_code = _c_code(export.to_c(SMALL_TREE, *PLAIN))
+    sources = []
+    for i, name in enumerate(hostile):
+        features, actions = [name, f"{name}1", "c", "d"], ["l", name, f"r{name}"]
+        folder = _results_folder(tmp_path / f"run{i}", name, features, actions)
+        assert cli.main(["export", str(folder), "--format", "c"]) == 0, capsys.readouterr()
+        source = (folder / "policy.c").read_text()
+        assert _c_code(source) == plain_code, name
+        assert _c_lexes_plainly(source), name
+        sources.append(source)
+    if shutil.which("cc") is None:
+        return
+    for i, source in enumerate(sources[6:8]):  # the two that define functions today
+        path = tmp_path / f"hostile{i}.c"
+        path.write_text(source)
+        subprocess.run(
+            ["cc", "-std=c99", "-c", "-Wall", "-Werror", str(path), "-o", f"{path}.o"],
+            check=True,
+            capture_output=True,
+        )
+        if shutil.which("nm"):
+            symbols = subprocess.run(
+                ["nm", "--defined-only", f"{path}.o"], check=True, capture_output=True, text=True
+            ).stdout.split()
+            assert "policy" in symbols and not any("injected" in s for s in symbols)
+
+
+@pytest.mark.parametrize(
+    "fmt, name, why",
+    [
+        ("python", "class", "a Python keyword"),
+        ("python", "None", "a Python keyword"),
+        ("python", "len", "a name the module uses"),
+        ("python", "float", "a name the module uses"),
+        ("python", "FEATURE_NAMES", "a name the module uses"),
+        ("python", "__doc__", "reserved"),
+        ("c", "int", "a C keyword"),
+        ("c", "return", "a C keyword"),
+        ("c", "_Bool", "reserved"),
+        ("c", "__LINE__", "reserved"),
+        ("c", "main", "reserved"),
+        ("c", "class", "a C\\+\\+ keyword"),
+        ("python", "1a", "not a valid function name"),
+        ("c", "x-y", "not a valid function name"),
+        ("python", "", "not a valid function name"),
+        ("c", "caf\u00e9", "not a valid function name"),
+    ],
+)
+def test_export_refuses_a_function_name_the_language_reserves(tmp_path, capsys, fmt, name, why):
+    """`--name class`/`None` gave a .py that does not import, `int` a .c that does not compile."""
+    folder = _results_folder(tmp_path / "run", "env", *PLAIN)
+    assert cli.main(["export", str(folder), "--format", fmt, "--name", name]) == 2
+    err = capsys.readouterr().err
+    assert re.search(rf"--name: {re.escape(repr(name))} is {why}", err), err
+    assert len(err.strip().splitlines()) == 1
+    assert not list(folder.glob("policy*"))
+    writer = export.to_python if fmt == "python" else export.to_c
+    with pytest.raises(GailjaxError, match="--name"):
+        writer(SMALL_TREE, function_name=name)
+
+
+@pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler (cc) on this machine")
+def test_unusual_but_valid_function_names_import_and_compile(tmp_path):
+    for name in ("match", "print", "obs", "x0", "_", "Policy_2"):
+        namespace: dict = {}
+        exec(export.to_python(SMALL_TREE, function_name=name), namespace)
+        assert namespace[name](list(map(float, X4[0]))) == SMALL_TREE.predict(X4[:1])[0]
+    for name in ("obs", "policy_", "_x", "float32", "x0"):
+        path = tmp_path / f"{name}.c"
+        path.write_text(export.to_c(SMALL_TREE, function_name=name))
+        subprocess.run(
+            ["cc", "-std=c99", "-c", "-Wall", "-Werror", str(path), "-o", f"{path}.o"],
+            check=True,
+            capture_output=True,
+        )
+
