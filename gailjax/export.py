@@ -542,7 +542,15 @@ def cmd_export(args) -> int:
         text = json.dumps(data, indent=2) + "\n"
     base = args.results_dir if args.results_dir.is_dir() else args.results_dir.parent
     out = args.out or base / FORMATS[args.format]
-    if out.parent and not out.parent.exists():
+    try:
+        is_folder, parent_missing = out.is_dir(), not out.parent.exists()
+    except OSError as err:  # a name too long, a path through a file...
+        raise GailjaxError(f"--out: cannot write {out} ({err.strerror})") from err
+    if is_folder:
+        raise GailjaxError(
+            f"--out: {out} is a folder; give the file to write, e.g. {out / FORMATS[args.format]}"
+        )
+    if parent_missing:
         raise GailjaxError(f"--out: the folder {out.parent} does not exist")
     try:
         write_atomic(out, text.encode())

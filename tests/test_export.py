@@ -429,3 +429,18 @@ def test_unusual_but_valid_function_names_import_and_compile(tmp_path):
             capture_output=True,
         )
 
+
+def test_export_out_a_folder_is_refused_and_leaves_nothing(tmp_path, capsys):
+    """Issue 34 item 10: `--out DIR` left a stray DIR.tmp behind."""
+    folder = _results_folder(tmp_path / "run", "env", *PLAIN)
+    target = tmp_path / "out"
+    target.mkdir()
+    assert cli.main(["export", str(folder), "--out", str(target)]) == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "run"]
+    assert not list(target.iterdir())
+    err = capsys.readouterr().err
+    assert f"--out: {target} is a folder; give the file to write, e.g. {target}/policy.py" in err
+    # and a name the file system cannot take is a one-line error, not ENAMETOOLONG's traceback
+    too_long = tmp_path / ("x" * 300) / "policy.py"
+    assert cli.main(["export", str(folder), "--out", str(too_long)]) == 2
+    assert "--out: cannot write" in capsys.readouterr().err
