@@ -1,13 +1,18 @@
 """Nothing lost, nothing silent, nothing executed: one test per defect of the reliability review
 (issue 19), and a fuzz test of the public API."""
 
+import ast
+import io
 import json
+import keyword
 import os
 import pickle
+import re
 import signal
 import subprocess
 import sys
 import time
+import tokenize
 
 import flax.linen as nn
 import jax
@@ -18,7 +23,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import gailjax as gj
-from gailjax import cli, policies, rollout, trees
+from gailjax import cli, export, policies, rollout, trees
 from gailjax.errors import GailjaxError
 from gailjax.sweep import Store
 from gailjax.sweep.config import grid_from_file
@@ -433,3 +438,86 @@ def test_fuzz_to_dataset(rows, poison, pairing):
     assert pairing in ("state", "next_state") and len(data) == traj.n_steps
     source = obs if pairing == "state" else np.asarray(traj._replace(obs=obs).next_obs)
     np.testing.assert_array_equal(data.states, source[np.asarray(traj.mask)])
+
+
+# the export writers: any names, any function name; the code is the writer's own or refused
+
+EXPORT_ARRAYS = trees.compile_tree(TREE)
+C_KEYWORDS_SEEN = {"auto", "char", "const", "float", "if", "int", "return", "void", "while"}
+NAME_PIECES = st.sampled_from(
+    ['"""', "'''", '"', "'", "\\", "\\N{", "*/", "/*", "//", "??/", "?", "*", "#", "#include x"]
+    + ["\n", "\r", "\x00", "\x0c", "\x1b", "\x85", "\u2028", "\u202e", "\ufeff", "\ud800", " "]
+    + ["import os", "int f(void) { return 1; }", ";", "{", "}", "θ", "𝔽"]
+)
+HOSTILE_NAMES = st.lists(st.one_of(st.text(max_size=6), NAME_PIECES), max_size=6).map("".join)
+FUNCTION_NAMES = st.one_of(
+    st.sampled_from(sorted(C_KEYWORDS_SEEN) + ["class", "None", "True", "def", "lambda"])
+    | st.sampled_from(["len", "float", "ValueError", "FEATURE_NAMES", "__doc__", "__name__"])
+    | st.sampled_from(["__LINE__", "_Bool", "main", "new", "match", "obs", "x0", "_", "print"]),
+    st.from_regex(r"\A[A-Za-z_][A-Za-z0-9_]{0,6}\Z"),
+    st.text(max_size=4),
+)
+
+
+def _refused_name(err: GailjaxError, name: str) -> bool:
+    """A refusal says --name; an accepted name is an ASCII identifier."""
+    assert str(err).startswith(f"--name: {name!r} is "), err
+    return not (name.isidentifier() and name.isascii())
+
+
+@FUZZ
+@given(
+    env=HOSTILE_NAMES,
+    features=st.lists(HOSTILE_NAMES, min_size=4, max_size=4),
+    actions=st.lists(HOSTILE_NAMES, min_size=2, max_size=3),
+    name=FUNCTION_NAMES,
+)
+def test_fuzz_export_writers(env, features, actions, name):
+    names = dict(env_name=env, function_name=name)
+    try:
+        source = export.to_python(EXPORT_ARRAYS, features, actions, **names)
+    except GailjaxError as err:
+        invalid = _refused_name(err, name)
+        dunder = name.startswith("__") and name.endswith("__")
+        used = {"len", "float", "ValueError", "FEATURE_NAMES", "ACTION_NAMES"}
+        assert invalid or keyword.iskeyword(name) or dunder or name in used, name
+    else:
+        # as a file: UTF-8, a docstring, two tuples of the names as data, and the function
+        module = ast.parse(source.encode("utf-8"))
+        assert [type(node).__name__ for node in module.body] == [
+            "Expr",
+            "Assign",
+            "Assign",
+            "FunctionDef",
+        ]
+        plain = ast.parse(export.to_python(EXPORT_ARRAYS, function_name=name))
+        assert ast.dump(module.body[3]) == ast.dump(plain.body[3])  # comments aside, the same
+        namespace: dict = {}
+        exec(compile(source.encode("utf-8"), "policy.py", "exec"), namespace)
+        assert set(namespace) == {"__builtins__", "__doc__", "FEATURE_NAMES", "ACTION_NAMES", name}
+        assert namespace["FEATURE_NAMES"] == tuple(features)
+        assert namespace["ACTION_NAMES"] == tuple(actions)
+        policy = namespace[name]
+        assert [policy(list(map(float, s))) for s in X4[:20]] == list(TREE.predict(X4[:20]))
+        lines = io.StringIO(source).readline
+        comments = [t.string for t in tokenize.generate_tokens(lines) if t.type == tokenize.COMMENT]
+        for text in [namespace["__doc__"], *comments]:
+            assert all(ch.isprintable() for ch in text.replace("\n", "")), repr(text)
+            assert '"' not in text and "\\" not in text, repr(text)
+    try:
+        c_source = export.to_c(EXPORT_ARRAYS, features, actions, **names)
+    except GailjaxError as err:
+        invalid = _refused_name(err, name)
+        reserved = name.startswith("__") or name[:1] == "_" and name[1:2].isupper()
+        keywords = export._C_KEYWORDS | export._CPP_KEYWORDS
+        assert invalid or reserved or name == "main" or name in keywords, name
+    else:
+        assert name not in C_KEYWORDS_SEEN | {"class", "new", "main", "__LINE__", "_Bool"}
+        # no splice, no trigraph, no string literal: the compiler's comments are these
+        assert c_source.isascii() and "\\" not in c_source and "??" not in c_source
+        plain_c = export.to_c(EXPORT_ARRAYS, function_name=name)
+
+        def code(text):
+            return re.sub(r"/\*.*?\*/", " ", text, flags=re.S)
+
+        assert code(c_source) == code(plain_c)  # outside its comments, the file is the writer's
