@@ -509,12 +509,7 @@ def cmd_envs(args) -> int:
         spec = envs.make(name)
         print(f"{name}  (episodes up to {spec.max_steps} steps)")
         print(f"  features: {', '.join(spec.feature_names)}")
-        if spec.continuous:
-            box = zip(spec.action_names, spec.action_low, spec.action_high, strict=True)
-            ranges = ", ".join(f"{a} in [{lo:g}, {hi:g}]" for a, lo, hi in box)
-            print(f"  actions:  continuous, {ranges}")
-        else:
-            print(f"  actions:  {', '.join(f'{i}={a}' for i, a in enumerate(spec.action_names))}")
+        print(f"  actions:  {spec.action_space.describe()}")
         path = zoo.zoo_path(name)
         if path.exists():
             meta = zoo.read_metadata(path)
@@ -563,6 +558,14 @@ def cmd_extract(args) -> int:
     return 0
 
 
+# how each fidelity definition reads in the printed result (gailjax.metrics.FIDELITY_DEFINITIONS)
+_DEFINITION_LINES = {
+    "exact": "the tree's action equals the expert's",
+    "tolerance": "the tree's action within {tolerance:g} x the action range of the expert's "
+    "(every action dimension)",
+}
+
+
 def _print_result(result) -> None:
     ex, record = result.extraction, result.record
     print()
@@ -574,13 +577,8 @@ def _print_result(result) -> None:
     print()
     print(f"reward (tree)            {record.reward}")
     print(f"reward (expert)          {record.expert_reward}")
-    if record.continuous:
-        print(
-            f"fidelity definition      the tree's action within {record.fidelity_tolerance:g} x "
-            "the action range of the expert's (every action dimension)"
-        )
-    else:
-        print("fidelity definition      the tree's action equals the expert's")
+    definition = _DEFINITION_LINES[record.fidelity_definition]
+    print(f"fidelity definition      {definition.format(tolerance=record.fidelity_tolerance)}")
     print(
         f"fidelity, expert states  {record.fidelity_expert_states:.2%} "
         f"({record.n_test_pairs} pairs of {record.n_test_episodes} expert test episodes)"
@@ -591,7 +589,7 @@ def _print_result(result) -> None:
             "(s_t+1, a_t) pairs, as the original code measured it)"
         )
     print(f"fidelity, tree's states  {record.fidelity_own_states:.2%}")
-    if record.continuous:
+    if record.mean_abs_error_expert_states is not None:  # measured where the space has it
         print(
             f"mean |action error|      {record.mean_abs_error_expert_states:.4g} on expert states, "
             f"{record.mean_abs_error_own_states:.4g} on the tree's states"

@@ -13,7 +13,7 @@ Three definitions, by name, all computed from an :class:`~gailjax.policies.Exper
   as a sampling weight such a state gets 0, see :func:`sampling_weights`). The discriminator
   sees it unnormalised, as at the paper's commit.
 
-Continuous actions (a :class:`~gailjax.policies.ContinuousExpert` with a critic): the analogue
+Continuous actions (an :class:`~gailjax.policies.Expert` of a box, with a critic): the analogue
 of ``"viper"`` over the action box, ``c(s) = max_{a in G} Q(s, a) - min_{a in G} Q(s, a)`` on a
 fixed set ``G`` of actions spread over the box (:func:`action_grid`): how much acting badly can
 cost in ``s``, by the expert's own critic (:func:`critic_spreads`).
@@ -26,7 +26,7 @@ import jax.numpy as jnp
 
 from gailjax.errors import GailjaxError
 from gailjax.hashing import uniform_at
-from gailjax.policies import ContinuousExpert, Expert, Policy
+from gailjax.policies import Expert, Policy
 from gailjax.rows import over_rows
 from gailjax.settings import COST_FORMULAS
 
@@ -47,9 +47,10 @@ def action_cost(expert: Expert, obs: jax.Array, formula: str = "viper") -> jax.A
 
 
 def action_costs(expert: Expert, states: jax.Array, formula: str = "viper") -> jax.Array:
-    """``c(s)`` for a batch ``[N, obs_dim]``; for a continuous expert the critic's spread over
-    the action grid (:func:`critic_spreads`, the continuous ``"viper"``: the only formula)."""
-    if isinstance(expert, ContinuousExpert):
+    """``c(s)`` for a batch ``[N, obs_dim]``: the formula over the expert's action values, or
+    for an expert without them (continuous actions) its critic's spread over the action grid
+    (:func:`critic_spreads`, the continuous ``"viper"``: the only formula)."""
+    if not expert.has_values:  # what the expert knows decides, not the kind of its actions
         check_continuous_formula(formula)
         return critic_spreads(expert, states)
     return jax.vmap(lambda s: action_cost(expert, s, formula))(states)
@@ -106,7 +107,7 @@ GRID_PER_DIMENSION = 11  # one action dimension: 11 evenly spaced actions, the b
 GRID_SAMPLES = 64  # several dimensions: the box's corners' midpoints are not enough; draw
 
 
-def action_grid(expert: ContinuousExpert) -> jax.Array:
+def action_grid(expert: Expert) -> jax.Array:
     """The fixed actions ``G [K, action_dim]`` a critic's spread is taken over: evenly spaced
     for one action dimension, else ``GRID_SAMPLES`` uniform draws from a fixed key."""
     low = jnp.asarray(expert.action_low, jnp.float32)
@@ -117,7 +118,7 @@ def action_grid(expert: ContinuousExpert) -> jax.Array:
     return low + unit * (high - low)
 
 
-def critic_spreads(expert: ContinuousExpert, states: jax.Array) -> jax.Array:
+def critic_spreads(expert: Expert, states: jax.Array) -> jax.Array:
     """``max_{a in G} Q(s, a) - min_{a in G} Q(s, a)`` for each of ``states [N, obs_dim]``."""
     grid = action_grid(expert)
 
@@ -128,21 +129,35 @@ def critic_spreads(expert: ContinuousExpert, states: jax.Array) -> jax.Array:
     return jax.vmap(spread)(states)
 
 
-def check_expert_has_critic(expert: Policy, why: str) -> ContinuousExpert:
-    if not isinstance(expert, ContinuousExpert) or not expert.has_critic:
+def check_expert_has_critic(expert: Policy, why: str) -> Expert:
+    if not getattr(expert, "has_critic", False):
         raise GailjaxError(
             f"expert: {why} needs the expert's critic Q(s, a), but {expert.name!r} has none; "
-            "give one (critic=... in gailjax.continuous_expert_from_function / _flax / "
-            "_numpy; the zoo's TD3 experts have theirs), or extract with bc or dagger"
+            "give one (critic=... in gailjax.expert_from_function / expert_from_flax / "
+            "expert_from_numpy; the zoo's TD3 experts have theirs), or extract with bc or dagger"
         )
     return expert
 
 
 def check_expert_has_values(expert: Policy, why: str) -> Expert:
-    if not isinstance(expert, Expert):
+    if not getattr(expert, "has_values", False):
         raise GailjaxError(
             f"expert: {why} needs the expert's action values, but {expert.name!r} is a plain "
             "Policy; wrap it with gailjax.expert_from_function / expert_from_flax / "
             "expert_from_numpy"
         )
     return expert
+
+
+def check_expert_for_costs(
+    expert: Policy, space, why: str, formula: str = "viper", critic_why: str | None = None
+) -> Expert:
+    """The expert can give ``c(s)`` in ``space``: the spread of Q over the space's actions
+    needs the expert's action values (a discrete space) or its critic over a grid of the box
+    (a box, where the formula is the critic's spread, ``"viper"``). ``critic_why`` names the
+    need where it is the critic (default: ``why`` and "the critic's spread")."""
+    if space.spread_from == "critic":
+        check_expert_has_critic(expert, critic_why or f"{why} (the critic's spread)")
+        check_continuous_formula(formula)
+        return expert
+    return check_expert_has_values(expert, why)

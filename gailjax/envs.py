@@ -4,9 +4,9 @@ An :class:`EnvSpec` bundles a gymnax environment with its parameters and the hum
 names of its observation features and actions. Every report, rule text and plot takes its
 names from here, so they are written once.
 
-Two action kinds share the one spec: discrete (``n_actions`` named actions, an action is an
-int32 index) and continuous (a box ``[action_low, action_high]`` of ``action_dim`` named
-dimensions, an action is a float32 vector ``[action_dim]``). :data:`ENV_NAMES` are the
+The spec's ``action_space`` is a :class:`~gailjax.spaces.Discrete` (named actions, an action is
+an int32 index) or a :class:`~gailjax.spaces.Box` (named dimensions in ``[low, high]``, an action
+is a float32 vector); the space owns what differs between the two. :data:`ENV_NAMES` are the
 discrete environments (as before), :data:`CONTINUOUS_ENV_NAMES` the continuous ones and
 :data:`ALL_ENV_NAMES` both.
 
@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from gailjax import spaces
 from gailjax._gymnax import continuous_mountain_car, gymnax
 from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.settings import ALL_ENV_NAMES as ALL_ENV_NAMES
@@ -35,47 +36,62 @@ from gailjax.settings import ENV_NAMES
 
 @struct.dataclass
 class EnvSpec:
-    """A gymnax environment with its parameters and readable names.
+    """A gymnax environment with its parameters, readable names and action space.
 
-    ``env`` and the names are static (hashed into compiled functions); ``params`` is traced, so
-    changing a physical constant does not recompile a rollout.
+    ``env``, the names and ``action_space`` are static (hashed into compiled functions);
+    ``params`` is traced, so changing a physical constant does not recompile a rollout. What
+    differs between discrete and continuous actions is the space's to say
+    (:mod:`gailjax.spaces`); the properties below read it.
     """
 
     params: Any
     env: Any = struct.field(pytree_node=False)
     name: str = struct.field(pytree_node=False)
     feature_names: tuple[str, ...] = struct.field(pytree_node=False)
-    action_names: tuple[str, ...] = struct.field(pytree_node=False)
+    action_space: spaces.ActionSpace = struct.field(pytree_node=False)
     max_steps: int = struct.field(pytree_node=False)
-    # continuous actions: the box bounds, one per action dimension (None: discrete actions)
-    action_low: tuple[float, ...] | None = struct.field(pytree_node=False, default=None)
-    action_high: tuple[float, ...] | None = struct.field(pytree_node=False, default=None)
 
     @property
     def obs_dim(self) -> int:
         return len(self.feature_names)
 
     @property
+    def action_names(self) -> tuple[str, ...]:
+        return self.action_space.names
+
+    @property
     def continuous(self) -> bool:
-        """True for a box of continuous actions, False for discrete actions."""
-        return self.action_low is not None
+        """True for a box of continuous actions (for reading and printing; code that acts on
+        the difference asks :attr:`action_space`)."""
+        return isinstance(self.action_space, spaces.Box)
 
     @property
     def n_actions(self) -> int:
-        """Discrete: the number of actions. Continuous: the number of action dimensions."""
-        return len(self.action_names)
+        """Discrete: the number of actions. Continuous: the number of action dimensions
+        (the space's :attr:`~gailjax.spaces.Discrete.width`)."""
+        return self.action_space.width
 
     @property
     def action_dim(self) -> int:
         """Continuous: the number of action dimensions (1 for discrete: one index)."""
-        return len(self.action_names) if self.continuous else 1
+        return self.action_space.action_dim
+
+    @property
+    def action_low(self) -> tuple[float, ...] | None:
+        """Continuous: the box's lower bounds (None for discrete actions)."""
+        return getattr(self.action_space, "low", None)
+
+    @property
+    def action_high(self) -> tuple[float, ...] | None:
+        """Continuous: the box's upper bounds (None for discrete actions)."""
+        return getattr(self.action_space, "high", None)
 
     @property
     def action_range(self) -> np.ndarray:
         """Continuous: ``action_high - action_low`` per dimension, float64."""
-        if not self.continuous:
+        if not isinstance(self.action_space, spaces.Box):
             raise GailjaxError(f"env: {self.name} has discrete actions, no action range")
-        return np.asarray(self.action_high, np.float64) - np.asarray(self.action_low, np.float64)
+        return self.action_space.range
 
 
 # name -> (feature names, action names). Units are in the names so that thresholds read well.
@@ -180,21 +196,15 @@ def make(
     params = default_params if params is None else params
 
     obs_dim = _observation_size(gym_env, params)
-    bounds = _action_bounds(gym_env, params)
-    n_actions = len(bounds[0]) if bounds else _action_count(gym_env, params)
+    space = _action_space(gym_env, params)
     features = tuple(feature_names or known_features or (f"x{i}" for i in range(obs_dim)))
-    default_actions = (f"{'action' if bounds is None else 'a'} {i}" for i in range(n_actions))
-    actions = tuple(action_names or known_actions or default_actions)
+    actions = tuple(action_names or known_actions or space.default_names())
     if len(features) != obs_dim:
         raise GailjaxError(
             f"feature_names: {len(features)} names given but {name} observations have "
             f"{obs_dim} features"
         )
-    if len(actions) != n_actions:
-        raise GailjaxError(
-            f"action_names: {len(actions)} names given but {name} has {n_actions} "
-            f"{'actions' if bounds is None else 'action dimensions'}"
-        )
+    space.check_width(len(actions), name)
     max_steps = int(params.max_steps_in_episode)
     if max_steps < 1:
         raise GailjaxError(f"params.max_steps_in_episode must be >= 1, got {max_steps}")
@@ -203,10 +213,8 @@ def make(
         env=gym_env,
         name=name,
         feature_names=features,
-        action_names=actions,
+        action_space=space.with_names(actions),
         max_steps=max_steps,
-        action_low=None if bounds is None else bounds[0],
-        action_high=None if bounds is None else bounds[1],
     )
 
 
@@ -219,30 +227,9 @@ def _observation_size(env, params) -> int:
     return int(obs.shape[0])
 
 
-def _action_count(env, params) -> int:
-    space = env.action_space(params)
-    n = getattr(space, "n", None)
-    if n is None:
-        raise GailjaxError(
-            f"env: gailjax needs a discrete or box action space, {env} has {type(space).__name__}"
-        )
-    return int(np.asarray(n))
-
-
-def _action_bounds(env, params) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
-    """A box action space's ``(low, high)`` per dimension; None for a discrete one."""
-    space = env.action_space(params)
-    if getattr(space, "n", None) is not None or not hasattr(space, "low"):
-        return None
-    shape = tuple(space.shape)
-    if len(shape) != 1:
-        raise GailjaxError(
-            f"env: gailjax needs a flat (vector) box of actions, {env} has shape {shape}"
-        )
-    low = np.broadcast_to(np.asarray(space.low, np.float64), shape)
-    high = np.broadcast_to(np.asarray(space.high, np.float64), shape)
-    if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high)) and np.all(low < high)):
-        raise GailjaxError(
-            f"env: gailjax needs finite action bounds low < high, {env} has {low} .. {high}"
-        )
-    return tuple(float(v) for v in low), tuple(float(v) for v in high)
+def _action_space(env, params) -> spaces.ActionSpace:
+    """The environment's action space as a :mod:`gailjax.spaces` space, or a clear refusal."""
+    try:
+        return spaces.from_gymnax(env.action_space(params))
+    except GailjaxError as err:
+        raise GailjaxError(f"{err} ({env})") from None

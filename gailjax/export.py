@@ -342,8 +342,7 @@ def _c_text(text) -> str:
     """A name as the C file's comments show it: characters of a whitelist (printable ASCII
     but ``*``, ``\\`` and ``?``), ``_`` for any other, one space for a run of whitespace."""
     return " ".join(
-        "".join(ch if ch in _C_COMMENT_CHARS else "_" for ch in word)
-        for word in str(text).split()
+        "".join(ch if ch in _C_COMMENT_CHARS else "_" for ch in word) for word in str(text).split()
     )
 
 

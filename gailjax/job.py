@@ -149,14 +149,7 @@ def extract(
     found, config = resolve(algorithm, config, settings)
     n_eval_episodes = check_positive_int(n_eval_episodes, "n_eval_episodes")
     env = envs_lib.make(env)
-    if tolerance is not None and not env.continuous:
-        raise GailjaxError(
-            f"tolerance: {env.name} has discrete actions; fidelity there is the exact match"
-        )
-    if env.continuous:
-        from gailjax.metrics import DEFAULT_TOLERANCE, check_tolerance
-
-        tolerance = check_tolerance(DEFAULT_TOLERANCE if tolerance is None else tolerance)
+    tolerance = env.action_space.fidelity_tolerance(tolerance, env.name)
     spec = expert if isinstance(expert, str) else None
     if spec is not None:
         expert = resolve_expert(spec, env, vecnormalize=vecnormalize)

@@ -34,8 +34,11 @@ from scipy import stats
 from gailjax.checks import check_states
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError, GailjaxTypeError
-from gailjax.policies import ContinuousExpert, Expert, Policy, check_action, check_labels
+from gailjax.policies import Expert, Policy, check_action, check_labels
 from gailjax.rollout import Trajectories, rollout
+from gailjax.spaces import DEFAULT_TOLERANCE as DEFAULT_TOLERANCE
+from gailjax.spaces import INDEX, Agreement, Box
+from gailjax.spaces import check_tolerance as check_tolerance
 
 
 class ReturnStats(NamedTuple):
@@ -83,7 +86,6 @@ def evaluate(env: str | EnvSpec, policy: Policy, key, n_episodes: int = 100) -> 
 
 # --- fidelity -------------------------------------------------------------------------------------
 
-DEFAULT_TOLERANCE = 0.1
 FIDELITY_DEFINITIONS = {
     "exact": "fraction of states where the tree's action equals the expert's",
     "tolerance": "fraction of states where |tree action - expert action| <= tolerance x the "
@@ -91,15 +93,32 @@ FIDELITY_DEFINITIONS = {
 }
 
 
-def policy_actions(
-    policy: Policy, states: jax.Array, key: jax.Array, action_dim: int | None = None
-) -> jax.Array:
-    """``policy``'s action for each of ``states [N, obs_dim]``: ``[N]`` int32 (discrete,
-    ``action_dim`` None) or ``[N, action_dim]`` float32 (continuous); jittable."""
+def policy_actions(policy: Policy, states: jax.Array, key: jax.Array, space=None) -> jax.Array:
+    """``policy``'s action for each of ``states [N, obs_dim]``: ``[N, *space.shape]`` of the
+    space's dtype (``space`` an action space; None: int32 indices ``[N]``); jittable."""
     keys = jax.random.split(key, states.shape[0])
-    return jax.vmap(lambda s, k: check_action(policy.act(s, k), policy.name, action_dim))(
-        states, keys
-    )
+    return jax.vmap(lambda s, k: check_action(policy.act(s, k), policy.name, space))(states, keys)
+
+
+def agreement_batch(
+    policy: Policy,
+    states: jax.Array,
+    expert_actions: jax.Array,
+    mask: jax.Array | None,
+    space,
+    tolerance=None,
+    key: jax.Array | None = None,
+) -> Agreement:
+    """How ``policy`` agrees with ``expert_actions`` on ``states [..., obs_dim]`` in ``space``:
+    its :class:`~gailjax.spaces.Agreement` (the fidelity of the space's definition, and a box's
+    mean absolute error and R^2), over the entries where ``mask`` (``[...]``, optional);
+    ``tolerance`` the space's absolute tolerance (:meth:`~gailjax.spaces.Box.absolute_tolerance`).
+    Jittable: the one implementation every fidelity below calls."""
+    flat_states = states.reshape(-1, states.shape[-1])
+    key = jax.random.key(0) if key is None else key
+    predicted = policy_actions(policy, flat_states, key, space)
+    weight = None if mask is None else mask.reshape(-1).astype(jnp.float32)
+    return space.agreement(predicted, expert_actions, weight, tolerance)
 
 
 def fidelity_batch(
@@ -118,14 +137,7 @@ def fidelity_batch(
       mask: optional ``[...]`` bool, which entries count (padded trajectories).
       key: for stochastic policies; deterministic ones ignore it.
     """
-    obs_dim = states.shape[-1]
-    flat_states = states.reshape(-1, obs_dim)
-    key = jax.random.key(0) if key is None else key
-    agree = policy_actions(policy, flat_states, key) == expert_actions.reshape(-1)
-    if mask is None:
-        return agree.mean()
-    weight = mask.reshape(-1).astype(jnp.float32)
-    return jnp.sum(agree * weight) / jnp.maximum(weight.sum(), 1.0)
+    return agreement_batch(policy, states, expert_actions, mask, INDEX, key=key).fidelity
 
 
 _fidelity_jit = jax.jit(fidelity_batch)
@@ -216,45 +228,13 @@ def action_agreement_batch(
     ``tolerance`` is the absolute tolerance per action dimension ``[action_dim]`` (the fraction
     times the range); ``mask`` (``[...]``, optional) says which entries count.
     """
-    action_dim = expert_actions.shape[-1]
-    flat_states = states.reshape(-1, states.shape[-1])
-    target = expert_actions.reshape(-1, action_dim).astype(jnp.float32)
-    key = jax.random.key(0) if key is None else key
-    predicted = policy_actions(policy, flat_states, key, action_dim)
-    weight = (
-        jnp.ones(target.shape[0], jnp.float32)
-        if mask is None
-        else mask.reshape(-1).astype(jnp.float32)
+    space = Box((0.0,) * expert_actions.shape[-1], (1.0,) * expert_actions.shape[-1])
+    return ActionAgreement(
+        *agreement_batch(policy, states, expert_actions, mask, space, tolerance, key)
     )
-    total = jnp.maximum(weight.sum(), 1.0)
-    error = jnp.abs(predicted - target)
-    within = jnp.all(error <= tolerance, axis=-1)
-    fidelity = jnp.sum(within * weight) / total
-    mean_abs_error = jnp.sum(error.mean(axis=-1) * weight) / total
-    mean_target = jnp.sum(target * weight[:, None], axis=0) / total
-    ss_tot = jnp.sum(weight[:, None] * (target - mean_target) ** 2, axis=0)
-    ss_res = jnp.sum(weight[:, None] * (predicted - target) ** 2, axis=0)
-    # scikit-learn's convention for a constant target: 1 if predicted exactly, else 0
-    r2 = jnp.where(
-        ss_tot > 0, 1.0 - ss_res / jnp.where(ss_tot > 0, ss_tot, 1.0), (ss_res == 0) * 1.0
-    )
-    return ActionAgreement(fidelity, mean_abs_error, r2.mean())
 
 
 _agreement_jit = jax.jit(action_agreement_batch)
-
-
-def check_tolerance(tolerance) -> float:
-    """A fidelity tolerance: a fraction of the action range in ``(0, 1]``."""
-    if (
-        isinstance(tolerance, bool)
-        or not isinstance(tolerance, (int, float, np.floating))
-        or not 0.0 < float(tolerance) <= 1.0
-    ):
-        raise GailjaxError(
-            f"tolerance: expected a fraction of the action range in (0, 1], got {tolerance!r}"
-        )
-    return float(tolerance)
 
 
 def action_agreement(
@@ -307,7 +287,7 @@ def action_agreement(
 
 def _state_width(policy: Policy) -> int | None:
     """How many features ``policy`` reads, where it says: a compiled tree or an expert."""
-    if isinstance(policy, (Expert, ContinuousExpert)):
+    if isinstance(policy, Expert):
         return policy.obs_dim
     return getattr(policy.params, "n_features", None)
 
@@ -326,11 +306,10 @@ def fidelity_on_trajectories(policy: Policy, traj: Trajectories, labeller: Polic
 
 
 def _label(labeller: Policy, states: jax.Array) -> jax.Array:
+    space = getattr(labeller, "action_space", None) or INDEX  # a plain policy: indices
     flat = states.reshape(-1, states.shape[-1])
-    if isinstance(labeller, ContinuousExpert):
-        actions = policy_actions(labeller, flat, jax.random.key(0), labeller.action_dim)
-        return actions.reshape(*states.shape[:-1], labeller.action_dim)
-    return policy_actions(labeller, flat, jax.random.key(0)).reshape(states.shape[:-1])
+    actions = policy_actions(labeller, flat, jax.random.key(0), space)
+    return actions.reshape(*states.shape[:-1], *space.shape)
 
 
 _label_jit = jax.jit(_label)
@@ -341,10 +320,6 @@ def label_states(labeller: Policy, states) -> jax.Array:
     a tree's visited states); one jitted call. An expert with NaN or inf values in any of the
     states is an error."""
     labels = _label_jit(labeller, jnp.asarray(states, jnp.float32))
-    if isinstance(labeller, ContinuousExpert):
-        if not bool(jnp.all(jnp.isfinite(labels))):
-            raise GailjaxError(f"expert {labeller.name!r} returned a NaN or inf action")
-        return labels
     check_labels(labeller, labels)
     return labels
 

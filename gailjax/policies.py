@@ -11,6 +11,7 @@ weights, never recompiles.
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from collections.abc import Callable
 from typing import Any
 
@@ -19,7 +20,9 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from gailjax import spaces
 from gailjax.errors import GailjaxError, GailjaxTypeError
+from gailjax.spaces import NONFINITE_ACTION as NONFINITE_ACTION
 
 
 @struct.dataclass
@@ -55,35 +58,10 @@ def from_function(fn: Callable[[jax.Array], jax.Array], name: str | None = None)
     return Policy(params=(), act_fn=_Plain(fn), name=name or getattr(fn, "__name__", "policy"))
 
 
-def check_action(action: jax.Array, policy_name: str, action_dim: int | None = None) -> jax.Array:
-    """Trace-time check that a policy returned ONE action: an integer (discrete, ``action_dim``
-    None; returned as int32) or a float vector ``[action_dim]`` (continuous; as float32)."""
-    if action_dim is not None:
-        if jnp.shape(action) != (action_dim,):
-            raise GailjaxError(
-                f"policy {policy_name!r} returned an action of shape {jnp.shape(action)} for one "
-                f"observation; a continuous action is a vector of shape ({action_dim},) (the "
-                "environment's action dimensions; it is vmapped over episodes by the caller)"
-            )
-        if not jnp.issubdtype(jnp.result_type(action), jnp.floating):
-            raise GailjaxTypeError(
-                f"policy {policy_name!r} returned an action of dtype {jnp.result_type(action)}; "
-                "continuous actions are floats"
-            )
-        return jnp.asarray(action, jnp.float32)
-    if jnp.shape(action) != ():
-        raise GailjaxError(
-            f"policy {policy_name!r} returned an action of shape {jnp.shape(action)} for one "
-            "observation; act_fn(params, obs, key) must return a scalar integer action "
-            "(it is vmapped over episodes by the caller)"
-        )
-    dtype = jnp.result_type(action)
-    if not jnp.issubdtype(dtype, jnp.integer):
-        raise GailjaxTypeError(
-            f"policy {policy_name!r} returned an action of dtype {dtype}; actions must be "
-            "integers (an index into the action space), e.g. jnp.argmax(q_values)"
-        )
-    return jnp.asarray(action, jnp.int32)
+def check_action(action: jax.Array, policy_name: str, space=None) -> jax.Array:
+    """Trace-time check that a policy returned ONE action of ``space`` (an
+    :mod:`gailjax.spaces` space; None: an integer index), as the space's dtype."""
+    return (spaces.INDEX if space is None else space).check_action(action, policy_name)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -112,27 +90,11 @@ def mixture(first: Policy, second: Policy, beta) -> Policy:
     )
 
 
-# --- Experts: policies that also expose their action values --------------------------------------
+# --- Experts: policies that also say what they know beyond their action -------------------------
 
 VALUE_KINDS = ("q_values", "logits", "probabilities")
-# what an expert "chooses" where its action values are NaN or inf: no action at all. Checked
-# inside jit at no cost, and reported at the public boundary (see check_labels).
-NONFINITE_ACTION = -1
 # the last exception each host (numpy) expert raised inside a callback, by expert name
 _HOST_ERRORS: dict[str, str] = {}
-
-
-@dataclasses.dataclass(frozen=True)
-class _Greedy:
-    """``act_fn`` of an expert: the argmax of its action values (ties to the lowest index)."""
-
-    values_fn: Callable[[Any, jax.Array], jax.Array]
-
-    def __call__(self, params, obs, key):
-        del key
-        values = self.values_fn(params, obs)
-        action = jnp.argmax(values).astype(jnp.int32)
-        return jnp.where(jnp.all(jnp.isfinite(values)), action, NONFINITE_ACTION)
 
 
 def nonfinite_message(policy: Policy, n_states: int) -> str:
@@ -147,11 +109,11 @@ def nonfinite_message(policy: Policy, n_states: int) -> str:
     return message
 
 
-def check_labels(policy: Policy, actions, valid=None) -> None:
-    """Raise if ``policy`` (an expert) gave no action in a (valid) state: the boundary check of
-    :data:`NONFINITE_ACTION`."""
-    actions = np.asarray(actions)
-    missing = actions == NONFINITE_ACTION
+def check_labels(policy: Policy, actions, valid=None, space=None) -> None:
+    """Raise if ``policy`` (an expert) gave no action in a (valid) state (the space's
+    :meth:`~gailjax.spaces.Discrete.missing`; ``space`` None: the policy's, else an index)."""
+    space = space or getattr(policy, "action_space", None) or spaces.INDEX
+    missing = np.asarray(space.missing(np.asarray(actions)))
     if valid is not None:
         missing &= np.asarray(valid, bool)
     if missing.any():
@@ -160,21 +122,63 @@ def check_labels(policy: Policy, actions, valid=None) -> None:
 
 @struct.dataclass
 class Expert(Policy):
-    """A policy with action values: ``values_fn(params, obs) -> [n_actions]`` for one state.
+    """A policy of an action space that may know more than its action, for one state.
 
-    ``kind`` says what the values are: ``"q_values"`` (a DQN), ``"logits"`` or
-    ``"probabilities"`` (a policy-gradient agent). The action is their argmax. Build experts with
-    :func:`expert_from_function`, :func:`expert_from_flax` or :func:`expert_from_numpy`.
+    - ``values_fn(params, obs) -> [n_actions]``: action values of a
+      :class:`~gailjax.spaces.Discrete` expert; the action is their argmax. ``kind`` says what
+      they are: ``"q_values"`` (a DQN), ``"logits"`` or ``"probabilities"`` (a policy-gradient
+      agent). A :class:`~gailjax.spaces.Box` expert has none (``kind="continuous"``): its
+      function gives the action, clipped to the box.
+    - ``critic_fn(params, obs, action) -> Q(s, a)`` (a scalar), where the expert has a critic
+      (TD3, SAC): VIPER's weights and GAIL's costs on continuous actions use it.
+
+    Build experts with :func:`expert_from_function`, :func:`expert_from_flax`,
+    :func:`expert_from_numpy`, :func:`~gailjax.experts.expert_from_sb3` or
+    :func:`~gailjax.experts.zoo_expert`, for either space.
     """
 
     values_fn: Callable[[Any, jax.Array], jax.Array] | None = struct.field(
         pytree_node=False, default=None
     )
+    critic_fn: Callable[[Any, jax.Array, jax.Array], jax.Array] | None = struct.field(
+        pytree_node=False, default=None
+    )
     kind: str = struct.field(pytree_node=False, default="q_values")
-    n_actions: int = struct.field(pytree_node=False, default=0)
+    action_space: Any = struct.field(pytree_node=False, default=None)
     obs_dim: int = struct.field(pytree_node=False, default=0)
 
+    @property
+    def n_actions(self) -> int:
+        """Discrete: the number of actions; a box: its dimensions (the space's width)."""
+        return self.action_space.width
+
+    @property
+    def action_dim(self) -> int:
+        return self.action_space.action_dim
+
+    @property
+    def action_low(self) -> tuple[float, ...] | None:
+        """A box expert's lower bounds (None for discrete actions)."""
+        return getattr(self.action_space, "low", None)
+
+    @property
+    def action_high(self) -> tuple[float, ...] | None:
+        return getattr(self.action_space, "high", None)
+
+    @property
+    def has_values(self) -> bool:
+        return self.values_fn is not None
+
+    @property
+    def has_critic(self) -> bool:
+        return self.critic_fn is not None
+
     def values(self, obs: jax.Array) -> jax.Array:
+        if self.values_fn is None:
+            raise GailjaxError(
+                f"expert {self.name!r} has no action values (its actions are continuous); use a "
+                "setting that needs none, or its critic"
+            )
         return self.values_fn(self.params, obs)
 
     def action_probabilities(self, obs: jax.Array) -> jax.Array:
@@ -184,46 +188,101 @@ class Expert(Policy):
             return values
         return jax.nn.softmax(values)
 
+    def q_value(self, obs: jax.Array, action: jax.Array) -> jax.Array:
+        """``Q(s, a)`` of ONE state and action; an error for an expert without a critic."""
+        if self.critic_fn is None:
+            raise GailjaxError(
+                f"expert {self.name!r} has no critic Q(s, a); give one (critic=...) to the "
+                "constructor, or use a setting that needs no action values"
+            )
+        return jnp.asarray(self.critic_fn(self.params, obs, action), jnp.float32).reshape(())
 
-def _make_expert(values_fn, params, *, name, kind, obs_dim, n_actions, check=True) -> Expert:
-    if kind not in VALUE_KINDS:
-        raise GailjaxError(f"kind: expected one of {VALUE_KINDS}, got {kind!r}")
-    for arg, value in (("obs_dim", obs_dim), ("n_actions", n_actions)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-            raise GailjaxError(f"{arg}: expected an integer >= 1, got {value!r}")
+
+# Deprecated alias (one release): continuous experts are Experts of a Box space.
+ContinuousExpert = Expert
+
+
+def action_space_of(n_actions=None, action_low=None, action_high=None, action_space=None):
+    """The action space an expert constructor's arguments name: ``action_space`` itself, else
+    ``n_actions`` (:class:`~gailjax.spaces.Discrete`) or ``action_low`` and ``action_high``
+    (a :class:`~gailjax.spaces.Box`), exactly one of the three."""
+    given = [
+        action_space is not None,
+        n_actions is not None,
+        action_low is not None or action_high is not None,
+    ]
+    if sum(given) != 1:
+        raise GailjaxError(
+            "n_actions, action_low/action_high, action_space: give exactly one (n_actions for "
+            "discrete actions, action_low and action_high for a box, or a gailjax.Discrete / "
+            "gailjax.Box)"
+        )
+    if action_space is not None:
+        return spaces.check_space(action_space)
+    if n_actions is not None:
+        return spaces.Discrete(n_actions)
+    if action_low is None or action_high is None:
+        raise GailjaxError("action_low, action_high: give both")
+    return spaces.Box(action_low, action_high)
+
+
+def _make_expert(fn, params, *, name, kind, obs_dim, space, critic_fn=None, check=True) -> Expert:
+    """The one Expert builder: ``fn(params, obs)`` gives what ``space`` says an expert's
+    function gives (action values of a discrete space, the action of a box)."""
+    space = spaces.check_space(space)
+    kind = space.expert_kind if kind is None else kind
+    if kind not in space.expert_kinds:
+        raise GailjaxError(f"kind: expected one of {space.expert_kinds}, got {kind!r}")
+    if isinstance(obs_dim, bool) or not isinstance(obs_dim, (int, np.integer)) or obs_dim < 1:
+        raise GailjaxError(f"obs_dim: expected an integer >= 1, got {obs_dim!r}")
+    act_fn, values_fn = space.expert_functions(fn)
     expert = Expert(
         params=params,
-        act_fn=_Greedy(values_fn),
+        act_fn=act_fn,
         name=name,
         values_fn=values_fn,
+        critic_fn=critic_fn,
         kind=kind,
-        n_actions=int(n_actions),
+        action_space=space,
         obs_dim=int(obs_dim),
     )
     if check:
-        _probe(expert)
+        _probe(expert, fn)
     return expert
 
 
-def _probe(expert: Expert) -> None:
-    """Call the expert once on a small batch at the boundary: shapes and finiteness, named."""
+def _probe(expert: Expert, fn) -> None:
+    """Call the expert once on a small batch at the boundary: what its function returns (shape,
+    finiteness) and its critic's, named."""
     probe = np.random.default_rng(0).uniform(-0.05, 0.05, (4, expert.obs_dim)).astype(np.float32)
-    if isinstance(expert.values_fn, _NumpyValues):
-        expert.values_fn.host(probe)  # on the host: its own errors, not a callback traceback
+    if isinstance(fn, _NumpyValues):
+        fn.host(probe)  # on the host: its own errors, not a callback traceback
+    space = expert.action_space
+    width = space.expert_output_width()
     try:
-        values = jax.vmap(expert.values)(jnp.asarray(probe))
+        out = jax.vmap(lambda o: fn(expert.params, o))(jnp.asarray(probe))
     except Exception as err:  # the user's function failed on a correctly shaped batch
         raise GailjaxError(
             f"expert {expert.name!r}: calling it on observations of shape ({expert.obs_dim},) "
             f"failed: {err}"
         ) from err
-    if values.shape != (4, expert.n_actions):
+    if out.shape != (4, width):
         raise GailjaxError(
-            f"expert {expert.name!r}: expected {expert.n_actions} action values per state "
-            f"(shape ({expert.n_actions},)), got shape {tuple(values.shape[1:])}"
+            f"expert {expert.name!r}: expected {space.expert_output}, got shape "
+            f"{tuple(out.shape[1:])}"
         )
-    if not bool(jnp.all(jnp.isfinite(values))):
-        raise GailjaxError(f"expert {expert.name!r}: returned non-finite action values {values[0]}")
+    if not bool(jnp.all(jnp.isfinite(out))):
+        raise GailjaxError(f"expert {expert.name!r}: returned {space.expert_nonfinite} {out[0]}")
+    if expert.critic_fn is not None:
+        actions = jax.vmap(lambda o: expert.act(o, jax.random.key(0)))(jnp.asarray(probe))
+        try:
+            q = jax.vmap(expert.q_value)(jnp.asarray(probe), actions)
+        except Exception as err:
+            raise GailjaxError(
+                f"expert {expert.name!r}: its critic failed on one state and action: {err}"
+            ) from err
+        if not bool(jnp.all(jnp.isfinite(q))):
+            raise GailjaxError(f"expert {expert.name!r}: its critic returned non-finite Q {q}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -235,22 +294,50 @@ class _PlainValues:
         return jnp.asarray(self.fn(obs), jnp.float32)
 
 
+@dataclasses.dataclass(frozen=True)
+class _PlainCritic:
+    fn: Callable[[jax.Array, jax.Array], jax.Array]
+
+    def __call__(self, params, obs, action):
+        del params
+        return self.fn(obs, action)
+
+
 def expert_from_function(
     fn: Callable[[jax.Array], jax.Array],
     *,
     obs_dim: int,
-    n_actions: int,
-    kind: str = "q_values",
+    n_actions: int | None = None,
+    action_low=None,
+    action_high=None,
+    action_space=None,
+    kind: str | None = None,
+    critic: Callable[[jax.Array, jax.Array], jax.Array] | None = None,
     name: str | None = None,
 ) -> Expert:
-    """An expert from a pure, jittable JAX ``fn(obs[obs_dim]) -> values[n_actions]``."""
+    """An expert from a pure, jittable JAX function of one observation ``obs[obs_dim]``.
+
+    Discrete actions (``n_actions``): ``fn`` gives the action values ``[n_actions]`` (``kind``:
+    ``"q_values"``, ``"logits"`` or ``"probabilities"``); the action is their argmax. A box
+    (``action_low``, ``action_high``): ``fn`` gives the action ``[action_dim]``, clipped to the
+    box. ``action_space`` (a :class:`~gailjax.spaces.Discrete` or :class:`~gailjax.spaces.Box`)
+    may stand for either. ``critic(obs, action) -> Q(s, a)`` is optional.
+    """
     if not callable(fn):
         raise GailjaxTypeError(
             f"fn: expected a callable obs -> action values, got {type(fn).__name__}"
         )
-    name = name or getattr(fn, "__name__", "expert")
+    if critic is not None and not callable(critic):
+        raise GailjaxTypeError(f"critic: expected a callable (obs, action) -> Q, got {critic!r}")
+    space = action_space_of(n_actions, action_low, action_high, action_space)
     return _make_expert(
-        _PlainValues(fn), (), name=name, kind=kind, obs_dim=obs_dim, n_actions=n_actions
+        _PlainValues(fn),
+        (),
+        name=name or getattr(fn, "__name__", "expert"),
+        kind=kind,
+        obs_dim=obs_dim,
+        space=space,
+        critic_fn=None if critic is None else _PlainCritic(critic),
     )
 
 
@@ -262,39 +349,76 @@ class _FlaxValues:
         return jnp.asarray(self.module.apply(params, obs), jnp.float32)
 
 
+@dataclasses.dataclass(frozen=True)
+class _FlaxActor:
+    """A flax module whose params sit beside a critic's: ``params["actor"]``."""
+
+    module: Any
+
+    def __call__(self, params, obs):
+        return self.module.apply(params["actor"], obs)
+
+
+@dataclasses.dataclass(frozen=True)
+class _FlaxCritic:
+    module: Any
+
+    def __call__(self, params, obs, action):
+        return self.module.apply(params["critic"], obs, action)
+
+
 def expert_from_flax(
     module,
     params,
     *,
     obs_dim: int,
-    n_actions: int,
-    kind: str = "q_values",
+    n_actions: int | None = None,
+    action_low=None,
+    action_high=None,
+    action_space=None,
+    kind: str | None = None,
+    critic=None,
+    critic_params=None,
     name: str | None = None,
     check: bool = True,
 ) -> Expert:
     """An expert from a flax ``module`` and its ``params``: ``module.apply(params, obs)`` gives
-    the action values of one observation.
+    one observation's action values (``n_actions``) or action (a box: ``action_low``,
+    ``action_high``), as :func:`expert_from_function`; optionally a flax ``critic``
+    (``critic.apply(critic_params, obs, action) -> Q``; the expert's params are then
+    ``{"actor": params, "critic": critic_params}``).
 
     ``check=False`` skips the boundary probe (which runs the module on the host), for building
     an expert from traced params inside ``jit``, e.g. to evaluate a network while training it.
     """
-    if not hasattr(module, "apply"):
-        raise GailjaxTypeError(f"module: expected a flax.linen Module, got {type(module).__name__}")
-    name = name or type(module).__name__
+    for arg, value in (("module", module), ("critic", critic)):
+        if value is not None and not hasattr(value, "apply"):
+            raise GailjaxTypeError(
+                f"{arg}: expected a flax.linen Module, got {type(value).__name__}"
+            )
+    if (critic is None) != (critic_params is None):
+        raise GailjaxError("critic, critic_params: give both or neither")
+    space = action_space_of(n_actions, action_low, action_high, action_space)
+    if critic is None:
+        fn, critic_fn = _FlaxValues(module), None
+    else:  # two networks' params side by side
+        fn, critic_fn = _FlaxActor(module), _FlaxCritic(critic)
+        params = {"actor": params, "critic": critic_params}
     return _make_expert(
-        _FlaxValues(module),
+        fn,
         params,
-        name=name,
+        name=name or type(module).__name__,
         kind=kind,
         obs_dim=obs_dim,
-        n_actions=n_actions,
+        space=space,
+        critic_fn=critic_fn,
         check=check,
     )
 
 
 @dataclasses.dataclass(frozen=True)
 class _NumpyValues:
-    """A host function on a batch ``[B, obs_dim] -> [B, n_actions]``, called via pure_callback.
+    """A host function on a batch ``[B, obs_dim] -> [B, width]``, called via pure_callback.
 
     Under ``vmap`` the callback receives the whole batch at once (``vmap_method="expand_dims"``),
     so a PyTorch or other model runs once per step for all episodes, not once per episode.
@@ -302,7 +426,7 @@ class _NumpyValues:
 
     fn: Callable[[np.ndarray], np.ndarray]
     obs_dim: int
-    n_actions: int
+    n_actions: int  # the output's width: action values, or a box's dimensions
     name: str
 
     def host(self, obs: np.ndarray) -> np.ndarray:
@@ -331,226 +455,6 @@ class _NumpyValues:
         del params
         out = jax.ShapeDtypeStruct((self.n_actions,), jnp.float32)
         return jax.pure_callback(self.from_callback, out, obs, vmap_method="expand_dims")
-
-
-def expert_from_numpy(
-    fn: Callable[[np.ndarray], np.ndarray],
-    *,
-    obs_dim: int,
-    n_actions: int,
-    kind: str = "q_values",
-    name: str | None = None,
-) -> Expert:
-    """An expert from any host function on a batch: ``fn(obs[B, obs_dim]) -> values[B, n_actions]``
-    (numpy in, array-like out), e.g. a PyTorch model wrapped in ``torch.no_grad``."""
-    if not callable(fn):
-        raise GailjaxTypeError(
-            f"fn: expected a callable obs batch -> values, got {type(fn).__name__}"
-        )
-    name = name or getattr(fn, "__name__", "numpy expert")
-    values_fn = _NumpyValues(fn, int(obs_dim), int(n_actions), name)
-    return _make_expert(values_fn, (), name=name, kind=kind, obs_dim=obs_dim, n_actions=n_actions)
-
-
-# --- Continuous experts: a deterministic action in the box, and a critic where there is one ------
-
-
-@dataclasses.dataclass(frozen=True)
-class _Clipped:
-    """``act_fn`` of a continuous expert: its deterministic action, clipped to the box."""
-
-    action_fn: Callable[[Any, jax.Array], jax.Array]
-    low: tuple[float, ...]
-    high: tuple[float, ...]
-
-    def __call__(self, params, obs, key):
-        del key
-        action = jnp.asarray(self.action_fn(params, obs), jnp.float32)
-        return jnp.clip(action, jnp.asarray(self.low), jnp.asarray(self.high))
-
-
-@struct.dataclass
-class ContinuousExpert(Policy):
-    """A continuous-action expert: ``act(obs) -> [action_dim]`` deterministic and inside
-    ``[action_low, action_high]``, and optionally a critic ``critic_fn(params, obs, action) ->
-    Q(s, a)`` (a scalar). Build with :func:`continuous_expert_from_function`,
-    :func:`continuous_expert_from_flax` or :func:`continuous_expert_from_numpy`."""
-
-    critic_fn: Callable[[Any, jax.Array, jax.Array], jax.Array] | None = struct.field(
-        pytree_node=False, default=None
-    )
-    obs_dim: int = struct.field(pytree_node=False, default=0)
-    action_low: tuple[float, ...] = struct.field(pytree_node=False, default=())
-    action_high: tuple[float, ...] = struct.field(pytree_node=False, default=())
-
-    kind = "continuous"
-
-    @property
-    def action_dim(self) -> int:
-        return len(self.action_low)
-
-    @property
-    def has_critic(self) -> bool:
-        return self.critic_fn is not None
-
-    def q_value(self, obs: jax.Array, action: jax.Array) -> jax.Array:
-        """``Q(s, a)`` of ONE state and action; an error for an expert without a critic."""
-        if self.critic_fn is None:
-            raise GailjaxError(
-                f"expert {self.name!r} has no critic Q(s, a); give one (critic=...) to the "
-                "constructor, or use a setting that needs no action values"
-            )
-        return jnp.asarray(self.critic_fn(self.params, obs, action), jnp.float32).reshape(())
-
-
-def _bounds(action_low, action_high) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    low = np.atleast_1d(np.asarray(action_low, np.float64))
-    high = np.atleast_1d(np.asarray(action_high, np.float64))
-    if low.ndim != 1 or low.shape != high.shape or low.size < 1:
-        raise GailjaxError(
-            f"action_low, action_high: expected two vectors of one shape (action_dim,), got "
-            f"{low.shape} and {high.shape}"
-        )
-    if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high)) and np.all(low < high)):
-        raise GailjaxError(
-            f"action_low, action_high: expected finite bounds with low < high, got {low} .. {high}"
-        )
-    return tuple(map(float, low)), tuple(map(float, high))
-
-
-def _make_continuous(
-    action_fn, params, critic_fn, *, name, obs_dim, action_low, action_high, check=True
-) -> ContinuousExpert:
-    if isinstance(obs_dim, bool) or not isinstance(obs_dim, (int, np.integer)) or obs_dim < 1:
-        raise GailjaxError(f"obs_dim: expected an integer >= 1, got {obs_dim!r}")
-    low, high = _bounds(action_low, action_high)
-    expert = ContinuousExpert(
-        params=params,
-        act_fn=_Clipped(action_fn, low, high),
-        name=name,
-        critic_fn=critic_fn,
-        obs_dim=int(obs_dim),
-        action_low=low,
-        action_high=high,
-    )
-    if check:
-        _probe_continuous(expert)
-    return expert
-
-
-def _probe_continuous(expert: ContinuousExpert) -> None:
-    """Call the actor (and critic) once on a small batch at the boundary: shapes, finiteness."""
-    probe = np.random.default_rng(0).uniform(-0.05, 0.05, (4, expert.obs_dim)).astype(np.float32)
-    key = jax.random.key(0)
-    try:
-        actions = jax.vmap(lambda o: expert.act(o, key))(jnp.asarray(probe))
-    except Exception as err:  # the user's function failed on a correctly shaped batch
-        raise GailjaxError(
-            f"expert {expert.name!r}: calling it on observations of shape ({expert.obs_dim},) "
-            f"failed: {err}"
-        ) from err
-    if actions.shape != (4, expert.action_dim):
-        raise GailjaxError(
-            f"expert {expert.name!r}: expected an action of shape ({expert.action_dim},) per "
-            f"state, got shape {tuple(actions.shape[1:])}"
-        )
-    if not bool(jnp.all(jnp.isfinite(actions))):
-        raise GailjaxError(f"expert {expert.name!r}: returned a non-finite action {actions[0]}")
-    if expert.critic_fn is not None:
-        try:
-            q = jax.vmap(expert.q_value)(jnp.asarray(probe), actions)
-        except Exception as err:
-            raise GailjaxError(
-                f"expert {expert.name!r}: its critic failed on one state and action: {err}"
-            ) from err
-        if not bool(jnp.all(jnp.isfinite(q))):
-            raise GailjaxError(f"expert {expert.name!r}: its critic returned non-finite Q {q}")
-
-
-@dataclasses.dataclass(frozen=True)
-class _PlainCritic:
-    fn: Callable[[jax.Array, jax.Array], jax.Array]
-
-    def __call__(self, params, obs, action):
-        del params
-        return self.fn(obs, action)
-
-
-def continuous_expert_from_function(
-    fn: Callable[[jax.Array], jax.Array],
-    *,
-    obs_dim: int,
-    action_low,
-    action_high,
-    critic: Callable[[jax.Array, jax.Array], jax.Array] | None = None,
-    name: str | None = None,
-) -> ContinuousExpert:
-    """A continuous expert from a pure, jittable ``fn(obs[obs_dim]) -> action[action_dim]``
-    (clipped to ``[action_low, action_high]``) and optionally ``critic(obs, action) -> Q``."""
-    if not callable(fn):
-        raise GailjaxTypeError(f"fn: expected a callable obs -> action, got {type(fn).__name__}")
-    if critic is not None and not callable(critic):
-        raise GailjaxTypeError(f"critic: expected a callable (obs, action) -> Q, got {critic!r}")
-    return _make_continuous(
-        _PlainValues(fn),
-        (),
-        None if critic is None else _PlainCritic(critic),
-        name=name or getattr(fn, "__name__", "expert"),
-        obs_dim=obs_dim,
-        action_low=action_low,
-        action_high=action_high,
-    )
-
-
-@dataclasses.dataclass(frozen=True)
-class _FlaxActor:
-    module: Any
-
-    def __call__(self, params, obs):
-        return self.module.apply(params["actor"], obs)
-
-
-@dataclasses.dataclass(frozen=True)
-class _FlaxCritic:
-    module: Any
-
-    def __call__(self, params, obs, action):
-        return self.module.apply(params["critic"], obs, action)
-
-
-def continuous_expert_from_flax(
-    actor,
-    actor_params,
-    *,
-    obs_dim: int,
-    action_low,
-    action_high,
-    critic=None,
-    critic_params=None,
-    name: str | None = None,
-    check: bool = True,
-) -> ContinuousExpert:
-    """A continuous expert from a flax ``actor`` (``actor.apply(actor_params, obs) -> action``)
-    and optionally a flax ``critic`` (``critic.apply(critic_params, obs, action) -> Q``).
-    ``check=False`` skips the boundary probe (for traced params inside ``jit``)."""
-    for arg, module in (("actor", actor), ("critic", critic)):
-        if module is not None and not hasattr(module, "apply"):
-            raise GailjaxTypeError(
-                f"{arg}: expected a flax.linen Module, got {type(module).__name__}"
-            )
-    if (critic is None) != (critic_params is None):
-        raise GailjaxError("critic, critic_params: give both or neither")
-    params = {"actor": actor_params, "critic": critic_params}
-    return _make_continuous(
-        _FlaxActor(actor),
-        params,
-        None if critic is None else _FlaxCritic(critic),
-        name=name or type(actor).__name__,
-        obs_dim=obs_dim,
-        action_low=action_low,
-        action_high=action_high,
-        check=check,
-    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -585,78 +489,112 @@ class _NumpyCritic:
         return jax.pure_callback(self.from_callback, out, obs, action, vmap_method="expand_dims")
 
 
-def continuous_expert_from_numpy(
+def expert_from_numpy(
     fn: Callable[[np.ndarray], np.ndarray],
     *,
     obs_dim: int,
-    action_low,
-    action_high,
+    n_actions: int | None = None,
+    action_low=None,
+    action_high=None,
+    action_space=None,
+    kind: str | None = None,
     critic: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
     name: str | None = None,
-) -> ContinuousExpert:
-    """A continuous expert from a host function on a batch ``fn(obs[B, obs_dim]) ->
-    action[B, action_dim]`` (e.g. a PyTorch actor), and optionally ``critic(obs[B, obs_dim],
-    action[B, action_dim]) -> Q[B]``; called through ``pure_callback``, once per step for all
-    episodes."""
+) -> Expert:
+    """An expert from any host function on a batch, ``fn(obs[B, obs_dim])`` giving action values
+    ``[B, n_actions]`` (discrete) or actions ``[B, action_dim]`` (a box; clipped), numpy in and
+    array-like out, e.g. a PyTorch model wrapped in ``torch.no_grad``; and optionally
+    ``critic(obs[B, obs_dim], action[B, action_dim]) -> Q[B]``. Called through
+    ``pure_callback``, once per step for all episodes."""
     if not callable(fn):
-        raise GailjaxTypeError(f"fn: expected a callable obs batch -> actions, got {fn!r}")
+        raise GailjaxTypeError(
+            f"fn: expected a callable obs batch -> values, got {type(fn).__name__}"
+        )
+    if critic is not None and not callable(critic):
+        raise GailjaxTypeError(f"critic: expected a callable (obs, action) -> Q, got {critic!r}")
+    space = action_space_of(n_actions, action_low, action_high, action_space)
     name = name or getattr(fn, "__name__", "numpy expert")
-    low, _ = _bounds(action_low, action_high)
-    actor = _NumpyValues(fn, int(obs_dim), len(low), name)
-    actor.host(np.zeros((2, int(obs_dim)), np.float32))  # on the host: its own errors first
-    return _make_continuous(
-        actor,
+    values_fn = _NumpyValues(fn, int(obs_dim), space.expert_output_width(), name)
+    return _make_expert(
+        values_fn,
         (),
-        None if critic is None else _NumpyCritic(critic, name),
         name=name,
+        kind=kind,
+        obs_dim=obs_dim,
+        space=space,
+        critic_fn=None if critic is None else _NumpyCritic(critic, name),
+    )
+
+
+def _deprecated(old: str, new: str) -> None:
+    warnings.warn(
+        f"gailjax.{old} is deprecated and will be removed in the next release; use "
+        f"gailjax.{new} (the same arguments: action_low and action_high make a box expert)",
+        DeprecationWarning,
+        stacklevel=3,
+    )
+
+
+def continuous_expert_from_function(
+    fn, *, obs_dim, action_low, action_high, critic=None, name=None
+):
+    """Deprecated alias of :func:`expert_from_function` with a box (one release)."""
+    _deprecated("continuous_expert_from_function", "expert_from_function")
+    return expert_from_function(
+        fn,
         obs_dim=obs_dim,
         action_low=action_low,
         action_high=action_high,
+        critic=critic,
+        name=name,
+    )
+
+
+def continuous_expert_from_flax(
+    actor, actor_params, *, obs_dim, action_low, action_high, critic=None, critic_params=None,
+    name=None, check=True,
+):  # fmt: skip
+    """Deprecated alias of :func:`expert_from_flax` with a box (one release)."""
+    _deprecated("continuous_expert_from_flax", "expert_from_flax")
+    return expert_from_flax(
+        actor, actor_params, obs_dim=obs_dim, action_low=action_low, action_high=action_high,
+        critic=critic, critic_params=critic_params, name=name, check=check,
+    )  # fmt: skip
+
+
+def continuous_expert_from_numpy(fn, *, obs_dim, action_low, action_high, critic=None, name=None):
+    """Deprecated alias of :func:`expert_from_numpy` with a box (one release)."""
+    _deprecated("continuous_expert_from_numpy", "expert_from_numpy")
+    return expert_from_numpy(
+        fn,
+        obs_dim=obs_dim,
+        action_low=action_low,
+        action_high=action_high,
+        critic=critic,
+        name=name,
     )
 
 
 def is_continuous(policy: Policy) -> bool:
-    return isinstance(policy, ContinuousExpert)
+    """Deprecated: whether ``policy`` is an expert of a box (ask its ``action_space``)."""
+    return isinstance(getattr(policy, "action_space", None), spaces.Box)
 
 
 def check_expert_for_env(expert: Policy, env) -> None:
-    """An expert's observation size and action count (or box) must match the environment's."""
-    if isinstance(expert, Expert) and env.continuous:
-        raise GailjaxError(
-            f"expert {expert.name!r} has discrete actions, but {env.name} has continuous "
-            "actions; use a continuous expert (e.g. --expert zoo)"
-        )
-    if isinstance(expert, ContinuousExpert):
-        if not env.continuous:
-            raise GailjaxError(
-                f"expert {expert.name!r} has continuous actions, but {env.name} has discrete "
-                "actions"
-            )
-        if expert.obs_dim != env.obs_dim:
-            raise GailjaxError(
-                f"expert {expert.name!r} takes observations of size {expert.obs_dim}, but "
-                f"{env.name} gives size {env.obs_dim}"
-            )
-        if (expert.action_low, expert.action_high) != (env.action_low, env.action_high):
-            raise GailjaxError(
-                f"expert {expert.name!r} acts in [{expert.action_low}, {expert.action_high}], "
-                f"but {env.name}'s actions are in [{env.action_low}, {env.action_high}]"
-            )
-    elif isinstance(expert, Expert):
-        if expert.obs_dim != env.obs_dim:
-            raise GailjaxError(
-                f"expert {expert.name!r} takes observations of size {expert.obs_dim}, but "
-                f"{env.name} gives size {env.obs_dim}"
-            )
-        if expert.n_actions != env.n_actions:
-            raise GailjaxError(
-                f"expert {expert.name!r} has {expert.n_actions} actions, but {env.name} has "
-                f"{env.n_actions}"
-            )
-    elif not isinstance(expert, Policy):
+    """An expert's observation size and action space must match the environment's."""
+    if not isinstance(expert, Policy):
         raise GailjaxTypeError(
             f"expert: expected a gailjax Policy or Expert, got {type(expert).__name__}"
         )
+    if not isinstance(expert, Expert):
+        return
+    env.action_space.check_same_kind(expert.action_space, expert.name, env.name)
+    if expert.obs_dim != env.obs_dim:
+        raise GailjaxError(
+            f"expert {expert.name!r} takes observations of size {expert.obs_dim}, but "
+            f"{env.name} gives size {env.obs_dim}"
+        )
+    env.action_space.check_same(expert.action_space, expert.name, env.name)
 
 
 # --- Built-in closed-form controllers -------------------------------------------------------------
@@ -722,11 +660,11 @@ _CONTINUOUS_CONTROLLERS = {
 
 
 def controller(env_name: str) -> Policy:
-    """The built-in closed-form controller for a known environment, as a Policy (a
-    :class:`ContinuousExpert` without a critic for the continuous environments)."""
+    """The built-in closed-form controller for a known environment, as a Policy (an
+    :class:`Expert` of a box without a critic for the continuous environments)."""
     if env_name in _CONTINUOUS_CONTROLLERS:
         fn, obs_dim, low, high = _CONTINUOUS_CONTROLLERS[env_name]
-        return continuous_expert_from_function(
+        return expert_from_function(
             fn, obs_dim=obs_dim, action_low=low, action_high=high, name=f"{env_name} controller"
         )
     if env_name not in _CONTROLLERS:

@@ -59,7 +59,7 @@ from gailjax import metrics, trees
 from gailjax.checks import check_positive_int, check_seed
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError, GailjaxTypeError
-from gailjax.policies import NONFINITE_ACTION, Policy, check_expert_for_env, nonfinite_message
+from gailjax.policies import Policy, check_expert_for_env, nonfinite_message
 from gailjax.rollout import Trajectories, rollout, rollout_batch, stack_members
 
 STREAMS = ("training", "algorithm", "selection", "evaluation", "test_set")
@@ -145,21 +145,28 @@ class Evaluation:
     r2_expert_states: float | None = None
     r2_own_states: float | None = None
 
+    # the fields only some action spaces measure (a box's tolerance and action errors): in the
+    # serialised record where measured
+    SPACE_FIELDS = (
+        "fidelity_tolerance",
+        "mean_abs_error_expert_states",
+        "mean_abs_error_own_states",
+        "r2_expert_states",
+        "r2_own_states",
+    )
+
     @property
     def continuous(self) -> bool:
+        """Whether the fidelities are within a tolerance (continuous actions); for reading."""
         return self.fidelity_definition == "tolerance"
 
     def to_dict(self) -> dict[str, Any]:
         """The one serialised form (results.json, metrics.json, sweep rows)."""
-        continuous = {}
-        if self.continuous:
-            continuous = {
-                "fidelity_tolerance": self.fidelity_tolerance,
-                "mean_abs_error_expert_states": self.mean_abs_error_expert_states,
-                "mean_abs_error_own_states": self.mean_abs_error_own_states,
-                "r2_expert_states": self.r2_expert_states,
-                "r2_own_states": self.r2_own_states,
-            }
+        measured = {
+            name: getattr(self, name)
+            for name in self.SPACE_FIELDS
+            if getattr(self, name) is not None
+        }
         return {
             "protocol": PROTOCOL_VERSION,
             "reward": self.reward.to_dict(),
@@ -174,7 +181,7 @@ class Evaluation:
             "fidelity_shifted_pairs": self.fidelity_shifted_pairs,
             "fidelity_definition": self.fidelity_definition,
             "fidelity_defined_as": metrics.FIDELITY_DEFINITIONS[self.fidelity_definition],
-            **continuous,
+            **measured,
         }
 
 
@@ -191,57 +198,36 @@ class Evaluated(NamedTuple):
 # --- evaluating -----------------------------------------------------------------------------------
 
 
-def _measure(env: EnvSpec, expert: Policy, policy: Policy, key, test_set, n_episodes: int):
-    """One policy's evaluation episodes and fidelities; jittable (vmapped over tree stacks)."""
+def _measure(env: EnvSpec, expert: Policy, policy: Policy, key, test_set, n_episodes, tolerance):
+    """One policy's evaluation episodes and its :class:`~gailjax.spaces.Agreement` with the
+    expert on the test set's true and shifted pairs and on its own states (labelled by the
+    expert), as the space defines agreement (``tolerance``: its absolute tolerance); jittable
+    (vmapped over tree stacks)."""
+    space = env.action_space
     own = rollout_batch(env, policy, key, n_episodes)
-    fidelity_test = metrics.fidelity_batch(policy, test_set.obs, test_set.actions, test_set.mask)
-    fidelity_shifted = metrics.fidelity_batch(
-        policy, test_set.next_obs, test_set.actions, test_set.mask
-    )
+
+    def agreement(states, labels, mask):
+        return metrics.agreement_batch(policy, states, labels, mask, space, tolerance)
+
+    on_test = agreement(test_set.obs, test_set.actions, test_set.mask)
+    shifted = agreement(test_set.next_obs, test_set.actions, test_set.mask)
     labels = metrics.policy_actions(
-        expert, own.obs.reshape(-1, env.obs_dim), jax.random.key(0)
+        expert, own.obs.reshape(-1, env.obs_dim), jax.random.key(0), space
     ).reshape(own.actions.shape)
-    fidelity_own = metrics.fidelity_batch(policy, own.obs, labels, own.mask)
-    unlabelled = jnp.sum((labels == NONFINITE_ACTION) & own.mask)  # the expert's NaN or inf
-    return own, fidelity_test, fidelity_shifted, fidelity_own, unlabelled
+    on_own = agreement(own.obs, labels, own.mask)
+    unlabelled = jnp.sum(space.missing(labels) & own.mask)  # the expert's NaN or inf
+    return own, on_test, shifted.fidelity, on_own, unlabelled
 
 
-def _measure_stack(env, expert, arrays, keys, test_set, n_episodes: int):
+def _measure_stack(env, expert, arrays, keys, test_set, n_episodes: int, tolerance):
     def one(tree_arrays, key):
-        return _measure(env, expert, trees.as_policy(tree_arrays), key, test_set, n_episodes)
+        policy = trees.as_policy(tree_arrays, space=env.action_space)
+        return _measure(env, expert, policy, key, test_set, n_episodes, tolerance)
 
     return jax.vmap(one)(arrays, keys)
 
 
 _measure_stack_jit = jax.jit(_measure_stack, static_argnames=("n_episodes",))
-
-
-def _measure_continuous(env, expert, policy, key, test_set, n_episodes: int, tolerance):
-    """:func:`_measure` for continuous actions: agreement within ``tolerance`` (absolute, per
-    action dimension), mean absolute error and R^2, on the test set and on the own states."""
-    own = rollout_batch(env, policy, key, n_episodes)
-    agree = metrics.action_agreement_batch
-    on_test = agree(policy, test_set.obs, test_set.actions, test_set.mask, tolerance)
-    shifted = agree(policy, test_set.next_obs, test_set.actions, test_set.mask, tolerance)
-    labels = metrics.policy_actions(
-        expert, own.obs.reshape(-1, env.obs_dim), jax.random.key(0), env.action_dim
-    ).reshape(own.actions.shape)
-    on_own = agree(policy, own.obs, labels, own.mask, tolerance)
-    unlabelled = jnp.sum(~jnp.all(jnp.isfinite(labels), axis=-1) & own.mask)
-    return own, on_test, shifted.fidelity, on_own, unlabelled
-
-
-def _measure_stack_continuous(env, expert, arrays, keys, test_set, n_episodes: int, tolerance):
-    def one(tree_arrays, key):
-        policy = trees.as_policy(
-            tree_arrays, action_low=env.action_low, action_high=env.action_high
-        )
-        return _measure_continuous(env, expert, policy, key, test_set, n_episodes, tolerance)
-
-    return jax.vmap(one)(arrays, keys)
-
-
-_measure_stack_continuous_jit = jax.jit(_measure_stack_continuous, static_argnames=("n_episodes",))
 
 
 def _as_sklearn(tree) -> DecisionTreeClassifier | DecisionTreeRegressor:
@@ -291,10 +277,11 @@ def evaluate_trees(
     if not sk_trees or len(keys) != len(sk_trees):
         raise GailjaxError(f"keys: expected one key per tree ({len(sk_trees)}), got {len(keys)}")
     _check_trees_for_env(sk_trees, env)
-    if env.continuous:
-        tolerance = metrics.check_tolerance(tolerance)
+    tolerance = metrics.check_tolerance(
+        metrics.DEFAULT_TOLERANCE if tolerance is None else tolerance
+    )
     arrays = _stacked(sk_trees, pad_depth)
-    own, fid_test, fid_shifted, fid_own, continuous = _measure_all(
+    own, fid_test, fid_shifted, fid_own, extras = _measure_all(
         env, expert, arrays, keys, test_set, n_episodes, tolerance
     )
     n_test_pairs = int(np.asarray(test_set.mask).sum())
@@ -318,9 +305,9 @@ def evaluate_trees(
             n_test_pairs=n_test_pairs,
             pairing=pairing,
             fidelity_shifted_pairs=float(fid_shifted[m]) if pairing == "next_state" else None,
-            fidelity_definition="tolerance" if env.continuous else "exact",
-            fidelity_tolerance=tolerance if env.continuous else None,
-            **{name: float(values[m]) for name, values in continuous.items()},
+            fidelity_definition=env.action_space.fidelity_definition,
+            fidelity_tolerance=env.action_space.recorded_tolerance(tolerance),
+            **{name: float(values[m]) for name, values in extras.items()},
         )
         out.append(Evaluated(record, test_set, expert_episodes, tree_episodes))
     return out
@@ -332,16 +319,7 @@ def _check_trees_for_env(sk_trees, env: EnvSpec) -> None:
             raise GailjaxError(
                 f"tree: fitted on {t.n_features_in_} features, {env.name} has {env.obs_dim}"
             )
-        if isinstance(t, DecisionTreeRegressor) != env.continuous:
-            raise GailjaxError(
-                f"tree: a {type(t).__name__} cannot act in {env.name} ("
-                f"{'continuous' if env.continuous else 'discrete'} actions need a "
-                f"{'DecisionTreeRegressor' if env.continuous else 'DecisionTreeClassifier'})"
-            )
-        if env.continuous and t.n_outputs_ != env.action_dim:
-            raise GailjaxError(
-                f"tree: {t.n_outputs_} outputs, {env.name} has {env.action_dim} action dimensions"
-            )
+        env.action_space.check_tree(t, env.name)
 
 
 def _stacked(sk_trees, pad_depth: int | None) -> trees.TreeArrays:
@@ -358,30 +336,23 @@ def _stacked(sk_trees, pad_depth: int | None) -> trees.TreeArrays:
 
 def _measure_all(env: EnvSpec, expert, arrays, keys, test_set, n_episodes: int, tolerance):
     """The batched measurement of every tree (one jitted call), on the host: its own episodes,
-    fidelity on the test set (true and shifted pairs) and on its own states, and for
-    continuous actions the action errors and R^2."""
-    continuous: dict[str, Any] = {}
-    if env.continuous:
-        absolute = jnp.asarray(tolerance * env.action_range, jnp.float32)
-        own, on_test, fid_shifted, on_own, unlabelled = _measure_stack_continuous_jit(
-            env, expert, arrays, jnp.stack(keys), test_set, n_episodes, absolute
-        )
-        fid_test, fid_own = on_test.fidelity, on_own.fidelity
-        continuous = {
-            "mean_abs_error_expert_states": np.asarray(on_test.mean_abs_error),
-            "mean_abs_error_own_states": np.asarray(on_own.mean_abs_error),
-            "r2_expert_states": np.asarray(on_test.r2),
-            "r2_own_states": np.asarray(on_own.r2),
-        }
-    else:
-        own, fid_test, fid_shifted, fid_own, unlabelled = _measure_stack_jit(
-            env, expert, arrays, jnp.stack(keys), test_set, n_episodes
-        )
+    fidelity on the test set (true and shifted pairs) and on its own states, and the agreement
+    numbers beyond fidelity that the action space measures (a box's action errors and R^2),
+    named as the record's fields."""
+    absolute = env.action_space.absolute_tolerance(tolerance)
+    own, on_test, fid_shifted, on_own, unlabelled = _measure_stack_jit(
+        env, expert, arrays, jnp.stack(keys), test_set, n_episodes, absolute
+    )
     if int(np.asarray(unlabelled).sum()):
         raise GailjaxError(nonfinite_message(expert, int(np.asarray(unlabelled).sum())))
+    extras = {}
+    for on, where in ((on_test, "expert_states"), (on_own, "own_states")):
+        extras.update({f"{name}_{where}": np.asarray(v) for name, v in on.extras().items()})
     own = jax.tree.map(np.asarray, own)
-    fid_test, fid_shifted, fid_own = map(np.asarray, (fid_test, fid_shifted, fid_own))
-    return own, fid_test, fid_shifted, fid_own, continuous
+    fid_test, fid_shifted, fid_own = map(
+        np.asarray, (on_test.fidelity, fid_shifted, on_own.fidelity)
+    )
+    return own, fid_test, fid_shifted, fid_own, extras
 
 
 def evaluate_tree(

@@ -80,18 +80,21 @@ class Refined(NamedTuple):
     history: tuple[dict[str, Any], ...]  # per generation: centre and population returns
     config: dict[str, Any]
     evaluated: protocol.Evaluated  # the refined tree's evaluation with its episodes
-    # continuous actions: the box a regression tree's actions are clipped to (None: discrete)
-    action_low: tuple[float, ...] | None = None
-    action_high: tuple[float, ...] | None = None
+    # the action space the tree acts in (a box clips a regression tree's actions to its bounds)
+    action_space: Any = None
+
+    @property
+    def action_low(self) -> tuple[float, ...] | None:
+        """Continuous actions: the box's lower bounds (None: discrete)."""
+        return getattr(self.action_space, "low", None)
+
+    @property
+    def action_high(self) -> tuple[float, ...] | None:
+        return getattr(self.action_space, "high", None)
 
     @property
     def policy(self) -> Policy:
-        return trees.as_policy(
-            self.arrays,
-            name="refined tree",
-            action_low=self.action_low,
-            action_high=self.action_high,
-        )
+        return trees.as_policy(self.arrays, name="refined tree", space=self.action_space)
 
 
 # --- the one batched call: a stack of trees, each on the same episodes ---------------------------
@@ -124,12 +127,9 @@ class _Space:
     step: np.ndarray  # [S] float32: s_{f_j}, the threshold change per unit of z_j
     leaf_owner: np.ndarray  # [2**d]
     n_leaves: int
-    n_actions: int
+    action_space: Any  # what a leaf's search parameters are (logits, or a box's offsets)
     leaves: bool
     rotated: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
-    # a regression tree (continuous actions): the action box; n_actions is its dimension
-    action_low: np.ndarray | None = None
-    action_high: np.ndarray | None = None
     mean: np.ndarray | None = None  # [n_features] expert-state mean (rotations only)
     cov: np.ndarray | None = None  # [n_features, n_features] expert-state covariance
 
@@ -139,23 +139,15 @@ class _Space:
 
     @property
     def size(self) -> int:
-        n_logits = self.n_leaves * self.n_actions if self.leaves else 0
-        return len(self.split_heap) + self.n_angles + n_logits
-
-    @property
-    def regressor(self) -> bool:
-        return self.action_low is not None
+        n_leaf_params = self.n_leaves * self.action_space.width if self.leaves else 0
+        return len(self.split_heap) + self.n_angles + n_leaf_params
 
     def start(self) -> np.ndarray:
         theta = np.zeros(self.size)
-        if self.leaves and not self.regressor:  # a regressor's leaf offsets start at 0
-            logits = np.zeros((self.n_leaves, self.n_actions))
-            first_heap_leaf = np.array(
-                [np.argmax(self.leaf_owner == i) for i in range(self.n_leaves)]
-            )
-            actions = np.asarray(self.base.leaf_action)[first_heap_leaf]
-            logits[np.arange(self.n_leaves), actions] = LEAF_MARGIN
-            theta[len(self.split_heap) + self.n_angles :] = logits.reshape(-1)
+        if self.leaves:
+            actions = np.asarray(self.base.leaf_action)[self.first_heap_leaf]
+            start = self.action_space.leaf_start(actions, LEAF_MARGIN)
+            theta[len(self.split_heap) + self.n_angles :] = start.reshape(-1)
         return theta
 
     def stack(self, thetas: np.ndarray) -> trees.TreeArrays:
@@ -164,19 +156,12 @@ class _Space:
         threshold = np.tile(np.asarray(self.base.threshold, np.float32), (m, 1))
         z = thetas[:, :n_split].astype(np.float32)
         threshold[:, self.split_heap] += self.step * z
-        if self.regressor:
-            leaf_action = np.tile(np.asarray(self.base.leaf_action, np.float32), (m, 1, 1))
-        else:
-            leaf_action = np.tile(np.asarray(self.base.leaf_action, np.int32), (m, 1))
-        if self.leaves and self.regressor:
-            offsets = thetas[:, n_split + self.n_angles :].reshape(m, self.n_leaves, -1)
-            half_range = (self.action_high - self.action_low) / 2
-            values = leaf_action[:, self.first_heap_leaf] + half_range * offsets
-            values = np.clip(values, self.action_low, self.action_high).astype(np.float32)
-            leaf_action = values[:, self.leaf_owner]
-        elif self.leaves:
-            logits = thetas[:, n_split + self.n_angles :].reshape(m, self.n_leaves, self.n_actions)
-            leaf_action = np.argmax(logits, axis=-1).astype(np.int32)[:, self.leaf_owner]
+        base_action = np.asarray(self.base.leaf_action)  # int32 classes or float32 values
+        leaf_action = np.tile(base_action, (m,) + (1,) * base_action.ndim)
+        if self.leaves:
+            params = thetas[:, n_split + self.n_angles :].reshape(m, self.n_leaves, -1)
+            current = leaf_action[:, self.first_heap_leaf]
+            leaf_action = self.action_space.leaf_actions(current, params)[:, self.leaf_owner]
         tiled = jax.tree.map(lambda x: jnp.tile(x, (m,) + (1,) * x.ndim), self.base)
         fields = {"threshold": threshold, "leaf_action": leaf_action}
         if self.n_angles:
@@ -373,8 +358,7 @@ def refine(
             "feature_scale": [float(s) for s in scale],
         },
         evaluated=after,
-        action_low=env.action_low if env.continuous else None,
-        action_high=env.action_high if env.continuous else None,
+        action_space=env.action_space,
     )
 
 
@@ -387,12 +371,7 @@ def _inputs(env, extraction_or_tree, expert):
         expert = zoo_expert(env.name)
     check_expert_for_env(expert, env)
     tree = _as_tree(extraction_or_tree)
-    regressor = isinstance(tree, DecisionTreeRegressor)
-    if regressor != env.continuous:
-        raise GailjaxError(
-            f"tree: a {'regression' if regressor else 'classification'} tree, but {env.name} "
-            f"has {'continuous' if env.continuous else 'discrete'} actions"
-        )
+    env.action_space.check_tree(tree, env.name)
     if tree.n_features_in_ != env.obs_dim:
         raise GailjaxError(
             f"tree: fitted on {tree.n_features_in_} features, {env.name} has {env.obs_dim}"
@@ -431,9 +410,8 @@ def _search_space(env, expert, extraction_or_tree, tree, keys, config: RefineCon
         step=scale[np.asarray(base.feature)[layout.split_heap]].astype(np.float32),
         leaf_owner=layout.leaf_owner,
         n_leaves=len(layout.leaf_node),
-        n_actions=env.action_dim if env.continuous else env.n_actions,
+        action_space=env.action_space,
         leaves=config.leaves,
-        **_box(env),
     )
     if space.size == 0:
         raise GailjaxError(
@@ -515,15 +493,6 @@ def _choose(returns: np.ndarray, min_z: float) -> int:
     diff = returns[best] - returns[0]
     se = diff.std(ddof=1) / np.sqrt(diff.size) if diff.size > 1 else 0.0
     return best if diff.mean() > 0 and diff.mean() > min_z * se else 0
-
-
-def _box(env: EnvSpec) -> dict:
-    if not env.continuous:
-        return {}
-    return {
-        "action_low": np.asarray(env.action_low, np.float32),
-        "action_high": np.asarray(env.action_high, np.float32),
-    }
 
 
 def _as_tree(extraction_or_tree) -> DecisionTreeClassifier | DecisionTreeRegressor:

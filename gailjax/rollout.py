@@ -90,7 +90,6 @@ def rollout_batch(
     ``record_states`` also returns the environment state in which each action was taken.
     """
     gym_env, params = env.env, env.params
-    action_dim = env.action_dim if env.continuous else None
 
     def episode(key_episode, start_obs, start_state, start_done):
         key_reset, key_steps = jax.random.split(key_episode)
@@ -104,7 +103,7 @@ def rollout_batch(
         def step(carry, key_t):
             obs, state, done = carry
             key_act, key_env = jax.random.split(key_t)
-            action = check_action(policy.act(obs, key_act), policy.name, action_dim)
+            action = check_action(policy.act(obs, key_act), policy.name, env.action_space)
             next_obs, next_state, reward, terminated, _ = gym_env.step_env(
                 key_env, state, action, params
             )
@@ -242,16 +241,12 @@ def _buffer_action_dtype(actions) -> type:
     return np.float32 if np.ndim(actions) == 2 else np.int32
 
 
-def empty_buffer(capacity: int, obs_dim: int, action_dim: int | None = None) -> PairBuffer:
-    """An empty buffer for int32 actions (``action_dim`` None: discrete) or float32 actions
-    ``[action_dim]`` (continuous)."""
-    if action_dim is None:
-        actions = jnp.zeros(capacity, jnp.int32)
-    else:
-        actions = jnp.zeros((capacity, action_dim), jnp.float32)
+def empty_buffer(capacity: int, obs_dim: int, action_shape=(), dtype=jnp.int32) -> PairBuffer:
+    """An empty buffer of ``capacity`` rows for actions of ``action_shape`` and ``dtype`` (an
+    action space's ``shape`` and ``dtype``; by default int32 indices)."""
     return PairBuffer(
         states=jnp.zeros((capacity, obs_dim), jnp.float32),
-        actions=actions,
+        actions=jnp.zeros((capacity, *action_shape), dtype),
         count=jnp.int32(0),
     )
 
@@ -279,8 +274,8 @@ def initial_buffer(capacity: int, traj: Trajectories, pairing: str = "state") ->
 
 
 def _initial_buffer(traj: Trajectories, capacity: int, pairing: str) -> PairBuffer:
-    action_dim = traj.actions.shape[2] if traj.actions.ndim == 3 else None  # continuous: [E, T, A]
-    buffer = empty_buffer(capacity, traj.obs.shape[-1], action_dim)
+    actions = traj.actions  # [E, T, *action shape]
+    buffer = empty_buffer(capacity, traj.obs.shape[-1], actions.shape[2:], actions.dtype)
     return append_pairs(buffer, paired_states(traj, pairing), traj.actions, traj.mask)
 
 
@@ -309,26 +304,11 @@ def as_key(key: jax.Array | int) -> jax.Array:
 
 
 def _check_actions_in_range(traj: Trajectories, env: EnvSpec, policy: Policy) -> None:
+    space = env.action_space
     actions = np.asarray(traj.actions)[np.asarray(traj.mask)]
-    if env.continuous:
-        low, high = np.asarray(env.action_low), np.asarray(env.action_high)
-        if not np.all(np.isfinite(actions)):
-            raise GailjaxError(
-                f"policy {policy.name!r} returned a NaN or inf action in "
-                f"{int((~np.isfinite(actions)).any(axis=-1).sum())} state(s) of {env.name}"
-            )
-        outside = np.any((actions < low) | (actions > high), axis=-1)
-        if outside.any():
-            raise GailjaxError(
-                f"policy {policy.name!r} chose action {actions[outside][0]}, outside {env.name}'s "
-                f"box [{env.action_low}, {env.action_high}]; clip it (gailjax's continuous "
-                "experts and trees do)"
-            )
-        return
-    check_labels(policy, actions)  # an expert's NaN or inf values: no action
-    bad = (actions < 0) | (actions >= env.n_actions)
-    if bad.any():
+    check_labels(policy, actions, space=space)  # NaN or inf: no action
+    outside = space.outside(actions)
+    if outside.any():
         raise GailjaxError(
-            f"policy {policy.name!r} chose action {int(actions[bad][0])}, outside "
-            f"{env.name}'s {env.n_actions} actions (0..{env.n_actions - 1})"
+            f"policy {policy.name!r} chose {space.describe_outside(actions[outside][0], env.name)}"
         )

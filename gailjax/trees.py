@@ -11,7 +11,9 @@ float32 is then exactly scikit-learn's. A classifier's leaves hold ``classes_[ar
 as ``DecisionTreeClassifier.predict`` does; a regressor's (continuous actions) hold its leaf
 values, one per output (action dimension), as float32: the prediction is
 ``DecisionTreeRegressor.predict`` cast to float32. Both kinds go through the one compiler, the
-one heap walk (:func:`leaf_index`) and the one reading (:func:`walk`).
+one heap walk (:func:`leaf_index`) and the one reading (:func:`walk`). This module tells the two
+scikit-learn estimators apart where their arrays differ (a class per leaf, or values); which
+kind acts in an environment is its action space's to say (:mod:`gailjax.spaces`).
 
 The tree is stored as a complete binary heap (a leaf above full depth is padded with filler splits),
 so prediction is ``depth`` steps of index arithmetic, ``node = 2 node + 1 + (x[f] > t)``, with no
@@ -21,7 +23,7 @@ branches and no child pointers.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import chex
 import jax
@@ -30,6 +32,7 @@ import numpy as np
 from flax import struct
 from sklearn.tree import DecisionTreeClassifier, DecisionTreeRegressor
 
+from gailjax import spaces
 from gailjax.checks import check_depth, check_states
 from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.policies import Policy
@@ -427,27 +430,28 @@ def _tree_act(tree: TreeArrays, obs: jax.Array, key: jax.Array) -> jax.Array:
     return predict_one(tree, obs)
 
 
-class _ClippedTreeAct(NamedTuple):
-    """``act_fn`` of a regression tree: its leaf values clipped to the action box."""
+class _SpaceTreeAct(NamedTuple):
+    """``act_fn`` of a tree acting in an action space: its leaf's action as the space takes it
+    (a box clips a regression tree's leaf values to its bounds)."""
 
-    low: tuple[float, ...]
-    high: tuple[float, ...]
+    space: Any
 
     def __call__(self, tree: TreeArrays, obs: jax.Array, key: jax.Array) -> jax.Array:
         del key
-        return jnp.clip(predict_one(tree, obs), jnp.asarray(self.low), jnp.asarray(self.high))
+        return self.space.clip(predict_one(tree, obs))
 
 
 def as_policy(
     tree: TreeArrays | DecisionTreeClassifier | DecisionTreeRegressor,
     name: str = "tree",
     *,
+    space=None,
     action_low: Sequence[float] | None = None,
     action_high: Sequence[float] | None = None,
 ) -> Policy:
-    """A compiled tree as a :class:`~gailjax.policies.Policy` (deterministic). A regression
-    tree's actions are clipped to ``[action_low, action_high]`` where given (an
-    :class:`~gailjax.envs.EnvSpec`'s bounds)."""
+    """A compiled tree as a :class:`~gailjax.policies.Policy` (deterministic), acting in
+    ``space`` (an :class:`~gailjax.envs.EnvSpec`'s ``action_space``: a box clips a regression
+    tree's actions to its bounds). ``action_low`` and ``action_high`` stand for a box."""
     if isinstance(tree, SKLEARN_TREES):
         tree = compile_tree(tree)
     if (action_low is None) != (action_high is None):
@@ -461,8 +465,10 @@ def as_policy(
                 f"action_low, action_high: expected {tree.leaf_action.shape[-1]} bounds each "
                 f"(the tree's outputs), got {len(bounds[0])} and {len(bounds[1])}"
             )
-        return Policy(params=tree, act_fn=_ClippedTreeAct(*bounds), name=name)
-    return Policy(params=tree, act_fn=_tree_act, name=name)
+        space = spaces.Box(*bounds)
+    if space is None:
+        return Policy(params=tree, act_fn=_tree_act, name=name)
+    return Policy(params=tree, act_fn=_SpaceTreeAct(space), name=name)
 
 
 # --- reading --------------------------------------------------------------------------------------

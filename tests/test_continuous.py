@@ -13,7 +13,7 @@ from sklearn.metrics import r2_score
 from sklearn.tree import DecisionTreeRegressor
 
 import gailjax as gj
-from gailjax import cli, envs, metrics, policies, protocol, trees
+from gailjax import cli, envs, metrics, policies, protocol, spaces, trees
 from gailjax.experts import td3, zoo
 
 PENDULUM_BOX = dict(action_low=(-2.0,), action_high=(2.0,))
@@ -38,14 +38,14 @@ class _Actor(nn.Module):
 
 def test_byo_continuous_experts_act_alike_and_clip_to_the_box():
     states = np.random.default_rng(0).normal(size=(64, 3)).astype(np.float32) * 3
-    from_jax = policies.continuous_expert_from_function(
+    from_jax = policies.expert_from_function(
         _torque, obs_dim=3, critic=_q, **PENDULUM_BOX
     )
     kernel = jnp.array([[0.0], [-3.0], [-0.5]])
-    from_flax = policies.continuous_expert_from_flax(
+    from_flax = policies.expert_from_flax(
         _Actor(), {"params": {"Dense_0": {"kernel": kernel}}}, obs_dim=3, **PENDULUM_BOX
     )
-    from_numpy = policies.continuous_expert_from_numpy(
+    from_numpy = policies.expert_from_numpy(
         lambda b: -3.0 * b[:, 1:2] - 0.5 * b[:, 2:3],
         obs_dim=3,
         critic=lambda o, a: -np.sum((a - (-3.0 * o[:, 1:2] - 0.5 * o[:, 2:3])) ** 2, axis=1),
@@ -72,12 +72,12 @@ def test_byo_continuous_experts_act_alike_and_clip_to_the_box():
 
 def test_bad_continuous_experts_are_named_errors():
     with pytest.raises(ValueError, match=r"expected an action of shape \(1,\) per state"):
-        policies.continuous_expert_from_function(lambda o: o[:2], obs_dim=3, **PENDULUM_BOX)
+        policies.expert_from_function(lambda o: o[:2], obs_dim=3, **PENDULUM_BOX)
     with pytest.raises(ValueError, match="low < high"):
-        policies.continuous_expert_from_function(
+        policies.expert_from_function(
             _torque, obs_dim=3, action_low=(1.0,), action_high=(-1.0,)
         )
-    wrong_box = policies.continuous_expert_from_function(
+    wrong_box = policies.expert_from_function(
         _torque, obs_dim=3, action_low=(-1.0,), action_high=(1.0,)
     )
     with pytest.raises(ValueError, match="Pendulum-v1's actions are in"):
@@ -199,7 +199,7 @@ def test_refine_searches_a_regression_trees_thresholds_and_leaf_values():
     assert np.all(np.abs(np.asarray(r.arrays.leaf_action)) <= 2.0)  # leaf values stay in the box
     assert r.action_high == (2.0,) and r.policy.name == "refined tree"
     classifier = trees.fit(states, (states[:, 0] > 0).astype(int), max_depth=1)
-    with pytest.raises(GailjaxError, match="a classification tree, but Pendulum-v1 has continuous"):
+    with pytest.raises(GailjaxError, match="a DecisionTreeClassifier cannot act in Pendulum-v1 .continuous actions"):
         refinement.refine("Pendulum-v1", classifier, expert, seed=0)
 
 
@@ -232,7 +232,7 @@ def test_dagger_on_continuous_actions():
 def test_critic_spread_by_hand_and_viper_needs_a_critic():
     from gailjax import costs
 
-    expert = policies.continuous_expert_from_function(_torque, obs_dim=3, critic=_q, **PENDULUM_BOX)
+    expert = policies.expert_from_function(_torque, obs_dim=3, critic=_q, **PENDULUM_BOX)
     grid = np.asarray(costs.action_grid(expert))
     np.testing.assert_allclose(grid[:, 0], np.linspace(-2, 2, 11), atol=1e-6)
     states = jnp.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.8]])  # torque 0 and -0.4: on the grid
@@ -245,7 +245,7 @@ def test_critic_spread_by_hand_and_viper_needs_a_critic():
 
 @pytest.mark.slow  # ~10 s on 2 shared cores: compiles VIPER's rollouts for a new expert
 def test_viper_on_continuous_actions_fits_a_weighted_regression_tree():
-    expert = policies.continuous_expert_from_function(_torque, obs_dim=3, critic=_q, **PENDULUM_BOX)
+    expert = policies.expert_from_function(_torque, obs_dim=3, critic=_q, **PENDULUM_BOX)
     ex = gj.viper(
         "Pendulum-v1",
         expert,
@@ -278,7 +278,7 @@ GAIL_ALL_ON = dict(
 
 
 def _gail_expert():
-    return policies.continuous_expert_from_function(_torque, obs_dim=3, critic=_q, **PENDULUM_BOX)
+    return policies.expert_from_function(_torque, obs_dim=3, critic=_q, **PENDULUM_BOX)
 
 
 def _check_continuous_gail(ex, expert, epochs: int):
@@ -333,7 +333,9 @@ def test_gail_discriminator_sees_box_scaled_actions_and_costs_need_a_critic():
     spec = gail_module.GroupSpec.of([config], 200)
     states = jnp.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.8], [0.0, 1.0, 0.0]])
     actions = jnp.array([[-2.0], [0.0], [1.0]])
-    x = gail_module.discriminator_inputs(expert, states, actions, True, spec, ((-2.0,), (2.0,)))
+    x = gail_module.discriminator_inputs(
+        expert, states, actions, True, spec, spaces.Box((-2.0,), (2.0,))
+    )
     assert x.shape == (3, gail_module.disc_input_dim(3, 1)) == (3, 5)
     np.testing.assert_array_equal(x[:, :3], states)
     np.testing.assert_allclose(x[:, 3], [-1.0, 0.0, 0.5])  # scaled to [-1, 1] by the box

@@ -205,7 +205,7 @@ def test_an_unturned_direction_is_exactly_the_fitted_one(data):
         step=np.ones(len(layout.split_heap), np.float32),
         leaf_owner=layout.leaf_owner,
         n_leaves=len(layout.leaf_node),
-        n_actions=2,
+        action_space=gj.Discrete(2),
         leaves=True,
         rotated=rotated,
         mean=states.mean(axis=0),

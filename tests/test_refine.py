@@ -112,8 +112,8 @@ def test_search_and_selection_episodes_are_not_evaluation_or_test_episodes(
         rollout._rollout_jit,
     )
 
-    def measure_spy(env, expert_, arrays, keys, test_set, n_episodes):
-        out = real_measure(env, expert_, arrays, keys, test_set, n_episodes=n_episodes)
+    def measure_spy(env, expert_, arrays, keys, test_set, n_episodes, tolerance):
+        out = real_measure(env, expert_, arrays, keys, test_set, n_episodes=n_episodes, tolerance=tolerance)
         starts["evaluation"] |= rows(np.asarray(out[0].obs)[:, :, 0])
         return out
 

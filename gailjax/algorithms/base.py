@@ -59,9 +59,17 @@ class Extraction:
     expert_data: Dataset | None = None  # the final expert data set (state, expert action)
     # returns of the expert episodes the algorithm started from (the paper's columns H, I)
     expert_data_returns: tuple[float, ...] = ()
-    # continuous actions: the box a regression tree's actions are clipped to (None: discrete)
-    action_low: tuple[float, ...] | None = None
-    action_high: tuple[float, ...] | None = None
+    # the action space the tree acts in (a box clips a regression tree's actions to its bounds)
+    action_space: Any = None
+
+    @property
+    def action_low(self) -> tuple[float, ...] | None:
+        """Continuous actions: the box's lower bounds (None: discrete)."""
+        return getattr(self.action_space, "low", None)
+
+    @property
+    def action_high(self) -> tuple[float, ...] | None:
+        return getattr(self.action_space, "high", None)
 
     @property
     def selected(self) -> Candidate:
@@ -73,33 +81,25 @@ class Extraction:
         return as_policy(
             self.arrays,
             name=f"{self.algorithm} tree",
-            action_low=self.action_low,
-            action_high=self.action_high,
+            space=self.action_space,
         )
 
 
 def tree_kind(env: EnvSpec) -> str:
-    """The scikit-learn tree that acts in ``env``: a classifier (discrete actions) or a
-    regressor (continuous actions, one output per action dimension)."""
-    return "regressor" if env.continuous else "classifier"
+    """The scikit-learn tree that acts in ``env``: its action space's (a classifier for
+    discrete actions, a regressor, one output per action dimension, for a box)."""
+    return env.action_space.tree_kind
 
 
 def tree_policy(env: EnvSpec, arrays: TreeArrays, name: str = "tree") -> Policy:
-    """A compiled tree as a policy of ``env``: a regression tree clipped to its action box."""
-    if env.continuous:
-        return as_policy(arrays, name, action_low=env.action_low, action_high=env.action_high)
-    return as_policy(arrays, name)
-
-
-def action_box(env: EnvSpec) -> dict[str, Any]:
-    """The :class:`Extraction` fields of ``env``'s action box (empty for discrete actions)."""
-    if not env.continuous:
-        return {}
-    return {"action_low": env.action_low, "action_high": env.action_high}
+    """A compiled tree as a policy of ``env``: acting as its action space takes the leaf's
+    action (a box clips a regression tree's)."""
+    return as_policy(arrays, name, space=env.action_space)
 
 
 def require_discrete(env: EnvSpec, algorithm: str, reason: str) -> None:
-    """Refuse continuous actions for ``algorithm``, saying why and what to use instead."""
+    """Refuse continuous actions for ``algorithm``, saying why and what to use instead (an
+    algorithm's own statement of what it needs, not a fork: it runs on one kind only)."""
     if env.continuous:
         raise GailjaxError(
             f"{algorithm}: {env.name} has continuous actions, and {reason}; extract with "
@@ -157,8 +157,7 @@ def extraction_from_candidates(
     history=(),
     best: int | None = None,
     expert_data_returns=(),
-    action_low=None,
-    action_high=None,
+    action_space=None,
 ) -> Extraction:
     """The :class:`Extraction` that returns candidate ``best`` (default: the best by reward)."""
     candidates = tuple(candidates)
@@ -175,6 +174,5 @@ def extraction_from_candidates(
         history=tuple(history),
         expert_data=expert_data,
         expert_data_returns=tuple(float(r) for r in expert_data_returns),
-        action_low=action_low,
-        action_high=action_high,
+        action_space=action_space,
     )

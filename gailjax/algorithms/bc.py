@@ -7,7 +7,6 @@ from gailjax import protocol, trees
 from gailjax.algorithms.base import (
     Candidate,
     Extraction,
-    action_box,
     begin,
     tree_kind,
 )
@@ -62,5 +61,5 @@ def behavioural_cloning(
         },
         expert_data=data,
         expert_data_returns=tuple(float(r) for r in traj.returns),
-        **action_box(env),
+        action_space=env.action_space,
     )

@@ -25,7 +25,6 @@ import numpy as np
 from gailjax import protocol
 from gailjax.algorithms.base import (
     Extraction,
-    action_box,
     begin,
     extraction_from_candidates,
     fit_round,
@@ -92,5 +91,5 @@ def dagger(
         expert_data=data,
         history=history,
         expert_data_returns=expert_returns,
-        **action_box(env),
+        action_space=env.action_space,
     )

@@ -53,7 +53,6 @@ from gailjax import protocol, trees
 from gailjax.algorithms.base import (
     Candidate,
     Extraction,
-    action_box,
     extraction_from_candidates,
     tree_kind,
     tree_policy,
@@ -62,7 +61,7 @@ from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.hashing import uniform_at
 from gailjax.metrics import ReturnStats, evaluate, policy_actions, return_stats
-from gailjax.policies import NONFINITE_ACTION, Policy, check_expert_for_env, nonfinite_message
+from gailjax.policies import Policy, check_expert_for_env, nonfinite_message
 from gailjax.rollout import (
     PairBuffer,
     append_pairs,
@@ -74,6 +73,7 @@ from gailjax.rollout import (
     stack_members,
 )
 from gailjax.settings import FLAG_FIELDS, SHARED_FIELDS, GAILConfig
+from gailjax.spaces import INDEX
 from gailjax.trees import TreeArrays
 
 
@@ -174,11 +174,7 @@ def gail_group(
     check_expert_for_env(expert, env)
     if any(c.uses_cost for c in configs):
         why = "sample_with_cost / discriminate_with_cost"
-        if env.continuous:  # the cost: the critic's spread over the action box (as VIPER's)
-            costs_lib.check_expert_has_critic(expert, f"{why} (the critic's spread)")
-            costs_lib.check_continuous_formula(configs[0].cost)
-        else:
-            costs_lib.check_expert_has_values(expert, why)
+        costs_lib.check_expert_for_costs(expert, env.action_space, why, configs[0].cost)
     deepest = max(c.depth for c in configs)
     pad_depth = deepest if pad_depth is None else int(pad_depth)
     if pad_depth < deepest:
@@ -266,7 +262,7 @@ class Run:
             expert_data=buffer.to_dataset(),
             history=self.history,
             expert_data_returns=self.expert_returns,
-            **action_box(env),
+            action_space=env.action_space,
         )
 
 
@@ -309,7 +305,7 @@ class Group:
                 [
                     disc.init(
                         jax.random.fold_in(r.keys.algorithm, 1),
-                        disc_input_dim(env.obs_dim, _action_dim(env) or 1),
+                        disc_input_dim(env.obs_dim, env.action_dim),
                     )
                     for r in runs
                 ]
@@ -424,24 +420,15 @@ def _starting_tree(env: EnvSpec, key, config: GAILConfig, seed: int):
     With ``split="oblique"`` it is an oblique tree too (the two states' one discriminant), so
     it stacks with the refits."""
     states = jax.vmap(lambda k: env.env.reset_env(k, env.params)[0])(jax.random.split(key, 2))
-    if env.continuous:
-        labels = np.array([env.action_low, env.action_high], np.float32)
-    else:
-        labels = np.array([0, 1])
     return trees.fit(
         np.asarray(states, np.float32),
-        labels,
+        env.action_space.corner_labels(),
         max_depth=config.depth,
         ccp_alpha=config.ccp_alpha,
         random_state=seed,
         split=config.split,
         kind=tree_kind(env),
     )
-
-
-def _action_dim(env: EnvSpec) -> int | None:
-    """A continuous action's dimensions (the buffers' action columns); None for discrete."""
-    return env.action_dim if env.continuous else None
 
 
 def _tree_returns(env, arrays, keys, n_episodes: int):
@@ -456,24 +443,20 @@ def _tree_returns(env, arrays, keys, n_episodes: int):
 tree_returns = jax.jit(_tree_returns, static_argnames=("n_episodes",))
 
 
-def discriminator_inputs(expert, states, actions, with_cost, spec: GroupSpec, box=None, costs=None):
-    """Discriminator inputs ``[s, a, c]``, the action as its integer index, or (continuous
-    actions ``[N, action_dim]``, ``box = (low, high)`` the action box) each dimension scaled
-    to [-1, 1] by the box; ``c = c(s)`` where ``with_cost`` (a traced bool), else 0. ``costs``:
-    c(s) of the rows if already computed (:func:`generate` computes them once, for the rows in
-    use)."""
+def discriminator_inputs(
+    expert, states, actions, with_cost, spec: GroupSpec, space=None, costs=None
+):
+    """Discriminator inputs ``[s, a, c]``: ``a`` as the action space encodes it
+    (:meth:`~gailjax.spaces.Discrete.encode`: an index as a float, a box's dimensions each
+    scaled to [-1, 1]; ``space`` None: an index), ``c = c(s)`` where ``with_cost`` (a traced
+    bool), else 0. ``costs``: c(s) of the rows if already computed (:func:`generate` computes
+    them once, for the rows in use)."""
     if spec.any_cost:
         c = costs_lib.action_costs(expert, states, spec.cost) if costs is None else costs
         cost = jnp.where(with_cost, c, 0.0)
     else:
         cost = jnp.zeros(states.shape[0], jnp.float32)
-    if actions.ndim == 1:
-        action_columns = actions[:, None].astype(jnp.float32)
-    else:
-        if box is None:
-            raise GailjaxError("box: continuous actions need the action box (low, high)")
-        low, high = (jnp.asarray(b, jnp.float32) for b in box)
-        action_columns = 2.0 * (actions - low) / (high - low) - 1.0
+    action_columns = (INDEX if space is None else space).encode(actions)
     parts = [states, action_columns, cost[:, None]]
     return jnp.concatenate(parts, axis=1)
 
@@ -482,8 +465,7 @@ def generator_pairs(env, arrays, data: PairBuffer, key, own_generator, spec: Gro
     """tau_G: T's own rollouts until N pairs (episode after episode) where ``own_generator``,
     else ``(s, T(s))`` on the states of tau_E."""
     on_expert_states = trees.predict_batch(arrays, data.states)
-    if env.continuous:  # the tree's action as its policy takes it: clipped to the box
-        on_expert_states = jnp.clip(on_expert_states, *_box_arrays(env))
+    on_expert_states = env.action_space.clip(on_expert_states)  # as its policy takes it
     if not spec.any_own_generator:
         return data.states, on_expert_states
     acting = tree_policy(env, arrays)
@@ -500,15 +482,17 @@ def generator_pairs(env, arrays, data: PairBuffer, key, own_generator, spec: Gro
         return append_pairs(buffer, states, traj.actions, traj.mask), key_loop
 
     buffer, _ = jax.lax.while_loop(
-        collecting, collect, (empty_buffer(data.capacity, env.obs_dim, _action_dim(env)), key)
+        collecting,
+        collect,
+        (
+            empty_buffer(
+                data.capacity, env.obs_dim, env.action_space.shape, env.action_space.dtype
+            ),
+            key,
+        ),
     )
     states = jnp.where(own_generator, buffer.states, data.states)
     return states, jnp.where(own_generator, buffer.actions, on_expert_states)
-
-
-def _box_arrays(env: EnvSpec):
-    """A continuous env's action box as float32 arrays ``(low, high)``."""
-    return jnp.asarray(env.action_low, jnp.float32), jnp.asarray(env.action_high, jnp.float32)
 
 
 class Generated(NamedTuple):
@@ -532,7 +516,7 @@ def generate(env, expert, arrays, data: PairBuffer, key, flags: Flags, spec: Gro
     valid = rows < n
     gen_states, gen_actions = generator_pairs(env, arrays, data, key, flags.own_generator, spec)
     with_cost = flags.discriminate_with_cost
-    box = (env.action_low, env.action_high) if env.continuous else None
+    space = env.action_space
     expert_c = gen_c = None
     if spec.any_cost:  # once per epoch, for the valid rows only (both sides have n)
         expert_c = costs_lib.action_costs_of_rows(expert, data.states, n, spec.cost)
@@ -541,9 +525,9 @@ def generate(env, expert, arrays, data: PairBuffer, key, flags: Flags, spec: Gro
         states=gen_states,
         actions=gen_actions,
         expert_x=discriminator_inputs(
-            expert, data.states, data.actions, with_cost, spec, box, expert_c
+            expert, data.states, data.actions, with_cost, spec, space, expert_c
         ),
-        gen_x=discriminator_inputs(expert, gen_states, gen_actions, with_cost, spec, box, gen_c),
+        gen_x=discriminator_inputs(expert, gen_states, gen_actions, with_cost, spec, space, gen_c),
         train_rows=valid & (rows >= n_val),
         val_rows=valid & (rows < n_val),
         expert_costs=expert_c,
@@ -649,12 +633,9 @@ def _aggregate(env, expert, arrays, data: PairBuffer, key, spec: GroupSpec) -> P
     (shifted) stored states."""
     traj = rollout_batch(env, tree_policy(env, arrays), key, spec.n_extra_episodes)
     states = paired_states(traj, spec.pairing)
-    labels = policy_actions(expert, states.reshape(-1, env.obs_dim), key, _action_dim(env))
+    labels = policy_actions(expert, states.reshape(-1, env.obs_dim), key, env.action_space)
     labels = labels.reshape(traj.actions.shape)
-    if env.continuous:  # the expert's NaN or inf action
-        unlabelled = jnp.sum(~jnp.all(jnp.isfinite(labels), axis=-1) & traj.mask)
-    else:  # the expert's NaN or inf values
-        unlabelled = jnp.sum((labels == NONFINITE_ACTION) & traj.mask)
+    unlabelled = jnp.sum(env.action_space.missing(labels) & traj.mask)  # NaN or inf
     return append_pairs(data, states, labels, traj.mask), unlabelled
 
 

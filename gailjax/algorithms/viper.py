@@ -33,7 +33,6 @@ from gailjax import protocol
 from gailjax.algorithms.base import (
     Candidate,
     Extraction,
-    action_box,
     begin,
     extraction_from_candidates,
     fit_round,
@@ -42,7 +41,7 @@ from gailjax.algorithms.base import (
 )
 from gailjax.envs import EnvSpec
 from gailjax.metrics import evaluate, label_states
-from gailjax.policies import ContinuousExpert, Policy
+from gailjax.policies import Policy
 from gailjax.rollout import Dataset, rollout
 from gailjax.settings import VIPERConfig
 
@@ -51,7 +50,7 @@ def q_gap_weights(expert, states) -> np.ndarray:
     """VIPER's sample weights ``max_a Q(s, a) - min_a Q(s, a)`` for ``states [N, obs_dim]``
     (a continuous expert: its critic's spread over the action grid)."""
     states = jnp.asarray(states, jnp.float32)
-    if isinstance(expert, ContinuousExpert):
+    if not expert.has_values:  # a box expert: its critic's spread (what it knows decides)
         return np.asarray(_critic_spreads_jit(expert, states))
     return np.asarray(costs_lib.action_costs(expert, states, "viper"))
 
@@ -101,10 +100,12 @@ def viper(
     its fields.
     """
     config, env = begin(VIPERConfig, config, settings, env, expert)
-    if env.continuous:
-        costs_lib.check_expert_has_critic(expert, "VIPER's weights (its critic's spread)")
-    else:
-        costs_lib.check_expert_has_values(expert, "VIPER's Q-gap weights")
+    costs_lib.check_expert_for_costs(
+        expert,
+        env.action_space,
+        "VIPER's Q-gap weights",
+        critic_why="VIPER's weights (its critic's spread)",
+    )
     n_batch, iterations = config.episodes_per_iteration, config.iterations
     keys = protocol.algorithm_keys(seed)
     traj = rollout(env, expert, keys.expert_data, n_batch)
@@ -154,5 +155,5 @@ def viper(
         history=history,
         best=best,  # by successive halving, not by the last evaluation alone
         expert_data_returns=np.asarray(traj.returns),
-        **action_box(env),
+        action_space=env.action_space,
     )

@@ -43,7 +43,7 @@ from gailjax.experts.offpolicy import (
     learn_when_ready,
     step_and_store,
 )
-from gailjax.policies import ContinuousExpert, continuous_expert_from_flax
+from gailjax.policies import Expert, expert_from_flax
 from gailjax.rollout import as_key, rollout_batch
 
 
@@ -153,7 +153,7 @@ class TD3Config(TrainerConfig):
 
 
 class TD3Result(NamedTuple):
-    expert: ContinuousExpert
+    expert: Expert
     actor: Actor
     critic: TwinCritic
     params: dict  # {"actor": ..., "critic": ...}
@@ -175,8 +175,8 @@ def make_networks(env: EnvSpec, config: TD3Config | dict) -> tuple[Actor, TwinCr
 
 def network_expert(
     actor: Actor, critic: TwinCritic, params, env: EnvSpec, *, name: str, check=True
-) -> ContinuousExpert:
-    return continuous_expert_from_flax(
+) -> Expert:
+    return expert_from_flax(
         actor,
         params["actor"],
         critic=critic,

@@ -297,6 +297,10 @@ def resolve_expert(spec: str, env: str | EnvSpec, vecnormalize: str | Path | Non
     return expert
 
 
+# each action space's off-policy trainer: double DQN for discrete actions, TD3 for a box
+_TRAINERS = {"discrete": train, "box": td3.train}
+
+
 def train_and_save(
     env_name: str,
     path: str | Path,
@@ -311,6 +315,6 @@ def train_and_save(
     if overrides:
         config = type(config)(**{**config.to_dict(), **overrides})
     seed = zoo_seed if seed is None else seed
-    trainer = td3.train if env.continuous else train
+    trainer = _TRAINERS[env.action_space.kind]
     result = trainer(env, config, seed, progress=progress)
     return save(path, env, result, config, seed)

@@ -11,25 +11,26 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from gailjax import trees
+from gailjax import spaces, trees
 from gailjax.errors import GailjaxError
 from gailjax.trees import Leaf, TreeArrays
 
 
 def leaf_statistics(
-    arrays: TreeArrays, leaf_list: Sequence[Leaf], states, expert_actions, tolerance=None
+    arrays: TreeArrays,
+    leaf_list: Sequence[Leaf],
+    states,
+    expert_actions,
+    tolerance=None,
+    space=None,
 ):
     """Per leaf: how many of ``states`` reach it and how often the expert's action there is the
-    leaf's action (continuous actions: within ``tolerance``, absolute per action dimension, in
+    leaf's action, as ``space`` (the environment's action space; default: integer actions)
+    defines the same action (a box: within ``tolerance``, absolute per action dimension, in
     every dimension). Returns one dict per leaf (``agreement`` is None for a leaf nobody
     reaches)."""
-    continuous = arrays.is_regressor
-    expert_actions = np.asarray(expert_actions)
-    if continuous:
-        expert_actions = expert_actions.reshape(-1, arrays.leaf_action.shape[-1])
-        tolerance = np.asarray(tolerance, np.float32)
-    else:
-        expert_actions = expert_actions.reshape(-1)
+    space = spaces.INDEX if space is None else space
+    expert_actions = np.asarray(expert_actions).reshape(-1, *space.shape)
     reached = np.atleast_1d(trees.leaf_indices(arrays, states))
     if reached.shape[0] != expert_actions.shape[0]:
         raise GailjaxError(
@@ -40,11 +41,8 @@ def leaf_statistics(
     for leaf in leaf_list:
         here = reached == leaf.heap_leaf
         n_states = int(here.sum())
-        if continuous:
-            error = np.abs(expert_actions[here] - np.asarray(leaf.action, np.float32))
-            n_agree = int(np.all(error <= tolerance, axis=-1).sum())
-        else:
-            n_agree = int((expert_actions[here] == leaf.action).sum())
+        leaf_action = np.asarray(leaf.action)
+        n_agree = int(space.agrees(leaf_action, expert_actions[here], tolerance).sum())
         out.append(
             {
                 "leaf": leaf.number,

@@ -308,7 +308,7 @@ def plot_continuous_state_action(
     ``(cos, sin, angular velocity)``); a 2-D observation over its box."""
     from gailjax.metrics import label_states
 
-    if not env.continuous or env.action_dim != 1:
+    if env.action_space.state_action_map != "values" or env.action_dim != 1:
         raise GailjaxError("plot: the continuous state-action map is for one action dimension")
     mask = np.asarray(expert_traj.mask)
     obs = np.asarray(expert_traj.obs, np.float32)
@@ -359,3 +359,12 @@ def plot_continuous_state_action(
         bar.set_label(env.action_names[0])
     fig.suptitle(f"{env.name}: actions over the state plane (dots: expert episodes)")
     return _save(fig, path)
+
+
+def plot_state_action_map(arrays, expert, env: EnvSpec, expert_traj: Trajectories, path: Path):
+    """The state-action map the action space calls for: decision regions by colour (discrete
+    actions, :func:`plot_state_action`) or the action as a colour scale beside the expert's
+    (a box, :func:`plot_continuous_state_action`)."""
+    if env.action_space.state_action_map == "values":
+        return plot_continuous_state_action(arrays, expert, env, expert_traj, path)
+    return plot_state_action(arrays, env, expert_traj, path)

@@ -143,10 +143,10 @@ def _numbers(arrays, leaf_list, env, evaluated) -> dict:
     mask = np.asarray(test_set.mask)
     expert_states = np.asarray(test_set.obs, np.float32)[mask]
     expert_actions = np.asarray(test_set.actions)[mask]
-    # continuous: "agrees" is within the record's tolerance
-    tolerance = record.fidelity_tolerance * env.action_range if record.continuous else None
+    # "agrees" as the action space defines it (a box: within the record's tolerance)
+    tolerance = env.action_space.absolute_tolerance(record.fidelity_tolerance)
     leaf_stats = leaves_lib.leaf_statistics(
-        arrays, leaf_list, expert_states, expert_actions, tolerance
+        arrays, leaf_list, expert_states, expert_actions, tolerance, env.action_space
     )
     return {
         **_rounded(record.to_dict()),
@@ -168,12 +168,9 @@ def _numbers(arrays, leaf_list, env, evaluated) -> dict:
 
 def _plots(tree, arrays, env, expert, evaluated, numbers, title, out_dir: Path) -> None:
     plots.plot_tree_diagram(tree, env, title, out_dir / "tree.png")
-    if env.continuous:
-        plots.plot_continuous_state_action(
-            arrays, expert, env, evaluated.test_set, out_dir / "state_action.png"
-        )
-    else:
-        plots.plot_state_action(arrays, env, evaluated.test_set, out_dir / "state_action.png")
+    plots.plot_state_action_map(
+        arrays, expert, env, evaluated.test_set, out_dir / "state_action.png"
+    )
     plots.plot_trajectories(
         env,
         evaluated.expert_episodes,
@@ -250,11 +247,7 @@ def _numbers_rows(numbers: dict, env) -> list[tuple[str, str]]:
 
 def action_text(env, action) -> str:
     """A leaf's action as the report writes it: its name, or ``torque = -1.73``."""
-    if isinstance(action, tuple):
-        return ", ".join(
-            f"{name} = {value:.4g}" for name, value in zip(env.action_names, action, strict=True)
-        )
-    return env.action_names[action]
+    return env.action_space.action_text(action)
 
 
 def _leaf_rows(leaf_list, numbers: dict, env) -> list[tuple[str, ...]]:
@@ -303,11 +296,7 @@ def _rules_markdown(title, rules_text, leaf_list, numbers, env) -> str:
         agree = (
             "no expert state reaches it"
             if stats["agreement"] is None
-            else (
-                "the expert's action is within the fidelity tolerance of it"
-                if env.continuous
-                else "the expert chose the same action"
-            )
+            else env.action_space.agreement_phrase
             + f" in a fraction {show(stats['agreement'])} of them"
         )
         lines.append(
