@@ -33,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gailjax.errors import GailjaxError, GailjaxFileNotFoundError
+from gailjax.experts import safe_pickle
 from gailjax.experts.safe_pickle import Inert, read_torch_state, read_vecnormalize
 from gailjax.policies import Expert, check_expert_for_env, expert_from_function
 
@@ -241,8 +242,10 @@ def read_sb3(
 def _read_model_zip(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
     if not path.is_file():
         raise GailjaxFileNotFoundError(f"expert: no such SB3 model file {path}")
+    # each member is checked against its limit by its header's size before it is decompressed
+    source = str(path)
     try:
-        with zipfile.ZipFile(path) as archive:
+        with path.open("rb") as handle, safe_pickle.open_zip(handle, source) as archive:
             names = set(archive.namelist())
             missing = [n for n in ("data", "policy.pth") if n not in names]
             if missing:
@@ -250,9 +253,13 @@ def _read_model_zip(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
                     f"{path}: not a Stable-Baselines3 model file (the zip has no "
                     f"{' or '.join(missing)}; SB3's model.save writes both)"
                 )
-            data_bytes = archive.read("data")
-            pth = archive.read("policy.pth")
-    except zipfile.BadZipFile as err:
+            data_bytes = safe_pickle.read_member(
+                archive, "data", safe_pickle.MAX_JSON_BYTES, source, "'data' entry"
+            )
+            pth = safe_pickle.read_member(
+                archive, "policy.pth", safe_pickle.max_policy_bytes(), source, "policy.pth"
+            )
+    except (zipfile.BadZipFile, EOFError) as err:
         raise GailjaxError(
             f"{path}: not a Stable-Baselines3 model file (not a zip: {err}); pass the .zip "
             "that model.save wrote"
@@ -261,6 +268,8 @@ def _read_model_zip(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
         data = json.loads(data_bytes)
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise GailjaxError(f"{path}: its 'data' entry is not JSON ({err})") from err
+    except RecursionError as err:
+        raise GailjaxError(f"{path}: its 'data' entry is not JSON (nested too deep)") from err
     if not isinstance(data, dict):
         raise GailjaxError(f"{path}: its 'data' entry is not a JSON object")
     state = read_torch_state(pth, source=f"{path} (policy.pth)")
@@ -467,7 +476,10 @@ def _with_vecnormalize(network: SB3Network, path: Path) -> SB3Network:
     source = str(path)
     if not path.is_file():
         raise GailjaxFileNotFoundError(f"--vecnormalize: no such file {path}")
-    record = read_vecnormalize(path.read_bytes(), source)
+    data = safe_pickle.read_file(
+        path, safe_pickle.MAX_PICKLE_BYTES, source, "a VecNormalize file (MAX_PICKLE_BYTES)"
+    )
+    record = read_vecnormalize(data, source)
     if not record.get("norm_obs", True):
         return network
     obs_rms = record.get("obs_rms")
