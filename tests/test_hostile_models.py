@@ -527,3 +527,26 @@ def test_the_vecnormalize_file_size_is_checked_before_reading(tmp_path, monkeypa
     padded.write_bytes(VECNORMALIZE.read_bytes()[:-1] + pad + STOP)
     with pytest.raises(GailjaxError, match=f"^{padded}: .* more than the 65536 bytes"):
         read_sb3(MOUNTAINCAR, vecnormalize=padded)
+
+
+def test_vecnormalize_statistics_of_different_lengths_name_the_wrong_one(tmp_path):
+    """mean fits the network (2 inputs), var does not: the message is about var."""
+    two, three = bytes(16), bytes(24)
+    bad = tmp_path / "vecnormalize.pkl"
+    bad.write_bytes(
+        _vecnormalize(
+            _np_array((2,), _np_dtype("f8", F8), two), _np_array((3,), _np_dtype("f8", F8), three)
+        )
+    )
+    with pytest.raises(GailjaxError, match=r"obs_rms.var has shape \(3,\) but obs_rms.mean"):
+        read_sb3(MOUNTAINCAR, vecnormalize=bad)
+    bad.write_bytes(_vecnormalize(_np_array((3,), _np_dtype("f8", F8), three)))
+    with pytest.raises(GailjaxError, match=r"obs_rms.mean has shape \(3,\) .* 2 inputs"):
+        read_sb3(MOUNTAINCAR, vecnormalize=bad)
+
+
+def test_vecnormalize_statistics_of_the_wrong_kind_are_one_line(tmp_path):
+    bad = tmp_path / "vecnormalize.pkl"
+    bad.write_bytes(_vecnormalize(_atom([10**400, 1.0])))  # OverflowError in float64 today
+    with pytest.raises(GailjaxError, match=f"^{bad}: malformed VecNormalize statistics"):
+        read_sb3(MOUNTAINCAR, vecnormalize=bad)

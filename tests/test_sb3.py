@@ -166,7 +166,7 @@ def test_activation_from_file_and_override(tmp_path):
 @pytest.mark.parametrize(
     "name, reason",
     [
-        ("ppo_pendulum_continuous", "continuous (Box) actions are not supported"),
+        ("ppo_pendulum_continuous", "SB3 models with Box (continuous) actions are not supported"),
         ("ppo_cartpole_dict_obs", "Dict observations (a MultiInputPolicy) are not supported"),
         ("dqn_tiny_cnn", "observations of shape (1, 8, 8) (images, a CnnPolicy) are not"),
     ],

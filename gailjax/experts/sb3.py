@@ -317,8 +317,8 @@ def _check_spaces(data: dict, source: str) -> int | None:
         )
     if action_type == "Box":
         raise GailjaxError(
-            f"{source}: continuous (Box) actions are not supported; gailjax extracts trees "
-            "of discrete actions (a Discrete action space)"
+            f"{source}: SB3 models with Box (continuous) actions are not supported yet; "
+            "gailjax reads SB3 models with a Discrete action space"
         )
     if action_type and action_type != "Discrete":
         raise GailjaxError(
@@ -427,7 +427,7 @@ def _layers(state: dict, source: str) -> tuple[str, list[tuple[np.ndarray, np.nd
     if "log_std" in state:
         raise GailjaxError(
             f"{source}: the policy has a log_std (a Gaussian policy for continuous actions); "
-            "gailjax needs a Discrete action space"
+            "SB3 models with continuous actions are not supported yet"
         )
     if any(k.startswith("q_net.q_net.") for k in state):
         family, layers = "dqn", _sequential(state, "q_net.q_net", source)
@@ -494,12 +494,17 @@ def _with_vecnormalize(network: SB3Network, path: Path) -> SB3Network:
         epsilon = float(record.get("epsilon", 1e-8))
         clip = record.get("clip_obs")
         clip = None if clip is None else float(clip)
-    except (TypeError, ValueError) as err:
+    except (TypeError, ValueError, OverflowError) as err:  # OverflowError: an int of 400 digits
         raise GailjaxError(f"{source}: malformed VecNormalize statistics ({err})") from err
-    if mean.shape != (network.obs_dim,) or var.shape != mean.shape:
+    if mean.shape != (network.obs_dim,):
         raise GailjaxError(
-            f"{source}: statistics of shape {mean.shape} for a network of {network.obs_dim} "
-            "inputs; is it the VecNormalize file of this model?"
+            f"{source}: obs_rms.mean has shape {mean.shape} for a network of "
+            f"{network.obs_dim} inputs; is it the VecNormalize file of this model?"
+        )
+    if var.shape != mean.shape:
+        raise GailjaxError(
+            f"{source}: obs_rms.var has shape {var.shape} but obs_rms.mean (and the network) "
+            f"{mean.shape}: a damaged VecNormalize file"
         )
     std = np.sqrt(var + epsilon)
     if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(std)) and np.all(std > 0)):
