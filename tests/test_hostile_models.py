@@ -12,6 +12,7 @@ import io
 import json
 import pickle
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -23,7 +24,7 @@ import numpy as np
 import pytest
 
 from gailjax.errors import GailjaxError
-from gailjax.experts import safe_pickle
+from gailjax.experts import safe_pickle, zoo
 from gailjax.experts.safe_pickle import read_torch_state, read_vecnormalize
 from gailjax.experts.sb3 import read_sb3
 
@@ -550,3 +551,56 @@ def test_vecnormalize_statistics_of_the_wrong_kind_are_one_line(tmp_path):
     bad.write_bytes(_vecnormalize(_atom([10**400, 1.0])))  # OverflowError in float64 today
     with pytest.raises(GailjaxError, match=f"^{bad}: malformed VecNormalize statistics"):
         read_sb3(MOUNTAINCAR, vecnormalize=bad)
+
+
+# --- item 9: .msgpack experts' metadata -----------------------------------------------------------
+
+
+def _zoo_copy(tmp_path: Path, edit) -> Path:
+    source = zoo.zoo_path("CartPole-v1")
+    path = tmp_path / "cp.msgpack"
+    shutil.copy(source, path)
+    meta = json.loads(zoo.metadata_path(source).read_text())
+    edit(meta)
+    zoo.metadata_path(path).write_text(json.dumps(meta))
+    return path
+
+
+@pytest.mark.parametrize(
+    "edit, match",
+    [
+        (lambda m: m.pop("network"), "no 'network'"),
+        (lambda m: m["network"].update(hidden="abc"), "network.hidden"),
+        (lambda m: m["network"].update(hidden=[64, "x"]), "network.hidden"),
+        (lambda m: m["network"].update(n_actions="two"), "network.n_actions"),
+        (lambda m: m["network"].pop("obs_offset"), "network.obs_offset"),
+        (lambda m: m["network"].update(obs_scale=[1, "a"]), "network.obs_scale"),
+        (lambda m: m.update(network=[1]), "'network'"),
+        (lambda m: m.pop("training"), "training.seed"),
+        (lambda m: m.update(env=5), "'env'"),
+    ],
+    ids=["no-network", "hidden-abc", "hidden-x", "n_actions", "no-obs_offset", "obs_scale",
+         "network-list", "no-training", "env-int"],
+)
+def test_msgpack_metadata_damage_is_one_line(tmp_path, edit, match):
+    path = _zoo_copy(tmp_path, edit)
+    with pytest.raises(GailjaxError, match=match) as info:
+        zoo.load(path)
+    message = str(info.value)
+    assert "cp.json" in message and "\n" not in message
+
+
+def test_td3_msgpack_metadata_damage_is_one_line(tmp_path):
+    source = zoo.zoo_path("Pendulum-v1")
+    path = tmp_path / "pd.msgpack"
+    shutil.copy(source, path)
+    meta = json.loads(zoo.metadata_path(source).read_text())
+    meta["network"]["hidden"] = "abc"
+    zoo.metadata_path(path).write_text(json.dumps(meta))
+    with pytest.raises(GailjaxError, match=r"pd.json: network.hidden"):
+        zoo.load(path)
+    meta["network"]["hidden"] = [64, 64]
+    meta["network"].pop("action_low")
+    zoo.metadata_path(path).write_text(json.dumps(meta))
+    with pytest.raises(GailjaxError, match=r"pd.json: network.action_low"):
+        zoo.load(path)

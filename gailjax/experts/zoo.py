@@ -193,7 +193,53 @@ def read_metadata(path: str | Path) -> dict:
         raise GailjaxError(
             f"expert: {meta_file} is not a gailjax expert (format {FORMAT!r} or {TD3_FORMAT!r})"
         )
+    _check_metadata(meta, meta_file)
     return meta
+
+
+def _check_metadata(meta: dict, meta_file: Path) -> None:
+    """The fields :func:`load` builds the network from, each of the kind :func:`save` writes:
+    damage is one line naming the file and the field, not a traceback from flax."""
+
+    def bad(field: str, want: str, value):
+        shown = repr(value)
+        shown = shown if len(shown) <= 60 else shown[:60] + "..."
+        return GailjaxError(f"expert: {meta_file}: {field} must be {want}, got {shown}")
+
+    def is_int(x) -> bool:
+        return isinstance(x, int) and not isinstance(x, bool)
+
+    def numbers(x) -> bool:
+        return isinstance(x, list) and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in x
+        )
+
+    if not isinstance(meta.get("env"), str):
+        raise bad("'env'", "an environment name", meta.get("env"))
+    training = meta.get("training")
+    seed = training.get("seed") if isinstance(training, dict) else training
+    if not is_int(seed):
+        raise bad("training.seed", "the training seed (an integer)", seed)
+    if "network" not in meta:
+        raise GailjaxError(f"expert: {meta_file} has no 'network' (the network's sizes)")
+    net = meta["network"]
+    if not isinstance(net, dict):
+        raise bad("'network'", "an object of the network's sizes", net)
+    hidden = net.get("hidden")
+    if not (isinstance(hidden, list) and hidden and all(is_int(h) and h > 0 for h in hidden)):
+        raise bad("network.hidden", "a list of positive layer widths", hidden)
+    if meta["format"] == TD3_FORMAT:
+        fields = ("action_low", "action_high", "obs_offset", "obs_scale")
+    else:
+        fields = ("obs_offset", "obs_scale")
+        if not (is_int(net.get("n_actions")) and net["n_actions"] > 0):
+            raise bad("network.n_actions", "a positive integer", net.get("n_actions"))
+    for field in fields:
+        value = net.get(field, "(missing)")
+        optional = field.startswith("obs_")
+        if not (numbers(value) or (optional and value is None)):
+            want = "a list of numbers" + (" or null" if optional else "")
+            raise bad(f"network.{field}", want, value)
 
 
 def load(path: str | Path) -> Expert:
