@@ -11,6 +11,7 @@ import collections
 import io
 import json
 import pickle
+import pickletools
 import os
 import shutil
 import subprocess
@@ -22,10 +23,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, example, given, settings
+from hypothesis import strategies as st
 
 from gailjax.errors import GailjaxError
 from gailjax.experts import safe_pickle, zoo
-from gailjax.experts.safe_pickle import read_torch_state, read_vecnormalize
+from gailjax.experts.safe_pickle import Inert, read_torch_state, read_vecnormalize
 from gailjax.experts.sb3 import read_sb3
 
 DATA = Path(__file__).parent / "data" / "sb3"
@@ -604,3 +607,107 @@ def test_td3_msgpack_metadata_damage_is_one_line(tmp_path):
     zoo.metadata_path(path).write_text(json.dumps(meta))
     with pytest.raises(GailjaxError, match=r"pd.json: network.action_low"):
         zoo.load(path)
+
+
+# --- fuzz: random op streams and mutations of real pickles ---------------------------------------
+
+_FIXTURE_PKL = zipfile.ZipFile(
+    io.BytesIO(zipfile.ZipFile(DATA / "ppo_cartpole.zip").read("policy.pth"))
+)
+_PKL_NAME = next(n for n in _FIXTURE_PKL.namelist() if n.endswith("/data.pkl"))
+_PKL = _FIXTURE_PKL.read(_PKL_NAME)
+_STORAGES = {
+    n.rsplit("/", 1)[1]: _FIXTURE_PKL.read(n) for n in _FIXTURE_PKL.namelist() if "/data/" in n
+}
+_OPCODES = [op.code.encode("latin-1") for op in pickletools.opcodes]
+_FRAGMENTS = [
+    _global("torch._utils", "_rebuild_tensor_v2"),
+    _global("collections", "OrderedDict"),
+    _global("torch", "FloatStorage"),
+    _global("numpy", "dtype"),
+    _global("numpy", "ndarray"),
+    _global("numpy.core.multiarray", "_reconstruct"),
+    _global("numpy.core.multiarray", "scalar"),
+    _global("stable_baselines3.common.running_mean_std", "RunningMeanStd"),
+    _atom("storage"),
+    _atom("0"),
+    _atom((2, 3)),
+    _atom((3, 1)),
+    _atom(1 << 40),
+    _atom("f8"),
+    _atom(b"\x00" * 16),
+    _put(1),
+    _get(1),
+    _put(1 << 24),
+]
+
+
+def _check_outcome(load, data: bytes, budget_bytes: int = 64 << 20):
+    """``load(data)`` is a result or one GailjaxError line, within 5 s and ``budget_bytes``."""
+    with _Peak() as cost:
+        try:
+            result = load(data)
+        except GailjaxError as err:
+            assert "\n" not in str(err)
+            result = None
+    assert cost.seconds < 5 and cost.peak < budget_bytes, (cost.seconds, cost.peak)
+    return result
+
+
+def _torch_zip_load(pkl: bytes):
+    return read_torch_state(_torch_zip(pkl, _STORAGES), "p")
+
+
+def _check_state(state):
+    if state is not None:
+        assert all(isinstance(k, str) and isinstance(v, np.ndarray) for k, v in state.items())
+
+
+def _check_record(record):
+    assert record is None or isinstance(record, Inert)
+
+
+_PART = st.one_of(st.sampled_from(_OPCODES), st.sampled_from(_FRAGMENTS), st.binary(max_size=9))
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck))
+@given(st.lists(_PART, max_size=40))
+@example([b"N", _put(1 << 24)])  # the issue's `N r<2**27>`, smaller: 128 MiB of memo today
+@example([_shared_lists(40)])  # 2^40 paths through shared lists
+def test_fuzz_random_op_streams(parts):
+    """Pickles of random ops, real names, memo ops and bytes (at most 4 KB), with and without
+    STOP, through both torch layouts and the VecNormalize reader."""
+    body = b"".join(parts)[:4096]
+    for pkl in (PROTO + body + STOP, PROTO + body):
+        _check_state(_check_outcome(_torch_zip_load, pkl))
+        _check_state(_check_outcome(lambda d: read_torch_state(d, "p"), pkl))  # legacy layout
+        _check_record(_check_outcome(lambda d: read_vecnormalize(d, "v"), pkl))
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck))
+@given(
+    st.lists(
+        st.tuples(
+            st.integers(0, 1 << 16), st.integers(0, 255), st.sampled_from(["set", "insert", "cut"])
+        ),
+        min_size=1,
+        max_size=6,
+    ),
+    st.booleans(),
+)
+def test_fuzz_mutations_of_real_pickles(edits, vecnormalize):
+    """A real data.pkl (over its real storages) or vecnormalize.pkl with bytes set, inserted or
+    cut: each must still be a load or one error line, within the time and memory bound."""
+    data = bytearray(VECNORMALIZE.read_bytes() if vecnormalize else _PKL)
+    for where, byte, how in edits:
+        where %= len(data)
+        if how == "set":
+            data[where] = byte
+        elif how == "insert":
+            data[where:where] = bytes([byte])
+        else:
+            del data[where]
+    if vecnormalize:
+        _check_record(_check_outcome(lambda d: read_vecnormalize(d, "v"), bytes(data)))
+    else:
+        _check_state(_check_outcome(_torch_zip_load, bytes(data)))
