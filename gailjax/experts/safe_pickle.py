@@ -214,7 +214,6 @@ def max_policy_bytes() -> int:
 
 # --- pickles: a pre-scan of their ops, then a walk of what they built ---------------------------
 
-_MARK = object()
 _PUTS = ("PUT", "BINPUT", "LONG_BINPUT")
 _GETS = ("GET", "BINGET", "LONG_BINGET")
 _KEYED = {"SETITEM", "SETITEMS", "DICT", "ADDITEMS", "FROZENSET"}
@@ -226,6 +225,40 @@ def _pushes_atom(stack_object) -> bool:
     return all(t in _ATOMS for t in types)
 
 
+class _Stack:
+    """pickle's stack as the pre-scan sees it: per item, whether it is an atom (str, bytes,
+    number, None); marks kept apart, as pickle keeps them, so every op costs O(its items)."""
+
+    def __init__(self):
+        self.items: list[bool] = []
+        self.marks: list[int] = []
+
+    def fence(self) -> int:
+        return self.marks[-1] if self.marks else 0
+
+    def top(self) -> bool:
+        if len(self.items) <= self.fence():
+            raise IndexError("an op that needs an item on an empty stack")
+        return self.items[-1]
+
+    def pop(self, n: int) -> list[bool]:
+        if len(self.items) - n < self.fence():
+            raise IndexError("unpickling stack underflow")
+        popped = self.items[len(self.items) - n :]
+        del self.items[len(self.items) - n :]
+        return popped
+
+    def pop_to_mark(self, below: int) -> list[bool]:
+        """The items above the last mark (removed with it), and ``below`` items under it."""
+        if not self.marks:
+            raise IndexError("an op that needs a MARK without one")
+        at = self.marks.pop()
+        items = self.items[at:]
+        del self.items[at:]
+        self.pop(below)
+        return items
+
+
 def _prescan(file, source: str, unreadable: str) -> None:
     """Read the pickle's ops (nothing runs) and refuse, before pickle does any of it: more than
     MAX_PICKLE_OPS ops or MAX_PICKLE_BYTES bytes; a memo index no genuine pickler writes (pickle
@@ -235,7 +268,7 @@ def _prescan(file, source: str, unreadable: str) -> None:
     The stack is simulated with one flag per item, whether it is such an atom; the memo keeps
     those flags. ``file`` is left where it was."""
     start = file.tell()
-    stack: list = []
+    stack = _Stack()
     memo: dict = {}
     n_ops = 0
     try:
@@ -254,17 +287,17 @@ def _prescan(file, source: str, unreadable: str) -> None:
                         f"{source}: damaged or crafted pickle: memo index {arg} after only "
                         f"{n_ops} ops"
                     )
-                memo[arg] = _top(stack)
+                memo[arg] = stack.top()
             elif name in _GETS:
-                stack.append(memo[arg])
+                stack.items.append(memo[arg])
             elif name == "MEMOIZE":
-                memo[len(memo)] = _top(stack)
+                memo[len(memo)] = stack.top()
             elif name == "MARK":
-                stack.append(_MARK)
+                stack.marks.append(len(stack.items))
             elif name == "DUP":
-                stack.append(_top(stack))
-            elif name == "POP" and stack and stack[-1] is _MARK:
-                stack.pop()  # pickle's POP drops a mark where no item is above it
+                stack.items.append(stack.top())
+            elif name == "POP" and len(stack.items) <= stack.fence() and stack.marks:
+                stack.marks.pop()  # pickle's POP drops a mark where no item is above it
             elif name == "STOP":
                 return
             else:
@@ -278,29 +311,18 @@ def _prescan(file, source: str, unreadable: str) -> None:
         file.seek(start)
 
 
-def _top(stack: list):
-    if not stack or stack[-1] is _MARK:
-        raise IndexError("a memo or DUP op with nothing on the stack")
-    return stack[-1]
-
-
 def _one_line(err: Exception, limit: int = 200) -> str:
     text = " ".join(str(err).split())
     return text if len(text) <= limit else text[:limit] + "..."
 
 
-def _simulate(op, stack: list, source: str) -> None:
+def _simulate(op, stack: _Stack, source: str) -> None:
+    """Any other op, by pickletools' description of what it pops and pushes."""
     before = op.stack_before
     if pickletools.markobject in before:
-        at = len(stack) - 1 - stack[::-1].index(_MARK)  # ValueError if there is no mark
-        items = stack[at + 1 :]
-        below = before.index(pickletools.markobject)
-        del stack[at - below :]
+        items = stack.pop_to_mark(below=before.index(pickletools.markobject))
     else:
-        if len(stack) < len(before):
-            raise IndexError(f"{op.name} on a stack of {len(stack)}")
-        items = stack[len(stack) - len(before) :]
-        del stack[len(stack) - len(before) :]
+        items = stack.pop(len(before))
     if op.name in _KEYED:
         keys = {"SETITEM": items[1:2], "SETITEMS": items[0::2], "DICT": items[0::2]}
         if not all(keys.get(op.name, items)):
@@ -308,9 +330,7 @@ def _simulate(op, stack: list, source: str) -> None:
                 f"{source}: damaged or crafted pickle: a dict key that is not a str, bytes or "
                 "number (or such a set item); no genuine file has one"
             )
-    if _MARK in items:
-        raise IndexError(f"{op.name} across a mark")
-    stack.extend(_pushes_atom(s) for s in op.stack_after)
+    stack.items.extend(_pushes_atom(s) for s in op.stack_after)
 
 
 def _walk(obj, leaf, source: str):
