@@ -33,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gailjax.errors import GailjaxError, GailjaxFileNotFoundError
+from gailjax.experts import safe_pickle
 from gailjax.experts.safe_pickle import Inert, read_torch_state, read_vecnormalize
 from gailjax.policies import Expert, check_expert_for_env, expert_from_function
 
@@ -241,8 +242,10 @@ def read_sb3(
 def _read_model_zip(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
     if not path.is_file():
         raise GailjaxFileNotFoundError(f"expert: no such SB3 model file {path}")
+    # each member is checked against its limit by its header's size before it is decompressed
+    source = str(path)
     try:
-        with zipfile.ZipFile(path) as archive:
+        with path.open("rb") as handle, safe_pickle.open_zip(handle, source) as archive:
             names = set(archive.namelist())
             missing = [n for n in ("data", "policy.pth") if n not in names]
             if missing:
@@ -250,9 +253,13 @@ def _read_model_zip(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
                     f"{path}: not a Stable-Baselines3 model file (the zip has no "
                     f"{' or '.join(missing)}; SB3's model.save writes both)"
                 )
-            data_bytes = archive.read("data")
-            pth = archive.read("policy.pth")
-    except zipfile.BadZipFile as err:
+            data_bytes = safe_pickle.read_member(
+                archive, "data", safe_pickle.MAX_JSON_BYTES, source, "'data' entry"
+            )
+            pth = safe_pickle.read_member(
+                archive, "policy.pth", safe_pickle.max_policy_bytes(), source, "policy.pth"
+            )
+    except (zipfile.BadZipFile, EOFError) as err:
         raise GailjaxError(
             f"{path}: not a Stable-Baselines3 model file (not a zip: {err}); pass the .zip "
             "that model.save wrote"
@@ -261,6 +268,8 @@ def _read_model_zip(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
         data = json.loads(data_bytes)
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise GailjaxError(f"{path}: its 'data' entry is not JSON ({err})") from err
+    except RecursionError as err:
+        raise GailjaxError(f"{path}: its 'data' entry is not JSON (nested too deep)") from err
     if not isinstance(data, dict):
         raise GailjaxError(f"{path}: its 'data' entry is not a JSON object")
     state = read_torch_state(pth, source=f"{path} (policy.pth)")
@@ -308,8 +317,8 @@ def _check_spaces(data: dict, source: str) -> int | None:
         )
     if action_type == "Box":
         raise GailjaxError(
-            f"{source}: continuous (Box) actions are not supported; gailjax extracts trees "
-            "of discrete actions (a Discrete action space)"
+            f"{source}: SB3 models with Box (continuous) actions are not supported yet; "
+            "gailjax reads SB3 models with a Discrete action space"
         )
     if action_type and action_type != "Discrete":
         raise GailjaxError(
@@ -418,7 +427,7 @@ def _layers(state: dict, source: str) -> tuple[str, list[tuple[np.ndarray, np.nd
     if "log_std" in state:
         raise GailjaxError(
             f"{source}: the policy has a log_std (a Gaussian policy for continuous actions); "
-            "gailjax needs a Discrete action space"
+            "SB3 models with continuous actions are not supported yet"
         )
     if any(k.startswith("q_net.q_net.") for k in state):
         family, layers = "dqn", _sequential(state, "q_net.q_net", source)
@@ -467,7 +476,10 @@ def _with_vecnormalize(network: SB3Network, path: Path) -> SB3Network:
     source = str(path)
     if not path.is_file():
         raise GailjaxFileNotFoundError(f"--vecnormalize: no such file {path}")
-    record = read_vecnormalize(path.read_bytes(), source)
+    data = safe_pickle.read_file(
+        path, safe_pickle.MAX_PICKLE_BYTES, source, "a VecNormalize file (MAX_PICKLE_BYTES)"
+    )
+    record = read_vecnormalize(data, source)
     if not record.get("norm_obs", True):
         return network
     obs_rms = record.get("obs_rms")
@@ -482,12 +494,17 @@ def _with_vecnormalize(network: SB3Network, path: Path) -> SB3Network:
         epsilon = float(record.get("epsilon", 1e-8))
         clip = record.get("clip_obs")
         clip = None if clip is None else float(clip)
-    except (TypeError, ValueError) as err:
+    except (TypeError, ValueError, OverflowError) as err:  # OverflowError: an int of 400 digits
         raise GailjaxError(f"{source}: malformed VecNormalize statistics ({err})") from err
-    if mean.shape != (network.obs_dim,) or var.shape != mean.shape:
+    if mean.shape != (network.obs_dim,):
         raise GailjaxError(
-            f"{source}: statistics of shape {mean.shape} for a network of {network.obs_dim} "
-            "inputs; is it the VecNormalize file of this model?"
+            f"{source}: obs_rms.mean has shape {mean.shape} for a network of "
+            f"{network.obs_dim} inputs; is it the VecNormalize file of this model?"
+        )
+    if var.shape != mean.shape:
+        raise GailjaxError(
+            f"{source}: obs_rms.var has shape {var.shape} but obs_rms.mean (and the network) "
+            f"{mean.shape}: a damaged VecNormalize file"
         )
     std = np.sqrt(var + epsilon)
     if not (np.all(np.isfinite(mean)) and np.all(np.isfinite(std)) and np.all(std > 0)):
