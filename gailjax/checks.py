@@ -12,12 +12,47 @@ from gailjax.errors import GailjaxError, GailjaxTypeError
 
 MAX_DEPTH = 16  # compiled trees have 2**(d+1) - 1 nodes
 
+# The largest counts a user may ask for (issue 34): generous for real use, yet small enough that
+# a slip (a few zeros too many) is refused at once, not met as a hang or a growing process.
+# Episodes: an evaluation, a test set, a training or selection batch is one rollout batch held
+# in memory at once, about 17 KB per Acrobot-v1 episode and 22 KB per MountainCarContinuous-v0
+# episode; 10,000 Acrobot-v1 episodes roll out in ~10 s at 0.75 GB, and the paper uses 100
+MAX_EPISODES = 10_000
+# Rounds (GAIL's epochs, the DAgger family's iterations, refinement's generations): each fits
+# a tree and scores it on selection episodes; the paper's 10, a hundred times over
+MAX_ROUNDS = 1_000
+# Gradient steps per round (GAIL's disc_steps, 500 in the paper): 2,000 times the paper's
+MAX_STEPS = 1_000_000
+# Pairs or perturbed trees drawn per round (VIPER's sample_budget, 20,000; refinement's
+# population, 32): an array of this many rows per round, ~0.25 GB at 6 features
+MAX_SAMPLES = 10_000_000
+# Environment steps to train an expert for (the zoo's are 20,000-400,000)
+MAX_TRAINING_STEPS = 100_000_000
+
 
 def check_positive_int(value, name: str) -> int:
     """``value`` as an ``int`` if it is an integer >= 1 (``True`` is not one)."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
         raise GailjaxError(f"{name}: expected an integer >= 1, got {value!r}")
     return int(value)
+
+
+def check_count(value, name: str, maximum: int, what: str = "") -> int:
+    """``value`` as an ``int`` if it is an integer in ``[1, maximum]`` (one of the ``MAX_``
+    constants above); above it, the error names the value, the maximum (``what`` says what it
+    counts) and what to do."""
+    value = check_positive_int(value, name)
+    if value > maximum:
+        counted = f" {what}" if what else ""
+        raise GailjaxError(
+            f"{name}: {value} is more than the maximum, {maximum}{counted}; use at most {maximum}"
+        )
+    return value
+
+
+def check_episodes(value, name: str) -> int:
+    """A number of episodes in ``[1, MAX_EPISODES]``."""
+    return check_count(value, name, MAX_EPISODES, "episodes")
 
 
 def check_nonnegative(value, name: str) -> float:

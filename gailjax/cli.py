@@ -12,7 +12,7 @@ import threading
 from pathlib import Path
 
 from gailjax import __version__
-from gailjax.checks import check_positive_int, check_seed
+from gailjax.checks import MAX_TRAINING_STEPS, check_count, check_episodes, check_seed
 from gailjax.errors import GailjaxError, GailjaxSettingError
 from gailjax.files import prepare_output_folder, write_atomic
 from gailjax.settings import ALGORITHM_INFO, ALL_ENV_NAMES, EXPORT_FORMATS, FLAG_FIELDS
@@ -487,9 +487,9 @@ def cmd_train_expert(args) -> int:
         raise GailjaxError(f"--out: expert files end in .msgpack, got {str(args.out)!r}")
     overrides = {}
     if args.total_steps is not None:
-        if args.total_steps < 1:
-            raise GailjaxError(f"--total-steps: expected >= 1, got {args.total_steps}")
-        overrides["total_steps"] = args.total_steps
+        overrides["total_steps"] = check_count(
+            args.total_steps, "--total-steps", MAX_TRAINING_STEPS, "environment steps"
+        )
     meta = zoo.train_and_save(args.env, args.out, args.seed, progress=True, **overrides)
     ev = meta["evaluation"]
     print(
@@ -531,7 +531,7 @@ def cmd_extract(args) -> int:
     from gailjax import job
 
     check_seed(args.seed, "--seed")
-    check_positive_int(args.n_eval_episodes, "--n-eval-episodes")
+    check_episodes(args.n_eval_episodes, "--n-eval-episodes")
     found, config = config_from_args(args)
     out = args.out or job.default_folder(args.env, found, config.depth, args.seed)
     prepare_output_folder(out)  # before the work, not after it
@@ -614,6 +614,16 @@ def cmd_report(args) -> int:
     from gailjax import envs, job, protocol
 
     results = job.load_results(args.results_dir)
+    where = args.results_dir / "results.json"
+    if not isinstance(results["evaluation"], dict):
+        raise GailjaxError(f"RESULTS_DIR: evaluation in {where} is not a table of settings")
+    if args.n_episodes is not None:
+        check_episodes(args.n_episodes, "--n-episodes")
+    else:  # the extract's count, from a file anyone may have written: checked before the work
+        check_episodes(
+            results["evaluation"].get("n_episodes"),
+            f"RESULTS_DIR: evaluation.n_episodes in {where}",
+        )
     if args.trust_pickle and not (args.results_dir / "tree.json").exists():
         pickled = args.results_dir / "tree.pkl"
         _say(f"warning: unpickling {pickled} (--trust-pickle): it can run code")
@@ -622,7 +632,7 @@ def cmd_report(args) -> int:
     expert = job.expert_of(results, env)
     evaluation = dict(results["evaluation"])
     if args.n_episodes is not None:
-        evaluation["n_episodes"] = check_positive_int(args.n_episodes, "--n-episodes")
+        evaluation["n_episodes"] = check_episodes(args.n_episodes, "--n-episodes")
     if args.seed is not None:
         evaluation["seed"] = check_seed(args.seed, "--seed")
     results = {**results, "evaluation": evaluation}

@@ -143,11 +143,11 @@ def extract(
     actions, fidelity counts the states where the tree's action is within ``tolerance`` (a
     fraction of the action range, default 10%) of the expert's.
     """
-    from gailjax.checks import check_positive_int
+    from gailjax.checks import check_episodes
     from gailjax.experts.zoo import resolve_expert
 
     found, config = resolve(algorithm, config, settings)
-    n_eval_episodes = check_positive_int(n_eval_episodes, "n_eval_episodes")
+    n_eval_episodes = check_episodes(n_eval_episodes, "n_eval_episodes")
     env = envs_lib.make(env)
     if tolerance is not None and not env.continuous:
         raise GailjaxError(

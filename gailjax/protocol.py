@@ -56,7 +56,7 @@ from sklearn.tree import DecisionTreeClassifier, DecisionTreeRegressor
 
 from gailjax import envs as envs_lib
 from gailjax import metrics, trees
-from gailjax.checks import check_positive_int, check_seed
+from gailjax.checks import check_episodes, check_seed
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.policies import NONFINITE_ACTION, Policy, check_expert_for_env, nonfinite_message
@@ -114,7 +114,7 @@ def evaluation_key(seed: int, replicate: int = 0) -> jax.Array:
 def expert_test_set(env: str | EnvSpec, expert: Policy, seed: int, n_episodes: int = 100):
     """The fidelity test set: ``n_episodes`` expert episodes from the test-set stream of
     ``seed``. A sweep shares one (its ``test_seed``) across all its runs."""
-    n_episodes = check_positive_int(n_episodes, "n_test_episodes")
+    n_episodes = check_episodes(n_episodes, "n_test_episodes")
     return rollout(env, expert, streams(seed).test_set, n_episodes)
 
 
@@ -283,7 +283,7 @@ def evaluate_trees(
     """
     env = envs_lib.make(env)
     check_expert_for_env(expert, env)
-    n_episodes = check_positive_int(n_episodes, "n_episodes")
+    n_episodes = check_episodes(n_episodes, "n_episodes")
     if pairing not in ("state", "next_state"):
         raise GailjaxError(f"pairing: expected 'state' or 'next_state', got {pairing!r}")
     sk_trees = [_as_sklearn(t) for t in tree_list]

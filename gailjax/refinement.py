@@ -51,9 +51,9 @@ from sklearn.tree import DecisionTreeClassifier, DecisionTreeRegressor
 from gailjax import envs as envs_lib
 from gailjax import protocol, trees
 from gailjax.algorithms.base import Settings, setting, tree_policy
-from gailjax.checks import check_positive_int, check_seed
+from gailjax.checks import MAX_EPISODES, MAX_ROUNDS, check_episodes, check_seed
 from gailjax.envs import EnvSpec
-from gailjax.errors import GailjaxError, GailjaxTypeError
+from gailjax.errors import GailjaxError, GailjaxSettingError, GailjaxTypeError
 from gailjax.policies import Policy, check_expert_for_env
 from gailjax.rollout import rollout, rollout_batch
 
@@ -258,9 +258,21 @@ class _Adam:
 class RefineConfig(Settings):
     """Settings of :func:`refine` (the defaults are the ones benchmarks/quality.py uses)."""
 
-    population: int = setting(32, "perturbed trees per generation (antithetic pairs)", check="even")
-    generations: int = setting(40, "evolution-strategy generations", check="positive")
-    episodes: int = setting(16, "training episodes per tree per generation", check="positive")
+    population: int = setting(
+        32,
+        "perturbed trees per generation (antithetic pairs)",
+        check="even",
+        maximum=(MAX_EPISODES, "trees"),
+    )
+    generations: int = setting(
+        40, "evolution-strategy generations", check="positive", maximum=(MAX_ROUNDS, "rounds")
+    )
+    episodes: int = setting(
+        16,
+        "training episodes per tree per generation",
+        check="positive",
+        maximum=(MAX_EPISODES, "episodes"),
+    )
     sigma: float = setting(
         0.1,
         "threshold noise, in units of each feature's std on expert states",
@@ -272,10 +284,16 @@ class RefineConfig(Settings):
     weights: bool = setting(False, "also turn the oblique directions", check="flag")
     weight_sigma: float = setting(0.1, "noise on the directions' angles", check="positive_number")
     n_candidates: int = setting(
-        4, "best trees by training return to choose among", check="positive"
+        4,
+        "best trees by training return to choose among",
+        check="positive",
+        maximum=(MAX_ROUNDS, "trees"),
     )
     selection_episodes: int = setting(
-        300, "selection episodes per candidate (the same for every candidate)", check="positive"
+        300,
+        "selection episodes per candidate (the same for every candidate)",
+        check="positive",
+        maximum=(MAX_EPISODES, "episodes"),
     )
     min_z: float = setting(
         1.0,
@@ -283,6 +301,22 @@ class RefineConfig(Settings):
         "standard errors (0: the best mean wins)",
         check="nonnegative",
     )
+
+    def __post_init__(self):
+        super().__post_init__()
+        # each generation, and the selection, is ONE batched rollout: its episodes are held
+        # in memory at once, as any batch of episodes (gailjax.checks.MAX_EPISODES)
+        for name, trees_, per_tree in (
+            ("episodes", self.population + 1, self.episodes),
+            ("selection_episodes", self.n_candidates + 2, self.selection_episodes),
+        ):
+            if trees_ * per_tree > MAX_EPISODES:
+                raise GailjaxSettingError(
+                    name,
+                    f"{name}: {per_tree} for each of {trees_} trees is {trees_ * per_tree} "
+                    f"episodes in one batch, more than the maximum, {MAX_EPISODES} episodes; "
+                    f"use at most {MAX_EPISODES // trees_} (or fewer trees)",
+                )
 
 
 def refine(
@@ -334,7 +368,7 @@ def refine(
     config = RefineConfig.build(config, **settings)
     env, expert, tree = _inputs(env, extraction_or_tree, expert)
     seed = check_seed(seed)
-    n_eval_episodes = check_positive_int(n_eval_episodes, "n_eval_episodes")
+    n_eval_episodes = check_episodes(n_eval_episodes, "n_eval_episodes")
     pairing = getattr(extraction_or_tree, "config", {}).get("pairing", "state")
     keys = protocol.algorithm_keys(seed)
     space, scale = _search_space(env, expert, extraction_or_tree, tree, keys, config)

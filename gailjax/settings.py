@@ -60,10 +60,32 @@ def _check_even(value, name: str) -> int:
     return value
 
 
-def setting(default, help: str, *, check: str | None = None, choices=(), cli: bool = True):
+# the maxima of counts (gailjax.checks, where each is explained): (maximum, what it counts)
+EPISODES = (checks.MAX_EPISODES, "episodes")
+ROUNDS = (checks.MAX_ROUNDS, "rounds")
+STEPS = (checks.MAX_STEPS, "steps")
+SAMPLES = (checks.MAX_SAMPLES, "samples")
+
+
+def setting(
+    default,
+    help: str,
+    *,
+    check: str | None = None,
+    choices=(),
+    cli: bool = True,
+    maximum: tuple[int, str] | None = None,
+):
     """A config field with its documentation: ``help`` (also the CLI flag's help), ``check``
-    (a key of ``_CHECKS``), ``choices`` (allowed values) and ``cli`` (False: no CLI flag)."""
-    meta = {"help": help, "check": check, "choices": tuple(choices), "cli": cli}
+    (a key of ``_CHECKS``), ``choices`` (allowed values), ``cli`` (False: no CLI flag) and
+    ``maximum`` (a count's largest value and what it counts, e.g. :data:`EPISODES`)."""
+    meta = {
+        "help": help,
+        "check": check,
+        "choices": tuple(choices),
+        "cli": cli,
+        "maximum": maximum,
+    }
     return dataclasses.field(default=default, metadata=meta)
 
 
@@ -81,7 +103,10 @@ class Settings:
             check = f.metadata.get("check")
             if check and not (value is None and f.default is None):
                 try:
-                    object.__setattr__(self, f.name, _CHECKS[check](value, f.name))
+                    value = _CHECKS[check](value, f.name)
+                    if f.metadata.get("maximum"):
+                        value = checks.check_count(value, f.name, *f.metadata["maximum"])
+                    object.__setattr__(self, f.name, value)
                 except GailjaxError as err:
                     raise GailjaxSettingError(f.name, str(err)) from None
 
@@ -123,6 +148,7 @@ def selection_episodes_setting():
         "episodes that score each candidate tree for selection (and GAIL's early stop): from "
         "the protocol's selection stream, never the reported evaluation",
         check="positive",
+        maximum=EPISODES,
     )
 
 
@@ -141,7 +167,9 @@ class SplitConfig:
 class IterativeConfig(TreeConfig):
     """Extractors that refit over rounds and choose among the rounds' trees."""
 
-    iterations: int = setting(10, "rounds of data collection (one tree each)", check="positive")
+    iterations: int = setting(
+        10, "rounds of data collection (one tree each)", check="positive", maximum=ROUNDS
+    )
     selection_episodes: int = selection_episodes_setting()
 
 
@@ -196,6 +224,7 @@ class BCConfig(SplitConfig, TreeConfig):
         "expert episodes to learn from (the expert_data key of --seed: the episodes every "
         "algorithm with the same seed starts from)",
         check="positive",
+        maximum=EPISODES,
     )
     pairing: str = setting(
         "state",
@@ -215,15 +244,18 @@ class BCConfig(SplitConfig, TreeConfig):
 class GAILConfig(SplitConfig, TreeConfig):
     """Settings of one GAIL run; the defaults are the paper's."""
 
-    epochs: int = setting(10, "GAIL epochs", check="positive")
-    disc_steps: int = setting(500, "discriminator steps per epoch", check="positive")
+    epochs: int = setting(10, "GAIL epochs", check="positive", maximum=ROUNDS)
+    disc_steps: int = setting(
+        500, "discriminator steps per epoch", check="positive", maximum=STEPS
+    )
     n_expert_episodes: int = setting(
-        1, "expert episodes to learn from (the paper: 1)", check="positive"
+        1, "expert episodes to learn from (the paper: 1)", check="positive", maximum=EPISODES
     )
     n_extra_episodes: int = setting(
         1,
         "tree episodes labelled by the expert per epoch (with access_to_expert)",
         check="positive",
+        maximum=EPISODES,
     )
     selection_episodes: int = selection_episodes_setting()
     own_generator_trajectories: bool = setting(
@@ -258,7 +290,11 @@ class GAILConfig(SplitConfig, TreeConfig):
         True, "stop when a tree matches the expert's selection return", check="flag"
     )
     generator_chunk: int = setting(
-        16, "episodes per rollout call while collecting tau_G", check="positive", cli=False
+        16,
+        "episodes per rollout call while collecting tau_G",
+        check="positive",
+        cli=False,
+        maximum=EPISODES,
     )
 
     @property
@@ -296,7 +332,10 @@ class DAggerConfig(SplitConfig, ScheduleConfig, IterativeConfig):
     """Settings of DAgger (the defaults are this project's, as in the comparison table)."""
 
     episodes_per_iteration: int = setting(
-        10, "episodes rolled in (and labelled by the expert) per round", check="positive"
+        10,
+        "episodes rolled in (and labelled by the expert) per round",
+        check="positive",
+        maximum=EPISODES,
     )
 
 
@@ -305,7 +344,10 @@ class AggreVaTeConfig(SplitConfig, ScheduleConfig, IterativeConfig):
     """Settings of AggreVaTe with Monte-Carlo cost-to-go."""
 
     n_rollins: int = setting(
-        256, "roll-in episodes (one branched state each) per round", check="positive"
+        256,
+        "roll-in episodes (one branched state each) per round",
+        check="positive",
+        maximum=EPISODES,
     )
     min_weight: float = setting(
         1.0,
@@ -319,10 +361,16 @@ class VIPERConfig(SplitConfig, IterativeConfig):
     """Settings of VIPER (``episodes_per_iteration`` is the VIPER paper's ``n_batch``)."""
 
     episodes_per_iteration: int = setting(
-        10, "the tree's episodes per round (VIPER's n_batch)", check="positive"
+        10,
+        "the tree's episodes per round (VIPER's n_batch)",
+        check="positive",
+        maximum=EPISODES,
     )
     sample_budget: int = setting(
-        20_000, "pairs resampled (by Q-gap weight) for each round's fit", check="positive"
+        20_000,
+        "pairs resampled (by Q-gap weight) for each round's fit",
+        check="positive",
+        maximum=SAMPLES,
     )
 
 

@@ -1,6 +1,7 @@
 """Nothing lost, nothing silent, nothing executed: one test per defect of the reliability review
 (issue 19), and a fuzz test of the public API."""
 
+import dataclasses
 import json
 import os
 import pickle
@@ -319,6 +320,13 @@ def test_two_sweeps_into_one_folder_the_second_is_refused(tmp_path, capsys):
         ("runs = [-1]\n", "runs in .*: expected an integer >= 0, got -1"),
         ("[gail]\nccp_alpha = -1.0\n", "\\[gail\\] in .*: ccp_alpha: expected a finite"),
         ("[gail]\nepochs = 0\n", "\\[gail\\] in .*: epochs"),
+        # issue 34: sizes that cannot be meant (a hang, 35 MB/s of memory, a late failure)
+        ("n_eval_episodes = 1000000000\n", "n_eval_episodes in .*: expected an integer <= 10000"),
+        ("bc_replicates = 100000000\n", "bc_replicates in .*: expected an integer <= 1000 "),
+        ("runs = [5000000]\n", "runs in .*: expected an integer <= 4294966 "),
+        ("[gail]\ndisc_steps = 1000000000\n", "\\[gail\\] in .*: disc_steps: 1000000000 is"),
+        ("runs = [" + ", ".join(map(str, range(2000))) + "]\n", "grid: .*: 342000 runs is more "
+         "than the maximum, 100000 runs in one grid; split it"),
     ],
 )
 def test_grid_files_are_checked_before_any_work(tmp_path, text, message):
@@ -333,6 +341,117 @@ def test_small_ones():
         gj.GAILConfig(ccp_alpha=-1)
     with pytest.raises(GailjaxError, match="seed"):
         gj.behavioural_cloning("CartPole-v1", gj.controller("CartPole-v1"), seed=-1)
+
+
+# --- issue 34: sizes that cannot be meant are refused up front -----------------------------------
+
+BILLION = 1_000_000_000
+
+
+def _no_work(monkeypatch):
+    """Make the work fail loudly: a check that let a size through is a failure, not a hang."""
+    from gailjax import job, protocol
+    from gailjax.experts import zoo
+
+    def started(*args, **kwargs):
+        raise AssertionError("the work started")
+
+    for module, name in ((job, "extract"), (protocol, "evaluate_tree"), (zoo, "train_and_save")):
+        monkeypatch.setattr(module, name, started)
+
+
+def test_every_count_setting_has_a_maximum():
+    from gailjax.refinement import RefineConfig
+    from gailjax.settings import ALGORITHM_INFO
+
+    configs = [a.config for a in ALGORITHM_INFO.values()] + [RefineConfig]
+    counts = [
+        (config.__name__, f.name, f.metadata.get("maximum"))
+        for config in configs
+        for f in dataclasses.fields(config)
+        if f.metadata.get("check") in ("positive", "even")
+    ]
+    assert len(counts) >= 15
+    assert [c for c in counts if not c[2]] == []  # every count field is bounded
+    for config in configs:
+        for f in dataclasses.fields(config):
+            if f.metadata.get("maximum"):
+                maximum = f.metadata["maximum"][0]
+                message = f"{f.name}: {maximum + 2} is more than the maximum, {maximum}"
+                with pytest.raises(GailjaxError, match=message):
+                    config(**{f.name: maximum + 2})  # + 2: an even number too
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--n-eval-episodes", str(BILLION)], "--n-eval-episodes: 1000000000 is more than the "
+         "maximum, 10000 episodes; use at most 10000"),
+        (["--algo", "gail", "--epochs", str(BILLION)], "--epochs: 1000000000 is more than the "
+         "maximum, 1000 rounds"),
+        (["--algo", "gail", "--disc-steps", str(BILLION)], "--disc-steps: 1000000000 is more"),
+        (["--algo", "gail", "--selection-episodes", str(BILLION)], "--selection-episodes: "),
+        (["--algo", "viper", "--sample-budget", str(10**12)], "--sample-budget: "),
+        (["--algo", "aggrevate", "--n-rollins", str(BILLION)], "--n-rollins: "),
+        (["--n-expert-episodes", str(BILLION)], "--n-expert-episodes: "),
+    ],
+)  # fmt: skip
+def test_cli_sizes_that_cannot_be_meant_are_refused_before_any_work(
+    argv, message, tmp_path, capsys, monkeypatch
+):
+    _no_work(monkeypatch)
+    assert cli.main(["extract", *argv, "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "extracting" not in err and len(err.splitlines()) == 1
+
+
+def test_train_expert_total_steps_are_bounded(tmp_path, capsys, monkeypatch):
+    _no_work(monkeypatch)
+    argv = ["train-expert", "--total-steps", str(10**12), "--out", str(tmp_path / "e.msgpack")]
+    assert cli.main(argv) == 2
+    assert "--total-steps: 1000000000000 is more than the maximum" in capsys.readouterr().err
+
+
+def test_report_refuses_a_results_json_asking_for_a_billion_episodes(
+    extract_dir, tmp_path, capsys, monkeypatch
+):
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    results = json.loads((extract_dir / "results.json").read_text())
+    results["evaluation"]["n_episodes"] = BILLION
+    (shared / "results.json").write_text(json.dumps(results))
+    (shared / "tree.json").write_bytes((extract_dir / "tree.json").read_bytes())
+    _no_work(monkeypatch)
+    assert cli.main(["report", str(shared)]) == 2
+    err = capsys.readouterr().err
+    assert "evaluation.n_episodes in" in err and "1000000000 is more than the maximum" in err
+    assert cli.main(["report", str(shared), "--n-episodes", str(BILLION)]) == 2
+    assert "--n-episodes: 1000000000 is more than the maximum" in capsys.readouterr().err
+
+
+def test_python_api_sizes_are_refused_where_they_are_given():
+    from gailjax import protocol
+    from gailjax.refinement import RefineConfig
+    from gailjax.sweep import paper_grid
+    from gailjax.sweep.runner import plan
+
+    with pytest.raises(GailjaxError, match="epochs: 1000000000 is more than the maximum, 1000"):
+        gj.GAILConfig(epochs=BILLION)
+    with pytest.raises(GailjaxError, match="n_eval_episodes: 1000000000 is more than"):
+        gj.extract("CartPole-v1", "controller", n_eval_episodes=BILLION)
+    with pytest.raises(GailjaxError, match="n_test_episodes: 1000000000 is more than"):
+        protocol.expert_test_set("CartPole-v1", gj.controller("CartPole-v1"), 0, BILLION)
+    # one batched rollout per generation: population x episodes episodes at once
+    with pytest.raises(GailjaxError, match="episodes: 1000 for each of 33 trees is 33000"):
+        RefineConfig(episodes=1000)
+    with pytest.raises(GailjaxError, match="n_eval_episodes: 1000000000 is more than"):
+        plan(paper_grid(envs=("MountainCar-v0",)), n_eval_episodes=BILLION)
+    with pytest.raises(GailjaxError, match=r"bc_replicates: expected an integer in \[0, 1000\]"):
+        paper_grid(bc_replicates=10**8)
+    with pytest.raises(GailjaxError, match=r"run: expected an integer in \[0, 4294966\]"):
+        paper_grid(runs=(5_000_000,))
+    with pytest.raises(GailjaxError, match="300000 runs is more than the maximum, 100000"):
+        paper_grid(envs=("MountainCar-v0",), depths=(1,), runs=range(10_000), bc_replicates=11)
 
 
 # --- the fuzz test: a correct result or gailjax's own error, never an internal one ----------------

@@ -4,15 +4,18 @@ A grid file (TOML)::
 
     envs = ["MountainCar-v0"]          # default: all three
     depths = [1, 2]                    # default: [1, 2, 3]
-    runs = [0, 1]                      # default: [0, 1]
+    runs = [0, 1]                      # default: [0, 1]; each <= 4294966 (seed 1000 * run)
     options = "all"                    # or a list of [own, access, sample, discriminate] flags
-    bc_replicates = 3                  # BC baselines per env, depth and run (0: none)
+    bc_replicates = 3                  # BC baselines per env, depth and run (0: none; <= 1000)
     others = ["dagger", "viper", "aggrevate"]  # once per env, depth and run (default: none)
-    n_eval_episodes = 100              # evaluation episodes per run
+    n_eval_episodes = 100              # evaluation episodes per run (<= 10000)
 
     [gail]                             # any GAILConfig setting but depth and the four flags
     epochs = 10
     disc_steps = 500
+
+A grid has at most 100,000 runs (gailjax.sweep.grid.MAX_GRID_RUNS); the counts' maxima are
+explained in gailjax.checks and gailjax.sweep.grid.
 """
 
 from __future__ import annotations
@@ -21,13 +24,16 @@ import tomllib
 from pathlib import Path
 
 from gailjax.algorithms import GAILConfig
-from gailjax.checks import MAX_DEPTH
+from gailjax.checks import MAX_DEPTH, MAX_EPISODES
 from gailjax.envs import ENV_NAMES
 from gailjax.errors import GailjaxError, GailjaxFileNotFoundError
 from gailjax.sweep.grid import (
+    MAX_REPLICATES,
+    MAX_RUN,
     OPTION_NAMES,
     OTHER_ALGORITHMS,
     RunSpec,
+    check_grid_size,
     check_sweep_env,
     paper_grid,
 )
@@ -85,11 +91,11 @@ def grid_from_file(path: str | Path) -> tuple[list[RunSpec], dict]:
     def bad(key, expected, value):
         return GailjaxError(f"grid: {key} in {path}: expected {expected}, got {value!r}")
 
-    def integer(key, value, low, high=None):
+    def integer(key, value, low, high=None, why=""):
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise bad(key, f"an integer >= {low}", value)
         if high is not None and value > high:
-            raise bad(key, f"an integer <= {high}", value)
+            raise bad(key, f"an integer <= {high}{why}", value)
         return value
 
     def listing(key, default):
@@ -106,7 +112,10 @@ def grid_from_file(path: str | Path) -> tuple[list[RunSpec], dict]:
                 f"grid: envs in {path}: unknown environment {env!r}; known: {', '.join(ENV_NAMES)}"
             )
     depths = tuple(integer("depths", d, 1, MAX_DEPTH) for d in listing("depths", (1, 2, 3)))
-    runs = tuple(integer("runs", r, 0) for r in listing("runs", (0, 1)))
+    runs = tuple(
+        integer("runs", r, 0, MAX_RUN, " (a run's seed is 1000 * run, below 2**32)")
+        for r in listing("runs", (0, 1))
+    )
     options = spec.get("options", "all")
     if options == "all":
         combos = None
@@ -117,7 +126,13 @@ def grid_from_file(path: str | Path) -> tuple[list[RunSpec], dict]:
             if not isinstance(o, list) or len(o) != 4 or not all(isinstance(x, bool) for x in o):
                 raise bad("options", "entries of 4 booleans [own, access, sample, discriminate]", o)
         combos = {tuple(o) for o in options}
-    replicates = integer("bc_replicates", spec.get("bc_replicates", 3), 0)
+    replicates = integer(
+        "bc_replicates",
+        spec.get("bc_replicates", 3),
+        0,
+        MAX_REPLICATES,
+        " (a replicate's random_state is seed + replicate, and runs' seeds are 1000 apart)",
+    )
     others = listing("others", ())
     for algorithm in others:
         if algorithm not in OTHER_ALGORITHMS:
@@ -125,7 +140,13 @@ def grid_from_file(path: str | Path) -> tuple[list[RunSpec], dict]:
                 f"grid: others in {path}: unknown algorithm {algorithm!r}; known: "
                 f"{list(OTHER_ALGORITHMS)}"
             )
-    n_eval_episodes = integer("n_eval_episodes", spec.get("n_eval_episodes", 100), 1)
+    n_eval_episodes = integer(
+        "n_eval_episodes",
+        spec.get("n_eval_episodes", 100),
+        1,
+        MAX_EPISODES,
+        " (the evaluation episodes are held in memory at once)",
+    )
     gail = spec.get("gail", {})
     if not isinstance(gail, dict):
         raise bad("[gail]", "a table of GAILConfig settings", gail)
@@ -136,9 +157,10 @@ def grid_from_file(path: str | Path) -> tuple[list[RunSpec], dict]:
         GAILConfig(**gail)
     except (TypeError, GailjaxError) as err:
         raise GailjaxError(f"grid: [gail] in {path}: {err}") from err
-    specs = [
-        s
-        for s in paper_grid(envs, depths, runs, bc_replicates=replicates, others=others)
-        if s.algorithm != "gail" or combos is None or s.options in combos
-    ]
+    n_combos = 16 if combos is None else len(combos)
+    n_runs = len(envs) * len(depths) * len(runs) * (n_combos + replicates + len(others))
+    check_grid_size(n_runs, f"grid: {path}")
+    specs = paper_grid(
+        envs, depths, runs, bc_replicates=replicates, others=others, options=combos
+    )
     return specs, {"n_eval_episodes": n_eval_episodes, "gail": dict(gail)}

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import json
+import numbers
 from typing import NamedTuple
 
 from gailjax.algorithms.gail import FLAG_FIELDS
@@ -12,6 +13,15 @@ from gailjax.envs import CONTINUOUS_ENV_NAMES, ENV_NAMES
 from gailjax.errors import GailjaxError
 
 OPTION_NAMES = FLAG_FIELDS  # GAIL's four options, in the paper's column order (C-F)
+
+# A run's seed is 1000 * run and a BC replicate's tree is fitted with random_state seed +
+# replicate: below 1000 replicates, no two runs share a random_state, and every seed stays a
+# valid one (< 2**32, gailjax.checks.check_seed)
+MAX_REPLICATES = 1000
+MAX_RUN = (2**32 - MAX_REPLICATES) // 1000  # 4,294,966
+# The paper's grid is 396 runs (~7 minutes on 2 cores); 250 times that is days of work, and a
+# grid larger than this is a slip (its list of runs alone would fill memory before any work)
+MAX_GRID_RUNS = 100_000
 
 
 class Options(NamedTuple):
@@ -52,6 +62,14 @@ class RunSpec:
 
     def __post_init__(self):
         object.__setattr__(self, "options", Options(*(bool(o) for o in self.options)))
+        bounds = (("run", self.run, MAX_RUN), ("replicate", self.replicate, MAX_REPLICATES - 1))
+        for name, value, high in bounds:
+            integer = isinstance(value, numbers.Integral) and not isinstance(value, bool)
+            if not (integer and 0 <= value <= high):
+                raise GailjaxError(
+                    f"{name}: expected an integer in [0, {high}] (a run's seed is 1000 * run, "
+                    f"a BC replicate's random_state seed + replicate), got {value!r}"
+                )
 
     @property
     def key(self) -> str:
@@ -98,26 +116,52 @@ def check_sweep_env(env: str, where: str) -> str:
     return env
 
 
+def check_grid_size(n_runs: int, where: str = "grid") -> int:
+    """A grid of at most :data:`MAX_GRID_RUNS` runs, checked before its runs are listed."""
+    if n_runs > MAX_GRID_RUNS:
+        raise GailjaxError(
+            f"{where}: {n_runs} runs is more than the maximum, {MAX_GRID_RUNS} runs in one grid; "
+            "split it into several grids (each into its own --out) or use fewer envs, depths, "
+            "runs or replicates"
+        )
+    return n_runs
+
+
 def paper_grid(
     envs=ENV_NAMES,
     depths=(1, 2, 3),
     runs=(0, 1),
     bc_replicates: int = 3,
     others=OTHER_ALGORITHMS,
+    options=None,
 ) -> list[RunSpec]:
     """The paper's grid: every env x depth {1,2,3} x all 16 option combinations x 2 runs
     (288 GAIL runs), plus the BC baselines (3 trees per env, depth and run: 54), plus, for the
     comparison on the same expert, DAgger, VIPER and AggreVaTe (``others``) once per env, depth
-    and run (54)."""
+    and run (54). ``options``: the GAIL option combinations to run (4 booleans each; default
+    all 16)."""
     for algorithm in others:
         if algorithm not in OTHER_ALGORITHMS:
             raise GailjaxError(f"others: expected some of {OTHER_ALGORITHMS}, got {algorithm!r}")
     for env in envs:
         check_sweep_env(env, "envs")
+    if isinstance(bc_replicates, bool) or not isinstance(bc_replicates, int):
+        raise GailjaxError(f"bc_replicates: expected an integer, got {bc_replicates!r}")
+    if not 0 <= bc_replicates <= MAX_REPLICATES:
+        raise GailjaxError(
+            f"bc_replicates: expected an integer in [0, {MAX_REPLICATES}] (replicates differ by "
+            f"random_state seed + replicate, and runs' seeds are 1000 apart), got {bc_replicates}"
+        )
+    combos = list(itertools.product((False, True), repeat=4))
+    if options is not None:
+        chosen = {tuple(bool(x) for x in o) for o in options}
+        combos = [o for o in combos if o in chosen]
+    per_run = len(combos) + bc_replicates + len(others)
+    check_grid_size(len(envs) * len(depths) * len(runs) * per_run)
     specs = [
-        RunSpec("gail", env, depth, run, Options(*options))
+        RunSpec("gail", env, depth, run, Options(*combo))
         for env, depth, run in itertools.product(envs, depths, runs)
-        for options in itertools.product((False, True), repeat=4)
+        for combo in combos
     ]
     specs += [
         RunSpec("bc", env, depth, run, replicate=r)

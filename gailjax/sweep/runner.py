@@ -45,6 +45,7 @@ from tqdm.auto import tqdm
 from gailjax import cache, discriminator, protocol
 from gailjax.algorithms import GAILConfig, algorithm, behavioural_cloning
 from gailjax.algorithms.gail import disc_input_dim, gail_group
+from gailjax.checks import check_episodes
 from gailjax.envs import make
 from gailjax.errors import GailjaxError
 from gailjax.experts.zoo import zoo_expert
@@ -162,6 +163,7 @@ def plan(
     """Cut ``specs`` into tasks, largest first. ``lockstep=False``: one run per task."""
     if group_size < 1:
         raise GailjaxError(f"group_size: expected >= 1, got {group_size}")
+    check_episodes(n_eval_episodes, "n_eval_episodes")
     GAILConfig(**gail_settings)  # unknown or invalid settings fail here, not in a worker
     size = group_size if lockstep else 1
     settings = tuple(sorted(gail_settings.items()))
