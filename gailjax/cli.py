@@ -412,12 +412,16 @@ def config_from_args(args):
 def cmd_sweep(args) -> int:
     from gailjax.sweep import Store
     from gailjax.sweep.config import grid_from_file, preset
-    from gailjax.sweep.runner import run_grid
+    from gailjax.sweep.runner import check_settings, run_grid, sweep_settings
 
     specs, settings = preset(args.preset) if args.preset else grid_from_file(args.grid)
     prepare_output_folder(args.out)
     store = Store(args.out)
-    done = len(store.finished_keys() & {s.key for s in specs})
+    # rows made with other settings are refused, not counted as finished (run_grid checks
+    # again, under the folder's lock)
+    check_settings(store, sweep_settings(settings["n_eval_episodes"], settings["gail"]))
+    keys = {s.key for s in specs}
+    done = len(store.finished_keys() & keys)
     _say(f"sweep: {len(specs)} runs, {done} already finished in {store.path}")
     if args.workers < 1:
         raise GailjaxError(f"--workers: expected >= 1, got {args.workers}")
@@ -437,7 +441,13 @@ def cmd_sweep(args) -> int:
         **settings["gail"],
     )
     _say(f"sweep: ran {ran} runs")
-    failed = store.failed().keys() & {s.key for s in specs}
+    others = len(store.finished_keys() - keys)
+    if others:
+        _say(
+            f"sweep: the tables also hold {others} rows of {store.path} that are not runs of "
+            "this grid (another grid swept into this folder, with the same settings)"
+        )
+    failed = store.failed().keys() & keys
     code = cmd_tables(argparse.Namespace(dir=args.out)) if store.rows() else 0
     if failed:
         _say(
@@ -450,7 +460,7 @@ def cmd_sweep(args) -> int:
 
 def cmd_tables(args) -> int:
     from gailjax.sweep import Store, comparison_table, paper_table
-    from gailjax.sweep.runner import check_protocol
+    from gailjax.sweep.runner import check_protocol, check_same_settings
     from gailjax.sweep.tables import to_csv, to_markdown
 
     store = Store(args.dir)
@@ -458,6 +468,7 @@ def cmd_tables(args) -> int:
         _say(f"warning: {message}; skipped (the next sweep into {args.dir} quarantines it)")
     check_protocol(store)
     rows = store.rows()
+    check_same_settings(store.path, rows)
     failed = store.failed()
     if failed:
         _say(

@@ -178,6 +178,15 @@ def test_cli_sweep_grid_file_resume_and_tables(tmp_path, capsys):
     assert cli.main(["sweep", "--grid", str(grid), "--out", str(out)]) == 0  # resume: nothing left
     assert "ran 0 runs" in capsys.readouterr().err
     assert len(Store(out).rows()) == 3
+    # the same grid with other settings is refused before any work, as every row records what
+    # made it besides its key (issue 34)
+    grid.write_text(grid.read_text().replace("n_eval_episodes = 5", "n_eval_episodes = 6"))
+    assert cli.main(["sweep", "--grid", str(grid), "--out", str(out)]) == 2
+    assert "n_eval_episodes: 5 in the rows, 6 in this grid" in capsys.readouterr().err
+    from gailjax.sweep.runner import sweep_settings
+
+    made = sweep_settings(5, {"epochs": 2, "disc_steps": 10})
+    assert all(r["sweep_settings"] == made for r in Store(out).rows())
     assert cli.main(["tables", str(out)]) == 0
     csv_text = (out / "tables" / "paper_MountainCar-v0.csv").read_text()
     assert csv_text.splitlines()[0] == "A,B,C,D,E,F,G,H,I,J,K,L,M,N,O"
@@ -206,3 +215,87 @@ def test_grid_file_errors(tmp_path, capsys):
         grid_from_file(bad)
     assert cli.main(["tables", str(tmp_path / "empty")]) == 2
     assert "no finished runs" in capsys.readouterr().err
+
+
+# --- issue 34, 6: a resume with other settings is refused, never mixed ----------------------------
+
+
+def _fake_run_task(task):
+    """run_task's rows without the work: what the store and the tables read of them."""
+    from gailjax import protocol
+
+    return [
+        {
+            **_row(s.algorithm, s.depth, s.run, s.options, 10.0 + s.run, 0.5, s.replicate),
+            "protocol": protocol.PROTOCOL_VERSION,
+            "n_eval_episodes": task.n_eval_episodes,
+            "sweep_settings": getattr(task, "settings", None),
+        }
+        for s in task.specs
+    ]
+
+
+def _grid(path, runs=(0,), n_eval_episodes=3, gail=""):
+    path.write_text(
+        f'envs = ["CartPole-v1"]\ndepths = [1]\nruns = {list(runs)}\noptions = []\n'
+        f'bc_replicates = 0\nothers = ["dagger"]\nn_eval_episodes = {n_eval_episodes}\n'
+        f"[gail]\n{gail}"
+    )
+    return path
+
+
+def test_a_resume_with_other_settings_is_refused_naming_the_difference(
+    tmp_path, capsys, monkeypatch
+):
+    from gailjax import cli
+    from gailjax.sweep import runner
+
+    monkeypatch.setattr(runner, "run_task", _fake_run_task)
+    out = str(tmp_path / "sweep")
+    grid = _grid(tmp_path / "grid.toml")
+    assert cli.main(["sweep", "--grid", str(grid), "--out", out, "--workers", "1"]) == 0
+    assert "ran 1 runs" in capsys.readouterr().err
+    before = Store(out).path.read_bytes()
+    _grid(grid, n_eval_episodes=6)
+    assert cli.main(["sweep", "--grid", str(grid), "--out", out, "--workers", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "already finished" not in err and len(err.splitlines()) == 1
+    assert "n_eval_episodes: 3 in the rows, 6 in this grid" in err and "new --out" in err
+    _grid(grid, gail="disc_steps = 7\n")  # a [gail] setting changes the rows too
+    assert cli.main(["sweep", "--grid", str(grid), "--out", out, "--workers", "1"]) == 2
+    assert "[gail] disc_steps: 500 in the rows, 7 in this grid" in capsys.readouterr().err
+    assert Store(out).path.read_bytes() == before  # nothing mixed in
+    # spelling out a default is the same settings: the resume goes on as before
+    _grid(grid, gail="disc_steps = 500\n")
+    assert cli.main(["sweep", "--grid", str(grid), "--out", out, "--workers", "1"]) == 0
+    assert "1 already finished" in capsys.readouterr().err
+    # another grid with the same settings may share the folder, and its tables say so
+    _grid(grid, runs=(1,))
+    assert cli.main(["sweep", "--grid", str(grid), "--out", out, "--workers", "1"]) == 0
+    err = capsys.readouterr().err
+    assert "ran 1 runs" in err and "also hold 1 rows" in err and "not runs of this grid" in err
+
+
+def test_rows_of_an_earlier_version_or_mixed_settings_are_refused(
+    tmp_path, capsys, monkeypatch
+):
+    from gailjax import cli, protocol
+    from gailjax.sweep import runner
+
+    monkeypatch.setattr(runner, "run_task", _fake_run_task)
+    old = Store(tmp_path / "old")
+    spec = RunSpec("dagger", "CartPole-v1", 1, 0)
+    row = _row("dagger", 1, 0, (False,) * 4, 1.0, 0.5)
+    old.append({**row, "protocol": protocol.PROTOCOL_VERSION})
+    with pytest.raises(ValueError, match="do not record the settings they were made with"):
+        runner.run_grid([spec], old, n_eval_episodes=3, progress=False)
+    assert cli.main(["tables", str(old.folder)]) == 0  # an old folder's tables still read
+    capsys.readouterr()
+    mixed = Store(tmp_path / "mixed")
+    for run, episodes in ((0, 3), (1, 6)):
+        row = _row("dagger", 1, run, (False,) * 4, 1.0, 0.5)
+        mixed.append({**row, "protocol": protocol.PROTOCOL_VERSION,
+                      "sweep_settings": runner.sweep_settings(episodes, {})})  # fmt: skip
+    assert cli.main(["tables", str(mixed.folder)]) == 2
+    err = capsys.readouterr().err
+    assert "made with different settings (n_eval_episodes: 3 in 'dagger/" in err

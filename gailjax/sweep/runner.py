@@ -50,7 +50,7 @@ from gailjax.envs import make
 from gailjax.errors import GailjaxError
 from gailjax.experts.zoo import zoo_expert
 from gailjax.provenance import versions
-from gailjax.sweep.grid import ALGORITHMS, RunSpec
+from gailjax.sweep.grid import ALGORITHMS, OPTION_NAMES, RunSpec
 from gailjax.sweep.store import Store
 
 TEST_SEED = 0  # the sweep's shared expert test set: protocol.expert_test_set(env, expert, 0)
@@ -106,6 +106,13 @@ class GroupTask:
             capacity=int(d.get("capacity", 0)),
             test_seed=int(d["test_seed"]),
             n_test_episodes=int(d["n_test_episodes"]),
+        )
+
+    @property
+    def settings(self) -> dict:
+        """What besides its spec makes each row of this task (:func:`sweep_settings`)."""
+        return sweep_settings(
+            self.n_eval_episodes, dict(self.gail_settings), self.test_seed, self.n_test_episodes
         )
 
     @property
@@ -283,6 +290,8 @@ def run_task(task: GroupTask | dict) -> list[dict]:
                 # every setting the algorithm ran with (defaults included), and what it chose
                 "algorithm_config": json.loads(json.dumps(ex.config, default=str)),
                 "n_eval_episodes": task.n_eval_episodes,
+                # with the key, everything that makes this row: a resume checks it
+                "sweep_settings": task.settings,
                 "disc_flops": _disc_flops(ex, make(task.env).obs_dim),
                 "seconds": seconds,  # the run's share of its task's wall time
                 "group": {"key": task.key, "size": len(task.specs)},
@@ -411,6 +420,7 @@ def run_grid(
         for message in store.repair():
             warnings.warn(f"{message}; that run will be recomputed", stacklevel=2)
         check_protocol(store)
+        check_settings(store, sweep_settings(n_eval_episodes, gail_settings))
         plan_options = dict(
             n_eval_episodes=n_eval_episodes, group_size=group_size, lockstep=lockstep
         )
@@ -602,4 +612,91 @@ def check_protocol(store: Store) -> None:
             f"{store.path}: {len(old)} rows (e.g. {old[0]!r}) were measured under another "
             f"evaluation protocol than this gailjax's (version {protocol.PROTOCOL_VERSION}); "
             "sweep into a new folder, or delete the old runs.jsonl"
+        )
+
+
+def sweep_settings(
+    n_eval_episodes: int,
+    gail_settings: dict,
+    test_seed: int = TEST_SEED,
+    n_test_episodes: int = N_TEST_EPISODES,
+) -> dict:
+    """Everything besides a run's spec (its key) that changes the run's row: its evaluation
+    episodes, the fidelity test set, and every GAIL setting a grid may give in ``[gail]``,
+    defaults included (so a grid that spells out a default has the settings of one that does
+    not; BC runs read ``n_expert_episodes`` and ``pairing`` from them). Plain JSON, as each row
+    records it (``sweep_settings``)."""
+    gail = GAILConfig(**gail_settings).to_dict()
+    for name in ("depth", *OPTION_NAMES):  # the grid's, part of each run's key
+        gail.pop(name)
+    settings = {
+        "n_eval_episodes": n_eval_episodes,
+        "test_seed": test_seed,
+        "n_test_episodes": n_test_episodes,
+        "gail": gail,
+    }
+    return json.loads(json.dumps(settings, sort_keys=True))
+
+
+def settings_difference(theirs, ours, *, them: str = "the rows", us: str = "this grid") -> str:
+    """``"n_eval_episodes: 3 in the rows, 6 in this grid; [gail] epochs: ..."``: each setting
+    where two :func:`sweep_settings` differ (``None``: settings not recorded)."""
+
+    def flat(settings) -> dict:
+        if not isinstance(settings, dict):
+            return {"settings": "not recorded" if settings is None else settings}
+        out = {}
+        for name, value in settings.items():
+            if name == "gail" and isinstance(value, dict):
+                out.update({f"[gail] {k}": v for k, v in value.items()})
+            else:
+                out[name] = value
+        return out
+
+    a, b = flat(theirs), flat(ours)
+    missing = "(not set)"
+    return "; ".join(
+        f"{name}: {a.get(name, missing)!r} in {them}, {b.get(name, missing)!r} in {us}"
+        for name in sorted(set(a) | set(b))
+        if a.get(name, missing) != b.get(name, missing)
+    )
+
+
+def check_settings(store: Store, settings: dict) -> None:
+    """Every row of ``store`` must have been made with ``settings`` (:func:`sweep_settings`):
+    a run key names a run's spec only, so a resume with other settings would keep rows made
+    the old way beside rows made the new way. A folder holds the rows of one set of settings;
+    rows an earlier gailjax wrote do not record theirs, and are refused too."""
+    rows = store.rows()
+    unrecorded = [r["key"] for r in rows if "sweep_settings" not in r]
+    if unrecorded:
+        raise GailjaxError(
+            f"{store.path}: {len(unrecorded)} rows (e.g. {unrecorded[0]!r}) do not record the "
+            "settings they were made with (an earlier gailjax wrote them: its run keys left out "
+            "n_eval_episodes and the [gail] settings), so a resume could mix them with rows "
+            "made otherwise; sweep into a new --out (`gailjax tables` still reads this folder)"
+        )
+    other = [r for r in rows if r["sweep_settings"] != settings]
+    if other:
+        difference = settings_difference(other[0]["sweep_settings"], settings)
+        raise GailjaxError(
+            f"{store.path}: {len(other)} rows (e.g. {other[0]['key']!r}) were made with other "
+            f"settings than this grid's ({difference}); a resume would mix the two: sweep into "
+            "a new --out, or give the grid the folder's settings"
+        )
+
+
+def check_same_settings(path, rows: list[dict]) -> None:
+    """The rows of one table must share their settings (:func:`sweep_settings`; rows of an
+    earlier gailjax, which recorded none, go together): other numbers are not comparable."""
+    first = rows[0].get("sweep_settings") if rows else None
+    other = next((r for r in rows if r.get("sweep_settings") != first), None)
+    if other is not None:
+        difference = settings_difference(
+            first, other.get("sweep_settings"), them=repr(rows[0]["key"]), us=repr(other["key"])
+        )
+        raise GailjaxError(
+            f"{path}: its rows were made with different settings ({difference}); tables of "
+            "them would mix numbers that are not comparable: keep each set of settings in its "
+            "own folder"
         )
