@@ -461,13 +461,13 @@ def cmd_sweep(args) -> int:
 def cmd_tables(args) -> int:
     from gailjax.sweep import Store, comparison_table, paper_table
     from gailjax.sweep.runner import check_protocol, check_same_settings
-    from gailjax.sweep.tables import to_csv, to_markdown
+    from gailjax.sweep.tables import check_rows, to_csv, to_markdown
 
     store = Store(args.dir)
     for message in store.bad_lines():
         _say(f"warning: {message}; skipped (the next sweep into {args.dir} quarantines it)")
     check_protocol(store)
-    rows = store.rows()
+    rows = check_rows(store.numbered_rows(), store.path)
     check_same_settings(store.path, rows)
     failed = store.failed()
     if failed:

@@ -299,3 +299,20 @@ def test_rows_of_an_earlier_version_or_mixed_settings_are_refused(
     assert cli.main(["tables", str(mixed.folder)]) == 2
     err = capsys.readouterr().err
     assert "made with different settings (n_eval_episodes: 3 in 'dagger/" in err
+
+
+def test_tables_of_a_row_without_config_is_a_one_line_error_naming_the_line(tmp_path, capsys):
+    from gailjax import cli, protocol
+
+    store = Store(tmp_path)
+    good = {**_row("dagger", 1, 0, (False,) * 4, 1.0, 0.5), "protocol": protocol.PROTOCOL_VERSION}
+    store.append(good)
+    store.append({"key": "gail/x", "protocol": protocol.PROTOCOL_VERSION, "metrics": {}})
+    assert cli.main(["tables", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert f"{store.path}:2: row 'gail/x' has no 'config'" in err and len(err.splitlines()) == 1
+    broken = json.loads(json.dumps(good))
+    del broken["metrics"]["reward"]["std"]
+    store.path.write_text(json.dumps({**broken, "key": "k"}) + "\n")
+    assert cli.main(["tables", str(tmp_path)]) == 2
+    assert ":1: row 'k' has no metrics 'reward' with ['mean', 'std']" in capsys.readouterr().err

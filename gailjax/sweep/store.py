@@ -39,8 +39,9 @@ class Store:
         if self.folder.exists() and not self.folder.is_dir():
             raise GailjaxError(f"{self.folder}: exists and is not a folder; choose another --out")
 
-    def _read(self) -> tuple[list[dict], list[tuple[int, str, bytes]]]:
-        """(rows, bad lines as (line number, reason, raw bytes)) of the complete lines."""
+    def _read(self) -> tuple[list[tuple[int, dict]], list[tuple[int, str, bytes]]]:
+        """(rows as (line number, row), bad lines as (line number, reason, raw bytes)) of the
+        complete lines."""
         if not self.path.exists():
             return [], []
         data = self.path.read_bytes()
@@ -59,11 +60,15 @@ class Store:
                 continue
             if row["key"] not in seen:
                 seen.add(row["key"])
-                rows.append(row)
+                rows.append((number, row))
         return rows, bad
 
     def rows(self) -> list[dict]:
         """Every complete row, in order, the first one per key (bad lines: :meth:`bad_lines`)."""
+        return [row for _, row in self._read()[0]]
+
+    def numbered_rows(self) -> list[tuple[int, dict]]:
+        """:meth:`rows` with the line number of each, for messages that name the line."""
         return self._read()[0]
 
     def bad_lines(self) -> list[str]:

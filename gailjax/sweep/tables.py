@@ -37,6 +37,48 @@ PAPER_COLUMNS = {
 }
 
 
+# what the tables read of a row: its config's fields, and its metrics (with their parts)
+ROW_CONFIG = ("algorithm", "env", "depth", "run", "options")
+ROW_METRICS = {
+    "reward": ("mean", "std"),
+    "expert_reward": ("mean", "std"),
+    "training_expert_reward": ("mean", "std"),
+    "fidelity_expert_states": (),
+    "n_expert_pairs": (),
+    "selection_reward": (),
+}
+
+
+def check_rows(numbered_rows, path) -> list[dict]:
+    """The rows of ``numbered_rows`` (``(line number, row)``, as
+    :meth:`~gailjax.sweep.Store.numbered_rows` gives them) if each has what the tables read; the
+    first that does not is an error naming the file, the line and what is missing."""
+    for number, row in numbered_rows:
+        config, metrics = row.get("config"), row.get("metrics")
+        missing = None
+        if not isinstance(config, dict):
+            missing = "'config'"
+        elif [k for k in ROW_CONFIG if k not in config]:
+            missing = f"config {[k for k in ROW_CONFIG if k not in config]}"
+        elif not isinstance(config["options"], dict) or set(OPTION_NAMES) - set(config["options"]):
+            missing = f"config options {list(OPTION_NAMES)}"
+        elif not isinstance(metrics, dict):
+            missing = "'metrics'"
+        else:
+            for name, parts in ROW_METRICS.items():
+                value = metrics.get(name, KeyError)
+                whole = not parts or (isinstance(value, dict) and all(p in value for p in parts))
+                if value is KeyError or not whole:
+                    missing = f"metrics {name!r}" + (f" with {list(parts)}" if parts else "")
+                    break
+        if missing:
+            raise GailjaxError(
+                f"{path}:{number}: row {row['key']!r} has no {missing}, which every row a sweep "
+                "writes has; the tables cannot read it: remove or repair that line"
+            )
+    return [row for _, row in numbered_rows]
+
+
 def mean_ci95(values) -> tuple[float, float]:
     """``(mean, half-width of the 95% t-interval)`` of ``values``."""
     x = np.asarray(list(values), dtype=np.float64)
