@@ -14,7 +14,7 @@ from pathlib import Path
 from gailjax import __version__
 from gailjax.checks import MAX_TRAINING_STEPS, check_count, check_episodes, check_seed
 from gailjax.errors import GailjaxError, GailjaxSettingError
-from gailjax.files import prepare_output_folder, write_atomic
+from gailjax.files import prepare_output_file, prepare_output_folder, write_atomic
 from gailjax.settings import ALGORITHM_INFO, ALL_ENV_NAMES, EXPORT_FORMATS, FLAG_FIELDS
 
 EPILOG = """examples:
@@ -494,6 +494,8 @@ def cmd_tables(args) -> int:
 def cmd_train_expert(args) -> int:
     from gailjax.experts import zoo
 
+    if args.seed is not None:
+        check_seed(args.seed, "--seed")  # as extract's: before the work
     if args.out.suffix != ".msgpack":
         raise GailjaxError(f"--out: expert files end in .msgpack, got {str(args.out)!r}")
     overrides = {}
@@ -501,6 +503,7 @@ def cmd_train_expert(args) -> int:
         overrides["total_steps"] = check_count(
             args.total_steps, "--total-steps", MAX_TRAINING_STEPS, "environment steps"
         )
+    prepare_output_file(args.out)  # before the training, not after it
     meta = zoo.train_and_save(args.env, args.out, args.seed, progress=True, **overrides)
     ev = meta["evaluation"]
     print(

@@ -39,9 +39,11 @@ def prepare_output_folder(folder: Path, flag: str = "--out") -> Path:
     """Create ``folder`` (and its parents) and check it can be written, BEFORE any work: a
     bad output location is an error in seconds, not after the computation."""
     folder = Path(folder)
-    if folder.exists() and not folder.is_dir():
-        raise GailjaxError(f"{flag}: {folder} exists and is not a folder; choose another {flag}")
     try:
+        if folder.exists() and not folder.is_dir():  # exists() raises for a name too long
+            raise GailjaxError(
+                f"{flag}: {folder} exists and is not a folder; choose another {flag}"
+            )
         folder.mkdir(parents=True, exist_ok=True)
         probe = folder / f".gailjax-write-check-{os.getpid()}"
         probe.write_bytes(b"")
@@ -51,3 +53,25 @@ def prepare_output_folder(folder: Path, flag: str = "--out") -> Path:
             f"{flag}: cannot write into {folder} ({err.strerror}); choose another {flag}"
         ) from err
     return folder
+
+
+def prepare_output_file(path: Path, flag: str = "--out") -> Path:
+    """Check, BEFORE any work, that ``path`` can be written by :func:`write_atomic`: its folder
+    is made and written into (:func:`prepare_output_folder`), it is not a folder, and its name
+    (with the temporary ``.tmp`` beside it) fits the file system's limit."""
+    path = Path(path)
+    folder = prepare_output_folder(path.parent, flag)
+    longest = len(os.fsencode(path.name + ".tmp"))
+    try:
+        limit = os.pathconf(folder, "PC_NAME_MAX")
+    except (OSError, ValueError, AttributeError):  # not known here: 255 on every common one
+        limit = 255
+    if longest > limit:
+        raise GailjaxError(
+            f"{flag}: the file name {path.name[:40]!r}... is {len(os.fsencode(path.name))} "
+            f"bytes, longer than this file system allows ({limit - 4} with the .tmp written "
+            f"beside it); choose a shorter {flag}"
+        )
+    if path.is_dir():
+        raise GailjaxError(f"{flag}: {path} is a folder; give the name of a file to write")
+    return path

@@ -454,6 +454,41 @@ def test_python_api_sizes_are_refused_where_they_are_given():
         paper_grid(envs=("MountainCar-v0",), depths=(1,), runs=range(10_000), bc_replicates=11)
 
 
+# --- issue 34, 9: the command line's one-line errors, before the work ----------------------------
+
+
+@pytest.mark.parametrize("seed", [str(2**63), "-5", str(2**32)])
+def test_train_expert_checks_its_seed_as_extract_does(seed, tmp_path, capsys, monkeypatch):
+    _no_work(monkeypatch)
+    argv = ["train-expert", "--seed", seed, "--out", str(tmp_path / "e.msgpack")]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert f"--seed: expected an integer in [0, 2**32), got {seed}" in err
+    assert not (tmp_path / "e.msgpack").exists()
+
+
+def test_output_paths_are_checked_before_the_work(tmp_path, capsys, monkeypatch):
+    _no_work(monkeypatch)
+    a_file = tmp_path / "afile"
+    a_file.write_text("x")
+    (tmp_path / "folder.msgpack").mkdir()
+    long = "x" * 300
+    cases = [
+        (["train-expert", "--out", str(a_file / "x.msgpack")], f"--out: {a_file} exists and is "
+         "not a folder"),
+        (["train-expert", "--out", str(tmp_path / "folder.msgpack")], "is a folder; give the name"),
+        (["train-expert", "--out", str(tmp_path / f"{long}.msgpack")], "bytes, longer than this "
+         "file system allows"),
+        (["extract", "--out", str(tmp_path / long)], "--out: cannot write into"),
+        (["sweep", "--preset", "smoke", "--out", str(tmp_path / long)], "--out: cannot write"),
+    ]  # fmt: skip
+    for argv, message in cases:
+        assert cli.main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert message in err and len(err.splitlines()) == 1, (argv, err)
+        assert err.startswith(f"gailjax {argv[0]}: error: --out: ")
+
+
 # --- the fuzz test: a correct result or gailjax's own error, never an internal one ----------------
 
 FUZZ = settings(
