@@ -32,6 +32,9 @@ EPILOG = """examples:
 """
 
 
+INTERRUPTED = 130  # the exit code of a command ended by Ctrl-C (128 + SIGINT), as shells use
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="gailjax",
@@ -429,17 +432,25 @@ def cmd_sweep(args) -> int:
         raise GailjaxError(f"--group-size: expected >= 1, got {args.group_size}")
     if args.address is not None and args.engine != "ray":
         raise GailjaxError("--address: only with --engine ray")
-    ran = run_grid(
-        specs,
-        store,
-        n_eval_episodes=settings["n_eval_episodes"],
-        workers=args.workers,
-        group_size=args.group_size,
-        lockstep=not args.sequential,
-        engine=args.engine,
-        address=args.address,
-        **settings["gail"],
-    )
+    try:
+        ran = run_grid(
+            specs,
+            store,
+            n_eval_episodes=settings["n_eval_episodes"],
+            workers=args.workers,
+            group_size=args.group_size,
+            lockstep=not args.sequential,
+            engine=args.engine,
+            address=args.address,
+            **settings["gail"],
+        )
+    except KeyboardInterrupt:  # Ctrl-C: every finished run is in the store, durably
+        stored = len(store.finished_keys() & keys)
+        _say(
+            f"gailjax sweep: interrupted; {stored} of {len(specs)} runs stored in "
+            f"{store.path}, run the same command to resume"
+        )
+        return INTERRUPTED
     _say(f"sweep: ran {ran} runs")
     others = len(store.finished_keys() - keys)
     if others:
@@ -764,6 +775,9 @@ def main(argv: list[str] | None = None) -> int:
     except GailjaxError as err:  # gailjax's own checks; anything else is a bug: a traceback
         print(f"gailjax {args.command}: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C: said in one line, with the shell's code for it
+        print(f"\ngailjax {args.command}: interrupted", file=sys.stderr)
+        return INTERRUPTED
 
 
 def console() -> None:

@@ -264,6 +264,13 @@ def test_main_reports_gailjax_errors_and_lets_bugs_through(monkeypatch, capsys):
     with pytest.raises(KeyError):  # not a gailjax error: a bug, with its traceback
         cli.main(["envs"])
 
+    def ctrl_c(args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "cmd_envs", ctrl_c)  # issue 34: one line and 130, no traceback
+    assert cli.main(["envs"]) == 130
+    assert capsys.readouterr().err.strip() == "gailjax envs: interrupted"
+
 
 # --- 5 and 6. the store: a corrupt middle line, and one sweep at a time ---------------------------
 

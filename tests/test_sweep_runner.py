@@ -173,12 +173,46 @@ def test_workers_start_with_the_worker_xla_flags_and_the_driver_keeps_its_enviro
 
     monkeypatch.delenv("XLA_FLAGS", raising=False)
     context = multiprocessing.get_context("spawn")
+    handler = signal.getsignal(signal.SIGINT)
     with concurrent.futures.ProcessPoolExecutor(1, mp_context=context) as pool:
         with _worker_environment():
             future = pool.submit(_xla_flags_at_start)
-        assert "XLA_FLAGS" not in os.environ
+        assert "XLA_FLAGS" not in os.environ and signal.getsignal(signal.SIGINT) is handler
         # there from the start: set later, it would come after gymnax's import started the backend
         assert future.result() == WORKER_XLA_FLAGS
+        # Ctrl-C is the driver's to answer: a worker ignores it from its start (issue 34)
+        assert pool.submit(signal.getsignal, signal.SIGINT).result() == signal.SIG_IGN
+
+
+def test_a_driver_interrupted_mid_sweep_stops_its_workers_at_once(monkeypatch):
+    import concurrent.futures
+
+    from gailjax.sweep import runner
+
+    stopped = []
+
+    class Interrupted:
+        """A worker pool whose first task's result is a Ctrl-C in the driver."""
+
+        def __init__(self, *args, **kwargs):
+            pass
+
+        def submit(self, fn, *args):
+            done = concurrent.futures.Future()
+            done.set_exception(KeyboardInterrupt())
+            return done
+
+        def terminate_workers(self):
+            stopped.append(self)
+
+        def shutdown(self, cancel_futures=False):
+            pass
+
+    monkeypatch.setattr(runner.concurrent.futures, "ProcessPoolExecutor", Interrupted)
+    tasks = plan(paper_grid(envs=("MountainCar-v0",), depths=(1,)), n_eval_episodes=5)
+    with pytest.raises(KeyboardInterrupt):
+        list(runner._local_outcomes(tasks, 2))
+    assert len(stopped) == 2  # not left to finish their running tasks
 
 
 ONE_CPU_EACH = pytest.mark.skipif(

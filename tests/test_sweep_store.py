@@ -316,3 +316,29 @@ def test_tables_of_a_row_without_config_is_a_one_line_error_naming_the_line(tmp_
     store.path.write_text(json.dumps({**broken, "key": "k"}) + "\n")
     assert cli.main(["tables", str(tmp_path)]) == 2
     assert ":1: row 'k' has no metrics 'reward' with ['mean', 'std']" in capsys.readouterr().err
+
+
+def test_ctrl_c_mid_sweep_says_how_many_runs_are_stored_and_exits_130(
+    tmp_path, capsys, monkeypatch
+):
+    from gailjax import cli
+    from gailjax.sweep import runner
+
+    calls = []
+
+    def interrupted_after_one(task):  # Ctrl-C while the second task runs
+        calls.append(task)
+        if len(calls) > 1:
+            raise KeyboardInterrupt
+        return _fake_run_task(task)
+
+    monkeypatch.setattr(runner, "run_task", interrupted_after_one)
+    grid = _grid(tmp_path / "grid.toml", runs=(0, 1))
+    argv = ["sweep", "--grid", str(grid), "--out", str(tmp_path / "s"), "--workers", "1"]
+    assert cli.main([*argv, "--sequential"]) == 130
+    err = capsys.readouterr().err
+    stored = f"gailjax sweep: interrupted; 1 of 2 runs stored in {Store(tmp_path / 's').path}, "
+    assert stored + "run the same command to resume" in err and "Traceback" not in err
+    monkeypatch.setattr(runner, "run_task", _fake_run_task)
+    assert cli.main(argv) == 0  # the same command resumes
+    assert "1 already finished" in capsys.readouterr().err

@@ -31,6 +31,7 @@ import dataclasses
 import json
 import multiprocessing
 import os
+import signal
 import socket
 import threading
 import time
@@ -484,15 +485,24 @@ def _run_grid(
 @contextlib.contextmanager
 def _worker_environment():
     """The environment worker processes start with: :data:`WORKER_XLA_FLAGS` unless the user
-    set ``XLA_FLAGS``; this process's is restored."""
-    if "XLA_FLAGS" in os.environ:
-        yield
-        return
-    os.environ["XLA_FLAGS"] = WORKER_XLA_FLAGS
+    set ``XLA_FLAGS``, and SIGINT ignored; this process's are restored.
+
+    Ctrl-C reaches every process of the terminal's group: the driver alone answers it (it stops
+    its workers, says how many runs are stored, and exits 130), where a worker would print a
+    traceback of its own. An ignored signal stays ignored across ``exec``, so a worker ignores
+    it from its first instruction (the block only starts processes: a Ctrl-C in it is lost)."""
+    ignore = threading.current_thread() is threading.main_thread()  # signal's rule
+    interrupt = signal.signal(signal.SIGINT, signal.SIG_IGN) if ignore else None
+    flags = "XLA_FLAGS" not in os.environ
+    if flags:
+        os.environ["XLA_FLAGS"] = WORKER_XLA_FLAGS
     try:
         yield
     finally:
-        os.environ.pop("XLA_FLAGS", None)
+        if flags:
+            os.environ.pop("XLA_FLAGS", None)
+        if ignore:
+            signal.signal(signal.SIGINT, interrupt)
 
 
 @contextlib.contextmanager
@@ -598,9 +608,23 @@ def _local_outcomes(tasks, workers: int) -> Iterator[tuple[GroupTask, dict]]:
                 dead = RuntimeError("every sweep worker process died before this task ran")
                 finished += [(t, {"error": error_record(t, dead)}) for ts in lists for t in ts]
             yield from finished
+    except BaseException:  # Ctrl-C, or the driver stopped early: not after the running tasks
+        for pool in pools:
+            _stop_workers(pool)
+        raise
     finally:
         for pool in pools:
             pool.shutdown(cancel_futures=True)
+
+
+def _stop_workers(pool) -> None:
+    """End ``pool``'s worker processes now (their tasks' rows are not written: the next sweep
+    runs them). Python 3.14's ``terminate_workers``; before it, the pool's own processes."""
+    if hasattr(pool, "terminate_workers"):
+        pool.terminate_workers()
+        return
+    for process in list((getattr(pool, "_processes", None) or {}).values()):
+        process.terminate()
 
 
 def check_protocol(store: Store) -> None:
