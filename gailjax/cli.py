@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import atexit
 import dataclasses
+import errno
 import os
 import sys
 import threading
@@ -774,6 +775,16 @@ def main(argv: list[str] | None = None) -> int:
         return code
     except GailjaxError as err:  # gailjax's own checks; anything else is a bug: a traceback
         print(f"gailjax {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:
+        if err.errno != errno.ENAMETOOLONG:
+            raise
+        # a path given on the command line that no file system takes, wherever it is first met
+        print(
+            f"gailjax {args.command}: error: {err.filename}: {err.strerror}; "
+            "choose a shorter name",
+            file=sys.stderr,
+        )
         return 2
     except KeyboardInterrupt:  # Ctrl-C: said in one line, with the shell's code for it
         print(f"\ngailjax {args.command}: interrupted", file=sys.stderr)

@@ -494,6 +494,10 @@ def test_output_paths_are_checked_before_the_work(tmp_path, capsys, monkeypatch)
         err = capsys.readouterr().err
         assert message in err and len(err.splitlines()) == 1, (argv, err)
         assert err.startswith(f"gailjax {argv[0]}: error: --out: ")
+    for argv in (["tables", str(tmp_path / long)], ["report", str(tmp_path / long)]):
+        assert cli.main(argv) == 2, argv  # a folder to read: no file system takes its name
+        err = capsys.readouterr().err
+        assert "File name too long; choose a shorter name" in err and len(err.splitlines()) == 1
 
 
 # --- the fuzz test: a correct result or gailjax's own error, never an internal one ----------------
