@@ -6,15 +6,16 @@ from __future__ import annotations
 import argparse
 import atexit
 import dataclasses
+import errno
 import os
 import sys
 import threading
 from pathlib import Path
 
 from gailjax import __version__
-from gailjax.checks import check_positive_int, check_seed
+from gailjax.checks import MAX_TRAINING_STEPS, check_count, check_episodes, check_seed
 from gailjax.errors import GailjaxError, GailjaxSettingError
-from gailjax.files import prepare_output_folder, write_atomic
+from gailjax.files import prepare_output_file, prepare_output_folder, write_atomic
 from gailjax.settings import ALGORITHM_INFO, ALL_ENV_NAMES, EXPORT_FORMATS, FLAG_FIELDS
 
 EPILOG = """examples:
@@ -30,6 +31,9 @@ EPILOG = """examples:
   gailjax tables runs/paper                         # rebuild its tables
   gailjax envs                                      # environments, features, actions, zoo
 """
+
+
+INTERRUPTED = 130  # the exit code of a command ended by Ctrl-C (128 + SIGINT), as shells use
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -412,12 +416,16 @@ def config_from_args(args):
 def cmd_sweep(args) -> int:
     from gailjax.sweep import Store
     from gailjax.sweep.config import grid_from_file, preset
-    from gailjax.sweep.runner import run_grid
+    from gailjax.sweep.runner import check_settings, run_grid, sweep_settings
 
     specs, settings = preset(args.preset) if args.preset else grid_from_file(args.grid)
     prepare_output_folder(args.out)
     store = Store(args.out)
-    done = len(store.finished_keys() & {s.key for s in specs})
+    # rows made with other settings are refused, not counted as finished (run_grid checks
+    # again, under the folder's lock)
+    check_settings(store, sweep_settings(settings["n_eval_episodes"], settings["gail"]))
+    keys = {s.key for s in specs}
+    done = len(store.finished_keys() & keys)
     _say(f"sweep: {len(specs)} runs, {done} already finished in {store.path}")
     if args.workers < 1:
         raise GailjaxError(f"--workers: expected >= 1, got {args.workers}")
@@ -425,19 +433,33 @@ def cmd_sweep(args) -> int:
         raise GailjaxError(f"--group-size: expected >= 1, got {args.group_size}")
     if args.address is not None and args.engine != "ray":
         raise GailjaxError("--address: only with --engine ray")
-    ran = run_grid(
-        specs,
-        store,
-        n_eval_episodes=settings["n_eval_episodes"],
-        workers=args.workers,
-        group_size=args.group_size,
-        lockstep=not args.sequential,
-        engine=args.engine,
-        address=args.address,
-        **settings["gail"],
-    )
+    try:
+        ran = run_grid(
+            specs,
+            store,
+            n_eval_episodes=settings["n_eval_episodes"],
+            workers=args.workers,
+            group_size=args.group_size,
+            lockstep=not args.sequential,
+            engine=args.engine,
+            address=args.address,
+            **settings["gail"],
+        )
+    except KeyboardInterrupt:  # Ctrl-C: every finished run is in the store, durably
+        stored = len(store.finished_keys() & keys)
+        _say(
+            f"gailjax sweep: interrupted; {stored} of {len(specs)} runs stored in "
+            f"{store.path}, run the same command to resume"
+        )
+        return INTERRUPTED
     _say(f"sweep: ran {ran} runs")
-    failed = store.failed().keys() & {s.key for s in specs}
+    others = len(store.finished_keys() - keys)
+    if others:
+        _say(
+            f"sweep: the tables also hold {others} rows of {store.path} that are not runs of "
+            "this grid (another grid swept into this folder, with the same settings)"
+        )
+    failed = store.failed().keys() & keys
     code = cmd_tables(argparse.Namespace(dir=args.out)) if store.rows() else 0
     if failed:
         _say(
@@ -450,14 +472,15 @@ def cmd_sweep(args) -> int:
 
 def cmd_tables(args) -> int:
     from gailjax.sweep import Store, comparison_table, paper_table
-    from gailjax.sweep.runner import check_protocol
-    from gailjax.sweep.tables import to_csv, to_markdown
+    from gailjax.sweep.runner import check_protocol, check_same_settings
+    from gailjax.sweep.tables import check_rows, to_csv, to_markdown
 
     store = Store(args.dir)
     for message in store.bad_lines():
         _say(f"warning: {message}; skipped (the next sweep into {args.dir} quarantines it)")
     check_protocol(store)
-    rows = store.rows()
+    rows = check_rows(store.numbered_rows(), store.path)
+    check_same_settings(store.path, rows)
     failed = store.failed()
     if failed:
         _say(
@@ -483,13 +506,16 @@ def cmd_tables(args) -> int:
 def cmd_train_expert(args) -> int:
     from gailjax.experts import zoo
 
+    if args.seed is not None:
+        check_seed(args.seed, "--seed")  # as extract's: before the work
     if args.out.suffix != ".msgpack":
         raise GailjaxError(f"--out: expert files end in .msgpack, got {str(args.out)!r}")
     overrides = {}
     if args.total_steps is not None:
-        if args.total_steps < 1:
-            raise GailjaxError(f"--total-steps: expected >= 1, got {args.total_steps}")
-        overrides["total_steps"] = args.total_steps
+        overrides["total_steps"] = check_count(
+            args.total_steps, "--total-steps", MAX_TRAINING_STEPS, "environment steps"
+        )
+    prepare_output_file(args.out)  # before the training, not after it
     meta = zoo.train_and_save(args.env, args.out, args.seed, progress=True, **overrides)
     ev = meta["evaluation"]
     print(
@@ -526,7 +552,7 @@ def cmd_extract(args) -> int:
     from gailjax import job
 
     check_seed(args.seed, "--seed")
-    check_positive_int(args.n_eval_episodes, "--n-eval-episodes")
+    check_episodes(args.n_eval_episodes, "--n-eval-episodes")
     found, config = config_from_args(args)
     out = args.out or job.default_folder(args.env, found, config.depth, args.seed)
     prepare_output_folder(out)  # before the work, not after it
@@ -612,6 +638,16 @@ def cmd_report(args) -> int:
     from gailjax import envs, job, protocol
 
     results = job.load_results(args.results_dir)
+    where = args.results_dir / "results.json"
+    if not isinstance(results["evaluation"], dict):
+        raise GailjaxError(f"RESULTS_DIR: evaluation in {where} is not a table of settings")
+    if args.n_episodes is not None:
+        check_episodes(args.n_episodes, "--n-episodes")
+    else:  # the extract's count, from a file anyone may have written: checked before the work
+        check_episodes(
+            results["evaluation"].get("n_episodes"),
+            f"RESULTS_DIR: evaluation.n_episodes in {where}",
+        )
     if args.trust_pickle and not (args.results_dir / "tree.json").exists():
         pickled = args.results_dir / "tree.pkl"
         _say(f"warning: unpickling {pickled} (--trust-pickle): it can run code")
@@ -620,7 +656,7 @@ def cmd_report(args) -> int:
     expert = job.expert_of(results, env)
     evaluation = dict(results["evaluation"])
     if args.n_episodes is not None:
-        evaluation["n_episodes"] = check_positive_int(args.n_episodes, "--n-episodes")
+        evaluation["n_episodes"] = check_episodes(args.n_episodes, "--n-episodes")
     if args.seed is not None:
         evaluation["seed"] = check_seed(args.seed, "--seed")
     results = {**results, "evaluation": evaluation}
@@ -738,6 +774,19 @@ def main(argv: list[str] | None = None) -> int:
     except GailjaxError as err:  # gailjax's own checks; anything else is a bug: a traceback
         print(f"gailjax {args.command}: error: {err}", file=sys.stderr)
         return 2
+    except OSError as err:
+        if err.errno != errno.ENAMETOOLONG:
+            raise
+        # a path given on the command line that no file system takes, wherever it is first met
+        print(
+            f"gailjax {args.command}: error: {err.filename}: {err.strerror}; "
+            "choose a shorter name",
+            file=sys.stderr,
+        )
+        return 2
+    except KeyboardInterrupt:  # Ctrl-C: said in one line, with the shell's code for it
+        print(f"\ngailjax {args.command}: interrupted", file=sys.stderr)
+        return INTERRUPTED
 
 
 def console() -> None:
