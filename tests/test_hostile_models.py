@@ -10,9 +10,9 @@ compiles a JAX program: the loaders are tested below the network.
 import collections
 import io
 import json
+import os
 import pickle
 import pickletools
-import os
 import shutil
 import subprocess
 import sys
@@ -175,7 +175,7 @@ def test_real_state_dicts_load_bit_identically():
             (pkl,) = [n for n in inner.namelist() if n.endswith("/data.pkl")]
             prefix = pkl[: -len("data.pkl")]
             reference = _reference_tensors(
-                inner.read(pkl), lambda k: inner.read(f"{prefix}data/{k}")
+                inner.read(pkl), lambda k, prefix=prefix: inner.read(f"{prefix}data/{k}")
             )
         assert list(state) == list(reference), zip_path.name
         for name, array in state.items():
