@@ -20,6 +20,15 @@ def test_exactly_two_setup_commands_and_ci_runs_the_test_one():
     assert test_command in ci
 
 
+def test_every_test_the_promises_table_names_exists():
+    text = README.read_text()
+    table = text[text.index("## Errors and guarantees") : text.index("## Notebooks")]
+    named = set(re.findall(r"`(test_[a-z0-9_]+)`", table))
+    sources = "".join(p.read_text() for p in (README.parent / "tests").glob("test_*.py"))
+    assert len(named) > 30
+    assert not sorted(n for n in named if f"def {n}(" not in sources)
+
+
 def test_python_example_runs(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # the example saves into runs/
     (example,) = _blocks("python")
