@@ -53,7 +53,7 @@ OPTIMIZER = optax.adam(LEARNING_RATE)
 # Rows per gradient chunk: the cost of a training step follows the valid rows, not the buffer.
 # Long chunks (fewer, larger matmuls) while they fit, then 256-row ones, then 64-row ones for
 # the rest: one loop and one compiled copy of the gradient per size (a copy per tail size, as
-# a switch over sized tails had, cost ~0.6 s of compilation each).
+# a switch over sized tails had, compiles the gradient once per tail: seconds per program).
 CHUNK_ROWS = 256
 LONG_CHUNK_ROWS = 2048
 ROW_ALIGN = 64  # the smallest chunk; leading rows no member trains on are skipped in these

@@ -381,8 +381,8 @@ class EpochKeys(NamedTuple):
 
 def epoch_keys(keys, epoch: int) -> EpochKeys:
     """Epoch ``epoch``'s keys of every member (``keys``: each member's
-    :class:`~gailjax.protocol.AlgorithmKeys`), in one jitted call: 8 eager fold-ins per member
-    and epoch were ~0.1-0.2 s of a compiled 8-member paper task's ~1.3 s (one CPU)."""
+    :class:`~gailjax.protocol.AlgorithmKeys`), in one jitted call: eager fold-ins, 8 per member
+    and epoch, each dispatched alone, were a visible share of a compiled epoch."""
     names = ("selection", "training", "algorithm")
     selection, training, algorithm = (jnp.stack([getattr(k, n) for k in keys]) for n in names)
     return _epoch_keys(selection, training, algorithm, jnp.int32(epoch))

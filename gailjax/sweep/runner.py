@@ -512,9 +512,9 @@ def _on_one_cpu(worker: int):
 
     XLA's CPU runtime sizes its thread pool by the CPUs a process may use, and no flag
     confines it (``WORKER_XLA_FLAGS`` alone left a worker at 1.86 CPU seconds per second).
-    Unpinned, each of N workers runs N threads on N cores. On this 2-core machine the
-    pinned workers ran ``benchmarks/sweep.py --quick`` 13% faster cold and 7% warm
-    (2 alternated pairs, 2026-12-17), with identical rows. Threads this thread starts inside
+    Unpinned, each of N workers runs N threads on N cores, and they contend; pinned, each runs
+    its own (``benchmarks/sweep.py --quick`` measures both, with identical rows). Threads this
+    thread starts inside
     the block (the pool's manager and queue feeder threads) keep the one CPU for their lives;
     they only wait on pipes."""
     if not hasattr(os, "sched_setaffinity"):  # not Linux: the OS places them
@@ -548,10 +548,10 @@ def _local_outcomes(tasks, workers: int) -> Iterator[tuple[GroupTask, dict]]:
     spawned single-process pool per worker. Each worker runs its own list (see
     :func:`schedule`) and, when that is done, takes tasks from the list with the most work left
     (:func:`_next_task`). Worker ``w`` runs on one CPU, the ``w``-th of this process's (in
-    turn, if there are more workers than CPUs). The cost estimates are rough: without
-    stealing, the paper preset's cold pass took 530.9 s where the best packing of its tasks'
-    measured times onto 2 workers was 420.3 s; with it, 406.9 s against 394.6 s
-    (``benchmarks/sweep.py``, 2026-12-14)."""
+    turn, if there are more workers than CPUs). Stealing is there because the cost estimates
+    are rough: a worker whose list was overestimated would otherwise sit idle while another
+    still has work (``benchmarks/sweep.py`` compares a pass with the best packing of its
+    tasks' measured times)."""
     if workers == 1:
         for task in tasks:
             yield task, attempt_task(task)
