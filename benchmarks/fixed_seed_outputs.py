@@ -113,7 +113,7 @@ def run() -> dict:
 
 def _sweep_rows():
     """The smoke preset's tasks (GAIL groups, BC and DAgger), each run as a sweep worker does."""
-    from gailjax.sweep import runner
+    from gailjax.sweep import tasks as runner
     from gailjax.sweep.config import preset
 
     specs, settings = preset("smoke")

@@ -93,7 +93,7 @@ def matmul_gflops(seconds: float = 2.0) -> float:
 
 def timed_task(task_dict: dict, lockstep: bool) -> dict:
     """Run one task's configurations lockstep or one after another; seconds without compiling."""
-    from gailjax.sweep.runner import GroupTask, run_task
+    from gailjax.sweep.tasks import GroupTask, run_task
 
     task = GroupTask.from_dict(task_dict)
     if lockstep:
@@ -114,7 +114,7 @@ def profile_compilation(task_dicts: list[dict]) -> list[dict]:
     compilation by jitted function, from JAX's monitoring events; run in a fresh process."""
     from jax import monitoring
 
-    from gailjax.sweep.runner import GroupTask, run_task
+    from gailjax.sweep.tasks import GroupTask, run_task
 
     seconds: dict[tuple[str, str], float] = defaultdict(float)
 
@@ -380,7 +380,8 @@ def main(argv=None) -> int:
         return 0
 
     from gailjax.provenance import machine_info
-    from gailjax.sweep.runner import WORKER_XLA_FLAGS, _on_one_cpu, _worker_init, plan
+    from gailjax.sweep.local import WORKER_XLA_FLAGS, _on_one_cpu, _worker_init
+    from gailjax.sweep.tasks import plan
 
     specs, settings = select_specs(args)
     context = multiprocessing.get_context("spawn")

@@ -416,7 +416,9 @@ def config_from_args(args):
 def cmd_sweep(args) -> int:
     from gailjax.sweep import Store
     from gailjax.sweep.config import grid_from_file, preset
-    from gailjax.sweep.runner import check_settings, run_grid, sweep_settings
+    from gailjax.sweep.runner import run_grid
+    from gailjax.sweep.store import check_settings
+    from gailjax.sweep.tasks import sweep_settings
 
     specs, settings = preset(args.preset) if args.preset else grid_from_file(args.grid)
     prepare_output_folder(args.out)
@@ -472,7 +474,7 @@ def cmd_sweep(args) -> int:
 
 def cmd_tables(args) -> int:
     from gailjax.sweep import Store, comparison_table, paper_table
-    from gailjax.sweep.runner import check_protocol, check_same_settings
+    from gailjax.sweep.store import check_protocol, check_same_settings
     from gailjax.sweep.tables import check_rows, to_csv, to_markdown
 
     store = Store(args.dir)

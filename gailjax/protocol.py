@@ -61,11 +61,10 @@ from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.policies import Policy, check_expert_for_env, nonfinite_message
 from gailjax.rollout import Trajectories, rollout, rollout_batch, stack_members
+from gailjax.settings import PROTOCOL_VERSION as PROTOCOL_VERSION  # the stores read it too
 
 STREAMS = ("training", "algorithm", "selection", "evaluation", "test_set")
 TAGS = {name: zlib.crc32(f"gailjax protocol: {name}".encode()) for name in STREAMS}
-# bump when a change makes new numbers incomparable with stored ones (keys, fields, definitions)
-PROTOCOL_VERSION = 2
 
 
 class Streams(NamedTuple):

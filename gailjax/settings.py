@@ -21,6 +21,9 @@ ENV_NAMES: tuple[str, ...] = ("CartPole-v1", "MountainCar-v0", "Acrobot-v1")
 CONTINUOUS_ENV_NAMES: tuple[str, ...] = ("Pendulum-v1", "MountainCarContinuous-v0")
 ALL_ENV_NAMES: tuple[str, ...] = ENV_NAMES + CONTINUOUS_ENV_NAMES
 
+# the evaluation protocol's version (gailjax.protocol): bump when a change makes new numbers
+# incomparable with stored ones (keys, fields, definitions); a sweep's store checks its rows
+PROTOCOL_VERSION = 2
 PAPER_CCP_ALPHA = 0.013  # the paper's cost-complexity pruning of every fit
 SPLITS = ("axis", "oblique")  # "oblique": see "oblique splits" at the end of gailjax.trees
 PAIRINGS = ("state", "next_state")  # what a stored action is paired with (gailjax.rollout)

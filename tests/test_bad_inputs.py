@@ -445,7 +445,7 @@ def test_python_api_sizes_are_refused_where_they_are_given():
     from gailjax import protocol
     from gailjax.refinement import RefineConfig
     from gailjax.sweep import paper_grid
-    from gailjax.sweep.runner import plan
+    from gailjax.sweep.tasks import plan
 
     with pytest.raises(GailjaxError, match="epochs: 1000000000 is more than the maximum, 1000"):
         gj.GAILConfig(epochs=BILLION)

@@ -12,7 +12,7 @@ import gailjax as gj
 from gailjax import cli, job, metrics, protocol, rollout, trees
 from gailjax.algorithms import GAILConfig, behavioural_cloning, dagger, gail, viper
 from gailjax.sweep import RunSpec
-from gailjax.sweep.runner import GroupTask, plan, run_task
+from gailjax.sweep.tasks import GroupTask, plan, run_task
 
 TINY_GAIL = ["--epochs", "2", "--disc-steps", "5", "--selection-episodes", "3"]
 TINY_FAMILY = [
@@ -145,7 +145,7 @@ def test_cli_extract_end_to_end_and_no_training_episode_is_measured_on(
 def test_sweep_task_through_json_pairs_bc_with_gail_and_measures_no_training_episode(
     mc_expert, monkeypatch
 ):
-    from gailjax.sweep import runner
+    from gailjax.sweep import tasks as runner
 
     # GAIL's shapes are the CLI test's above (depth 2, all options, TINY_GAIL, 20 evaluation
     # episodes): its compiled programs serve this test too

@@ -23,7 +23,7 @@ from test_sweep_runner import FAST, _same_run
 from gailjax import cli
 from gailjax.errors import GailjaxError
 from gailjax.sweep import Store, paper_grid, ray_engine
-from gailjax.sweep import runner as runner_module
+from gailjax.sweep import tasks as runner_module
 from gailjax.sweep.runner import run_grid
 
 ray = pytest.importorskip("ray")

@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 
 from gailjax.sweep import RunSpec, Store, paper_grid, paper_table
-from gailjax.sweep.runner import plan, run_grid
+from gailjax.sweep.runner import run_grid
+from gailjax.sweep.tasks import plan
 
 FAST = dict(epochs=2, disc_steps=10)
 GRID_TOML = (
@@ -80,7 +81,8 @@ def test_plan_groups_by_env_depth_and_access_largest_first():
 
 
 def test_an_idle_worker_takes_the_smallest_task_of_the_busiest_list():
-    from gailjax.sweep.runner import _next_task, schedule
+    from gailjax.sweep.local import _next_task
+    from gailjax.sweep.tasks import schedule
 
     tasks = plan(paper_grid(), n_eval_episodes=100)
     lists = schedule(tasks, 2)
@@ -169,7 +171,7 @@ def test_workers_start_with_the_worker_xla_flags_and_the_driver_keeps_its_enviro
     import concurrent.futures
     import multiprocessing
 
-    from gailjax.sweep.runner import WORKER_XLA_FLAGS, _worker_environment
+    from gailjax.sweep.local import WORKER_XLA_FLAGS, _worker_environment
 
     monkeypatch.delenv("XLA_FLAGS", raising=False)
     context = multiprocessing.get_context("spawn")
@@ -187,7 +189,7 @@ def test_workers_start_with_the_worker_xla_flags_and_the_driver_keeps_its_enviro
 def test_a_driver_interrupted_mid_sweep_stops_its_workers_at_once(monkeypatch):
     import concurrent.futures
 
-    from gailjax.sweep import runner
+    from gailjax.sweep import local as runner
 
     stopped = []
 
@@ -211,7 +213,7 @@ def test_a_driver_interrupted_mid_sweep_stops_its_workers_at_once(monkeypatch):
     monkeypatch.setattr(runner.concurrent.futures, "ProcessPoolExecutor", Interrupted)
     tasks = plan(paper_grid(envs=("MountainCar-v0",), depths=(1,)), n_eval_episodes=5)
     with pytest.raises(KeyboardInterrupt):
-        list(runner._local_outcomes(tasks, 2))
+        list(runner.outcomes(tasks, 2))
     assert len(stopped) == 2  # not left to finish their running tasks
 
 
@@ -225,7 +227,7 @@ ONE_CPU_EACH = pytest.mark.skipif(
 def test_each_sweep_worker_starts_on_its_own_cpu_and_the_driver_keeps_its_cpus(monkeypatch):
     import concurrent.futures
 
-    from gailjax.sweep import runner
+    from gailjax.sweep import local as runner
 
     starts = []  # the driver thread's CPU mask when each worker's process would start
 
@@ -252,7 +254,7 @@ def test_each_sweep_worker_starts_on_its_own_cpu_and_the_driver_keeps_its_cpus(m
     cpus = sorted(before)
     tasks = plan(paper_grid(envs=("MountainCar-v0",), depths=(1, 2, 3)), n_eval_episodes=5)
     workers = len(cpus) + 1  # one more than the CPUs: the first CPU again
-    outcomes = list(runner._local_outcomes(tasks, workers))
+    outcomes = list(runner.outcomes(tasks, workers))
     assert sorted(t.key for t, _ in outcomes) == sorted(t.key for t in tasks)
     assert starts == [{c} for c in cpus] + [{cpus[0]}]
     assert os.sched_getaffinity(0) == before
@@ -263,7 +265,7 @@ def test_a_process_started_on_one_cpu_keeps_that_cpu():
     import concurrent.futures
     import multiprocessing
 
-    from gailjax.sweep.runner import _on_one_cpu
+    from gailjax.sweep.local import _on_one_cpu
 
     before = os.sched_getaffinity(0)
     cpus = sorted(before)

@@ -183,7 +183,7 @@ def test_cli_sweep_grid_file_resume_and_tables(tmp_path, capsys):
     grid.write_text(grid.read_text().replace("n_eval_episodes = 5", "n_eval_episodes = 6"))
     assert cli.main(["sweep", "--grid", str(grid), "--out", str(out)]) == 2
     assert "n_eval_episodes: 5 in the rows, 6 in this grid" in capsys.readouterr().err
-    from gailjax.sweep.runner import sweep_settings
+    from gailjax.sweep.tasks import sweep_settings
 
     made = sweep_settings(5, {"epochs": 2, "disc_steps": 10})
     assert all(r["sweep_settings"] == made for r in Store(out).rows())
@@ -248,7 +248,7 @@ def test_a_resume_with_other_settings_is_refused_naming_the_difference(
     tmp_path, capsys, monkeypatch
 ):
     from gailjax import cli
-    from gailjax.sweep import runner
+    from gailjax.sweep import tasks as runner
 
     monkeypatch.setattr(runner, "run_task", _fake_run_task)
     out = str(tmp_path / "sweep")
@@ -280,7 +280,8 @@ def test_rows_of_an_earlier_version_or_mixed_settings_are_refused(
     tmp_path, capsys, monkeypatch
 ):
     from gailjax import cli, protocol
-    from gailjax.sweep import runner
+    from gailjax.sweep import tasks as runner
+    from gailjax.sweep.runner import run_grid
 
     monkeypatch.setattr(runner, "run_task", _fake_run_task)
     old = Store(tmp_path / "old")
@@ -288,7 +289,7 @@ def test_rows_of_an_earlier_version_or_mixed_settings_are_refused(
     row = _row("dagger", 1, 0, (False,) * 4, 1.0, 0.5)
     old.append({**row, "protocol": protocol.PROTOCOL_VERSION})
     with pytest.raises(ValueError, match="do not record the settings they were made with"):
-        runner.run_grid([spec], old, n_eval_episodes=3, progress=False)
+        run_grid([spec], old, n_eval_episodes=3, progress=False)
     assert cli.main(["tables", str(old.folder)]) == 0  # an old folder's tables still read
     capsys.readouterr()
     mixed = Store(tmp_path / "mixed")
@@ -322,7 +323,7 @@ def test_ctrl_c_mid_sweep_says_how_many_runs_are_stored_and_exits_130(
     tmp_path, capsys, monkeypatch
 ):
     from gailjax import cli
-    from gailjax.sweep import runner
+    from gailjax.sweep import tasks as runner
 
     calls = []
 

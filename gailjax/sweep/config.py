@@ -160,7 +160,5 @@ def grid_from_file(path: str | Path) -> tuple[list[RunSpec], dict]:
     n_combos = 16 if combos is None else len(combos)
     n_runs = len(envs) * len(depths) * len(runs) * (n_combos + replicates + len(others))
     check_grid_size(n_runs, f"grid: {path}")
-    specs = paper_grid(
-        envs, depths, runs, bc_replicates=replicates, others=others, options=combos
-    )
+    specs = paper_grid(envs, depths, runs, bc_replicates=replicates, others=others, options=combos)
     return specs, {"n_eval_episodes": n_eval_episodes, "gail": dict(gail)}

@@ -8,9 +8,8 @@ import json
 import numbers
 from typing import NamedTuple
 
-from gailjax.algorithms.gail import FLAG_FIELDS
-from gailjax.envs import CONTINUOUS_ENV_NAMES, ENV_NAMES
 from gailjax.errors import GailjaxError
+from gailjax.settings import ALGORITHM_INFO, CONTINUOUS_ENV_NAMES, ENV_NAMES, FLAG_FIELDS
 
 OPTION_NAMES = FLAG_FIELDS  # GAIL's four options, in the paper's column order (C-F)
 
@@ -100,7 +99,9 @@ class RunSpec:
         return json.dumps(self.to_dict(), sort_keys=True)
 
 
-OTHER_ALGORITHMS = ("dagger", "viper", "aggrevate")
+# the registry's algorithms (gailjax.settings.ALGORITHM_INFO): GAIL's runs and their BC
+# baselines are the paper's grid; the others are the grid's extra columns
+OTHER_ALGORITHMS = tuple(name for name in ALGORITHM_INFO if name not in ("gail", "bc"))
 ALGORITHMS = ("gail", "bc", *OTHER_ALGORITHMS)
 
 

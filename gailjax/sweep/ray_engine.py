@@ -1,4 +1,4 @@
-"""The sweep on Ray: each :class:`~gailjax.sweep.runner.GroupTask` is one Ray task.
+"""The sweep on Ray: each :class:`~gailjax.sweep.tasks.GroupTask` is one Ray task.
 
 ``run_grid(..., engine="ray")`` (CLI: ``gailjax sweep --engine ray [--address ADDR]``) gives the
 driver's tasks to Ray and writes the store itself, one row per run as each task returns
@@ -16,7 +16,7 @@ driver's tasks to Ray and writes the store itself, one row per run as each task 
   worker when the driver uses it: the folder is the node's own (``$GAILJAX_CACHE_DIR`` in the
   environment its ``ray start`` ran in, else ``~/.cache/gailjax/jax-VERSION``), so a node
   compiles each program set once, whichever of its workers runs the task.
-- Keeping a program's tasks together: :func:`~gailjax.sweep.runner.schedule` cuts the tasks
+- Keeping a program's tasks together: :func:`~gailjax.sweep.tasks.schedule` cuts the tasks
   into one ordered list per CPU of the cluster (tasks that share a compiled program on one
   list), and each list is a chain: the driver submits a list's next task when its previous one
   returns, pinned (softly: Ray may move it if the node is gone) to the list's node. So at most
@@ -27,7 +27,7 @@ driver's tasks to Ray and writes the store itself, one row per run as each task 
 - Faults: a task whose worker died (``kill -9``, a lost node) is retried by Ray
   (:data:`MAX_RETRIES` times); rows come back only with a task's result, so a retried task
   reports once, and the driver skips any key it already wrote. A task that raised comes back as
-  an error record (:func:`~gailjax.sweep.runner.attempt_task`); one whose retries ran out, as
+  an error record (:func:`~gailjax.sweep.tasks.attempt_task`); one whose retries ran out, as
   the Ray error; both go to the store's error log and the sweep goes on.
 """
 
@@ -39,7 +39,8 @@ from collections.abc import Iterator
 
 from gailjax import cache
 from gailjax.errors import GailjaxError
-from gailjax.sweep.runner import WORKER_XLA_FLAGS, GroupTask, attempt_task, error_record, schedule
+from gailjax.sweep.local import WORKER_XLA_FLAGS
+from gailjax.sweep.tasks import GroupTask, attempt_task, error_record, schedule
 
 INSTALL = 'pip install "gailjax[ray]"'
 MAX_RETRIES = 3  # re-runs of a task whose worker process died

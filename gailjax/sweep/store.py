@@ -24,6 +24,7 @@ import os
 from pathlib import Path
 
 from gailjax.errors import GailjaxError
+from gailjax.settings import PROTOCOL_VERSION
 
 
 class Store:
@@ -194,3 +195,82 @@ def _cut_torn_tail(path: Path) -> None:
         f.truncate(data.rfind(b"\n") + 1)
         f.flush()
         os.fsync(f.fileno())
+
+
+# --- the store's checks: rows of one protocol and one set of settings per folder ------------
+
+
+def check_protocol(store: Store) -> None:
+    """A store's rows must all come from this evaluation protocol: numbers measured under
+    another are not comparable, and resuming would mix them."""
+    old = [r["key"] for r in store.rows() if r.get("protocol") != PROTOCOL_VERSION]
+    if old:
+        raise GailjaxError(
+            f"{store.path}: {len(old)} rows (e.g. {old[0]!r}) were measured under another "
+            f"evaluation protocol than this gailjax's (version {PROTOCOL_VERSION}); "
+            "sweep into a new folder, or delete the old runs.jsonl"
+        )
+
+
+def settings_difference(theirs, ours, *, them: str = "the rows", us: str = "this grid") -> str:
+    """``"n_eval_episodes: 3 in the rows, 6 in this grid; [gail] epochs: ..."``: each setting
+    where two :func:`sweep_settings` differ (``None``: settings not recorded)."""
+
+    def flat(settings) -> dict:
+        if not isinstance(settings, dict):
+            return {"settings": "not recorded" if settings is None else settings}
+        out = {}
+        for name, value in settings.items():
+            if name == "gail" and isinstance(value, dict):
+                out.update({f"[gail] {k}": v for k, v in value.items()})
+            else:
+                out[name] = value
+        return out
+
+    a, b = flat(theirs), flat(ours)
+    missing = "(not set)"
+    return "; ".join(
+        f"{name}: {a.get(name, missing)!r} in {them}, {b.get(name, missing)!r} in {us}"
+        for name in sorted(set(a) | set(b))
+        if a.get(name, missing) != b.get(name, missing)
+    )
+
+
+def check_settings(store: Store, settings: dict) -> None:
+    """Every row of ``store`` must have been made with ``settings`` (:func:`sweep_settings`):
+    a run key names a run's spec only, so a resume with other settings would keep rows made
+    the old way beside rows made the new way. A folder holds the rows of one set of settings;
+    rows an earlier gailjax wrote do not record theirs, and are refused too."""
+    rows = store.rows()
+    unrecorded = [r["key"] for r in rows if "sweep_settings" not in r]
+    if unrecorded:
+        raise GailjaxError(
+            f"{store.path}: {len(unrecorded)} rows (e.g. {unrecorded[0]!r}) do not record the "
+            "settings they were made with (an earlier gailjax wrote them: its run keys left out "
+            "n_eval_episodes and the [gail] settings), so a resume could mix them with rows "
+            "made otherwise; sweep into a new --out (`gailjax tables` still reads this folder)"
+        )
+    other = [r for r in rows if r["sweep_settings"] != settings]
+    if other:
+        difference = settings_difference(other[0]["sweep_settings"], settings)
+        raise GailjaxError(
+            f"{store.path}: {len(other)} rows (e.g. {other[0]['key']!r}) were made with other "
+            f"settings than this grid's ({difference}); a resume would mix the two: sweep into "
+            "a new --out, or give the grid the folder's settings"
+        )
+
+
+def check_same_settings(path, rows: list[dict]) -> None:
+    """The rows of one table must share their settings (:func:`sweep_settings`; rows of an
+    earlier gailjax, which recorded none, go together): other numbers are not comparable."""
+    first = rows[0].get("sweep_settings") if rows else None
+    other = next((r for r in rows if r.get("sweep_settings") != first), None)
+    if other is not None:
+        difference = settings_difference(
+            first, other.get("sweep_settings"), them=repr(rows[0]["key"]), us=repr(other["key"])
+        )
+        raise GailjaxError(
+            f"{path}: its rows were made with different settings ({difference}); tables of "
+            "them would mix numbers that are not comparable: keep each set of settings in its "
+            "own folder"
+        )
