@@ -781,8 +781,7 @@ def main(argv: list[str] | None = None) -> int:
             raise
         # a path given on the command line that no file system takes, wherever it is first met
         print(
-            f"gailjax {args.command}: error: {err.filename}: {err.strerror}; "
-            "choose a shorter name",
+            f"gailjax {args.command}: error: {err.filename}: {err.strerror}; choose a shorter name",
             file=sys.stderr,
         )
         return 2
@@ -793,8 +792,9 @@ def main(argv: list[str] | None = None) -> int:
 
 def console() -> None:
     """The ``gailjax`` command: :func:`main`, then an exit that skips the interpreter's
-    teardown. Freeing the modules jax, scikit-learn and gymnax bring in takes 0.6-1.2 s after
-    the work is done (`benchmarks/cold_start.py`); nothing gailjax writes waits for it. The
+    teardown. Freeing the modules jax, scikit-learn and gymnax bring in takes a visible part of
+    a second after the work is done (`benchmarks/cold_start.py` times it); nothing gailjax
+    writes waits for it. The
     exit handlers (``atexit``: logging, Ray, multiprocessing, temporary folders) still run.
     The exit is the usual one where a non-daemon Python thread is still alive (daemon
     threads end with the process, as they do at the usual exit), and where the exit code is

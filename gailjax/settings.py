@@ -248,9 +248,7 @@ class GAILConfig(SplitConfig, TreeConfig):
     """Settings of one GAIL run; the defaults are the paper's."""
 
     epochs: int = setting(10, "GAIL epochs", check="positive", maximum=ROUNDS)
-    disc_steps: int = setting(
-        500, "discriminator steps per epoch", check="positive", maximum=STEPS
-    )
+    disc_steps: int = setting(500, "discriminator steps per epoch", check="positive", maximum=STEPS)
     n_expert_episodes: int = setting(
         1, "expert episodes to learn from (the paper: 1)", check="positive", maximum=EPISODES
     )

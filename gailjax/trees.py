@@ -274,9 +274,8 @@ def float32_floor(threshold) -> np.ndarray:
 
 
 # Trees with at most this many (split, feature) pairs walk by selection, the others by gathers:
-# the select walk ran 2-5x faster at every size measured, but its compile time grows with the
-# pairs (`python benchmarks/tree_predict.py`, 2**20 states on a 2-core CPU: depth 5 x 6
-# features 0.37-0.43 s, depth 8 x 2 features 1.25-1.40 s, against 0.18-0.33 s by gathers).
+# the select walk's compile time grows with the pairs. Which walk runs faster depends on the
+# CPU (`python benchmarks/tree_predict.py` times both, side by side).
 SELECT_WALK_LIMIT = 192
 
 
@@ -288,7 +287,8 @@ def leaf_index(tree: TreeArrays, obs: jax.Array) -> jax.Array:
     features) take each step without a gather: the feature a split reads is chosen from the
     state's features by ``where`` on its index, and the step by ``where`` on the node, so under
     ``vmap`` the whole walk is element-wise over columns and XLA fuses it into one loop over
-    the states (2-5x faster on CPU than a gather per step; issue 14). The comparisons are the
+    the states instead of a gather per step (which is faster depends on the CPU:
+    ``benchmarks/tree_predict.py``). The comparisons are the
     same float32 ``x > t``, so both forms reach the same leaf for every state, NaN and +-inf
     included."""
     chex.assert_shape(obs, (tree.n_features,))  # one state (trace time); vmap for batches
@@ -344,20 +344,20 @@ PIECE_ROWS = 1 << 16  # the smallest piece of a large batch used in place
 
 def _on_device(batch: np.ndarray) -> jax.Array:
     """Checked numpy states as a device array. On the CPU backend ``jax.device_put`` of a
-    C-contiguous float32 array aligned to 64 bytes uses its memory without a copy (measured: 16
-    MB in 0.04 ms instead of ~5 ms); others are copied once, as passing numpy to a jitted
+    C-contiguous float32 array aligned to 64 bytes uses its memory without a copy of the bulk;
+    others are copied once, as passing numpy to a jitted
     function would. The caller reads the result before returning, so the alias ends there."""
     return jax.device_put(np.ascontiguousarray(batch))
 
 
 def _batch_on_device(jitted, tree: TreeArrays, batch: np.ndarray) -> np.ndarray:
     """``jitted(tree, batch)`` as numpy, from numpy states, without a host->device copy of
-    the bulk and with few compiled shapes (issue 14).
+    the bulk and with few compiled shapes.
 
     The body of a large batch, from its first row on a 64-byte boundary (numpy's large arrays
     usually start 16 bytes past a page), is used in place: a multiple of :data:`PIECE_ROWS`
-    rows, a row count XLA vectorises well (2**20 - 3 rows in one call took 5x as long as
-    2**20 in ``benchmarks/tree_predict.py``), and few compiled shapes. The rows before and
+    rows, a row count XLA vectorises well (an odd count vectorises poorly:
+    ``benchmarks/tree_predict.py`` shows both), and few compiled shapes. The rows before and
     after it are copied into one zero-padded array of a power-of-two size (at least 64 rows),
     so any N runs at most two programs. An array that cannot be aligned (a row stride that is
     no multiple of 4 bytes) is copied first. The result is a new, writable array, as

@@ -730,8 +730,7 @@ class _Dtype(_Frozen):
         )
         if not plain:
             raise _Refused(
-                f"numpy.dtype({self.code!r}) with fields, flags or a sub-array in its pickled "
-                "state"
+                f"numpy.dtype({self.code!r}) with fields, flags or a sub-array in its pickled state"
             )
         self.byteorder = state[1]
 
