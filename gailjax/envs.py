@@ -35,7 +35,7 @@ from gailjax.settings import ENV_NAMES
 
 
 @struct.dataclass
-class EnvSpec:
+class EnvSpec(spaces.ReadsItsSpace):
     """A gymnax environment with its parameters, readable names and action space.
 
     ``env``, the names and ``action_space`` are static (hashed into compiled functions);
@@ -64,27 +64,6 @@ class EnvSpec:
         """True for a box of continuous actions (for reading and printing; code that acts on
         the difference asks :attr:`action_space`)."""
         return isinstance(self.action_space, spaces.Box)
-
-    @property
-    def n_actions(self) -> int:
-        """Discrete: the number of actions. Continuous: the number of action dimensions
-        (the space's :attr:`~gailjax.spaces.Discrete.width`)."""
-        return self.action_space.width
-
-    @property
-    def action_dim(self) -> int:
-        """Continuous: the number of action dimensions (1 for discrete: one index)."""
-        return self.action_space.action_dim
-
-    @property
-    def action_low(self) -> tuple[float, ...] | None:
-        """Continuous: the box's lower bounds (None for discrete actions)."""
-        return getattr(self.action_space, "low", None)
-
-    @property
-    def action_high(self) -> tuple[float, ...] | None:
-        """Continuous: the box's upper bounds (None for discrete actions)."""
-        return getattr(self.action_space, "high", None)
 
     @property
     def action_range(self) -> np.ndarray:

@@ -121,7 +121,7 @@ def check_labels(policy: Policy, actions, valid=None, space=None) -> None:
 
 
 @struct.dataclass
-class Expert(Policy):
+class Expert(spaces.ReadsItsSpace, Policy):
     """A policy of an action space that may know more than its action, for one state.
 
     - ``values_fn(params, obs) -> [n_actions]``: action values of a
@@ -146,24 +146,6 @@ class Expert(Policy):
     kind: str = struct.field(pytree_node=False, default="q_values")
     action_space: Any = struct.field(pytree_node=False, default=None)
     obs_dim: int = struct.field(pytree_node=False, default=0)
-
-    @property
-    def n_actions(self) -> int:
-        """Discrete: the number of actions; a box: its dimensions (the space's width)."""
-        return self.action_space.width
-
-    @property
-    def action_dim(self) -> int:
-        return self.action_space.action_dim
-
-    @property
-    def action_low(self) -> tuple[float, ...] | None:
-        """A box expert's lower bounds (None for discrete actions)."""
-        return getattr(self.action_space, "low", None)
-
-    @property
-    def action_high(self) -> tuple[float, ...] | None:
-        return getattr(self.action_space, "high", None)
 
     @property
     def has_values(self) -> bool:

@@ -49,7 +49,7 @@ import numpy as np
 from sklearn.tree import DecisionTreeClassifier, DecisionTreeRegressor
 
 from gailjax import envs as envs_lib
-from gailjax import protocol, trees
+from gailjax import protocol, spaces, trees
 from gailjax.algorithms.base import Settings, setting, tree_policy
 from gailjax.checks import MAX_EPISODES, MAX_ROUNDS, check_episodes, check_seed
 from gailjax.envs import EnvSpec
@@ -83,14 +83,9 @@ class Refined(NamedTuple):
     # the action space the tree acts in (a box clips a regression tree's actions to its bounds)
     action_space: Any = None
 
-    @property
-    def action_low(self) -> tuple[float, ...] | None:
-        """Continuous actions: the box's lower bounds (None: discrete)."""
-        return getattr(self.action_space, "low", None)
-
-    @property
-    def action_high(self) -> tuple[float, ...] | None:
-        return getattr(self.action_space, "high", None)
+    # a NamedTuple takes no mixin: the two views of spaces.ReadsItsSpace that refine's callers read
+    action_low = spaces.ReadsItsSpace.action_low
+    action_high = spaces.ReadsItsSpace.action_high
 
     @property
     def policy(self) -> Policy:

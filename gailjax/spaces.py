@@ -565,6 +565,32 @@ class Box:
 
 
 ActionSpace = Discrete | Box
+
+
+class ReadsItsSpace:
+    """Read-only views of ``self.action_space`` for the holders of a space (an environment, an
+    expert, an extraction), as their fields were before the spaces: for reading and printing;
+    code that acts on a difference asks the space."""
+
+    @property
+    def n_actions(self) -> int:
+        """Discrete: the number of actions; a box: its dimensions (the space's width)."""
+        return self.action_space.width
+
+    @property
+    def action_dim(self) -> int:
+        """A box's dimensions (1 for discrete actions: one index)."""
+        return self.action_space.action_dim
+
+    @property
+    def action_low(self) -> tuple[float, ...] | None:
+        """A box's lower bounds (None for discrete actions)."""
+        return getattr(self.action_space, "low", None)
+
+    @property
+    def action_high(self) -> tuple[float, ...] | None:
+        """A box's upper bounds (None for discrete actions)."""
+        return getattr(self.action_space, "high", None)
 SPACES = (Discrete, Box)
 
 # an integer action of a discrete space whose size the caller checks (gailjax.fidelity's labels)

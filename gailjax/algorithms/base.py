@@ -12,7 +12,7 @@ from typing import Any
 from sklearn.tree import DecisionTreeClassifier
 
 from gailjax import envs as envs_lib
-from gailjax import trees
+from gailjax import spaces, trees
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError
 from gailjax.metrics import ReturnStats, evaluate
@@ -41,7 +41,7 @@ class Candidate:
 
 
 @dataclasses.dataclass(frozen=True)
-class Extraction:
+class Extraction(spaces.ReadsItsSpace):
     """An extracted tree: the selected one, how it was chosen, and what it was fitted on.
 
     ``tree`` is a plain scikit-learn estimator (usable without gailjax); ``arrays`` is its
@@ -61,15 +61,6 @@ class Extraction:
     expert_data_returns: tuple[float, ...] = ()
     # the action space the tree acts in (a box clips a regression tree's actions to its bounds)
     action_space: Any = None
-
-    @property
-    def action_low(self) -> tuple[float, ...] | None:
-        """Continuous actions: the box's lower bounds (None: discrete)."""
-        return getattr(self.action_space, "low", None)
-
-    @property
-    def action_high(self) -> tuple[float, ...] | None:
-        return getattr(self.action_space, "high", None)
 
     @property
     def selected(self) -> Candidate:
