@@ -320,12 +320,23 @@ SHARED_FIELDS = (
     "generator_chunk",
     "split",  # a group's trees stack: all axis-aligned, or all oblique (one projection shape)
 )
-FLAG_FIELDS = (
-    "own_generator_trajectories",
-    "access_to_expert",
-    "sample_with_cost",
-    "discriminate_with_cost",
-)
+class GAILOptions(NamedTuple):
+    """GAIL's four options, spelled once: the :class:`GAILConfig` fields of these names, a
+    grid run's options (the paper's columns C-F, in this order), and the traced flags of a
+    lockstep group (:class:`gailjax.algorithms.gail.Flags`)."""
+
+    own_generator_trajectories: Any = False
+    access_to_expert: Any = False
+    sample_with_cost: Any = False
+    discriminate_with_cost: Any = False
+
+    @property
+    def code(self) -> str:
+        """``"0101"``: the options as a sweep's run key spells them."""
+        return "".join("1" if o else "0" for o in self)
+
+
+FLAG_FIELDS = GAILOptions._fields
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)

@@ -329,7 +329,7 @@ def test_own_generator_trajectories_come_from_the_trees_own_rollouts(cartpole_ex
     X = np.zeros((2, 4), np.float32)
     push_left = trees.compile_tree(trees.fit(X, [0, 0], max_depth=2), 2)  # always action 0
     states, actions = gail_module.generator_pairs(
-        env, push_left, data, jax.random.key(3), flags.own_generator, spec
+        env, push_left, data, jax.random.key(3), flags.own_generator_trajectories, spec
     )
     n = int(data.count)
     states, actions = np.asarray(states)[:n], np.asarray(actions)[:n]
@@ -342,9 +342,9 @@ def test_own_generator_trajectories_come_from_the_trees_own_rollouts(cartpole_ex
     expert_states = np.asarray(data.states)[:n]
     assert (expert_states[:, 1] > 0.1).any()  # the expert's states are not like that
     # without the option: (s, T(s)) on the expert's own states
-    off = jax.tree.map(lambda x: x, flags)._replace(own_generator=jnp.asarray(False))
+    off = jax.tree.map(lambda x: x, flags)._replace(own_generator_trajectories=jnp.asarray(False))
     states_off, actions_off = gail_module.generator_pairs(
-        env, push_left, data, jax.random.key(3), off.own_generator, spec
+        env, push_left, data, jax.random.key(3), off.own_generator_trajectories, spec
     )
     np.testing.assert_array_equal(np.asarray(states_off)[:n], expert_states)
     assert not np.asarray(actions_off).any()

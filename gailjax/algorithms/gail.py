@@ -72,19 +72,17 @@ from gailjax.rollout import (
     rollout_batch,
     stack_members,
 )
-from gailjax.settings import FLAG_FIELDS, SHARED_FIELDS, GAILConfig
+from gailjax.settings import FLAG_FIELDS, SHARED_FIELDS, GAILConfig, GAILOptions
 from gailjax.spaces import INDEX
 from gailjax.trees import TreeArrays
 
 
-class Flags(NamedTuple):
-    """The four options of each member of a group, as traced booleans ``[G]``: configurations
-    that differ only in options share one compiled program."""
+class Flags(GAILOptions):
+    """The four options of each member of a group (:class:`~gailjax.settings.GAILOptions`),
+    as traced booleans ``[G]``: configurations that differ only in options share one compiled
+    program."""
 
-    own_generator: jax.Array
-    access: jax.Array
-    sample_with_cost: jax.Array
-    discriminate_with_cost: jax.Array
+    __slots__ = ()
 
     @classmethod
     def of(cls, configs) -> Flags:
@@ -359,7 +357,7 @@ class Group:
             run.refit(pool_states[m], pool_actions[m], keep[m], self.pad_depth)
             run.label = f"epoch {epoch}"
         data = state.data
-        grow = self.flags.access & active
+        grow = self.flags.access_to_expert & active
         if bool(grow.any()):
             padded = stack_members([r.padded for r in runs])
             data, unlabelled = aggregate_group(
@@ -514,7 +512,9 @@ def generate(env, expert, arrays, data: PairBuffer, key, flags: Flags, spec: Gro
     n_val = (n // 5).astype(jnp.int32)  # floor(0.2 N): held out, only reported
     rows = jnp.arange(data.capacity)
     valid = rows < n
-    gen_states, gen_actions = generator_pairs(env, arrays, data, key, flags.own_generator, spec)
+    gen_states, gen_actions = generator_pairs(
+        env, arrays, data, key, flags.own_generator_trajectories, spec
+    )
     with_cost = flags.discriminate_with_cost
     space = env.action_space
     expert_c = gen_c = None

@@ -6,10 +6,15 @@ import dataclasses
 import itertools
 import json
 import numbers
-from typing import NamedTuple
 
 from gailjax.errors import GailjaxError
-from gailjax.settings import ALGORITHM_INFO, CONTINUOUS_ENV_NAMES, ENV_NAMES, FLAG_FIELDS
+from gailjax.settings import (
+    ALGORITHM_INFO,
+    CONTINUOUS_ENV_NAMES,
+    ENV_NAMES,
+    FLAG_FIELDS,
+    GAILOptions,
+)
 
 OPTION_NAMES = FLAG_FIELDS  # GAIL's four options, in the paper's column order (C-F)
 
@@ -23,18 +28,8 @@ MAX_RUN = (2**32 - MAX_REPLICATES) // 1000  # 4,294,966
 MAX_GRID_RUNS = 100_000
 
 
-class Options(NamedTuple):
-    """GAIL's four options of a run, by name (the paper's columns C-F, in that order)."""
-
-    own_generator_trajectories: bool = False
-    access_to_expert: bool = False
-    sample_with_cost: bool = False
-    discriminate_with_cost: bool = False
-
-    @property
-    def code(self) -> str:
-        """``"0101"``: the options as the run key spells them."""
-        return "".join("1" if o else "0" for o in self)
+# a run's options: the one spelling of GAIL's four (gailjax.settings.GAILOptions)
+Options = GAILOptions
 
 
 assert Options._fields == OPTION_NAMES  # one order for the key, the tables and GAILConfig
