@@ -37,7 +37,7 @@ from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.policies import Expert, Policy, check_action, check_labels
 from gailjax.rollout import Trajectories, rollout
 from gailjax.spaces import DEFAULT_TOLERANCE as DEFAULT_TOLERANCE
-from gailjax.spaces import INDEX, Agreement, Box
+from gailjax.spaces import INDEX, SPACES, Agreement, Box, Discrete
 from gailjax.spaces import check_tolerance as check_tolerance
 
 
@@ -147,8 +147,9 @@ def fidelity(policy: Policy, states, expert_actions, mask=None, *, n_actions=Non
     """Checked :func:`fidelity_batch`: vectorised over any number of states.
 
     ``states`` ``[N, obs_dim]`` (or ``[E, T, obs_dim]`` with a ``mask``), ``expert_actions`` the
-    matching integer actions, each in ``[0, n_actions)`` (``n_actions``: checked where given or
-    where ``policy`` is an expert). A tree's or expert's state width is checked too.
+    matching integer actions, each in ``[0, n_actions)`` (``n_actions``: checked where given, or
+    where ``policy`` says it, an expert or a tree made with an action space; otherwise in int32:
+    labels are never wrapped). A tree's or expert's state width is checked too.
     """
     if not isinstance(policy, Policy):
         raise GailjaxTypeError(
@@ -175,14 +176,9 @@ def fidelity(policy: Policy, states, expert_actions, mask=None, *, n_actions=Non
             "(for continuous actions use gailjax.metrics.action_agreement, the fidelity within a "
             "tolerance)"
         )
-    if isinstance(policy, Expert) and n_actions is None:
-        n_actions = policy.n_actions
-    if actions_arr.size and actions_arr.min() < 0:
-        raise GailjaxError(f"expert_actions: action indices are >= 0, got {actions_arr.min()}")
-    if n_actions is not None and actions_arr.size and actions_arr.max() >= n_actions:
-        raise GailjaxError(
-            f"expert_actions: expected indices in [0, {n_actions}), got {actions_arr.max()}"
-        )
+    # the policy's own space where it has one (an expert's, a tree's), else any int32 index
+    space = Discrete(n_actions) if n_actions is not None else _declared_space(policy) or INDEX
+    actions_arr = space.check_labels(actions_arr, "expert_actions")
     if actions_arr.shape != states_arr.shape[:-1]:
         raise GailjaxError(
             f"expert_actions: expected shape {states_arr.shape[:-1]} to match states "
@@ -200,7 +196,7 @@ def fidelity(policy: Policy, states, expert_actions, mask=None, *, n_actions=Non
         _fidelity_jit(
             policy,
             states_arr.astype(np.float32, copy=False),
-            actions_arr.astype(np.int32, copy=False),
+            actions_arr,
             None if mask is None else jnp.asarray(mask),
         )
     )
@@ -253,8 +249,9 @@ def action_agreement(
     if not isinstance(policy, Policy):
         raise GailjaxTypeError(f"policy: expected a gailjax Policy, got {type(policy).__name__}")
     tolerance = check_tolerance(tolerance)
+    space = Box(action_low, action_high)  # finite bounds, low < high, one shape
     states_arr = np.asarray(states, np.float32)
-    actions_arr = np.asarray(expert_actions, np.float32)
+    actions_arr = space.check_labels(expert_actions, "expert_actions")
     if states_arr.ndim < 2 or states_arr.size == 0:
         raise GailjaxError(f"states: expected a non-empty [N, obs_dim], got {states_arr.shape}")
     check_states(states_arr.reshape(-1, states_arr.shape[-1]), name="states", allow_inf=True)
@@ -263,26 +260,31 @@ def action_agreement(
         raise GailjaxError(
             f"states: {policy.name!r} takes states of {width} features, got {states_arr.shape[-1]}"
         )
-    low = np.atleast_1d(np.asarray(action_low, np.float64))
-    high = np.atleast_1d(np.asarray(action_high, np.float64))
-    if actions_arr.shape != (*states_arr.shape[:-1], low.size):
+    if actions_arr.shape != (*states_arr.shape[:-1], space.dim):
         raise GailjaxError(
-            f"expert_actions: expected shape {(*states_arr.shape[:-1], low.size)} (states and "
-            f"{low.size} action dimensions), got {actions_arr.shape}"
+            f"expert_actions: expected shape {(*states_arr.shape[:-1], space.dim)} (states and "
+            f"{space.dim} action dimensions), got {actions_arr.shape}"
         )
-    if not np.all(np.isfinite(actions_arr)):
-        raise GailjaxError("expert_actions: contains NaN or inf")
     if mask is not None:
         mask = np.asarray(mask, bool)
         if mask.shape != states_arr.shape[:-1]:
             raise GailjaxError(f"mask: expected shape {states_arr.shape[:-1]}, got {mask.shape}")
         if not mask.any():
             raise GailjaxError("mask: no valid state to measure fidelity on")
-    absolute = jnp.asarray(tolerance * (high - low), jnp.float32)
+    absolute = space.absolute_tolerance(tolerance)
     out = _agreement_jit(
         policy, states_arr, actions_arr, None if mask is None else jnp.asarray(mask), absolute
     )
     return ActionAgreement(*(float(x) for x in out))
+
+
+def _declared_space(policy: Policy):
+    """The action space ``policy`` says it acts in, where it says: an expert's, or a tree's made
+    with one (:func:`gailjax.trees.as_policy` with ``space``); None otherwise."""
+    space = getattr(policy, "action_space", None)
+    if space is None:
+        space = getattr(policy.act_fn, "space", None)
+    return space if isinstance(space, SPACES) else None
 
 
 def _state_width(policy: Policy) -> int | None:

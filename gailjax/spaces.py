@@ -230,6 +230,23 @@ class Discrete:
     def describe_outside(self, action, env_name: str) -> str:
         return f"action {int(action)}, outside {env_name}'s {self.n} actions (0..{self.n - 1})"
 
+    def check_labels(self, labels, name: str) -> np.ndarray:
+        """A user's actions of this space (e.g. the expert's, given to :func:`gailjax.fidelity`)
+        checked and returned as int32: integer indices in ``[0, n)``. Never cast with wrapping:
+        ``2**32`` is refused, not read as 0."""
+        labels = np.asarray(labels)
+        if labels.dtype == bool or not np.issubdtype(labels.dtype, np.integer):
+            raise GailjaxTypeError(
+                f"{name}: expected integer action indices, got dtype {labels.dtype}"
+            )
+        if labels.size:
+            low, high = int(labels.min()), int(labels.max())  # Python ints: exact for uint64
+            if low < 0:
+                raise GailjaxError(f"{name}: action indices are >= 0, got {low}")
+            if high >= self.n:
+                raise GailjaxError(f"{name}: expected indices in [0, {self.n}), got {high}")
+        return labels.astype(np.int32)
+
     # --- data ---------------------------------------------------------------------------------
 
     def empty_actions(self, capacity: int) -> jax.Array:
@@ -458,6 +475,22 @@ class Box:
             f"action {action}, outside {env_name}'s box [{self.low}, {self.high}]; clip it "
             "(gailjax's continuous experts and trees do)"
         )
+
+    def check_labels(self, labels, name: str) -> np.ndarray:
+        """A user's actions of this space (e.g. the expert's, given to
+        :func:`gailjax.metrics.action_agreement`) checked and returned as float32: real numbers
+        (not booleans, strings or complex), finite in float32. The shape is the caller's."""
+        labels = np.asarray(labels)
+        real = np.issubdtype(labels.dtype, np.floating) or np.issubdtype(labels.dtype, np.integer)
+        if labels.dtype == bool or not real:
+            raise GailjaxTypeError(
+                f"{name}: expected real-valued actions, got dtype {labels.dtype}"
+            )
+        with np.errstate(over="ignore"):
+            as_float32 = labels.astype(np.float32)
+        if not np.all(np.isfinite(as_float32)):
+            raise GailjaxError(f"{name}: contains NaN or inf (or values beyond float32)")
+        return as_float32
 
     # --- data ---------------------------------------------------------------------------------
 

@@ -5,8 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gailjax import metrics, policies, rollout, trees
+from gailjax import metrics, policies, rollout, spaces, trees
 from gailjax.diagnostics import count_compilations
+from gailjax.errors import GailjaxError
 
 
 def positive_first(obs):
@@ -94,3 +95,50 @@ def test_fidelity_batch_is_jittable_and_compiles_once_per_shape():
         values = [float(f(p, states, labels)) for p in policies_]
     assert compiled[0] == 1
     assert len(set(values)) > 1
+
+
+def _tree_and_labels():
+    rng = np.random.default_rng(2)
+    X = rng.normal(size=(200, 2)).astype(np.float32)
+    tree = trees.fit(X, (X[:, 0] > 0).astype(int), max_depth=2)
+    return tree, X, np.asarray(tree.predict(X), np.int64)
+
+
+def test_fidelity_refuses_labels_it_would_wrap():
+    tree, X, labels = _tree_and_labels()
+    policy = trees.as_policy(tree)
+    assert metrics.fidelity(policy, X, labels) == 1.0
+    wrapped = (labels + 2**32, labels.astype(np.uint64) + np.uint64(2**63), labels - 2**32)
+    for bad in wrapped:  # cast to int32 these are the true labels again, or half of them
+        with pytest.raises(GailjaxError, match=r"expert_actions: .* got -?\d{10,}"):
+            metrics.fidelity(policy, X, bad)
+    # a tree acting in an action space says how many actions there are, as an expert does
+    in_space = trees.as_policy(tree, space=spaces.Discrete(2))
+    assert metrics.fidelity(in_space, X, labels) == 1.0
+    with pytest.raises(GailjaxError, match=r"expert_actions: expected indices in \[0, 2\), got 2"):
+        metrics.fidelity(in_space, X, np.where(labels == 1, 2, 0))
+    # recorded trajectories reach the same checks
+    traj = rollout.Trajectories(
+        obs=X[None], actions=(labels + 2**32)[None], rewards=np.zeros((1, 200), np.float32),
+        terminated=np.zeros((1, 200), bool), mask=np.ones((1, 200), bool),
+        final_obs=X[-1:], returns=np.zeros(1, np.float32), lengths=np.array([200]),
+    )  # fmt: skip
+    with pytest.raises(GailjaxError, match="expert_actions"):
+        metrics.fidelity_on_trajectories(policy, traj)
+
+
+def test_action_agreement_refuses_bounds_and_labels_it_would_misread():
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(100, 2)).astype(np.float32)
+    y = np.clip(X[:, :1], -1, 1)
+    policy = trees.as_policy(
+        trees.fit(X, y, max_depth=2, kind="regressor"), space=spaces.Box([-1], [1])
+    )
+    good = metrics.action_agreement(policy, X, y, action_low=[-1], action_high=[1])
+    assert 0.5 < good.fidelity <= 1.0
+    for low, high in (([1.0], [-1.0]), ([np.nan], [1.0]), ([-np.inf], [1.0])):  # were fidelity 0
+        with pytest.raises(GailjaxError, match="action_low, action_high"):
+            metrics.action_agreement(policy, X, y, action_low=low, action_high=high)
+    for bad in (y.astype(str), y > 0, y + 0j):  # read as numbers, as 0/1, or cast to real
+        with pytest.raises(GailjaxError, match="expert_actions: expected"):
+            metrics.action_agreement(policy, X, bad, action_low=[-1], action_high=[1])
