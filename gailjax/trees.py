@@ -1096,6 +1096,22 @@ def split_feature_names(tree, feature_names: Sequence[str] | None) -> list[str]:
     return out
 
 
+def drawable(tree, feature_names: Sequence[str] | None):
+    """``(estimator, names)``: ``tree`` as scikit-learn's ``plot_tree`` reads it, with a name
+    for each feature its splits test (:func:`split_feature_names`). An axis-aligned tree is
+    itself; an oblique one (classifier or regressor) becomes a plain scikit-learn tree of the
+    same nodes on its projected features, which outnumber the raw feature names."""
+    names = split_feature_names(tree, feature_names)
+    if not is_oblique(tree):
+        return tree, names
+    plain = (
+        DecisionTreeRegressor if isinstance(tree, DecisionTreeRegressor) else DecisionTreeClassifier
+    )
+    inner = plain().set_params(**tree.get_params())
+    inner.__dict__.update({**tree.__dict__, "n_features_in_": len(names)})
+    return inner, names
+
+
 def _projection_fields(tree) -> dict:
     """The :class:`TreeArrays` projection fields of a fitted estimator (none if axis-aligned)."""
     if not is_oblique(tree):

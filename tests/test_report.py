@@ -11,7 +11,7 @@ from matplotlib import image as mpimg
 
 import gailjax as gj
 from gailjax import cli, metrics, protocol, trees
-from gailjax.report import leaf_statistics, write_report
+from gailjax.report import leaf_statistics, plots, write_report
 from gailjax.rollout import rollout
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -226,3 +226,24 @@ def test_rules_md_has_leaf_statistics(report_dir):
     for name in env.action_names:
         if name in trees.rules(extraction.arrays, env.feature_names, env.action_names):
             assert name in rules_md
+
+
+def test_an_oblique_regression_tree_is_drawn_on_its_named_sums(tmp_path):
+    # `extract --env Pendulum-v1 --split oblique --report` drew the tree with the 3 raw names
+    # for its 6 projected features: IndexError inside plot_tree
+    env = gj.make("Pendulum-v1")
+    X = np.random.default_rng(0).uniform(-1, 1, size=(300, 3)).astype(np.float32)
+    tree = trees.fit(X, X[:, :1] + X[:, 1:2], max_depth=2, kind="regressor", split="oblique")
+    drawn, names = trees.drawable(tree, env.feature_names)
+    assert drawn.n_features_in_ == len(names) == tree.tree_.n_features == 6
+    assert names[3] == "0.71 cos(angle) + 0.71 sin(angle)" and 3 in set(tree.tree_.feature)
+    np.testing.assert_array_equal(drawn.tree_.value, tree.tree_.value)
+    path = plots.plot_tree_diagram(tree, env, "oblique", tmp_path / "tree.png")
+    assert path.read_bytes()[:8] == PNG_SIGNATURE
+    # an oblique classifier goes the same way (it was drawn right, by code of its own)
+    labels = (X[:, 0] + X[:, 1] > 0).astype(int)
+    cartpole = gj.make("CartPole-v1")
+    classifier = trees.fit(np.hstack([X, -X[:, :1]]), labels, max_depth=2, split="oblique")
+    assert trees.drawable(classifier, cartpole.feature_names)[0].n_features_in_ == 4 + 6
+    path = plots.plot_tree_diagram(classifier, cartpole, "oblique", tmp_path / "classes.png")
+    assert path.read_bytes()[:8] == PNG_SIGNATURE

@@ -50,9 +50,10 @@ def plot_tree_diagram(tree: DecisionTreeClassifier, env: EnvSpec, title: str, pa
     depth = max(tree.get_depth(), 1)
     fig, ax = plt.subplots(figsize=(max(7.0, 3.2 * n_leaves), 1.9 * (depth + 1) + 0.8))
     if not isinstance(tree, DecisionTreeClassifier):  # a regressor: value = the action
+        drawn, names = trees.drawable(tree, env.feature_names)  # oblique: the sums, named
         plot_tree(
-            tree,
-            feature_names=list(env.feature_names),
+            drawn,
+            feature_names=names,
             filled=True,
             rounded=True,
             impurity=False,
@@ -68,11 +69,7 @@ def plot_tree_diagram(tree: DecisionTreeClassifier, env: EnvSpec, title: str, pa
         )
         return _save(fig, path)
     class_names = [env.action_names[int(c)] for c in tree.classes_]
-    names = trees.split_feature_names(tree, env.feature_names)
-    if trees.is_oblique(tree):  # draw the tree on its projected features, named by their sums
-        inner = DecisionTreeClassifier().set_params(**tree.get_params())
-        inner.__dict__.update({**tree.__dict__, "n_features_in_": len(names)})
-        tree = inner
+    tree, names = trees.drawable(tree, env.feature_names)  # oblique: the sums, named
     plot_tree(
         tree,
         feature_names=names,
