@@ -11,7 +11,7 @@ from matplotlib import image as mpimg
 
 import gailjax as gj
 from gailjax import cli, metrics, protocol, trees
-from gailjax.report import leaf_statistics, plots, write_report
+from gailjax.report import leaf_statistics, plots, write_report, write_report_for_tree
 from gailjax.rollout import rollout
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -247,3 +247,34 @@ def test_an_oblique_regression_tree_is_drawn_on_its_named_sums(tmp_path):
     assert trees.drawable(classifier, cartpole.feature_names)[0].n_features_in_ == 4 + 6
     path = plots.plot_tree_diagram(classifier, cartpole, "oblique", tmp_path / "classes.png")
     assert path.read_bytes()[:8] == PNG_SIGNATURE
+
+
+def test_report_md_keeps_hostile_config_text_inside_its_cells(report_dir, tmp_path):
+    # report.html escaped these; report.md let a newline end its table and raw HTML through
+    _, _, env, expert, extraction = report_dir
+    evaluated = protocol.evaluate_tree(env, expert, extraction, seed=7, n_episodes=N_EPISODES)
+    hostile = {
+        "note": "a\n## Injected heading\n| forged | row |",
+        "spec": "<script>alert(1)</script>",
+        "picture": '<img src=x onerror="alert(1)">',
+        "link": "[click](javascript:alert(1))",
+        "entity": "&lt;b&gt;",
+        "pipe": "a|b",
+    }
+    out = tmp_path / "report"
+    write_report_for_tree(
+        extraction.tree, env, expert, {**extraction.config, **hostile}, out, evaluated,
+        algorithm="bc\n# <script>x</script>",
+    )  # fmt: skip
+    for name in ("report.md", "rules.md"):
+        text = (out / name).read_text()
+        assert not re.search(r"<\s*(script|img)", text, re.IGNORECASE), name
+        assert not re.search(r"(?<!\\)\]\(javascript:", text), name  # a link, not its text
+        assert "&lt;b&gt;" not in text, name  # an entity's text, not the entity
+        assert "\n# <" not in text and "\n## Injected" not in text, name
+    md = (out / "report.md").read_text()
+    config = md.split("## Configuration\n\n", 1)[1].split("\n\n", 1)[0].splitlines()
+    settings = {"environment", "algorithm", "expert", *extraction.config, *hostile}
+    assert len(config) == 2 + len(settings) and all(line.startswith("|") for line in config)
+    assert "| pipe | a\\|b |" in config and "| depth | 2 |" in config
+    assert "| environment | " + env.name + " |" in config  # plain text stays as it was

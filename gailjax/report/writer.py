@@ -13,6 +13,7 @@ from __future__ import annotations
 import base64
 import html
 import json
+import re
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -279,14 +280,12 @@ LEAF_HEADER = (
 
 def _rules_markdown(title, rules_text, leaf_list, numbers, env) -> str:
     lines = [
-        f"# Rules of the {title}",
+        f"# Rules of the {markdown_text(title)}",
         "",
         "Read from the top: a state takes the first branch whose condition holds, otherwise the "
         "`else` branch, until it reaches an action.",
         "",
-        "```text",
-        rules_text,
-        "```",
+        *_code_block(rules_text),
         "",
         "## In words",
         "",
@@ -299,9 +298,10 @@ def _rules_markdown(title, rules_text, leaf_list, numbers, env) -> str:
             else env.action_space.agreement_phrase
             + f" in a fraction {show(stats['agreement'])} of them"
         )
+        action = markdown_text(action_text(env, leaf.action))
         lines.append(
-            f"- Leaf {show(stats['leaf'])}: when {when}, the tree chooses "
-            f"**{action_text(env, leaf.action)}**. {show(stats['n_states'])} of the expert's "
+            f"- Leaf {show(stats['leaf'])}: when {markdown_text(when)}, the tree chooses "
+            f"**{action}**. {show(stats['n_states'])} of the expert's "
             f"{show(numbers['n_expert_states'])} states reach it; {agree}."
         )
     lines += [
@@ -354,6 +354,34 @@ def _sections(title, settings, rules_text, leaf_list, numbers, env) -> list[tupl
     ]
 
 
+# Markdown's own markup in a value: backslash-escaped (links, images, code, emphasis, cells)
+_MARKDOWN_PUNCTUATION = re.compile(r"([\\`*\[\]|])")
+# what would start raw HTML (a tag, comment, autolink) or an entity: written as an entity
+_HTML_START = re.compile(r"<(?=[A-Za-z/!?])|&(?=[A-Za-z0-9#])")
+_LINE_BREAK = re.compile(r"\r\n|[\r\n\v\f\x85\u2028\u2029]")
+
+
+def markdown_text(value) -> str:
+    """``value`` as report.md and rules.md write any text that is not theirs (a table cell, a
+    title, a name from a results folder): what it says, never markup. Line breaks become
+    spaces (a value cannot end its table row or start a heading); ``\\ ` * [ ] |`` are
+    backslash-escaped (no code, emphasis, link, image or extra cell); a ``<`` that would open
+    raw HTML and an ``&`` that would start an entity are written as entities (report.html
+    escapes the same text with :func:`html.escape`). Plain text (``pole angle <= 0.5``) is
+    unchanged."""
+    text = _LINE_BREAK.sub(" ", str(value))
+    text = _MARKDOWN_PUNCTUATION.sub(r"\\\1", text)
+    return _HTML_START.sub(lambda m: "&lt;" if m.group() == "<" else "&amp;", text)
+
+
+def _code_block(text: str) -> list[str]:
+    """``text`` as a fenced block that none of its lines can close: a fence longer than any
+    run of backticks in it."""
+    longest = max((len(run) for run in re.findall(r"`+", text)), default=0)
+    fence = "`" * max(3, longest + 1)
+    return [f"{fence}text", text, fence]
+
+
 def _setting(value) -> str:
     if isinstance(value, (dict, list, tuple)):
         return json.dumps(value)
@@ -361,11 +389,8 @@ def _setting(value) -> str:
 
 
 def _md_table(header, rows) -> str:
-    def cell(text):
-        return str(text).replace("|", "\\|")
-
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(cell(c) for c in row) + " |" for row in rows]
+    lines = ["| " + " | ".join(map(markdown_text, header)) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(markdown_text(c) for c in row) + " |" for row in rows]
     return "\n".join(lines)
 
 
@@ -373,17 +398,17 @@ def _render_markdown(sections) -> str:
     out = []
     for kind, heading, payload in sections:
         if kind == "title":
-            out += [f"# {heading}", ""]
+            out += [f"# {markdown_text(heading)}", ""]
             continue
         out += [f"## {heading}", ""]
         if kind == "table":
             out += [_md_table(*payload), ""]
         elif kind == "code":
-            out += ["```text", payload, "```", ""]
+            out += [*_code_block(payload), ""]
         elif kind == "image":
             out += [f"![{heading}]({payload})", ""]
         else:
-            out += [payload, ""]
+            out += [markdown_text(payload), ""]
     return "\n".join(out)
 
 
