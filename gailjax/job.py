@@ -224,10 +224,11 @@ def expert_of(results: dict, env):
         if not Path(path).exists() and entry is not None:
             path = Path(entry["path"])
         if entry is not None and Path(path).is_file() and _sha256(Path(path)) != entry["sha256"]:
+            # nothing about the file there now (the record may name any file): only the record
             raise GailjaxError(
-                f"expert: {path} changed since this run was extracted (sha256 "
-                f"{entry['sha256'][:12]}... recorded, {_sha256(Path(path))[:12]}... now); its "
-                "numbers would describe another expert. Restore the file, or run the extract again"
+                f"expert: {path} changed since this run was extracted (its sha256 is not the "
+                f"{entry['sha256'][:12]}... recorded); its numbers would describe another "
+                "expert. Restore the file, or run the extract again"
             )
         found[role] = path
     if "expert" in found:

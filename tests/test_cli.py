@@ -190,6 +190,30 @@ def test_a_report_finds_a_relative_expert_from_any_folder_and_refuses_a_changed_
         job.expert_of(results, env)
 
 
+def test_a_changed_expert_message_says_nothing_of_the_file_now_there(tmp_path, monkeypatch):
+    # a shared results.json may name any file as its expert's record; the refusal printed a
+    # hash prefix of whatever is there now (an oracle on the reader's files)
+    import hashlib
+
+    from gailjax import envs, job
+
+    secret = tmp_path / "secret.txt"
+    secret.write_bytes(b"the reader's own file")
+    digest = hashlib.sha256(secret.read_bytes()).hexdigest()
+    monkeypatch.chdir(tmp_path)
+    results = {
+        "expert": {
+            "spec": "gone/expert.msgpack",  # not here: the recorded path is looked up instead
+            "files": {"expert": {"path": str(secret), "sha256": "ab" * 32}},
+        }
+    }
+    with pytest.raises(GailjaxError, match="changed since this run was extracted") as raised:
+        job.expert_of(results, envs.make("CartPole-v1"))
+    message = str(raised.value)
+    assert "\n" not in message and "abababababab" in message  # the record's own hash only
+    assert not any(digest[i : i + 8] in message for i in range(len(digest) - 7))
+
+
 def test_extract_expert_errors(tmp_path, capsys):
     assert cli.main(["extract", "--expert", "model.pt", "--out", str(tmp_path)]) == 2
     assert "expected 'zoo', 'controller' or a .msgpack" in capsys.readouterr().err
