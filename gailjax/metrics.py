@@ -320,9 +320,10 @@ _label_jit = jax.jit(_label)
 def label_states(labeller: Policy, states) -> jax.Array:
     """``labeller``'s action in each of ``states [..., obs_dim]`` (e.g. the expert relabelling
     a tree's visited states); one jitted call. An expert with NaN or inf values in any of the
-    states is an error."""
+    states is an error, and so is a label outside the labeller's action space."""
     labels = _label_jit(labeller, jnp.asarray(states, jnp.float32))
     check_labels(labeller, labels)
+    (_declared_space(labeller) or INDEX).check_labels(labels, f"labeller {labeller.name!r}")
     return labels
 
 

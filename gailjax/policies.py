@@ -109,15 +109,38 @@ def nonfinite_message(policy: Policy, n_states: int) -> str:
     return message
 
 
+def acts_for_an_expert(policy: Policy) -> bool:
+    """Whether ``policy`` acts through an expert's act_fn (an expert, or a mixture with one):
+    the only policies whose ``NONFINITE_ACTION`` means "no action" (NaN or inf values)."""
+
+    def expert_act(act_fn) -> bool:
+        if isinstance(act_fn, _MixtureAct):
+            return expert_act(act_fn.first) or expert_act(act_fn.second)
+        return isinstance(act_fn, spaces.EXPERT_ACT_FNS)
+
+    return expert_act(policy.act_fn)
+
+
 def check_labels(policy: Policy, actions, valid=None, space=None) -> None:
-    """Raise if ``policy`` (an expert) gave no action in a (valid) state (the space's
-    :meth:`~gailjax.spaces.Discrete.missing`; ``space`` None: the policy's, else an index)."""
+    """Raise if ``policy`` gave no action in a (valid) state: an expert whose values were NaN
+    or inf (the space's :meth:`~gailjax.spaces.Discrete.missing`), or another policy whose
+    action is NaN or inf (:meth:`~gailjax.spaces.Discrete.not_finite`; its ``-1`` is an action
+    outside the space, for the caller's range check). ``space`` None: the policy's, else an
+    index."""
     space = space or getattr(policy, "action_space", None) or spaces.INDEX
-    missing = np.asarray(space.missing(np.asarray(actions)))
+    actions = np.asarray(actions)
+    expert = acts_for_an_expert(policy)
+    missing = np.asarray(space.missing(actions) if expert else space.not_finite(actions))
     if valid is not None:
         missing &= np.asarray(valid, bool)
-    if missing.any():
+    if not missing.any():
+        return
+    if expert:
         raise GailjaxError(nonfinite_message(policy, int(missing.sum())))
+    raise GailjaxError(
+        f"policy {policy.name!r} returned a NaN or inf action in {int(missing.sum())} state(s) "
+        "met during a rollout or labelling; a policy's actions must be finite"
+    )
 
 
 @struct.dataclass

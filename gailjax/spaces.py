@@ -220,8 +220,15 @@ class Discrete:
             )
 
     def missing(self, labels: jax.Array) -> jax.Array:
-        """``[...]`` bool: where an expert gave no action (its values were NaN or inf)."""
+        """``[...]`` bool: where an expert gave no action (its values were NaN or inf). Only an
+        expert's act_fn (:data:`EXPERT_ACT_FNS`) marks that; another policy's ``-1`` is an
+        action outside the space (:meth:`outside`)."""
         return labels == NONFINITE_ACTION
+
+    def not_finite(self, actions) -> np.ndarray:
+        """``[...]`` bool (host): where any policy's action is not a number: never, an index
+        is an integer."""
+        return np.zeros(np.shape(actions), bool)
 
     def outside(self, actions: np.ndarray) -> np.ndarray:
         """``[N]`` bool (host): actions that are not one of the space's."""
@@ -466,6 +473,10 @@ class Box:
         """``[...]`` bool: where an expert's action ``[..., dim]`` has a NaN or inf."""
         return ~jnp.all(jnp.isfinite(labels), axis=-1)
 
+    def not_finite(self, actions) -> np.ndarray:
+        """``[...]`` bool (host): where any policy's action ``[..., dim]`` has a NaN or inf."""
+        return ~np.all(np.isfinite(actions), axis=-1)
+
     def outside(self, actions: np.ndarray) -> np.ndarray:
         low, high = np.asarray(self.low), np.asarray(self.high)
         return ((actions < low) | (actions > high)).any(axis=-1)
@@ -599,6 +610,9 @@ class Box:
 
 ActionSpace = Discrete | Box
 SPACES = (Discrete, Box)
+# the act_fns the spaces give their experts (expert_functions): the only ones whose NaN or inf
+# values mean "no action" (:meth:`Discrete.missing`)
+EXPERT_ACT_FNS = (_Greedy, _Clipped)
 
 # an integer action of a discrete space whose size the caller checks (gailjax.fidelity's labels)
 INDEX = Discrete(np.iinfo(np.int32).max)

@@ -213,6 +213,28 @@ def test_non_finite_expert_values_met_in_rollouts_or_labelling_raise():
         gj.metrics.label_states(expert, far)
 
 
+def _minus_one(obs):
+    return jnp.int32(-1)
+
+
+def test_a_policy_returning_minus_one_is_out_of_range_not_nan():
+    # only an expert's greedy act_fn turns NaN values into the -1 marker; a user's plain
+    # policy returning -1 chose an action CartPole does not have
+    plain = policies.from_function(_minus_one, name="minus one")
+    with pytest.raises(GailjaxError, match="^policy 'minus one' chose action -1, outside") as err:
+        rollout.rollout("CartPole-v1", plain, 0, 1)
+    assert "NaN" not in str(err.value)
+    with pytest.raises(GailjaxError, match="action indices are >= 0, got -1"):
+        gj.metrics.label_states(plain, X4[:3])
+    # a plain policy's non-finite box action is named as the policy's, not an expert's values
+    box = gj.Box([-2.0], [2.0])
+    with pytest.raises(GailjaxError, match="^policy 'minus one' returned a NaN or inf action in 1"):
+        policies.check_labels(plain, np.array([[0.5], [np.nan]]), space=box)
+    expert = policies.expert_from_function(_nan_away_from_the_probe, obs_dim=4, n_actions=2)
+    with pytest.raises(GailjaxError, match="NaN or inf action values in 1 state"):
+        policies.check_labels(expert, np.array([0, -1, 1]))
+
+
 def test_a_numpy_expert_that_raises_mid_rollout_is_named():
     calls = []
 
@@ -337,8 +359,10 @@ def test_two_sweeps_into_one_folder_the_second_is_refused(tmp_path, capsys):
         ("bc_replicates = 100000000\n", "bc_replicates in .*: expected an integer <= 1000 "),
         ("runs = [5000000]\n", "runs in .*: expected an integer <= 4294966 "),
         ("[gail]\ndisc_steps = 1000000000\n", "\\[gail\\] in .*: disc_steps: 1000000000 is"),
-        ("runs = [" + ", ".join(map(str, range(2000))) + "]\n", "grid: .*: 342000 runs is more "
-         "than the maximum, 100000 runs in one grid; split it"),
+        (
+            "runs = [" + ", ".join(map(str, range(2000))) + "]\n",
+            "grid: .*: 342000 runs is more than the maximum, 100000 runs in one grid; split it",
+        ),
     ],
 )
 def test_grid_files_are_checked_before_any_work(tmp_path, text, message):
