@@ -220,8 +220,15 @@ class Discrete:
             )
 
     def missing(self, labels: jax.Array) -> jax.Array:
-        """``[...]`` bool: where an expert gave no action (its values were NaN or inf)."""
+        """``[...]`` bool: where an expert gave no action (its values were NaN or inf). Only an
+        expert's act_fn (:data:`EXPERT_ACT_FNS`) marks that; another policy's ``-1`` is an
+        action outside the space (:meth:`outside`)."""
         return labels == NONFINITE_ACTION
+
+    def not_finite(self, actions) -> np.ndarray:
+        """``[...]`` bool (host): where any policy's action is not a number: never, an index
+        is an integer."""
+        return np.zeros(np.shape(actions), bool)
 
     def outside(self, actions: np.ndarray) -> np.ndarray:
         """``[N]`` bool (host): actions that are not one of the space's."""
@@ -229,6 +236,23 @@ class Discrete:
 
     def describe_outside(self, action, env_name: str) -> str:
         return f"action {int(action)}, outside {env_name}'s {self.n} actions (0..{self.n - 1})"
+
+    def check_labels(self, labels, name: str) -> np.ndarray:
+        """A user's actions of this space (e.g. the expert's, given to :func:`gailjax.fidelity`)
+        checked and returned as int32: integer indices in ``[0, n)``. Never cast with wrapping:
+        ``2**32`` is refused, not read as 0."""
+        labels = np.asarray(labels)
+        if labels.dtype == bool or not np.issubdtype(labels.dtype, np.integer):
+            raise GailjaxTypeError(
+                f"{name}: expected integer action indices, got dtype {labels.dtype}"
+            )
+        if labels.size:
+            low, high = int(labels.min()), int(labels.max())  # Python ints: exact for uint64
+            if low < 0:
+                raise GailjaxError(f"{name}: action indices are >= 0, got {low}")
+            if high >= self.n:
+                raise GailjaxError(f"{name}: expected indices in [0, {self.n}), got {high}")
+        return labels.astype(np.int32)
 
     # --- data ---------------------------------------------------------------------------------
 
@@ -449,6 +473,10 @@ class Box:
         """``[...]`` bool: where an expert's action ``[..., dim]`` has a NaN or inf."""
         return ~jnp.all(jnp.isfinite(labels), axis=-1)
 
+    def not_finite(self, actions) -> np.ndarray:
+        """``[...]`` bool (host): where any policy's action ``[..., dim]`` has a NaN or inf."""
+        return ~np.all(np.isfinite(actions), axis=-1)
+
     def outside(self, actions: np.ndarray) -> np.ndarray:
         low, high = np.asarray(self.low), np.asarray(self.high)
         return ((actions < low) | (actions > high)).any(axis=-1)
@@ -458,6 +486,22 @@ class Box:
             f"action {action}, outside {env_name}'s box [{self.low}, {self.high}]; clip it "
             "(gailjax's continuous experts and trees do)"
         )
+
+    def check_labels(self, labels, name: str) -> np.ndarray:
+        """A user's actions of this space (e.g. the expert's, given to
+        :func:`gailjax.metrics.action_agreement`) checked and returned as float32: real numbers
+        (not booleans, strings or complex), finite in float32. The shape is the caller's."""
+        labels = np.asarray(labels)
+        real = np.issubdtype(labels.dtype, np.floating) or np.issubdtype(labels.dtype, np.integer)
+        if labels.dtype == bool or not real:
+            raise GailjaxTypeError(
+                f"{name}: expected real-valued actions, got dtype {labels.dtype}"
+            )
+        with np.errstate(over="ignore"):
+            as_float32 = labels.astype(np.float32)
+        if not np.all(np.isfinite(as_float32)):
+            raise GailjaxError(f"{name}: contains NaN or inf (or values beyond float32)")
+        return as_float32
 
     # --- data ---------------------------------------------------------------------------------
 
@@ -592,6 +636,9 @@ class ReadsItsSpace:
         """A box's upper bounds (None for discrete actions)."""
         return getattr(self.action_space, "high", None)
 SPACES = (Discrete, Box)
+# the act_fns the spaces give their experts (expert_functions): the only ones whose NaN or inf
+# values mean "no action" (:meth:`Discrete.missing`)
+EXPERT_ACT_FNS = (_Greedy, _Clipped)
 
 # an integer action of a discrete space whose size the caller checks (gailjax.fidelity's labels)
 INDEX = Discrete(np.iinfo(np.int32).max)
