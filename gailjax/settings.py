@@ -320,6 +320,8 @@ SHARED_FIELDS = (
     "generator_chunk",
     "split",  # a group's trees stack: all axis-aligned, or all oblique (one projection shape)
 )
+
+
 class GAILOptions(NamedTuple):
     """GAIL's four options, spelled once: the :class:`GAILConfig` fields of these names, a
     grid run's options (the paper's columns C-F, in this order), and the traced flags of a

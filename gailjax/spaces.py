@@ -635,6 +635,8 @@ class ReadsItsSpace:
     def action_high(self) -> tuple[float, ...] | None:
         """A box's upper bounds (None for discrete actions)."""
         return getattr(self.action_space, "high", None)
+
+
 SPACES = (Discrete, Box)
 # the act_fns the spaces give their experts (expert_functions): the only ones whose NaN or inf
 # values mean "no action" (:meth:`Discrete.missing`)
