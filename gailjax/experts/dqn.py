@@ -1,4 +1,5 @@
-"""A DQN trainer in JAX: the whole training loop is one jitted ``lax.scan``.
+"""A DQN trainer in JAX: double DQN plugged into the off-policy loop of
+:mod:`gailjax.experts.offpolicy` (the whole of training is one jitted ``lax.scan``).
 
 Double DQN with a target network, a uniform replay buffer, a linear epsilon schedule, Huber
 loss, Adam with gradient clipping, and parallel environments. The TD target bootstraps through
@@ -7,37 +8,27 @@ time-limit truncation but never through termination:
     y = r + gamma * (1 - terminated) * Q_target(s', argmax_a Q_online(s', a))
 
 where ``s'`` is the true next observation (gymnax's ``final_observation``, not the auto-reset
-one). The greedy policy is evaluated ``n_evals`` times during training through the one
-rollout function, and the best evaluated parameters are kept (training curves of DQN are noisy;
-picking the best checkpoint is standard and makes the zoo reproducible).
+one). The loop evaluates the greedy policy ``n_evals`` times during training and keeps the best
+evaluated parameters.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import time
-from typing import Any, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-from tqdm.auto import tqdm
+from flax import struct
 
 from gailjax import envs as envs_lib
 from gailjax.envs import EnvSpec
-from gailjax.experts.offpolicy import (
-    Best,
-    Replay,
-    TrainerConfig,
-    empty_replay,
-    keep_best,
-    learn_when_ready,
-    step_and_store,
-)
+from gailjax.experts import offpolicy
+from gailjax.experts.offpolicy import Replay, TrainerConfig, TrainState, sample_batch
 from gailjax.policies import Expert, expert_from_flax
-from gailjax.rollout import as_key, rollout_batch
 
 
 class QNetwork(nn.Module):
@@ -140,27 +131,16 @@ def train(
     """
     env = envs_lib.make(env)
     module = make_network(env, config)
-    started = time.perf_counter()
-    bar = tqdm(total=config.n_evals, desc=f"DQN {env.name}", unit="eval", disable=not progress)
-    _PROGRESS_BARS.append(bar)
-    try:
-        best_params, eval_returns = _train_jit(env, module, config, as_key(seed))
-        eval_returns = np.asarray(jax.block_until_ready(eval_returns))
-        jax.effects_barrier()
-    finally:
-        _PROGRESS_BARS.remove(bar)
-        bar.close()
-    seconds = time.perf_counter() - started
-    steps = (np.arange(config.n_evals) + 1) * config.steps_per_eval * config.n_envs
-    expert = network_expert(module, best_params, env, name=f"DQN {env.name} seed {seed}")
+    trained = offpolicy.train(DoubleDQN(env, module, config), seed, progress=progress)
+    expert = network_expert(module, trained.params, env, name=f"DQN {env.name} seed {seed}")
     return DQNResult(
         expert=expert,
         module=module,
-        params=best_params,
-        eval_returns=eval_returns,
-        eval_env_steps=steps,
-        best_eval_return=float(eval_returns.max()),
-        seconds=seconds,
+        params=trained.params,
+        eval_returns=trained.eval_returns,
+        eval_env_steps=trained.eval_env_steps,
+        best_eval_return=trained.best_eval_return,
+        seconds=trained.seconds,
     )
 
 
@@ -191,24 +171,15 @@ class Exploration(NamedTuple):
     left: jax.Array
 
 
-class TrainState(NamedTuple):
-    """The whole trainer's state, carried through one ``lax.scan``."""
+class DoubleDQN(struct.PyTreeNode):
+    """Double DQN on ``n_envs`` vectorised environments, an
+    :class:`~gailjax.experts.offpolicy.Algorithm`; every method is jittable."""
 
-    learner: Learner
-    replay: Replay
-    obs: jax.Array  # [n_envs, obs_dim]
-    env_state: Any
-    env_steps: jax.Array
-    exploration: Exploration
-
-
-@dataclasses.dataclass(frozen=True)
-class _Trainer:
-    """Double DQN on ``n_envs`` vectorised environments; every method is jittable."""
-
+    name: ClassVar[str] = "DQN"
+    act_keys: ClassVar[int] = 3
     env: EnvSpec
-    module: QNetwork
-    config: DQNConfig
+    module: QNetwork = struct.field(pytree_node=False)
+    config: DQNConfig = struct.field(pytree_node=False)
 
     @property
     def optimizer(self):
@@ -218,16 +189,12 @@ class _Trainer:
     def q_batch(self, params, obs):
         return jax.vmap(self.module.apply, in_axes=(None, 0))(params, obs)
 
-    def init(self, key_init, key_reset) -> TrainState:
-        env, c = self.env, self.config
-        params = self.module.init(key_init, jnp.zeros(env.obs_dim, jnp.float32))
-        obs, env_state = jax.vmap(env.env.reset, in_axes=(0, None))(
-            jax.random.split(key_reset, c.n_envs), env.params
-        )
-        replay = empty_replay(c.buffer_size, env.obs_dim)
+    def init(self, key) -> tuple[Learner, Exploration]:
+        c = self.config
+        params = self.module.init(key, jnp.zeros(self.env.obs_dim, jnp.float32))
         learner = Learner(params, params, self.optimizer.init(params), jnp.int32(0))
         idle = Exploration(jnp.zeros(c.n_envs, jnp.int32), jnp.zeros(c.n_envs, jnp.int32))
-        return TrainState(learner, replay, obs, env_state, jnp.int32(0), idle)
+        return learner, idle
 
     def td_loss(self, params, target_params, batch):
         obs_b, act_b, rew_b, next_b, term_b = batch
@@ -245,14 +212,7 @@ class _Trainer:
         """One Adam step on a uniform minibatch; the target network copied every
         ``target_update_interval`` updates."""
         c = self.config
-        idx = jax.random.randint(key_sample, (c.batch_size,), 0, jnp.maximum(rb.size, 1))
-        batch = (
-            rb.obs[idx],
-            rb.actions[idx],
-            rb.rewards[idx],
-            rb.next_obs[idx],
-            rb.terminated[idx].astype(jnp.float32),
-        )
+        batch = sample_batch(rb, key_sample, c.batch_size)
         grads = jax.grad(self.td_loss)(learner.params, learner.target_params, batch)
         updates, opt_state = self.optimizer.update(grads, learner.opt_state, learner.params)
         params = optax.apply_updates(learner.params, updates)
@@ -282,59 +242,9 @@ class _Trainer:
     def decay_steps(self) -> float:
         return max(self.config.eps_decay_fraction * self.config.total_steps, 1.0)
 
-    def vector_step(self, state: TrainState, step_key):
-        """One step of every environment, stored, then ``updates_per_step`` updates once
-        ``learning_starts`` steps are in the buffer."""
-        env, c = self.env, self.config
-        key_eps, key_rand, key_len, key_env, key_upd = jax.random.split(step_key, 5)
-        action, exploration = self.act(state, key_eps, key_rand, key_len)
-        rb, next_obs, env_state = step_and_store(
-            env, state.replay, state.obs, state.env_state, action, key_env
-        )
-        env_steps = state.env_steps + c.n_envs
-        ready = env_steps >= c.learning_starts
-        learner = learn_when_ready(
-            self.update, state.learner, rb, key_upd, c.updates_per_step, ready
-        )
-        return TrainState(learner, rb, next_obs, env_state, env_steps, exploration), None
+    def params(self, learner: Learner):
+        return learner.params
 
-    def chunk(self, carry, chunk_key):
-        """``steps_per_eval`` vector steps, then a greedy evaluation; keep the best params."""
-        state, best = carry
-        key_steps, key_eval = jax.random.split(chunk_key)
-        state, _ = jax.lax.scan(
-            self.vector_step, state, jax.random.split(key_steps, self.config.steps_per_eval)
-        )
-        p = state.learner.params
-        policy = network_expert(self.module, p, self.env, name="dqn (training)", check=False)
-        mean_return = rollout_batch(
-            self.env, policy, key_eval, self.config.eval_episodes
-        ).returns.mean()
-        jax.debug.callback(_report_progress, mean_return)
-        best = keep_best(best, p, mean_return)
-        return (state, best), mean_return
-
-
-def _train(env: EnvSpec, module: QNetwork, config: DQNConfig, key: jax.Array):
-    trainer = _Trainer(env, module, config)
-    key_init, key_reset, key_loop = jax.random.split(key, 3)
-    state = trainer.init(key_init, key_reset)
-    best = Best(state.learner.params, jnp.float32(-jnp.inf))
-    (_, best), eval_returns = jax.lax.scan(
-        trainer.chunk, (state, best), jax.random.split(key_loop, config.n_evals)
-    )
-    return best.params, eval_returns
-
-
-# Progress is reported through one module-level host function (a fresh callback per call would
-# change the compiled function's identity and recompile the trainer every time).
-_PROGRESS_BARS: list = []
-
-
-def _report_progress(mean_return) -> None:
-    for bar in _PROGRESS_BARS:
-        bar.set_postfix_str(f"greedy return {float(mean_return):.1f}", refresh=False)
-        bar.update(1)
-
-
-_train_jit = jax.jit(_train, static_argnames=("module", "config"))
+    def expert(self, params) -> Expert:
+        """The greedy policy of ``params``."""
+        return network_expert(self.module, params, self.env, name="dqn (training)", check=False)

@@ -1,4 +1,5 @@
-"""A TD3 trainer in JAX for continuous actions: the whole training loop is one jitted ``lax.scan``.
+"""A TD3 trainer in JAX for continuous actions, plugged into the off-policy loop of
+:mod:`gailjax.experts.offpolicy` that the DQN trainer uses too (one jitted ``lax.scan``).
 
 TD3 (Fujimoto et al. 2018): a deterministic actor ``mu(s)`` in the action box, twin critics
 ``Q_1, Q_2``, target networks updated by Polyak averaging, target-policy smoothing and delayed
@@ -12,39 +13,29 @@ termination:
 where ``s'`` is the true next observation (gymnax's ``final_observation``). Exploration adds
 AR(1) noise to the actor's action, ``n_t = rho n_{t-1} + sqrt(1 - rho^2) xi_t`` (``rho`` =
 ``noise_correlation``; 0 is plain Gaussian noise, near 1 holds a push for many steps, which is
-what finds MountainCarContinuous's goal). As in the DQN trainer, the deterministic actor is
-evaluated ``n_evals`` times through the one rollout function and the best evaluated parameters
-are kept. The expert's critic ``Q(s, a)`` is ``min(Q_1, Q_2)``.
+what finds MountainCarContinuous's goal). The loop evaluates the deterministic actor ``n_evals``
+times and keeps the best evaluated parameters. The expert's critic ``Q(s, a)`` is
+``min(Q_1, Q_2)``.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import time
-from typing import Any, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-from tqdm.auto import tqdm
+from flax import struct
 
 from gailjax import envs as envs_lib
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError
-from gailjax.experts.dqn import _PROGRESS_BARS, _report_progress
-from gailjax.experts.offpolicy import (
-    Best,
-    Replay,
-    TrainerConfig,
-    empty_replay,
-    keep_best,
-    learn_when_ready,
-    step_and_store,
-)
+from gailjax.experts import offpolicy
+from gailjax.experts.offpolicy import Replay, TrainerConfig, TrainState, sample_batch
 from gailjax.policies import Expert, expert_from_flax
-from gailjax.rollout import as_key, rollout_batch
 
 
 def _normalised(obs, offset, scale) -> jax.Array:
@@ -201,28 +192,18 @@ def train(
             "(use the DQN trainer, gailjax.experts.dqn)"
         )
     actor, critic = make_networks(env, config)
-    started = time.perf_counter()
-    bar = tqdm(total=config.n_evals, desc=f"TD3 {env.name}", unit="eval", disable=not progress)
-    _PROGRESS_BARS.append(bar)
-    try:
-        best_params, eval_returns = _train_jit(env, actor, critic, config, as_key(seed))
-        eval_returns = np.asarray(jax.block_until_ready(eval_returns))
-        jax.effects_barrier()
-    finally:
-        _PROGRESS_BARS.remove(bar)
-        bar.close()
-    seconds = time.perf_counter() - started
-    steps = (np.arange(config.n_evals) + 1) * config.steps_per_eval * config.n_envs
-    expert = network_expert(actor, critic, best_params, env, name=f"TD3 {env.name} seed {seed}")
+    trained = offpolicy.train(TD3(env, actor, critic, config), seed, progress=progress)
+    name = f"TD3 {env.name} seed {seed}"
+    expert = network_expert(actor, critic, trained.params, env, name=name)
     return TD3Result(
         expert=expert,
         actor=actor,
         critic=critic,
-        params=best_params,
-        eval_returns=eval_returns,
-        eval_env_steps=steps,
-        best_eval_return=float(eval_returns.max()),
-        seconds=seconds,
+        params=trained.params,
+        eval_returns=trained.eval_returns,
+        eval_env_steps=trained.eval_env_steps,
+        best_eval_return=trained.best_eval_return,
+        seconds=trained.seconds,
     )
 
 
@@ -238,25 +219,17 @@ class Learner(NamedTuple):
     n_updates: jax.Array
 
 
-class TrainState(NamedTuple):
-    """The whole trainer's state, carried through one ``lax.scan``."""
+class TD3(struct.PyTreeNode):
+    """TD3 on ``n_envs`` vectorised environments, an
+    :class:`~gailjax.experts.offpolicy.Algorithm`; every method is jittable. Its exploration
+    state is the AR(1) noise, ``[n_envs, action_dim]`` of unit variance."""
 
-    learner: Learner
-    replay: Replay
-    obs: jax.Array  # [n_envs, obs_dim]
-    env_state: Any
-    env_steps: jax.Array
-    noise: jax.Array  # [n_envs, action_dim] the AR(1) exploration noise, unit variance
-
-
-@dataclasses.dataclass(frozen=True)
-class _Trainer:
-    """TD3 on ``n_envs`` vectorised environments; every method is jittable."""
-
+    name: ClassVar[str] = "TD3"
+    act_keys: ClassVar[int] = 1
     env: EnvSpec
-    actor: Actor
-    critic: TwinCritic
-    config: TD3Config
+    actor: Actor = struct.field(pytree_node=False)
+    critic: TwinCritic = struct.field(pytree_node=False)
+    config: TD3Config = struct.field(pytree_node=False)
 
     @property
     def low(self) -> jax.Array:
@@ -285,18 +258,14 @@ class _Trainer:
 
         return jax.vmap(one)(obs, action)
 
-    def init(self, key_init, key_reset) -> TrainState:
+    def init(self, key) -> tuple[Learner, jax.Array]:
         env, c = self.env, self.config
-        key_actor, key_critic = jax.random.split(key_init)
+        key_actor, key_critic = jax.random.split(key)
         obs0 = jnp.zeros(env.obs_dim, jnp.float32)
         actor_params = self.actor.init(key_actor, obs0)
         critic_params = self.critic.init(
             key_critic, obs0, jnp.zeros(env.action_dim), method=TwinCritic.both
         )
-        obs, env_state = jax.vmap(env.env.reset, in_axes=(0, None))(
-            jax.random.split(key_reset, c.n_envs), env.params
-        )
-        replay = empty_replay(c.buffer_size, env.obs_dim, (env.action_dim,), jnp.float32)
         learner = Learner(
             actor=actor_params,
             critic=critic_params,
@@ -306,8 +275,7 @@ class _Trainer:
             critic_opt=self.critic_optimizer().init(critic_params),
             n_updates=jnp.int32(0),
         )
-        noise = jnp.zeros((c.n_envs, env.action_dim), jnp.float32)
-        return TrainState(learner, replay, obs, env_state, jnp.int32(0), noise)
+        return learner, jnp.zeros((c.n_envs, env.action_dim), jnp.float32)
 
     def critic_loss(self, critic_params, learner: Learner, batch, key_noise):
         obs_b, act_b, rew_b, next_b, term_b = batch
@@ -330,14 +298,7 @@ class _Trainer:
         and the Polyak averaging of both target networks."""
         c = self.config
         key_sample, key_noise = jax.random.split(key)
-        idx = jax.random.randint(key_sample, (c.batch_size,), 0, jnp.maximum(rb.size, 1))
-        batch = (
-            rb.obs[idx],
-            rb.actions[idx],
-            rb.rewards[idx],
-            rb.next_obs[idx],
-            rb.terminated[idx].astype(jnp.float32),
-        )
+        batch = sample_batch(rb, key_sample, c.batch_size)
         grads = jax.grad(self.critic_loss)(learner.critic, learner, batch, key_noise)
         updates, critic_opt = self.critic_optimizer().update(grads, learner.critic_opt)
         critic = optax.apply_updates(learner.critic, updates)
@@ -366,8 +327,8 @@ class _Trainer:
         """The actor's action plus AR(1) noise, clipped to the box; before ``learning_starts``
         the noise alone (at full half-range scale) around the box's centre."""
         c, rho = self.config, self.config.noise_correlation
-        xi = jax.random.normal(key_noise, state.noise.shape)
-        noise = rho * state.noise + jnp.sqrt(1.0 - rho**2) * xi
+        xi = jax.random.normal(key_noise, state.exploration.shape)
+        noise = rho * state.exploration + jnp.sqrt(1.0 - rho**2) * xi
         centre = 0.5 * (self.low + self.high)
         warming_up = state.env_steps < c.learning_starts
         greedy = self.mu(state.learner.actor, state.obs)
@@ -376,51 +337,11 @@ class _Trainer:
         action = jnp.clip(base + scale * self.half_range * noise, self.low, self.high)
         return action, noise
 
-    def vector_step(self, state: TrainState, step_key):
-        """One step of every environment, stored, then ``updates_per_step`` updates once
-        ``learning_starts`` steps are in the buffer."""
-        env, c = self.env, self.config
-        key_noise, key_env, key_upd = jax.random.split(step_key, 3)
-        action, noise = self.act(state, key_noise)
-        rb, next_obs, env_state = step_and_store(
-            env, state.replay, state.obs, state.env_state, action, key_env
-        )
-        env_steps = state.env_steps + c.n_envs
-        ready = env_steps >= c.learning_starts
-        learner = learn_when_ready(
-            self.update, state.learner, rb, key_upd, c.updates_per_step, ready
-        )
-        return TrainState(learner, rb, next_obs, env_state, env_steps, noise), None
+    def params(self, learner: Learner) -> dict:
+        return {"actor": learner.actor, "critic": learner.critic}
 
-    def chunk(self, carry, chunk_key):
-        """``steps_per_eval`` vector steps, then a deterministic evaluation; keep the best."""
-        state, best = carry
-        key_steps, key_eval = jax.random.split(chunk_key)
-        state, _ = jax.lax.scan(
-            self.vector_step, state, jax.random.split(key_steps, self.config.steps_per_eval)
-        )
-        params = {"actor": state.learner.actor, "critic": state.learner.critic}
-        policy = network_expert(
+    def expert(self, params) -> Expert:
+        """The deterministic actor of ``params``, with its critic."""
+        return network_expert(
             self.actor, self.critic, params, self.env, name="td3 (training)", check=False
         )
-        mean_return = rollout_batch(
-            self.env, policy, key_eval, self.config.eval_episodes
-        ).returns.mean()
-        jax.debug.callback(_report_progress, mean_return)
-        best = keep_best(best, params, mean_return)
-        return (state, best), mean_return
-
-
-def _train(env: EnvSpec, actor: Actor, critic: TwinCritic, config: TD3Config, key: jax.Array):
-    trainer = _Trainer(env, actor, critic, config)
-    key_init, key_reset, key_loop = jax.random.split(key, 3)
-    state = trainer.init(key_init, key_reset)
-    params = {"actor": state.learner.actor, "critic": state.learner.critic}
-    best = Best(params, jnp.float32(-jnp.inf))
-    (_, best), eval_returns = jax.lax.scan(
-        trainer.chunk, (state, best), jax.random.split(key_loop, config.n_evals)
-    )
-    return best.params, eval_returns
-
-
-_train_jit = jax.jit(_train, static_argnames=("actor", "critic", "config"))
