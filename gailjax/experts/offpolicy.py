@@ -168,7 +168,8 @@ class Algorithm(Protocol):
 
     name: ClassVar[str]  # "DQN", "TD3": the progress bar's label
     # How many PRNG keys :meth:`act` takes. The loop splits each vector step's key into these
-    # and one each for the environments and the updates, in that order.
+    # and one each for the environments and the updates, in that order: DQN's 3 and TD3's 1
+    # are the splits the zoo was trained with (one key split further would change its bits).
     act_keys: ClassVar[int]
     env: EnvSpec
     config: Any  # a TrainerConfig
@@ -186,7 +187,7 @@ class Algorithm(Protocol):
         """The parameters evaluated, kept when best, and returned."""
 
     def expert(self, params) -> Expert:
-        """The policy evaluated (unchecked: it is traced)."""
+        """The policy evaluated (built unchecked: ``params`` are traced)."""
 
 
 def init_state(algorithm: Algorithm, key_init, key_reset) -> TrainState:
