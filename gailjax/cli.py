@@ -653,6 +653,9 @@ def cmd_report(args) -> int:
         _say(f"warning: unpickling {pickled} (--trust-pickle): it can run code")
     tree = job.read_tree(args.results_dir, args.trust_pickle)
     env = envs.make(results["env"])
+    # a tree from a shared folder acts in the env's actions, or is refused before any work
+    read = "tree.json" if (args.results_dir / "tree.json").exists() else "tree.pkl"
+    env.action_space.check_tree(tree, env.name, source=str(args.results_dir / read))
     expert = job.expert_of(results, env)
     evaluation = dict(results["evaluation"])
     if args.n_episodes is not None:
@@ -779,8 +782,7 @@ def main(argv: list[str] | None = None) -> int:
             raise
         # a path given on the command line that no file system takes, wherever it is first met
         print(
-            f"gailjax {args.command}: error: {err.filename}: {err.strerror}; "
-            "choose a shorter name",
+            f"gailjax {args.command}: error: {err.filename}: {err.strerror}; choose a shorter name",
             file=sys.stderr,
         )
         return 2

@@ -29,15 +29,22 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from gailjax import trees
+from gailjax import spaces, trees
 from gailjax.errors import GailjaxError, GailjaxFileNotFoundError, GailjaxTypeError
 from gailjax.files import read_json, write_atomic
+from gailjax.settings import ALL_ENV_NAMES
 from gailjax.settings import EXPORT_FORMATS as FORMATS
 
 EXPORT_FORMAT = "gailjax.tree-arrays/1"
 
 
+# what a classifier checked without its environment must act in: integer actions >= 0
+_ANY_ACTIONS = "any environment"
+
+
 def _arrays(tree) -> trees.TreeArrays:
+    if isinstance(tree, trees.DecisionTreeClassifier) and hasattr(tree, "tree_"):
+        spaces.INDEX.check_tree(tree, _ANY_ACTIONS)  # before compiling casts its classes
     if isinstance(tree, trees.SKLEARN_TREES):
         tree = trees.compile_tree(tree)
     if isinstance(tree, trees.TreeArrays):
@@ -52,15 +59,37 @@ def _arrays(tree) -> trees.TreeArrays:
                 "tree: an oblique tree (splits on weighted sums of features) cannot be exported "
                 "yet; export an axis-aligned one (--split axis), or use its rules and tree.json"
             )
+        spaces.INDEX.check_tree_arrays(tree, _ANY_ACTIONS)
         return tree
     raise GailjaxTypeError(
         f"tree: expected TreeArrays or a fitted DecisionTreeClassifier, got {type(tree).__name__}"
     )
 
 
+def _name_list(names, what: str) -> list[str] | None:
+    """``names`` as a list of strings (None stays None): a string is one name, not a list of
+    its letters, and anything else is refused (``what`` names the argument or file)."""
+    if names is None:
+        return None
+    if isinstance(names, (str, bytes)) or not isinstance(names, Sequence):
+        raise GailjaxTypeError(
+            f"{what}: expected a list of names (strings), got {type(names).__name__} "
+            f"{str(names)[:40]!r}"
+        )
+    if not all(isinstance(n, str) for n in names):
+        bad = next(n for n in names if not isinstance(n, str))
+        raise GailjaxTypeError(
+            f"{what}: expected a list of names (strings), found {type(bad).__name__} "
+            f"{str(bad)[:40]!r} in it"
+        )
+    return list(names)
+
+
 def _names(arrays: trees.TreeArrays, feature_names, action_names):
+    feature_names = _name_list(feature_names, "feature_names")
+    action_names = _name_list(action_names, "action_names")
     features = (
-        list(feature_names)
+        feature_names
         if feature_names is not None
         else [f"x[{i}]" for i in range(arrays.n_features)]
     )
@@ -70,9 +99,7 @@ def _names(arrays: trees.TreeArrays, feature_names, action_names):
         )
     n_actions = int(np.asarray(arrays.leaf_action).max()) + 1
     actions = (
-        list(action_names)
-        if action_names is not None
-        else [f"action {a}" for a in range(n_actions)]
+        action_names if action_names is not None else [f"action {a}" for a in range(n_actions)]
     )
     if len(actions) < n_actions:
         raise GailjaxError(
@@ -433,13 +460,66 @@ def tree_arrays_from_json(data, source: str = "tree") -> trees.TreeArrays:
     real = threshold[is_split]
     if not np.all(np.isfinite(real)) or np.any(real.astype(np.float64) != threshold64[is_split]):
         raise bad("thresholds must be finite float32 values")
-    return trees.TreeArrays(
+    arrays = trees.TreeArrays(
         feature=jnp.asarray(feature, jnp.int32),
         threshold=jnp.asarray(threshold),
         is_split=jnp.asarray(is_split),
         leaf_action=jnp.asarray(leaf_action, jnp.int32),
         n_features=n_features,
     )
+    # its actions: those of the environment it names, or of the action names it carries
+    _checked_for_env(
+        arrays, data.get("env"), data.get("feature_names"), data.get("action_names"), source
+    )
+    return arrays
+
+
+def _checked_for_env(tree, env_name, feature_names, action_names, source: str, names_source=None):
+    """``(feature names, action names)`` of a tree read from ``source`` (its names from
+    ``names_source``, by default the same file), checked against what they say the tree is
+    for: the names are lists of strings; the tree acts in the environment gailjax knows by
+    ``env_name`` (its features and action space; its names are the default), or, where gailjax
+    does not know the environment, in as many actions as the names count."""
+    names_source = names_source or source
+    if env_name is not None and not isinstance(env_name, str):
+        raise GailjaxError(f"{names_source}: env must be a name (a string), got {env_name!r}")
+    feature_names = _name_list(feature_names, f"{names_source}: feature_names")
+    action_names = _name_list(action_names, f"{names_source}: action_names")
+    n_features = tree.n_features if isinstance(tree, trees.TreeArrays) else tree.n_features_in_
+    space = None
+    if env_name in ALL_ENV_NAMES:
+        from gailjax import envs
+
+        spec = envs.make(env_name)
+        space, where = spec.action_space, env_name
+        if n_features != spec.obs_dim:
+            raise GailjaxError(
+                f"{source}: a tree on {n_features} features, but {env_name} has {spec.obs_dim}"
+            )
+        feature_names = list(spec.feature_names) if feature_names is None else feature_names
+        action_names = list(spec.action_names) if action_names is None else action_names
+        try:
+            space.check_width(len(action_names), env_name)
+        except GailjaxError as err:
+            raise GailjaxError(f"{names_source}: {err}") from None
+    elif action_names is not None:
+        if not action_names:
+            raise GailjaxError(f"{names_source}: action_names is empty; a tree needs an action")
+        space = spaces.Discrete(len(action_names), tuple(action_names))
+        where = f"{names_source}'s action_names"
+    elif isinstance(tree, (trees.TreeArrays, trees.DecisionTreeClassifier)):
+        space, where = spaces.INDEX, _ANY_ACTIONS  # nothing says how many: an index >= 0
+    if feature_names is not None and len(feature_names) != n_features:
+        raise GailjaxError(
+            f"{names_source}: {len(feature_names)} feature_names for a tree on {n_features} "
+            "features"
+        )
+    if space is not None:
+        if isinstance(tree, trees.TreeArrays):
+            space.check_tree_arrays(tree, where, source)
+        else:
+            space.check_tree(tree, where, source)
+    return feature_names, action_names
 
 
 # --- reading an extract's folder ------------------------------------------------------------
@@ -462,12 +542,8 @@ def read_results_tree(path: str | Path):
         raise GailjaxFileNotFoundError(f"RESULTS_DIR: no such folder or file {path}")
     data = read_json(tree_path, "RESULTS_DIR")
     if isinstance(data, dict) and data.get("format") == EXPORT_FORMAT:
-        return (
-            tree_arrays_from_json(data, str(tree_path)),
-            data.get("env"),
-            data.get("feature_names"),
-            data.get("action_names"),
-        )
+        arrays = tree_arrays_from_json(data, str(tree_path))  # checked against its env or names
+        return arrays, data.get("env"), data.get("feature_names"), data.get("action_names")
     tree = trees.tree_from_json(data, source=str(tree_path))
     env_name = feature_names = action_names = None
     if results_path.exists():
@@ -476,11 +552,9 @@ def read_results_tree(path: str | Path):
             env_name = results.get("env")
             feature_names = results.get("feature_names")
             action_names = results.get("action_names")
-    if env_name is not None and feature_names is None:
-        from gailjax import envs
-
-        spec = envs.make(env_name)
-        feature_names, action_names = spec.feature_names, spec.action_names
+    feature_names, action_names = _checked_for_env(
+        tree, env_name, feature_names, action_names, str(tree_path), str(results_path)
+    )
     return tree, env_name, feature_names, action_names
 
 

@@ -378,6 +378,8 @@ def evaluate_tree(
     ``tolerance`` (continuous actions) defaults to the extraction's config, else 10%.
     """
     seed = check_seed(seed)
+    env = envs_lib.make(env)
+    _check_trees_for_env([_as_sklearn(tree)], env)  # before the test set is rolled out
     if tolerance is None:
         tolerance = getattr(tree, "config", {}).get("tolerance") or metrics.DEFAULT_TOLERANCE
     if pairing is None:

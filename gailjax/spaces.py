@@ -297,14 +297,49 @@ class Discrete:
 
     # --- trees --------------------------------------------------------------------------------
 
-    def check_tree(self, tree, env_name: str) -> None:
-        """A fitted scikit-learn tree can act here: a classifier whose classes are actions."""
+    def check_tree(self, tree, env_name: str, source: str = "tree") -> None:
+        """A fitted scikit-learn tree can act here: a classifier whose classes are actions
+        (integers in ``[0, n)``), one class weight per class, all finite; ``source`` names the
+        tree (a file) in the error."""
         from sklearn.tree import DecisionTreeRegressor  # scikit-learn is imported with the tree
 
         if isinstance(tree, DecisionTreeRegressor):
             raise GailjaxError(
-                f"tree: a {type(tree).__name__} cannot act in {env_name} (discrete actions need a "
-                "DecisionTreeClassifier)"
+                f"{source}: a {type(tree).__name__} cannot act in {env_name} (discrete actions "
+                "need a DecisionTreeClassifier)"
+            )
+        classes = np.asarray(getattr(tree, "classes_", None))
+        value = _fitted_values(tree, source)
+        if classes.ndim != 1 or value.shape[1:] != (1, classes.size):
+            raise GailjaxError(
+                f"{source}: a classifier of one output with one class weight per class expected "
+                f"(classes {_few(classes)}, node values of shape {value.shape})"
+            )
+        self._check_indices(classes, f"{source}: classes", env_name)
+
+    def check_tree_arrays(self, arrays, env_name: str, source: str = "tree") -> None:
+        """A compiled tree (:class:`~gailjax.trees.TreeArrays`) can act here: one integer leaf
+        action per heap leaf, each in ``[0, n)``."""
+        leaf = np.asarray(arrays.leaf_action)
+        if leaf.ndim != 1:
+            raise GailjaxError(
+                f"{source}: leaf actions of shape {leaf.shape}, but {env_name} has discrete "
+                "actions (one integer a leaf; a regression tree cannot act there)"
+            )
+        self._check_indices(leaf, f"{source}: leaf actions", env_name)
+
+    def _check_indices(self, actions: np.ndarray, what: str, env_name: str) -> None:
+        """``actions`` (a tree's classes or leaf actions) are integers in ``[0, n)``."""
+        integral = actions.dtype.kind in "iu" or (
+            actions.dtype.kind == "f"
+            and bool(np.all(np.isfinite(actions)))
+            and bool(np.all(actions == np.round(actions)))
+        )
+        if actions.size == 0 or not integral or np.any(actions < 0) or np.any(actions >= self.n):
+            raise GailjaxError(
+                f"{what} {_few(actions)} are not all actions of {env_name} (an action is an "
+                f"integer in [0, {self.n})); the tree was made for other actions or the file is "
+                "damaged"
             )
 
     def to_dict(self) -> dict:
@@ -541,19 +576,34 @@ class Box:
 
     # --- trees --------------------------------------------------------------------------------
 
-    def check_tree(self, tree, env_name: str) -> None:
-        """A fitted scikit-learn tree can act here: a regressor with one output a dimension."""
+    def check_tree(self, tree, env_name: str, source: str = "tree") -> None:
+        """A fitted scikit-learn tree can act here: a regressor with one output a dimension and
+        finite values; ``source`` names the tree (a file) in the error."""
         from sklearn.tree import DecisionTreeRegressor
 
         if not isinstance(tree, DecisionTreeRegressor):
             raise GailjaxError(
-                f"tree: a {type(tree).__name__} cannot act in {env_name} (continuous actions need "
-                "a DecisionTreeRegressor)"
+                f"{source}: a {type(tree).__name__} cannot act in {env_name} (continuous "
+                "actions need a DecisionTreeRegressor)"
             )
-        if tree.n_outputs_ != self.dim:
+        value = _fitted_values(tree, source)
+        if tree.n_outputs_ != self.dim or value.shape[1:] != (self.dim, 1):
             raise GailjaxError(
-                f"tree: {tree.n_outputs_} outputs, {env_name} has {self.dim} action dimensions"
+                f"{source}: {tree.n_outputs_} outputs (node values of shape {value.shape}), "
+                f"{env_name} has {self.dim} action dimensions"
             )
+
+    def check_tree_arrays(self, arrays, env_name: str, source: str = "tree") -> None:
+        """A compiled tree (:class:`~gailjax.trees.TreeArrays`) can act here: a row of
+        ``dim`` finite float action values per heap leaf (clipped to the box as it acts)."""
+        leaf = np.asarray(arrays.leaf_action)
+        if leaf.ndim != 2 or leaf.shape[1] != self.dim or leaf.dtype.kind != "f":
+            raise GailjaxError(
+                f"{source}: leaf actions of shape {leaf.shape} ({leaf.dtype}), but {env_name} "
+                f"has {self.dim} continuous action dimensions (a row of {self.dim} floats a leaf)"
+            )
+        if not np.all(np.isfinite(leaf)):
+            raise GailjaxError(f"{source}: leaf values must be finite (NaN or inf found)")
 
     def to_dict(self) -> dict:
         return {
@@ -562,6 +612,28 @@ class Box:
             "high": list(self.high),
             "names": list(self.names),
         }
+
+
+def _few(values: np.ndarray, limit: int = 8) -> str:
+    """Up to ``limit`` distinct values of an array, for an error message."""
+    try:
+        distinct = np.unique(values)
+    except TypeError:  # values of mixed kinds
+        distinct = values.reshape(-1)
+    shown = ", ".join(repr(v.item() if hasattr(v, "item") else v) for v in distinct[:limit])
+    return f"[{shown}{', ...' if distinct.size > limit else ''}]"
+
+
+def _fitted_values(tree, source: str) -> np.ndarray:
+    """A fitted scikit-learn tree's node values ``[nodes, outputs, classes]``, checked finite
+    (a pickle may hold anything)."""
+    value = np.asarray(getattr(getattr(tree, "tree_", None), "value", None))
+    if value.ndim != 3 or value.dtype.kind != "f" or not np.all(np.isfinite(value)):
+        raise GailjaxError(
+            f"{source}: not a fitted tree with finite node values (a damaged file: write it "
+            "again with `gailjax extract`)"
+        )
+    return value
 
 
 ActionSpace = Discrete | Box

@@ -337,8 +337,10 @@ def test_two_sweeps_into_one_folder_the_second_is_refused(tmp_path, capsys):
         ("bc_replicates = 100000000\n", "bc_replicates in .*: expected an integer <= 1000 "),
         ("runs = [5000000]\n", "runs in .*: expected an integer <= 4294966 "),
         ("[gail]\ndisc_steps = 1000000000\n", "\\[gail\\] in .*: disc_steps: 1000000000 is"),
-        ("runs = [" + ", ".join(map(str, range(2000))) + "]\n", "grid: .*: 342000 runs is more "
-         "than the maximum, 100000 runs in one grid; split it"),
+        (
+            "runs = [" + ", ".join(map(str, range(2000))) + "]\n",
+            "grid: .*: 342000 runs is more than the maximum, 100000 runs in one grid; split it",
+        ),
     ],
 )
 def test_grid_files_are_checked_before_any_work(tmp_path, text, message):
@@ -686,3 +688,73 @@ def test_fuzz_export_writers(env, features, actions, name):
             return re.sub(r"/\*.*?\*/", " ", text, flags=re.S)
 
         assert code(c_source) == code(plain_c)  # outside its comments, the file is the writer's
+
+
+# --- issue 34 item 7: a tree read back acts in its environment's actions --------------------------
+
+LABELS_WITH = {
+    "[-1, 1]": np.where(X4[:, 2] > 0, 1, -1),
+    "[0, 7]": np.where(X4[:, 2] > 0, 7, 0),
+}
+
+
+@pytest.mark.parametrize("classes", sorted(LABELS_WITH))
+def test_report_refuses_a_tree_whose_classes_are_not_the_envs_actions(
+    extract_dir, tmp_path, capsys, monkeypatch, classes
+):
+    """`gailjax report` scored a tree.json of classes [-1, 1], its -1 leaf "push right"."""
+    _no_work(monkeypatch)
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    (shared / "results.json").write_bytes((extract_dir / "results.json").read_bytes())
+    data = json.loads((extract_dir / "tree.json").read_text())
+    data["classes"] = json.loads(classes)
+    (shared / "tree.json").write_text(json.dumps(data))
+    assert cli.main(["report", str(shared)]) == 2
+    err = capsys.readouterr().err
+    assert f"{shared / 'tree.json'}: classes {classes} are not all actions of CartPole-v1" in err
+    assert len(err.strip().splitlines()) == 1
+    # a pickle, read with --trust-pickle, is checked the same
+    (shared / "tree.json").unlink()
+    fitted = trees.fit(X4, LABELS_WITH[classes], max_depth=2)
+    (shared / "tree.pkl").write_bytes(pickle.dumps(fitted))
+    assert cli.main(["report", str(shared), "--trust-pickle"]) == 2
+    assert f"{shared / 'tree.pkl'}: classes {classes} are not all" in capsys.readouterr().err
+
+
+def test_api_readers_refuse_a_tree_whose_classes_are_not_the_envs_actions(monkeypatch, tmp_path):
+    """gj.evaluate_tree and gj.refine evaluated and refined a tree of classes [0, 7]; the
+    report writer labelled its leaves; each refuses it before any work."""
+    from gailjax import protocol, refinement
+    from gailjax.report import write_report_for_tree
+
+    def started(*args, **kwargs):
+        raise AssertionError("the work started")
+
+    monkeypatch.setattr(protocol, "expert_test_set", started)
+    monkeypatch.setattr(refinement, "_search_space", started)
+    expert = gj.controller("CartPole-v1")
+    for labels in LABELS_WITH.values():
+        fitted = trees.fit(X4, labels, max_depth=2)
+        with pytest.raises(GailjaxError, match="classes .* not all actions of CartPole-v1"):
+            gj.evaluate_tree("CartPole-v1", expert, fitted, n_episodes=2)
+        with pytest.raises(GailjaxError, match="classes .* not all actions of CartPole-v1"):
+            gj.refine("CartPole-v1", fitted, expert, seed=0)
+        evaluated = protocol.Evaluated(None, None, None, None)
+        with pytest.raises(GailjaxError, match="classes .* not all actions of CartPole-v1"):
+            write_report_for_tree(fitted, "CartPole-v1", expert, {}, tmp_path, evaluated)
+    # a regression tree's values: one per action dimension, finite
+    pendulum = gj.make("Pendulum-v1")
+    two_outputs = trees.DecisionTreeRegressor(max_depth=2).fit(X4[:, :3], X4[:, :2])
+    with pytest.raises(GailjaxError, match="2 outputs .* Pendulum-v1 has 1 action dimension"):
+        pendulum.action_space.check_tree(two_outputs, pendulum.name)
+    one = trees.DecisionTreeRegressor(max_depth=2).fit(X4[:, :3], X4[:, 0])
+    one.tree_.value[0, 0, 0] = np.nan
+    with pytest.raises(GailjaxError, match="finite node values"):
+        pendulum.action_space.check_tree(one, pendulum.name, source="tree.pkl")
+    arrays = trees.compile_tree(trees.DecisionTreeRegressor(max_depth=1).fit(X4[:, :3], X4[:, 0]))
+    pendulum.action_space.check_tree_arrays(arrays, pendulum.name)
+    with pytest.raises(GailjaxError, match="leaf values must be finite"):
+        pendulum.action_space.check_tree_arrays(
+            arrays.replace(leaf_action=arrays.leaf_action * np.nan), pendulum.name
+        )

@@ -282,7 +282,7 @@ def _hostile(marker: Path) -> list[str]:
         f"x\r{run}\r",
         f"x\\\n{run}",
         f"x\n{run}  # \x00\u2028\u0085\ud800",
-        "x */\n#include \"/etc/hostname\"\nint injected(void) { return 1; } /*",
+        'x */\n#include "/etc/hostname"\nint injected(void) { return 1; } /*',
         "x */ int injected2(void) { return 2; } /* ??/",
         "\u202e\ufeffx\x1b[2J\\N{",
     ]
@@ -444,3 +444,106 @@ def test_export_out_a_folder_is_refused_and_leaves_nothing(tmp_path, capsys):
     too_long = tmp_path / ("x" * 300) / "policy.py"
     assert cli.main(["export", str(folder), "--out", str(too_long)]) == 2
     assert "--out: cannot write" in capsys.readouterr().err
+
+
+# --- issue 34 item 7: a tree acts in its environment's actions, or is refused ---------------------
+
+TWO_ACTIONS = trees.fit(X4, (X4[:, 0] > 0).astype(int), max_depth=2)  # for CartPole-v1
+
+
+def _tree_folder(folder: Path, tree_data: dict, results: dict | None) -> Path:
+    folder.mkdir()
+    (folder / "tree.json").write_text(json.dumps(tree_data))
+    if results is not None:
+        (folder / "results.json").write_text(json.dumps(results))
+    return folder
+
+
+def _one_line_error(capsys, *parts) -> str:
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1, err
+    for part in parts:
+        assert part in err, err
+    return err
+
+
+@pytest.mark.parametrize("classes", [[-1, 1], [0, 7]])
+def test_a_tree_json_whose_classes_are_not_the_envs_actions_is_refused(tmp_path, capsys, classes):
+    """Issue 34 item 7: classes [-1, 1] were exported as `return -1  # push right`, and a
+    gymnasium policy of classes [0, 7] returned 7 to CartPole."""
+    data = {**trees.tree_to_json(TWO_ACTIONS), "classes": classes}
+    folder = _tree_folder(tmp_path / "run", data, {"env": "CartPole-v1"})
+    for fmt in ("python", "c", "json"):
+        assert cli.main(["export", str(folder), "--format", fmt]) == 2
+        _one_line_error(capsys, f"{folder / 'tree.json'}: classes", "CartPole-v1", "[0, 2)")
+    assert not list(folder.glob("policy*"))
+    with pytest.raises(GailjaxError, match="classes .* not all actions of CartPole-v1"):
+        gj.to_gymnasium_policy(folder)
+    # an environment gailjax does not know: the actions its names count
+    named = _tree_folder(tmp_path / "named", data, {"env": "mine", "action_names": ["l", "r"]})
+    with pytest.raises(GailjaxError, match="results.json's action_names"):
+        gj.to_gymnasium_policy(named)
+    # the fitted estimator itself
+    labels = np.asarray(classes)[(X4[:, 0] > 0).astype(int)]
+    fitted = trees.fit(X4, labels, max_depth=2)
+    if classes[0] < 0:  # no environment at all: an action is still an index >= 0
+        with pytest.raises(GailjaxError, match=r"classes \[-1, 1\]"):
+            gj.to_gymnasium_policy(fitted)
+        with pytest.raises(GailjaxError, match=r"classes \[-1, 1\]"):
+            export.to_python(fitted)
+        alone = tmp_path / "alone.json"
+        alone.write_text(json.dumps(data))
+        with pytest.raises(GailjaxError, match=r"alone.json: classes \[-1, 1\]"):
+            gj.to_gymnasium_policy(alone)
+
+
+def test_an_export_json_whose_leaf_actions_are_not_its_actions_is_refused(tmp_path, capsys):
+    """Issue 34 item 7: an export JSON with leaf_action 99 became a policy that returned 99."""
+    data = export.to_json(SMALL_TREE, *PLAIN, env_name="mine")
+    data["leaf_action"][0] = 99
+    path = tmp_path / "policy.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(GailjaxError, match=r"policy.json: leaf actions \[0, 1, 2, 99\]"):
+        gj.to_gymnasium_policy(path)
+    with pytest.raises(GailjaxError, match="action_names"):
+        export.tree_arrays_from_json(data, "src")
+    assert cli.main(["export", str(path), "--format", "python", "--out", str(tmp_path / "p.py")])
+    _one_line_error(
+        capsys, f"{path}: leaf actions", "action_names (an action is an integer in [0, 3))"
+    )
+    # where it names an environment gailjax knows, its actions are that environment's
+    data = export.to_json(
+        TWO_ACTIONS, PLAIN[0], ["push left", "push right"], env_name="CartPole-v1"
+    )
+    data["leaf_action"][0] = 2
+    with pytest.raises(GailjaxError, match="src: leaf actions .* not all actions of CartPole-v1"):
+        export.tree_arrays_from_json(data, "src")
+    data = export.to_json(SMALL_TREE, *PLAIN, env_name="CartPole-v1")  # 3 actions
+    with pytest.raises(GailjaxError, match="src: action_names: 3 names given but CartPole-v1"):
+        export.tree_arrays_from_json(data, "src")
+
+
+@pytest.mark.parametrize(
+    "field, value, why",
+    [
+        ("feature_names", 5, "expected a list of names .strings., got int"),
+        ("feature_names", "abcd", "expected a list of names .strings., got str 'abcd'"),
+        ("action_names", "lmr", "expected a list of names .strings., got str 'lmr'"),
+        ("action_names", ["l", 2, "r"], "names .strings., found int '2' in it"),
+        ("env", ["CartPole-v1"], "env must be a name"),
+    ],
+)
+def test_names_in_a_results_json_are_lists_of_strings(tmp_path, capsys, field, value, why):
+    """Issue 34 item 9: `feature_names: 5` was a TypeError traceback, and "abcd" was split
+    into four feature names, one a letter."""
+    folder = _results_folder(tmp_path / "run", "mine", *PLAIN)
+    results = json.loads((folder / "results.json").read_text())
+    (folder / "results.json").write_text(json.dumps({**results, field: value}))
+    assert cli.main(["export", str(folder)]) == 2
+    err = _one_line_error(capsys, f"{folder / 'results.json'}: {field}")
+    assert re.search(why, err), err
+    with pytest.raises(GailjaxError, match=why):
+        gj.to_gymnasium_policy(folder)
+    if field != "env":
+        with pytest.raises(GailjaxError, match=f"^{field}: expected a list of names"):
+            export.to_python(SMALL_TREE, **{field: value})

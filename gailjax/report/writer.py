@@ -134,6 +134,7 @@ def _check_inputs(tree, env, evaluated) -> None:
         raise GailjaxError(
             f"tree: fitted on {tree.n_features_in_} features, {env.name} has {env.obs_dim}"
         )
+    env.action_space.check_tree(tree, env.name)  # its actions are the environment's
 
 
 def _numbers(arrays, leaf_list, env, evaluated) -> dict:
