@@ -31,7 +31,7 @@ import numpy as np
 
 from gailjax import spaces, trees
 from gailjax.errors import GailjaxError, GailjaxFileNotFoundError, GailjaxTypeError
-from gailjax.files import read_json, write_atomic
+from gailjax.files import json_array, json_int, read_json, shown, write_atomic
 from gailjax.settings import ALL_ENV_NAMES
 from gailjax.settings import EXPORT_FORMATS as FORMATS
 
@@ -73,14 +73,13 @@ def _name_list(names, what: str) -> list[str] | None:
         return None
     if isinstance(names, (str, bytes)) or not isinstance(names, Sequence):
         raise GailjaxTypeError(
-            f"{what}: expected a list of names (strings), got {type(names).__name__} "
-            f"{str(names)[:40]!r}"
+            f"{what}: expected a list of names (strings), got {type(names).__name__} {shown(names)}"
         )
     if not all(isinstance(n, str) for n in names):
         bad = next(n for n in names if not isinstance(n, str))
         raise GailjaxTypeError(
             f"{what}: expected a list of names (strings), found {type(bad).__name__} "
-            f"{str(bad)[:40]!r} in it"
+            f"{shown(bad)} in it"
         )
     return list(names)
 
@@ -430,17 +429,25 @@ def tree_arrays_from_json(data, source: str = "tree") -> trees.TreeArrays:
 
     if not isinstance(data, dict) or data.get("format") != EXPORT_FORMAT:
         raise bad(f"expected format {EXPORT_FORMAT!r}")
+    fields = ("max_depth", "n_features", "feature", "is_split", "threshold", "leaf_action")
+    missing = [name for name in fields if name not in data]
+    if missing:
+        raise bad(f"missing or malformed field: {missing} missing")
     try:
-        depth = trees.check_depth(data["max_depth"])
-        n_features = int(data["n_features"])
-        feature = np.asarray(data["feature"], np.int64)
-        is_split = np.asarray(data["is_split"])
-        raw = list(data["threshold"])
-        filler = [t is None for t in raw]
-        threshold64 = np.asarray([np.inf if t is None else t for t in raw], np.float64)
-        leaf_action = np.asarray(data["leaf_action"], np.int64)
-    except (KeyError, TypeError, ValueError) as err:
-        raise bad(f"missing or malformed field: {err}") from err
+        depth = trees.check_depth(json_int(data["max_depth"], "max_depth", bad))
+    except GailjaxError as err:
+        raise bad(str(err)) from None
+    n_features = json_int(data["n_features"], "n_features", bad)
+    feature = json_array(data["feature"], 1, "iu", "feature", bad).astype(np.int64)
+    is_split = json_array(data["is_split"], 1, "b", "is_split", bad)
+    raw = data["threshold"]
+    if not isinstance(raw, list) or not all(
+        t is None or (isinstance(t, (int, float)) and not isinstance(t, bool)) for t in raw
+    ):
+        raise bad("threshold: expected a list of numbers and nulls (filler)")
+    filler = [t is None for t in raw]
+    threshold64 = np.asarray([np.inf if t is None else t for t in raw], np.float64)
+    leaf_action = json_array(data["leaf_action"], 1, "iu", "leaf_action", bad).astype(np.int64)
     n_splits = 2**depth - 1
     if (
         feature.shape != (n_splits,)

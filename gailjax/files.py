@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import json
 import os
+import reprlib
 from pathlib import Path
+
+import numpy as np
 
 from gailjax.errors import GailjaxError, GailjaxFileNotFoundError
 
@@ -31,6 +34,10 @@ def read_json(path: Path, what: str = "file"):
         return json.loads(path.read_bytes())
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise GailjaxError(f"{what}: {path} is not valid JSON ({err})") from err
+    except RecursionError:  # arrays or objects nested deeper than Python's stack
+        raise GailjaxError(
+            f"{what}: {path} is nested too deeply to read (a damaged or crafted file)"
+        ) from None
     except OSError as err:
         raise GailjaxError(f"{what}: cannot read {path} ({err.strerror})") from err
 
@@ -75,3 +82,48 @@ def prepare_output_file(path: Path, flag: str = "--out") -> Path:
     if path.is_dir():
         raise GailjaxError(f"{flag}: {path} is a folder; give the name of a file to write")
     return path
+
+
+def shown(value) -> str:
+    """A value read from a file, shortened for an error message (however long or deep)."""
+    return reprlib.repr(value)
+
+
+def json_int(value, what: str, bad) -> int:
+    """A JSON integer (not a bool, a float or a string); ``bad(why)`` makes the error."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise bad(f"{what}: expected an integer, got {type(value).__name__} {shown(value)}")
+    return value
+
+
+def json_array(value, ndim: int, kinds: str, what: str, bad) -> np.ndarray:
+    """A JSON list (of lists, ``ndim`` deep) of numbers of the numpy ``kinds`` ("iu": integers,
+    "iuf": any number, "b": booleans); anything else (strings, nulls, ragged lists) is
+    refused, ``bad(why)`` making the error."""
+    if not isinstance(value, list):
+        raise bad(f"{what}: expected a list, got {type(value).__name__} {shown(value)}")
+    try:
+        array = np.asarray(value)
+    except (ValueError, OverflowError) as err:  # ragged, or a number numpy cannot hold
+        raise bad(f"{what}: not a regular array of numbers ({err})") from None
+    if array.ndim != ndim or array.dtype.kind not in kinds or (array.size == 0 and ndim > 1):
+        expected = _KIND_WORDS.get(kinds, "numbers")
+        shape = "a list of lists" if ndim == 2 else "a list"
+        if array.ndim != ndim:
+            found = f"a {array.ndim}-d array"
+        elif array.size == 0:
+            found = "an empty list"
+        else:
+            found = _KIND_WORDS.get(array.dtype.kind, f"{array.dtype} values")
+        raise bad(f"{what}: expected {shape} of {expected}, got {found}")
+    return array
+
+
+_KIND_WORDS = {
+    "iu": "integers",
+    "iuf": "numbers",
+    "b": "booleans (true, false)",
+    "f": "fractional numbers",
+    "U": "strings",
+    "O": "nulls, mixed values or numbers too large",
+}

@@ -33,8 +33,9 @@ from flax import struct
 from sklearn.tree import DecisionTreeClassifier, DecisionTreeRegressor
 
 from gailjax import spaces
-from gailjax.checks import check_depth, check_states
+from gailjax.checks import MAX_DEPTH, check_depth, check_states
 from gailjax.errors import GailjaxError, GailjaxTypeError
+from gailjax.files import json_array, json_int
 from gailjax.policies import Policy
 from gailjax.settings import PAPER_CCP_ALPHA as PAPER_CCP_ALPHA
 from gailjax.settings import SPLITS
@@ -662,28 +663,44 @@ def tree_from_json(data, source: str = "tree") -> DecisionTreeClassifier | Decis
     regressor = data.get("kind", "classifier") == "regressor"
     if data.get("kind", "classifier") not in KINDS:
         raise bad(f"kind: expected one of {KINDS}")
-    try:
-        n_features = int(data["n_features"])
-        if regressor:  # one "class" per output: the shape of a regressor's values
-            classes = np.arange(int(data["n_outputs"]), dtype=np.int64)
-        else:
-            classes = np.asarray(data["classes"], dtype=np.int64)
-        node_lists = data["nodes"]
-        values = np.asarray(data["values"], dtype=np.float64)
-        params = dict(data["params"])
-        max_depth = int(data["max_depth"])
-    except (KeyError, TypeError, ValueError) as err:
-        raise bad(f"missing or malformed field: {err}") from err
-    n_nodes = len(node_lists.get("left_child", []))
+    missing = [k for k in ("n_features", "nodes", "values", "params", "max_depth") if k not in data]
+    missing += [k for k in (["n_outputs"] if regressor else ["classes"]) if k not in data]
+    if missing:
+        raise bad(f"missing or malformed field: {missing} missing")
+    n_features = json_int(data["n_features"], "n_features", bad)
+    max_depth = json_int(data["max_depth"], "max_depth", bad)
+    values = json_array(data["values"], 2, "iuf", "values", bad).astype(np.float64)
+    if regressor:  # one "class" per output: the shape of a regressor's values
+        n_outputs = json_int(data["n_outputs"], "n_outputs", bad)
+        if values.shape[1:] != (n_outputs,):
+            raise bad(f"values: expected {n_outputs} values (n_outputs) a node")
+        classes = np.arange(n_outputs, dtype=np.int64)
+    else:
+        classes = json_array(data["classes"], 1, "iu", "classes", bad).astype(np.int64)
+        if np.any(np.diff(classes) <= 0):
+            raise bad("classes: expected increasing integers (each class once)")
+    node_lists, params = data["nodes"], data["params"]
+    if not isinstance(node_lists, dict):
+        raise bad(f"nodes: expected a table of node fields, got {type(node_lists).__name__}")
+    if not isinstance(params, dict):
+        raise bad(f"params: expected a table of parameters, got {type(params).__name__}")
+    n_nodes = len(json_array(node_lists.get("left_child"), 1, "iu", "nodes.left_child", bad))
     if n_features < 1 or classes.ndim != 1 or classes.size < 1 or n_nodes < 1:
         raise bad("needs >= 1 feature, >= 1 class and >= 1 node")
     if values.shape != (n_nodes, classes.size) or not np.all(np.isfinite(values)):
         raise bad(f"values: expected {n_nodes} x {classes.size} finite numbers")
     nodes = np.zeros(n_nodes, dtype=NODE_DTYPE)
     for name in NODE_DTYPE.names:
-        if name not in node_lists or len(node_lists[name]) != n_nodes:
+        if name not in node_lists:
             raise bad(f"nodes.{name}: expected {n_nodes} entries")
-        nodes[name] = np.asarray(node_lists[name])
+        kinds = "iu" if NODE_DTYPE[name].kind in "iu" else "iuf"
+        column = json_array(node_lists[name], 1, kinds, f"nodes.{name}", bad)
+        if column.shape != (n_nodes,):
+            raise bad(f"nodes.{name}: expected {n_nodes} entries")
+        with np.errstate(over="ignore", invalid="ignore"):
+            if not np.array_equal(column.astype(NODE_DTYPE[name]), column):  # fits its field
+                raise bad(f"nodes.{name}: a value out of range")
+        nodes[name] = column
     left, right, feature = nodes["left_child"], nodes["right_child"], nodes["feature"]
     leaf = left == -1
     index = np.arange(n_nodes)
@@ -695,6 +712,20 @@ def tree_from_json(data, source: str = "tree") -> DecisionTreeClassifier | Decis
         and np.all(np.isfinite(nodes["threshold"][~leaf]))
     ):
         raise bad("nodes: children, features or thresholds out of range")
+    # a tree: every node but the root is the child of exactly one split
+    parents = np.bincount(np.concatenate([left[~leaf], right[~leaf]]), minlength=n_nodes)
+    if parents[0] != 0 or np.any(parents[1:] != 1):
+        raise bad("nodes: not a tree (a node with no parent or with two)")
+    depth = _node_depth(left, right, leaf)
+    if max_depth != depth:
+        raise bad(f"max_depth: {max_depth}, but its nodes make a tree of depth {depth}")
+    if depth > MAX_DEPTH:
+        raise bad(f"the tree is {depth} deep; gailjax reads trees of depth <= {MAX_DEPTH}")
+    wanted = params.get("max_depth")
+    if wanted is not None and (
+        isinstance(wanted, bool) or not isinstance(wanted, int) or wanted < max(depth, 1)
+    ):
+        raise bad(f"params.max_depth: {wanted!r}, but the tree is {depth} deep")
     estimator = DecisionTreeRegressor() if regressor else DecisionTreeClassifier()
     try:
         estimator.set_params(**params)
@@ -732,6 +763,17 @@ def tree_from_json(data, source: str = "tree") -> DecisionTreeClassifier | Decis
     estimator.n_classes_ = int(classes.size)
     estimator.max_features_ = n_features
     return _oblique_from_json(estimator, data, bad)
+
+
+def _node_depth(left: np.ndarray, right: np.ndarray, leaf: np.ndarray) -> int:
+    """The depth of the tree the (checked) child arrays make: its deepest leaf's level."""
+    level, depth = np.array([0]), 0
+    while True:
+        splits = level[~leaf[level]]
+        if splits.size == 0:
+            return depth
+        level = np.concatenate([left[splits], right[splits]])
+        depth += 1
 
 
 # --- a tree's parameters: where each scikit-learn node sits in the heap, and writing back ---------
@@ -1123,11 +1165,14 @@ def _oblique_from_json(estimator, data: dict, bad):
         return estimator
     try:
         p = data["projection"]
-        n_raw = int(p["n_features"])
-        feature = np.asarray(p["feature"], np.int32)
-        weight = np.asarray(p["weight"], np.float32)
-    except (KeyError, TypeError, ValueError) as err:
+        n_raw = json_int(p["n_features"], "projection.n_features", bad)
+        feature = json_array(p["feature"], 2, "iu", "projection.feature", bad)
+        weight = json_array(p["weight"], 2, "iuf", "projection.weight", bad).astype(np.float32)
+    except (KeyError, TypeError) as err:
         raise bad(f"projection: {err}") from err
+    if np.any(feature < 0) or np.any(feature >= n_raw):
+        raise bad("projection: features, weights or their count out of range")
+    feature = feature.astype(np.int32)
     if (
         feature.ndim != 2
         or feature.shape != weight.shape

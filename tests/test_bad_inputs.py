@@ -758,3 +758,86 @@ def test_api_readers_refuse_a_tree_whose_classes_are_not_the_envs_actions(monkey
         pendulum.action_space.check_tree_arrays(
             arrays.replace(leaf_action=arrays.leaf_action * np.nan), pendulum.name
         )
+
+
+# --- issue 34 item 9: a damaged tree file is one line naming it, never a traceback ---------------
+
+DEEP_TREE = trees.fit(X4, (X4[:, 0] > 0).astype(int) + (X4[:, 1] > 0.5), max_depth=3)
+
+
+def _two_parents(d):
+    d["nodes"]["right_child"][0] = d["nodes"]["left_child"][0]
+
+
+TREE_DAMAGE = {
+    "nodes as a list": lambda d: d.update(nodes=[1, 2, 3]),
+    "a node field as an int": lambda d: d["nodes"].update(feature=3),
+    "thresholds as strings": lambda d: d["nodes"].update(
+        threshold=[str(t) for t in d["nodes"]["threshold"]]
+    ),
+    "a threshold as a word": lambda d: d["nodes"]["threshold"].__setitem__(0, "abc"),
+    "a child index as a float": lambda d: d["nodes"]["left_child"].__setitem__(0, 1.5),
+    "max_depth smaller than the tree": lambda d: d.update(max_depth=d["max_depth"] - 1),
+    "params.max_depth smaller than the tree": lambda d: d["params"].update(max_depth=1),
+    "classes as floats": lambda d: d.update(classes=[0.5, 1.5, 2.5]),
+    "classes as strings": lambda d: d.update(classes=["0", "1", "2"]),
+    "n_features as a string": lambda d: d.update(n_features="4"),
+    "params as a list": lambda d: d.update(params=[["max_depth", 3]]),
+    "a node with two parents": _two_parents,
+}
+
+
+@pytest.mark.parametrize("damage", sorted(TREE_DAMAGE))
+def test_a_damaged_tree_json_is_a_one_line_error_naming_it(tmp_path, capsys, damage):
+    """`nodes` as a list, a node field as an int, thresholds as strings and `max_depth`
+    smaller than the tree gave tracebacks (or, for "0.5" strings, a tree read anyway)."""
+    data = json.loads(json.dumps(trees.tree_to_json(DEEP_TREE)))
+    assert data["max_depth"] == 3
+    TREE_DAMAGE[damage](data)
+    with pytest.raises(GailjaxError, match="^x.json: not a gailjax tree file"):
+        trees.tree_from_json(data, source="x.json")
+    folder = tmp_path / "shared"
+    folder.mkdir()
+    (folder / "tree.json").write_text(json.dumps(data))
+    assert cli.main(["export", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert f"{folder / 'tree.json'}: not a gailjax tree file" in err
+    assert len(err.strip().splitlines()) == 1
+    assert not (folder / "policy.py").exists()
+
+
+def test_json_nested_200k_deep_is_a_one_line_error(tmp_path, capsys):
+    """A tree.json (or results.json) nested 200k deep was a RecursionError traceback."""
+    folder = tmp_path / "shared"
+    folder.mkdir()
+    (folder / "tree.json").write_text("[" * 200_000 + "]" * 200_000)
+    assert cli.main(["export", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert f"{folder / 'tree.json'} is nested too deeply to read" in err
+    assert len(err.strip().splitlines()) == 1
+    (folder / "tree.json").write_text(json.dumps(trees.tree_to_json(DEEP_TREE)))
+    (folder / "results.json").write_text('{"env": ' + "[" * 200_000 + "]" * 200_000 + "}")
+    assert cli.main(["export", str(folder)]) == 2
+    assert f"{folder / 'results.json'} is nested too deeply" in capsys.readouterr().err
+    with pytest.raises(GailjaxError, match="results.json is nested too deeply"):
+        gj.to_gymnasium_policy(folder)
+
+
+EXPORT_DAMAGE = {
+    "thresholds as strings": lambda d: d.update(
+        threshold=[None if t is None else str(t) for t in d["threshold"]]
+    ),
+    "features as strings": lambda d: d.update(feature=[str(f) for f in d["feature"]]),
+    "is_split as ints": lambda d: d.update(is_split=[int(s) for s in d["is_split"]]),
+    "leaf actions as floats": lambda d: d.update(leaf_action=[a + 0.5 for a in d["leaf_action"]]),
+    "max_depth as a string": lambda d: d.update(max_depth="3"),
+    "max_depth smaller than the arrays": lambda d: d.update(max_depth=2),
+}
+
+
+@pytest.mark.parametrize("damage", sorted(EXPORT_DAMAGE))
+def test_a_damaged_export_json_is_refused(damage):
+    data = json.loads(json.dumps(export.to_json(DEEP_TREE)))
+    EXPORT_DAMAGE[damage](data)
+    with pytest.raises(GailjaxError, match="^p.json: not a gailjax exported tree"):
+        export.tree_arrays_from_json(data, "p.json")

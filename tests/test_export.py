@@ -529,7 +529,7 @@ def test_an_export_json_whose_leaf_actions_are_not_its_actions_is_refused(tmp_pa
         ("feature_names", 5, "expected a list of names .strings., got int"),
         ("feature_names", "abcd", "expected a list of names .strings., got str 'abcd'"),
         ("action_names", "lmr", "expected a list of names .strings., got str 'lmr'"),
-        ("action_names", ["l", 2, "r"], "names .strings., found int '2' in it"),
+        ("action_names", ["l", 2, "r"], "names .strings., found int 2 in it"),
         ("env", ["CartPole-v1"], "env must be a name"),
     ],
 )
