@@ -226,3 +226,21 @@ def test_rules_md_has_leaf_statistics(report_dir):
     for name in env.action_names:
         if name in trees.rules(extraction.arrays, env.feature_names, env.action_names):
             assert name in rules_md
+
+
+def test_a_deep_tree_is_drawn_as_its_top_levels(tmp_path):
+    """Issue 34 item 9: a depth-15 tree's drawing took a minute, then was "too large"; a tree
+    of more leaves than a row holds is drawn as its top levels, and its title says so."""
+    from gailjax.report import plots
+
+    rng = np.random.default_rng(0)
+    states = rng.normal(size=(4000, 4)).astype(np.float32)
+    deep = trees.fit(states, rng.integers(0, 2, 4000), max_depth=15, ccp_alpha=0.0)
+    assert deep.get_depth() == 15 and deep.get_n_leaves() > 10 * plots.MAX_DRAWN_LEAVES
+    cut = plots.drawn_levels(deep)
+    assert cut is not None and 1 <= cut < 15
+    path = plots.plot_tree_diagram(deep, gj.make("CartPole-v1"), "deep", tmp_path / "tree.png")
+    width = mpimg.imread(path).shape[1]
+    assert width <= plots.MAX_DRAWN_LEAVES * 3.2 * plots.DPI * 1.1  # a row of at most that many
+    small = trees.fit(states, (states[:, 0] > 0).astype(int), max_depth=2)
+    assert plots.drawn_levels(small) is None  # a readable tree is drawn whole, as before

@@ -43,15 +43,50 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
+# the most boxes a row of the tree figure holds (a depth-5 tree's leaves): a larger tree is
+# drawn as its top levels (the rest "(...)"), so the figure stays readable and quick to draw
+MAX_DRAWN_LEAVES = 32
+
+
+def drawn_levels(tree) -> int | None:
+    """How many levels of ``tree`` the figure draws: ``None`` for all of them, else the most
+    whose bottom row (leaves above it, and the "(...)" under each split cut off) holds at most
+    :data:`MAX_DRAWN_LEAVES` boxes."""
+    t = tree.tree_
+    if t.n_leaves <= MAX_DRAWN_LEAVES:
+        return None
+    left, right = t.children_left, t.children_right
+    level, leaves_above, levels = np.array([0]), 0, 0
+    while True:  # levels + 1 levels drawn: boxes = leaves above + leaves here + 2 per split here
+        is_split = left[level] != -1
+        splits = level[is_split]
+        boxes = leaves_above + int((~is_split).sum()) + 2 * splits.size
+        if boxes > MAX_DRAWN_LEAVES:
+            return max(levels - 1, 0)
+        leaves_above += int((~is_split).sum())
+        level = np.concatenate([left[splits], right[splits]])
+        levels += 1
+
+
 def plot_tree_diagram(tree: DecisionTreeClassifier, env: EnvSpec, title: str, path: Path) -> Path:
     """The tree as boxes: each split's condition, samples, and the class (action) it predicts
-    (a regression tree: the action value it predicts)."""
-    n_leaves = tree.get_n_leaves()
-    depth = max(tree.get_depth(), 1)
-    fig, ax = plt.subplots(figsize=(max(7.0, 3.2 * n_leaves), 1.9 * (depth + 1) + 0.8))
+    (a regression tree: the action value it predicts). A tree of more than
+    :data:`MAX_DRAWN_LEAVES` leaves is drawn as its top levels (:func:`drawn_levels`), and the
+    title says so; its every rule is in rules.md."""
+    cut = drawn_levels(tree)
+    if cut is None:
+        width, depth = tree.get_n_leaves(), max(tree.get_depth(), 1)
+    else:
+        width, depth = MAX_DRAWN_LEAVES, cut + 1  # the "(...)" row below the last level
+        title = (
+            f"{title}: its top {cut + 1} levels (of {tree.get_depth() + 1}; the whole tree "
+            "is in rules.md)"
+        )
+    fig, ax = plt.subplots(figsize=(max(7.0, 3.2 * width), 1.9 * (depth + 1) + 0.8))
     if not isinstance(tree, DecisionTreeClassifier):  # a regressor: value = the action
         plot_tree(
             tree,
+            max_depth=cut,
             feature_names=list(env.feature_names),
             filled=True,
             rounded=True,
@@ -75,6 +110,7 @@ def plot_tree_diagram(tree: DecisionTreeClassifier, env: EnvSpec, title: str, pa
         tree = inner
     plot_tree(
         tree,
+        max_depth=cut,
         feature_names=names,
         class_names=class_names,
         filled=True,
