@@ -71,7 +71,7 @@ def _name_list(names, what: str) -> list[str] | None:
     its letters, and anything else is refused (``what`` names the argument or file)."""
     if names is None:
         return None
-    if isinstance(names, (str, bytes)) or not isinstance(names, Sequence):
+    if isinstance(names, (str, bytes)) or not isinstance(names, (Sequence, np.ndarray)):
         raise GailjaxTypeError(
             f"{what}: expected a list of names (strings), got {type(names).__name__} {shown(names)}"
         )
