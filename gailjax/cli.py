@@ -144,7 +144,8 @@ def _add_extract(sub, compiling) -> None:
         action="store_true",
         help="then refine the tree's thresholds for return (gailjax.refine: an evolution "
         "strategy on training episodes, chosen on selection episodes); prints reward and "
-        "fidelity before and after and writes refined_tree.json and refined_rules.txt",
+        "fidelity before and after; the refined tree is the result (tree.json, rules.txt, the "
+        "report, export), the one before it unrefined_tree.json and unrefined_rules.txt",
     )
     ex.set_defaults(func=cmd_extract)
 
@@ -569,11 +570,16 @@ def cmd_extract(args) -> int:
         tolerance=args.tolerance,
     )
     _print_result(result)
-    extra = {"refinement": _refine(args, result, out)} if args.refine else None
-    job.save(result, out, extra=extra)
+    extra, unrefined = None, None
+    if args.refine:  # what the user asked for is the result: the refined tree
+        unrefined = result
+        refinement, result = _refine(args, result)
+        extra = {"refinement": refinement}
+    job.save(result, out, extra=extra, unrefined=unrefined)
+    also = " (the tree before refinement: unrefined_tree.json, unrefined_rules.txt)"
     print(
-        f"\nwrote {out}/results.json, tree.json, tree.pkl (scikit-learn) and rules.txt in "
-        f"{result.seconds:.1f} s"
+        f"\nwrote {out}/results.json, tree.json, tree.pkl (scikit-learn) and rules.txt"
+        f"{also if unrefined else ''} in {result.seconds:.1f} s"
     )
     if args.report:
         _write_report(
@@ -702,9 +708,12 @@ def _write_report(results: dict, tree, expert, out: Path, evaluated) -> None:
     print(f"wrote the report to {out}/ (open {page})")
 
 
-def _refine(args, result, out: Path) -> dict:
-    """``--refine``: refine the extracted tree, print before/after, write the refined tree."""
-    import json
+def _refine(args, result):
+    """``--refine``: refine the extracted tree and print before/after; returns the
+    refinement's record and the result with the refined tree in place of the extracted one
+    (its tree, arrays and evaluation: what ``tree.json``, ``report``, ``export`` and
+    ``to_gymnasium_policy`` then use)."""
+    import dataclasses
     import time
 
     from gailjax import refinement, trees
@@ -737,8 +746,10 @@ def _refine(args, result, out: Path) -> dict:
             f", tree's states {record.fidelity_own_states:.2%}"
         )
     print(f"refinement chose         {refined.selected}")
-    write_atomic(out / "refined_tree.json", json.dumps(trees.tree_to_json(refined.tree)).encode())
-    write_atomic(out / "refined_rules.txt", (rules + "\n").encode())
+    extraction = dataclasses.replace(extraction, tree=refined.tree, arrays=refined.arrays)
+    as_refined = dataclasses.replace(
+        result, extraction=extraction, evaluated=refined.evaluated, seconds=result.seconds + seconds
+    )
     return {
         "config": refined.config,
         "selected": refined.selected,
@@ -748,7 +759,7 @@ def _refine(args, result, out: Path) -> dict:
         "rules": rules,
         "history": list(refined.history),
         "seconds": seconds,
-    }
+    }, as_refined
 
 
 def _indent(text: str) -> str:

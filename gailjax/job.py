@@ -246,9 +246,13 @@ def default_folder(env: str, found: Algorithm | str, depth: int, seed: int) -> P
     return Path("runs") / f"{env}-{name}-depth{depth}-seed{seed}"
 
 
-def save(result: Result, out: str | Path, extra: dict | None = None) -> list[Path]:
+def save(
+    result: Result, out: str | Path, extra: dict | None = None, unrefined: Result | None = None
+) -> list[Path]:
     """Write the result's folder (each file atomically), with ``extra`` fields added to
-    results.json (e.g. a refinement); returns the files written."""
+    results.json (e.g. a refinement); returns the files written. ``unrefined``: the result
+    before a refinement (``result`` holds the refined tree, which is the folder's tree), kept
+    beside it as ``unrefined_tree.json`` and ``unrefined_rules.txt``."""
     out = prepare_output_folder(Path(out))
     files = {
         "results.json": json.dumps({**result.to_dict(), **(extra or {})}, indent=2).encode(),
@@ -256,6 +260,10 @@ def save(result: Result, out: str | Path, extra: dict | None = None) -> list[Pat
         "tree.pkl": pickle.dumps(result.extraction.tree),
         "rules.txt": (result.rules + "\n").encode(),
     }
+    if unrefined is not None:
+        tree = unrefined.extraction.tree
+        files["unrefined_tree.json"] = json.dumps(trees.tree_to_json(tree)).encode()
+        files["unrefined_rules.txt"] = (unrefined.rules + "\n").encode()
     for name, data in files.items():
         write_atomic(out / name, data)
     return [out / name for name in files]

@@ -227,3 +227,58 @@ def test_extract_expert_errors(tmp_path, capsys):
 def test_extract_gail_bad_option(tmp_path, capsys):
     assert cli.main(["extract", "--algo", "gail", "--epochs", "0", "--out", str(tmp_path)]) == 2
     assert "--epochs: expected an integer >= 1" in capsys.readouterr().err
+
+
+def test_extract_refine_makes_the_refined_tree_the_folders_tree(tmp_path, monkeypatch, capsys):
+    """`--refine` used to write refined_tree.json beside the extracted tree, while tree.json,
+    and so report, export and to_gymnasium_policy, kept the unrefined one (issue 33, item 5).
+    The refinement here is a stand-in (another tree, a marked record): only the folder's
+    bookkeeping is under test, and the extract shares the earlier CLI tests' programs."""
+    import dataclasses
+
+    import gailjax as gj
+    from gailjax import job, refinement, trees
+
+    made = {}
+
+    def stand_in(env, extraction, expert, **kwargs):
+        data = extraction.expert_data
+        other = trees.fit(data.states, data.actions, max_depth=1, ccp_alpha=0.0)
+        evaluated = made["result"].evaluated
+        after = dataclasses.replace(evaluated.record, fidelity_own_states=0.123)
+        made["refined"] = other
+        return refinement.Refined(
+            tree=other,
+            arrays=trees.compile_tree(other),
+            before=evaluated.record,
+            after=after,
+            selected="a stand-in",
+            selection_returns={},
+            history=(),
+            config={},
+            evaluated=evaluated._replace(record=after),
+            action_space=extraction.action_space,
+        )
+
+    real_extract = job.extract
+
+    def remember(*args, **kwargs):
+        made["result"] = real_extract(*args, **kwargs)
+        return made["result"]
+
+    monkeypatch.setattr(job, "extract", remember)
+    monkeypatch.setattr(refinement, "refine", stand_in)
+    out = tmp_path / "run"
+    assert cli.main(["extract", "--n-eval-episodes", "3", "--refine", "--out", str(out)]) == 0
+    assert "unrefined_tree.json" in capsys.readouterr().out
+    results = json.loads((out / "results.json").read_text())
+    assert results["metrics"]["fidelity_own_states"] == 0.123  # the refined tree's record
+    assert results["refinement"]["before"]["fidelity_own_states"] != 0.123
+    tree_json = json.loads((out / "tree.json").read_text())
+    assert tree_json == trees.tree_to_json(made["refined"])
+    unrefined = json.loads((out / "unrefined_tree.json").read_text())
+    assert unrefined == trees.tree_to_json(made["result"].extraction.tree) != tree_json
+    assert (out / "rules.txt").read_text() != (out / "unrefined_rules.txt").read_text()
+    policy = gj.to_gymnasium_policy(out)  # what a user replays is the refined tree
+    states = made["result"].extraction.expert_data.states[:200]
+    np.testing.assert_array_equal([policy(s) for s in states], trees.predict(made["refined"], states))

@@ -197,11 +197,12 @@ def test_cli_extract_refine_prints_and_writes_before_and_after(tmp_path, capsys)
     printed = capsys.readouterr().out
     results = json.loads((out / "results.json").read_text())
     refined = results["refinement"]
-    assert refined["before"] == results["metrics"]  # the same protocol record of the tree
+    assert refined["after"] == results["metrics"]  # the refined tree is the folder's result
     assert refined["after"]["reward"]["n_episodes"] == 20
     assert f"reward {refined['after']['reward']['mean']:.2f}" in printed
     assert "refinement before" in printed and "refinement after" in printed
-    tree = trees.tree_from_json(json.loads((out / "refined_tree.json").read_text()))
+    tree = trees.tree_from_json(json.loads((out / "tree.json").read_text()))
     assert trees.rules(tree, gj.make(ENV).feature_names, gj.make(ENV).action_names) == (
-        (out / "refined_rules.txt").read_text().strip()
-    )
+        (out / "rules.txt").read_text().strip()
+    ) == refined["rules"]
+    assert (out / "unrefined_tree.json").exists() and (out / "unrefined_rules.txt").exists()
