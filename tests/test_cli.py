@@ -281,4 +281,6 @@ def test_extract_refine_makes_the_refined_tree_the_folders_tree(tmp_path, monkey
     assert (out / "rules.txt").read_text() != (out / "unrefined_rules.txt").read_text()
     policy = gj.to_gymnasium_policy(out)  # what a user replays is the refined tree
     states = made["result"].extraction.expert_data.states[:200]
-    np.testing.assert_array_equal([policy(s) for s in states], trees.predict(made["refined"], states))
+    np.testing.assert_array_equal(
+        [policy(s) for s in states], trees.predict(made["refined"], states)
+    )

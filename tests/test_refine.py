@@ -113,7 +113,9 @@ def test_search_and_selection_episodes_are_not_evaluation_or_test_episodes(
     )
 
     def measure_spy(env, expert_, arrays, keys, test_set, n_episodes, tolerance):
-        out = real_measure(env, expert_, arrays, keys, test_set, n_episodes=n_episodes, tolerance=tolerance)
+        out = real_measure(
+            env, expert_, arrays, keys, test_set, n_episodes=n_episodes, tolerance=tolerance
+        )
         starts["evaluation"] |= rows(np.asarray(out[0].obs)[:, :, 0])
         return out
 
@@ -202,7 +204,9 @@ def test_cli_extract_refine_prints_and_writes_before_and_after(tmp_path, capsys)
     assert f"reward {refined['after']['reward']['mean']:.2f}" in printed
     assert "refinement before" in printed and "refinement after" in printed
     tree = trees.tree_from_json(json.loads((out / "tree.json").read_text()))
-    assert trees.rules(tree, gj.make(ENV).feature_names, gj.make(ENV).action_names) == (
-        (out / "rules.txt").read_text().strip()
-    ) == refined["rules"]
+    assert (
+        trees.rules(tree, gj.make(ENV).feature_names, gj.make(ENV).action_names)
+        == ((out / "rules.txt").read_text().strip())
+        == refined["rules"]
+    )
     assert (out / "unrefined_tree.json").exists() and (out / "unrefined_rules.txt").exists()
