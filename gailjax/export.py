@@ -442,7 +442,10 @@ def tree_arrays_from_json(data, source: str = "tree") -> trees.TreeArrays:
     is_split = json_array(data["is_split"], 1, "b", "is_split", bad)
     raw = data["threshold"]
     if not isinstance(raw, list) or not all(
-        t is None or (isinstance(t, (int, float)) and not isinstance(t, bool)) for t in raw
+        t is None
+        or isinstance(t, float)
+        or (isinstance(t, int) and not isinstance(t, bool) and abs(t) < 2**1024)  # a float64
+        for t in raw
     ):
         raise bad("threshold: expected a list of numbers and nulls (filler)")
     filler = [t is None for t in raw]

@@ -32,7 +32,7 @@ def read_json(path: Path, what: str = "file"):
         raise GailjaxFileNotFoundError(f"{what}: {path} not found")
     try:
         return json.loads(path.read_bytes())
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+    except ValueError as err:  # JSONDecodeError, UnicodeDecodeError, an integer of 4300+ digits
         raise GailjaxError(f"{what}: {path} is not valid JSON ({err})") from err
     except RecursionError:  # arrays or objects nested deeper than Python's stack
         raise GailjaxError(

@@ -178,6 +178,11 @@ def fidelity(policy: Policy, states, expert_actions, mask=None, *, n_actions=Non
         )
     # the policy's own space where it has one (an expert's, a tree's), else any int32 index
     space = Discrete(n_actions) if n_actions is not None else _declared_space(policy) or INDEX
+    if space.fidelity_definition != "exact":  # this function is the exact match's
+        raise GailjaxTypeError(
+            f"policy: {policy.name!r} acts in a box of continuous actions; use "
+            "gailjax.metrics.action_agreement (the fidelity within a tolerance)"
+        )
     actions_arr = space.check_labels(actions_arr, "expert_actions")
     if actions_arr.shape != states_arr.shape[:-1]:
         raise GailjaxError(
@@ -224,6 +229,8 @@ def action_agreement_batch(
     ``tolerance`` is the absolute tolerance per action dimension ``[action_dim]`` (the fraction
     times the range); ``mask`` (``[...]``, optional) says which entries count.
     """
+    # a box of the labels' width: the action check and the agreement read its dimension only
+    # (the bounds are in ``tolerance``), so unit bounds stand in for the environment's
     space = Box((0.0,) * expert_actions.shape[-1], (1.0,) * expert_actions.shape[-1])
     return ActionAgreement(
         *agreement_batch(policy, states, expert_actions, mask, space, tolerance, key)
@@ -308,7 +315,7 @@ def fidelity_on_trajectories(policy: Policy, traj: Trajectories, labeller: Polic
 
 
 def _label(labeller: Policy, states: jax.Array) -> jax.Array:
-    space = getattr(labeller, "action_space", None) or INDEX  # a plain policy: indices
+    space = _declared_space(labeller) or INDEX  # a plain policy: indices
     flat = states.reshape(-1, states.shape[-1])
     actions = policy_actions(labeller, flat, jax.random.key(0), space)
     return actions.reshape(*states.shape[:-1], *space.shape)

@@ -580,11 +580,6 @@ def continuous_expert_from_numpy(fn, *, obs_dim, action_low, action_high, critic
     )
 
 
-def is_continuous(policy: Policy) -> bool:
-    """Deprecated: whether ``policy`` is an expert of a box (ask its ``action_space``)."""
-    return isinstance(getattr(policy, "action_space", None), spaces.Box)
-
-
 def check_expert_for_env(expert: Policy, env) -> None:
     """An expert's observation size and action space must match the environment's."""
     if not isinstance(expert, Policy):

@@ -711,3 +711,38 @@ def test_fuzz_mutations_of_real_pickles(edits, vecnormalize):
         _check_record(_check_outcome(lambda d: read_vecnormalize(d, "v"), bytes(data)))
     else:
         _check_state(_check_outcome(_torch_zip_load, bytes(data)))
+
+
+
+@pytest.mark.parametrize(
+    "size, stride",
+    [((1, 4), (2**70, 1)), ((0, 2**62), (1, 1))],
+    ids=["stride of a size-1 dimension", "size beside a 0"],
+)
+def test_a_size_or_stride_that_drops_out_of_the_products_is_still_bounded(size, stride):
+    # both drop out of a tensor's reach and element count, and numpy's as_strided then
+    # overflowed with a traceback
+    storage = safe_pickle._StorageRef("0", "float32")
+    tensor = safe_pickle._PendingTensor(storage, 0, size, stride, "float32")
+    with pytest.raises(GailjaxError, match="size, stride or offset is above"):
+        safe_pickle._check_tensors([tensor], {"0": 16}, "policy.pth")
+
+
+def test_zip_and_json_damage_beyond_bad_zip_is_one_line(tmp_path):
+    # a corrupt deflate stream (zlib.error) and an integer of 5000 digits (a ValueError that is
+    # no JSONDecodeError) escaped as tracebacks
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as archive:
+        archive.writestr("data", b"x" * 4096)
+    raw = bytearray(buffer.getvalue())
+    start = 30 + len("data")  # the member's compressed bytes follow its local header
+    raw[start : start + 16] = b"\xff" * 16
+    with safe_pickle.open_zip(io.BytesIO(bytes(raw)), "m.zip") as archive:
+        with pytest.raises(GailjaxError, match="m.zip: its data entry cannot be read"):
+            safe_pickle.read_member(archive, "data", 1 << 20, "m.zip", "data entry")
+    from gailjax.files import read_json
+
+    path = tmp_path / "results.json"
+    path.write_text("[" + "1" * 5000 + "]")
+    with pytest.raises(GailjaxError, match="is not valid JSON"):
+        read_json(path, "RESULTS_DIR")

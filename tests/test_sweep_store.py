@@ -319,6 +319,23 @@ def test_tables_of_a_row_without_config_is_a_one_line_error_naming_the_line(tmp_
     assert ":1: row 'k' has no metrics 'reward' with ['mean', 'std']" in capsys.readouterr().err
 
 
+def test_tables_refuse_a_row_whose_env_would_name_a_path_or_markup(tmp_path, capsys):
+    # a row's env names a table's file (paper_{env}.md) and fills its cells: a shared runs.jsonl
+    # with "../../x" wrote outside tables/, and "<script>" went into the Markdown
+    from gailjax import cli, protocol
+
+    for env in ("../../outside", "<script>alert(1)</script>", 5):
+        folder = tmp_path / f"case{len(list(tmp_path.iterdir()))}"
+        store = Store(folder)
+        row = {**_row("gail", 1, 0, (False,) * 4, 1.0, 0.5), "protocol": protocol.PROTOCOL_VERSION}
+        row["config"]["env"] = env
+        store.append(row)
+        assert cli.main(["tables", str(folder)]) == 2
+        err = capsys.readouterr().err
+        assert f"{store.path}:1: row {row['key']!r} has no env of ['CartPole-v1'," in err
+        assert not (folder / "tables").exists() and not (tmp_path / "outside.md").exists()
+
+
 def test_ctrl_c_mid_sweep_says_how_many_runs_are_stored_and_exits_130(
     tmp_path, capsys, monkeypatch
 ):

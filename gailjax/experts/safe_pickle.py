@@ -31,6 +31,7 @@ import pickletools
 import reprlib
 import struct
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -166,6 +167,12 @@ def read_file(path: Path, limit: int, source: str, what: str) -> bytes:
     return data
 
 
+# what zipfile raises on a damaged or unsupported archive or member beyond BadZipFile and
+# EOFError (which each caller answers in its own words): a corrupt deflate stream, an encrypted
+# member, an unknown compression method, a bad UTF-8 name
+ZIP_ERRORS = (zlib.error, RuntimeError, NotImplementedError, UnicodeDecodeError)
+
+
 def open_zip(file, source: str) -> zipfile.ZipFile:
     """A zip archive over the binary file ``file``, its central directory checked
     against MAX_ZIP_ENTRIES and MAX_ZIP_DIRECTORY_BYTES before it is read: zipfile builds an
@@ -185,7 +192,10 @@ def open_zip(file, source: str) -> zipfile.ZipFile:
                     f"than {MAX_ZIP_ENTRIES} entries (safe_pickle.MAX_ZIP_ENTRIES) or "
                     f"{MAX_ZIP_DIRECTORY_BYTES} bytes; not a genuine model file"
                 )
-    archive = zipfile.ZipFile(file)
+    try:
+        archive = zipfile.ZipFile(file)
+    except ZIP_ERRORS as err:
+        raise GailjaxError(f"{source}: not a readable zip archive ({err})") from err
     if len(archive.infolist()) > MAX_ZIP_ENTRIES:
         archive.close()
         raise GailjaxError(
@@ -204,7 +214,10 @@ def read_member(archive: zipfile.ZipFile, name: str, limit: int, source: str, wh
             f"{source}: its {what} is {size} bytes, more than the {limit} bytes gailjax reads "
             "of it; not a genuine model file"
         )
-    return archive.read(name)
+    try:
+        return archive.read(name)
+    except ZIP_ERRORS as err:
+        raise GailjaxError(f"{source}: its {what} cannot be read from the zip ({err})") from err
 
 
 def max_policy_bytes() -> int:
@@ -549,6 +562,13 @@ def _check_tensors(tensors, sizes: dict[str, int], source: str) -> None:
                     "(stride 0 or overlapping strides; damaged or crafted file)"
                 )
             reach[key] = max(reach.get(key, 0), (last + 1) * itemsize)
+        # each entry on its own too: a stride of a size-1 dimension, or any size beside a 0,
+        # drops out of the reach and the count above and would reach numpy unbounded
+        if any(s > MAX_TENSOR_BYTES for s in (*t.size, *t.stride, t.offset)):
+            raise GailjaxError(
+                f"{source}: a tensor's size, stride or offset is above {MAX_TENSOR_BYTES} "
+                "(damaged or crafted file)"
+            )
         total += count * itemsize
     used = {t.storage.key for t in tensors}
     stored = sum(sizes[key] for key in used)
@@ -633,7 +653,10 @@ def _read_zip_format(data: bytes, source: str):
                 if member in members:
                     sizes[t.storage.key] = archive.getinfo(member).file_size
             _check_tensors(tensors, sizes, source)
-            storages = {key: archive.read(f"{prefix}data/{key}") for key in sizes}
+            storages = {
+                key: read_member(archive, f"{prefix}data/{key}", size, source, f"storage {key}")
+                for key, size in sizes.items()
+            }
     except (zipfile.BadZipFile, OSError, KeyError, EOFError) as err:
         raise GailjaxError(f"{source}: damaged PyTorch zip file ({err})") from err
     for key, raw in storages.items():

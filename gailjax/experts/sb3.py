@@ -266,7 +266,7 @@ def _read_model_zip(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
         ) from err
     try:
         data = json.loads(data_bytes)
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+    except ValueError as err:  # JSONDecodeError, UnicodeDecodeError, an integer of 4300+ digits
         raise GailjaxError(f"{path}: its 'data' entry is not JSON ({err})") from err
     except RecursionError as err:
         raise GailjaxError(f"{path}: its 'data' entry is not JSON (nested too deep)") from err

@@ -16,7 +16,7 @@ import numpy as np
 from scipy import stats as scipy_stats
 
 from gailjax.errors import GailjaxError
-from gailjax.sweep.grid import OPTION_NAMES
+from gailjax.sweep.grid import ALGORITHMS, ENV_NAMES, OPTION_NAMES
 
 PAPER_COLUMNS = {
     "A": "environment",
@@ -62,6 +62,10 @@ def check_rows(numbered_rows, path) -> list[dict]:
             missing = f"config {[k for k in ROW_CONFIG if k not in config]}"
         elif not isinstance(config["options"], dict) or set(OPTION_NAMES) - set(config["options"]):
             missing = f"config options {list(OPTION_NAMES)}"
+        elif config["env"] not in ENV_NAMES or config["algorithm"] not in ALGORITHMS:
+            # they name the tables' files and fill their cells: only the grid's own values
+            given = repr((config["env"], config["algorithm"]))[:80]
+            missing = f"env of {list(ENV_NAMES)} and algorithm of {list(ALGORITHMS)} ({given})"
         elif not isinstance(metrics, dict):
             missing = "'metrics'"
         else:
