@@ -21,8 +21,6 @@ JAX timings exclude compilation (one warm-up call, then ``--repeats`` timed call
 from __future__ import annotations
 
 import argparse
-import datetime as dt
-import json
 import statistics
 import sys
 import time
@@ -33,6 +31,7 @@ import gymnax
 import jax
 import jax.numpy as jnp
 import numpy as np
+import record  # benchmarks/record.py: results as data
 
 from gailjax import envs as envs_lib
 from gailjax import policies, rollout, trees
@@ -360,12 +359,8 @@ def main(argv=None) -> int:
         "uniform) that the deterministic tree rollout does not; the bare loop has neither."
     )
 
-    result = {
-        "benchmark": SCRIPT_NAME,
-        "timestamp_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-        "argv": sys.argv[1:] if argv is None else list(argv),
+    payload = {
         "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
-        "machine": info,
         "tree": {
             "fit_pairs": n_fit,
             "depth": int(sk_tree.get_depth()),
@@ -383,9 +378,26 @@ def main(argv=None) -> int:
         "raw_gymnax_bare": bare,
         "tree_over_bare_gymnax_padded": tree_over_bare_padded,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {args.out}")
+    table = record.table(
+        f"{ENV_NAME} rollouts of a depth-{sk_tree.get_depth()} tree",
+        ["workload", "valid steps/s", "padded steps/s", "median s", "batch"],
+        [
+            [
+                name,
+                f"{rate:,.0f}",
+                "-" if padded_rate is None else f"{padded_rate:,.0f}",
+                f"{secs:.4f}",
+                size,
+            ]
+            for name, rate, padded_rate, secs, size in rows
+        ],
+        note=(
+            f"The tree rollout is {speedup:,.0f}x the classic stack (target >= "
+            f"{args.target:,.0f}x) and {tree_over_bare_padded:.2f}x the bare gymnax loop's "
+            "padded steps/s."
+        ),
+    )
+    record.save(args.out, SCRIPT_NAME, payload, [table], argv)
     return 0
 
 

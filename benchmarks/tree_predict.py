@@ -23,8 +23,6 @@ measurement script: the speed-ups are printed and recorded, not asserted.
 from __future__ import annotations
 
 import argparse
-import datetime as dt
-import json
 import statistics
 import sys
 import time
@@ -33,6 +31,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+import record  # benchmarks/record.py: results as data
 
 from gailjax import trees
 from gailjax.provenance import machine_info
@@ -221,13 +220,9 @@ def main(argv=None) -> int:
 
     walks = compare_walks(args.walks, args.repeats, args.seed)
 
-    result = {
+    payload = {
         "walks": walks,
-        "benchmark": SCRIPT_NAME,
-        "timestamp_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-        "argv": sys.argv[1:] if argv is None else list(argv),
         "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
-        "machine": info,
         "tree": {
             "depth": int(sk_tree.get_depth()),
             "n_leaves": int(sk_tree.get_n_leaves()),
@@ -248,9 +243,45 @@ def main(argv=None) -> int:
         "target_met_public": speedup_public >= args.target,
         "target_met_device": speedup_device >= args.target,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {args.out}")
+    tables = [
+        record.table(
+            f"Predicting {args.n:,} float32 states ({args.data} data, a depth-"
+            f"{sk_tree.get_depth()} tree of {sk_tree.get_n_leaves()} leaves; outputs identical: "
+            f"{identical})",
+            ["method", "median ms", "M states/s", "vs sklearn"],
+            [
+                [
+                    name,
+                    f"{1e3 * t['median_seconds']:.2f}",
+                    f"{args.n / t['median_seconds'] / 1e6:.1f}",
+                    f"{speedup if speedup is not None else 1.0:.1f}x",
+                ]
+                for name, t, speedup in rows
+            ],
+            note=f"Target: >= {args.target:g}x sklearn for the public API and the device path.",
+        )
+    ]
+    shapes = [w for w in walks if "depth" in w]
+    if shapes:
+        tables.append(
+            record.table(
+                "The two walks on 2**20 device-resident states (same leaves in every row)",
+                ["tree", "selection walk ms", "gather walk ms", "faster", "same leaves"],
+                [
+                    [
+                        f"depth {w['depth']} x {w['n_features']} features",
+                        f"{1e3 * w['select_median_seconds']:.1f}",
+                        f"{1e3 * w['gather_median_seconds']:.1f}",
+                        "selection"
+                        if w["select_median_seconds"] < w["gather_median_seconds"]
+                        else "gathers",
+                        str(w["identical"]),
+                    ]
+                    for w in shapes
+                ],
+            )
+        )
+    record.save(args.out, SCRIPT_NAME, payload, tables, argv)
     if not identical:
         print("ERROR: gailjax and sklearn predictions differ", file=sys.stderr)
         return 1
