@@ -1,6 +1,6 @@
 """How good and how faithful a policy is: returns over episodes, and fidelity to an expert.
 
-Fidelity of a policy ``pi`` to an expert on states ``s_1..s_N`` with expert actions ``a_i``:
+Fidelity of a policy ``pi`` to an expert on states ``s_1..s_N`` with expert actions ``a_i``::
 
     fidelity = (1/N) * sum_i [pi(s_i) == a_i]
 
@@ -8,7 +8,7 @@ Fidelity of a policy ``pi`` to an expert on states ``s_1..s_N`` with expert acti
 helper below calls it.
 
 Continuous actions (``a_i`` in a box of range ``R = high - low`` per dimension) have no "same
-action"; fidelity within a tolerance ``tau`` (a fraction of the range, default 10%) is
+action"; fidelity within a tolerance ``tau`` (a fraction of the range, default 10%) is::
 
     fidelity_tau = (1/N) * sum_i [ max_j |pi(s_i)_j - a_ij| / R_j <= tau ]
 
@@ -341,7 +341,7 @@ def trajectory_similarity(expert_traj: Trajectories, tree_traj: Trajectories) ->
     """How far apart the expert's and the tree's visited-state distributions are, per feature.
 
     For each feature ``j``, with ``P_j`` the distribution of ``s[j]`` over the expert's valid steps
-    (``mask`` True) and ``Q_j`` the same over the tree's, the 1-D Wasserstein-1 distance is
+    (``mask`` True) and ``Q_j`` the same over the tree's, the 1-D Wasserstein-1 distance is::
 
         W_j = integral |F_P(x) - F_Q(x)| dx = integral_0^1 |F_P^-1(u) - F_Q^-1(u)| du
 

@@ -1,13 +1,17 @@
-"""The README's promises stay true: two set-up commands, and a Python example that runs."""
+"""The README's promises stay true: two set-up commands, a Python example that runs, and the
+docs' promises table ("Errors and guarantees") names only tests that exist."""
 
 import re
 from pathlib import Path
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+ERRORS = ROOT / "docs" / "errors.md"  # the promises table, moved from the README
+PYTHON_TOUR = ROOT / "docs" / "guide" / "python-api.md"  # the README's long example, moved
 
 
-def _blocks(language):
-    return re.findall(rf"```{language}\n(.*?)```", README.read_text(), flags=re.S)
+def _blocks(language, path=README):
+    return re.findall(rf"```{language}\n(.*?)```", path.read_text(), flags=re.S)
 
 
 def test_exactly_two_setup_commands_and_ci_runs_the_test_one():
@@ -21,15 +25,19 @@ def test_exactly_two_setup_commands_and_ci_runs_the_test_one():
 
 
 def test_every_test_the_promises_table_names_exists():
-    text = README.read_text()
-    table = text[text.index("## Errors and guarantees") : text.index("## Notebooks")]
+    text = ERRORS.read_text()
+    start = text.index("# Errors and guarantees")
+    table = text[start : text.find("\n## ", start) if "\n## " in text[start:] else len(text)]
     named = set(re.findall(r"`(test_[a-z0-9_]+)`", table))
     sources = "".join(p.read_text() for p in (README.parent / "tests").glob("test_*.py"))
     assert len(named) > 30
     assert not sorted(n for n in named if f"def {n}(" not in sources)
 
 
-def test_python_example_runs(tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)  # the example saves into runs/
+def test_python_examples_run(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # the examples save into runs/
     (example,) = _blocks("python")
+    assert len(example.strip().splitlines()) <= 12  # the README's is a short one
     exec(compile(example, str(README), "exec"), {})
+    (tour,) = _blocks("python", PYTHON_TOUR)
+    exec(compile(tour, str(PYTHON_TOUR), "exec"), {})
