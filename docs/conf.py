@@ -1,12 +1,14 @@
 """Sphinx configuration of the gailjax docs: ``python -m sphinx -W --keep-going -b html docs
 docs/_build/html`` (``pip install -e ".[docs]"`` first)."""
 
+import os
 import shutil
 import sys
 from pathlib import Path
 
 DOCS = Path(__file__).resolve().parent
 ROOT = DOCS.parent
+os.environ.setdefault("JAX_PLATFORMS", "cpu")  # autodoc imports JAX: no accelerator probing
 sys.path.insert(0, str(ROOT))  # the gailjax beside these docs, installed or not
 
 import gailjax  # noqa: E402

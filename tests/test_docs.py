@@ -9,7 +9,9 @@ import gailjax
 
 ROOT = Path(__file__).resolve().parents[1]
 API = ROOT / "docs" / "api"
-DIRECTIVE = re.compile(r"^\.\. (?:auto|py:)?(?:function|class|data|module)::\s+gailjax\.(\w+)\s*$", re.M)
+DIRECTIVE = re.compile(
+    r"^\.\. (?:auto|py:)?(?:function|class|data|module)::\s+gailjax\.(\w+)\s*$", re.M
+)
 
 
 def test_every_public_name_has_an_api_entry():
