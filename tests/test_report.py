@@ -94,9 +94,12 @@ def test_every_number_in_report_md_is_in_metrics_json(report_dir):
         _table_rows(md, "Leaves on the expert's states"), numbers["leaves"], strict=True
     ):
         assert int(row[0]) == stats["leaf"] and int(row[3]) == stats["n_states"]
-        assert float(row[4]) == stats["share"]
+        # shares as a person reads them (one decimal of a percent); exact in metrics.json
+        assert row[4] == f"{100 * stats['share']:.1f}%"
         assert (
-            row[5] == "n/a" if stats["agreement"] is None else float(row[5]) == stats["agreement"]
+            row[5] == "n/a"
+            if stats["agreement"] is None
+            else row[5] == f"{100 * stats['agreement']:.1f}%"
         )
     # the rules' thresholds are the tree's, the config is shown as given
     assert trees.rules(extraction.arrays, env.feature_names, env.action_names).splitlines()[0] in md
@@ -296,3 +299,18 @@ def test_a_deep_tree_is_drawn_as_its_top_levels(tmp_path):
     assert width <= plots.MAX_DRAWN_LEAVES * 3.2 * plots.DPI * 1.1  # a row of at most that many
     small = trees.fit(states, (states[:, 0] > 0).astype(int), max_depth=2)
     assert plots.drawn_levels(small) is None  # a readable tree is drawn whole, as before
+
+
+def test_the_report_leads_with_the_headline_numbers(report_dir):
+    out, page, _, _, extraction = report_dir
+    numbers = json.loads((out / "metrics.json").read_text())
+    md = (out / "report.md").read_text()
+    headings = re.findall(r"^## (.+)$", md, flags=re.M)
+    assert headings[0] == "At a glance"
+    assert headings.index("Results") > headings.index("Tree")  # the exact numbers come later
+    glance = md.split("## At a glance\n", 1)[1].split("\n## ", 1)[0]
+    assert f"{100 * numbers['fidelity_expert_states']:.1f}% of the expert's states" in glance
+    assert f"{100 * numbers['fidelity_own_states']:.1f}% of its own" in glance
+    assert f"{numbers['reward']['mean']:.1f} ± {numbers['reward']['std']:.1f}" in glance
+    assert f"{extraction.arrays.n_leaves} leaves, depth <= 2" in glance
+    assert page.read_text().count('<div class="card">') == 4

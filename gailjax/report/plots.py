@@ -82,7 +82,11 @@ def plot_tree_diagram(tree: DecisionTreeClassifier, env: EnvSpec, title: str, pa
             f"{title}: its top {cut + 1} levels (of {tree.get_depth() + 1}; the whole tree "
             "is in rules.md)"
         )
-    fig, ax = plt.subplots(figsize=(max(7.0, 3.2 * width), 1.9 * (depth + 1) + 0.8))
+    # a box is as wide as its value list: one share per action (a classifier's), so a leaf's
+    # room grows with the actions, and neighbouring leaves' boxes do not overlap
+    values = len(tree.classes_) if isinstance(tree, DecisionTreeClassifier) else 1
+    per_leaf = 2.0 + 0.7 * max(values, 2)
+    fig, ax = plt.subplots(figsize=(max(7.0, per_leaf * width), 1.9 * (depth + 1) + 0.8))
     if not isinstance(tree, DecisionTreeClassifier):  # a regressor: value = the action
         drawn, names = trees.drawable(tree, env.feature_names)  # oblique: the sums, named
         plot_tree(

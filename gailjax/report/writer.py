@@ -262,11 +262,48 @@ def _leaf_rows(leaf_list, numbers: dict, env) -> list[tuple[str, ...]]:
                 rule,
                 action_text(env, leaf.action),
                 show(stats["n_states"]),
-                show(stats["share"]),
-                show(stats["agreement"]),
+                percent(stats["share"]),
+                percent(stats["agreement"]),
             )
         )
     return rows
+
+
+def percent(fraction) -> str:
+    """A fraction as a person reads it: ``0.373418`` -> ``37.3%`` (``n/a`` for None); the
+    exact value is in metrics.json."""
+    return "n/a" if fraction is None else f"{100 * fraction:.1f}%"
+
+
+def _glance(numbers: dict, env, depth) -> list[tuple[str, str]]:
+    """The headline numbers, first: how good, how faithful, how big (exact values in the
+    Results table below and in metrics.json)."""
+    reward, expert = numbers["reward"], numbers["expert_reward"]
+    n = numbers["n_episodes"]
+    own = numbers["fidelity_own_states"]
+    fidelity = f"{percent(numbers['fidelity_expert_states'])} of the expert's states"
+    if own is not None:
+        fidelity += f", {percent(own)} of its own"
+    within = numbers.get("fidelity_tolerance")
+    if within is not None:
+        fidelity += f" (within {percent(within)} of the action range)"
+    size = f"{numbers['n_leaves']} leaves"
+    if depth is not None:
+        size += f", depth <= {depth}"
+    return [
+        (
+            "reward",
+            f"{reward['mean']:.1f} ± {reward['std']:.1f} (the expert: {expert['mean']:.1f})"
+            f" over {n} episodes",
+        ),
+        ("picks the expert's action on", fidelity),
+        ("size", size),
+        (
+            "visits the expert's states",
+            f"Wasserstein-1 {numbers['trajectory_similarity']:.3g} "
+            "on average over features (0: the same)",
+        ),
+    ]
 
 
 LEAF_HEADER = (
@@ -275,7 +312,7 @@ LEAF_HEADER = (
     "tree's action",
     "expert states",
     "share of expert states",
-    "expert agrees (fraction)",
+    "expert agrees",
 )
 
 
@@ -296,8 +333,7 @@ def _rules_markdown(title, rules_text, leaf_list, numbers, env) -> str:
         agree = (
             "no expert state reaches it"
             if stats["agreement"] is None
-            else env.action_space.agreement_phrase
-            + f" in a fraction {show(stats['agreement'])} of them"
+            else env.action_space.agreement_phrase + f" in {percent(stats['agreement'])} of them"
         )
         action = markdown_text(action_text(env, leaf.action))
         lines.append(
@@ -320,12 +356,7 @@ def _sections(title, settings, rules_text, leaf_list, numbers, env) -> list[tupl
     """(kind, heading, payload) triples shared by the Markdown and HTML renderers."""
     return [
         ("title", f"Insight report: {title}", None),
-        (
-            "table",
-            "Configuration",
-            (("setting", "value"), [(k, _setting(v)) for k, v in settings.items()]),
-        ),
-        ("table", "Results", (("measure", "value"), _numbers_rows(numbers, env))),
+        ("glance", "At a glance", _glance(numbers, env, settings.get("depth"))),
         ("code", "Rules", rules_text),
         (
             "table",
@@ -335,6 +366,12 @@ def _sections(title, settings, rules_text, leaf_list, numbers, env) -> list[tupl
         ("image", "Tree", "tree.png"),
         ("image", "States and actions", "state_action.png"),
         ("image", "Expert and tree trajectories", "trajectories.png"),
+        ("table", "Results", (("measure", "value"), _numbers_rows(numbers, env))),
+        (
+            "table",
+            "Configuration",
+            (("setting", "value"), [(k, _setting(v)) for k, v in settings.items()]),
+        ),
         (
             "text",
             "How these are measured",
@@ -404,6 +441,8 @@ def _render_markdown(sections) -> str:
         out += [f"## {heading}", ""]
         if kind == "table":
             out += [_md_table(*payload), ""]
+        elif kind == "glance":
+            out += [f"- **{markdown_text(k)}**: {markdown_text(v)}" for k, v in payload] + [""]
         elif kind == "code":
             out += [*_code_block(payload), ""]
         elif kind == "image":
@@ -422,6 +461,11 @@ th { background: #f3f3f3; }
 td.num { text-align: right; font-variant-numeric: tabular-nums; }
 pre { background: #f7f7f7; padding: 1em; overflow-x: auto; }
 img { max-width: 100%; border: 1px solid #eee; }
+.glance { display: grid; grid-template-columns: repeat(auto-fit, minmax(16em, 1fr)); gap: 0.8em;
+          margin: 0.5em 0 1.5em; }
+.card { border: 1px solid #ddd; border-radius: 6px; padding: 0.7em 1em; background: #fafafa; }
+.card .label { color: #666; font-size: 0.9em; }
+.card .value { font-size: 1.15em; margin-top: 0.2em; }
 """
 
 
@@ -446,6 +490,13 @@ def _render_html(sections, image_dir: Path) -> str:
                 )
                 body.append(f"<tr>{cells}</tr>")
             body.append("</tbody></table>")
+        elif kind == "glance":
+            cards = "".join(
+                f'<div class="card"><div class="label">{e(k)}</div>'
+                f'<div class="value">{e(v)}</div></div>'
+                for k, v in payload
+            )
+            body.append(f'<div class="glance">{cards}</div>')
         elif kind == "code":
             body.append(f"<pre>{e(payload)}</pre>")
         elif kind == "image":
