@@ -329,9 +329,9 @@ def _add_export(sub) -> None:
 
 
 def cmd_export(args) -> int:
-    from gailjax import export
+    from gailjax import commands
 
-    return export.cmd_export(args)
+    return commands.export_tree(args)
 
 
 def _add_envs(sub) -> None:

@@ -11,31 +11,31 @@ scikit-learn, see :mod:`gailjax.trees`): a sample goes left iff ``float32(x[f]) 
   float64), ``T = m`` if ``m`` rounds (half to even) to ``t32``, else the float64 just below
   ``m``. Then ``x <= T`` iff ``float32(x) <= t32`` for every float64 ``x`` (+-inf and values
   beyond float32 range included), with no float32 arithmetic and no numpy.
-- JSON holds the heap arrays (thresholds as the float32 values, which JSON numbers carry
-  exactly), names and a nested readable copy; :func:`tree_arrays_from_json` reads it back
-  bit for bit.
+- JSON is the one tree file format (:mod:`gailjax.trees.io`, ``gailjax.tree/2``, the format of
+  an extract's tree.json): the estimator's state, the heap arrays (thresholds as the float32
+  values, which JSON numbers carry exactly), names and a nested readable copy;
+  :func:`tree_arrays_from_json` reads the arrays back bit for bit.
 
-``gailjax export RESULTS_DIR --format python|c|json`` writes them from an extract's tree.json.
+All read the tree from the same nested reading of the heap (:func:`gailjax.trees.walk`).
+``gailjax export RESULTS_DIR --format python|c|json`` (:mod:`gailjax.commands`) writes them
+from an extract's tree.json.
 """
 
 from __future__ import annotations
 
-import json
 import keyword
 import string
 from collections.abc import Sequence
 from pathlib import Path
 
-import jax.numpy as jnp
 import numpy as np
 
 from gailjax import spaces, trees
 from gailjax.errors import GailjaxError, GailjaxFileNotFoundError, GailjaxTypeError
-from gailjax.files import json_array, json_int, read_json, shown, write_atomic
+from gailjax.files import read_json, shown
 from gailjax.settings import ALL_ENV_NAMES
-from gailjax.settings import EXPORT_FORMATS as FORMATS
 
-EXPORT_FORMAT = "gailjax.tree-arrays/1"
+EXPORT_FORMAT = trees.TREE_FORMAT  # what --format json writes: the one tree file format
 
 
 # what a classifier checked without its environment must act in: integer actions >= 0
@@ -107,22 +107,6 @@ def _names(arrays: trees.TreeArrays, feature_names, action_names):
     return [str(f) for f in features], [str(a) for a in actions]
 
 
-def _walk(arrays: trees.TreeArrays):
-    """The tree without its filler, nested: ``("split", f, t32, left, right)`` /
-    ``("leaf", a)``; read from :func:`gailjax.trees.walk`, the one reading of the heap."""
-    steps = trees.walk(arrays)
-
-    def parse(i: int):
-        step = steps[i]
-        if step.kind == "leaf":
-            return ("leaf", step.action), i + 1
-        left, j = parse(i + 1)  # steps[j] is this split's "else"
-        right, k = parse(j + 1)
-        return ("split", step.feature, np.float32(step.threshold), left, right), k
-
-    return parse(0)[0]
-
-
 def python_threshold(t32) -> float:
     """The largest float64 ``T`` with ``float32(T) <= t32``: for every float64 ``x``,
     ``x <= T`` iff ``float32(x) <= t32`` (round to nearest, ties to even)."""
@@ -149,7 +133,7 @@ def _prepared(tree, feature_names, action_names, function_name: str, language: s
     arrays = _arrays(tree)
     features, actions = _names(arrays, feature_names, action_names)
     _check_identifier(function_name, language)
-    return arrays, features, actions, _walk(arrays)
+    return arrays, features, actions, trees.walk(arrays)
 
 
 # Generated code holds names from a results folder, which may be anyone's. A name reaches a
@@ -225,15 +209,15 @@ def to_python(
 
     def emit(node, depth):
         pad = "    " * depth
-        if node[0] == "leaf":
-            body.append(f"{pad}return {node[1]}  # {_py_text(actions[node[1]])}")
+        if isinstance(node, trees.LeafNode):
+            body.append(f"{pad}return {node.action}  # {_py_text(actions[node.action])}")
             return
-        _, f, t32, left, right = node
+        f, t32 = node.feature, np.float32(node.threshold)
         cond = f"x{f} <= {python_threshold(t32)!r}"
         body.append(f"{pad}if {cond}:  # {_py_text(features[f])} <= {_short(t32)}")
-        emit(left, depth + 1)
+        emit(node.left, depth + 1)
         body.append(f"{pad}else:  # {_py_text(features[f])} > {_short(t32)}")
-        emit(right, depth + 1)
+        emit(node.right, depth + 1)
 
     emit(root, 1)
     where = f" for {_py_text(env_name)}" if env_name else ""
@@ -271,9 +255,9 @@ def to_python(
 
 
 def _used_features(node) -> set[int]:
-    if node[0] == "leaf":
+    if isinstance(node, trees.LeafNode):
         return set()
-    return {node[1]} | _used_features(node[3]) | _used_features(node[4])
+    return {node.feature} | _used_features(node.left) | _used_features(node.right)
 
 
 def _py_text(text) -> str:
@@ -318,17 +302,17 @@ def to_c(
 
     def emit(node, depth):
         pad = "    " * depth
-        if node[0] == "leaf":
-            body.append(f"{pad}return {node[1]}; /* {_c_text(actions[node[1]])} */")
+        if isinstance(node, trees.LeafNode):
+            body.append(f"{pad}return {node.action}; /* {_c_text(actions[node.action])} */")
             return
-        _, f, t32, left, right = node
+        f, t32 = node.feature, np.float32(node.threshold)
         body.append(
             f"{pad}if (obs[{f}] <= {c_float_literal(t32)}) {{ "
             f"/* {_c_text(features[f])} <= {_short(t32)} */"
         )
-        emit(left, depth + 1)
+        emit(node.left, depth + 1)
         body.append(f"{pad}}} else {{")
-        emit(right, depth + 1)
+        emit(node.right, depth + 1)
         body.append(f"{pad}}}")
 
     emit(root, 1)
@@ -350,7 +334,7 @@ def to_c(
         f"int {function_name}(const float *obs)",
         "{",
     ]
-    if root[0] == "leaf":
+    if isinstance(root, trees.LeafNode):
         lines.append("    (void)obs;")
     lines += body
     lines.append("}")
@@ -382,106 +366,19 @@ def to_json(
     *,
     env_name: str | None = None,
 ) -> dict:
-    """The compiled tree as plain data: heap arrays, names, and a nested readable tree."""
-    arrays = _arrays(tree)
-    features, actions = _names(arrays, feature_names, action_names)
-
-    def nested(node):
-        if node[0] == "leaf":
-            return {"action": node[1], "action_name": actions[node[1]]}
-        _, f, t32, left, right = node
-        return {
-            "feature": f,
-            "feature_name": features[f],
-            "threshold": float(t32),
-            "left": nested(left),  # taken iff float32(obs[feature]) <= threshold
-            "right": nested(right),
-        }
-
-    return {
-        "format": EXPORT_FORMAT,
-        "env": env_name,
-        "rule": "go left iff float32(obs[feature]) <= threshold (a float32 value)",
-        "max_depth": arrays.max_depth,
-        "n_features": arrays.n_features,
-        "n_leaves": arrays.n_leaves,
-        "feature_names": features,
-        "action_names": actions,
-        "feature": np.asarray(arrays.feature).tolist(),
-        # a real split's float32 threshold; null for filler (compiled as +inf: always left)
-        "threshold": [
-            float(t) if split else None
-            for t, split in zip(
-                np.asarray(arrays.threshold, np.float32), np.asarray(arrays.is_split), strict=True
-            )
-        ],
-        "is_split": np.asarray(arrays.is_split).tolist(),
-        "leaf_action": np.asarray(arrays.leaf_action).tolist(),
-        "tree": nested(_walk(arrays)),
-    }
+    """The tree file (:func:`gailjax.trees.to_json`, the one format) of a classifier, with its
+    names (checked against the tree; defaults where not given) and environment."""
+    features, actions = _names(_arrays(tree), feature_names, action_names)
+    return trees.to_json(tree, features, actions, env_name=env_name)
 
 
 def tree_arrays_from_json(data, source: str = "tree") -> trees.TreeArrays:
-    """The :class:`~gailjax.trees.TreeArrays` :func:`to_json` wrote, bit for bit, checked."""
-
-    def bad(why):
-        return GailjaxError(f"{source}: not a gailjax exported tree ({why})")
-
-    if not isinstance(data, dict) or data.get("format") != EXPORT_FORMAT:
-        raise bad(f"expected format {EXPORT_FORMAT!r}")
-    fields = ("max_depth", "n_features", "feature", "is_split", "threshold", "leaf_action")
-    missing = [name for name in fields if name not in data]
-    if missing:
-        raise bad(f"missing or malformed field: {missing} missing")
-    try:
-        depth = trees.check_depth(json_int(data["max_depth"], "max_depth", bad))
-    except GailjaxError as err:
-        raise bad(str(err)) from None
-    n_features = json_int(data["n_features"], "n_features", bad)
-    feature = json_array(data["feature"], 1, "iu", "feature", bad).astype(np.int64)
-    is_split = json_array(data["is_split"], 1, "b", "is_split", bad)
-    raw = data["threshold"]
-    if not isinstance(raw, list) or not all(
-        t is None
-        or isinstance(t, float)
-        or (isinstance(t, int) and not isinstance(t, bool) and abs(t) < 2**1024)  # a float64
-        for t in raw
-    ):
-        raise bad("threshold: expected a list of numbers and nulls (filler)")
-    filler = [t is None for t in raw]
-    threshold64 = np.asarray([np.inf if t is None else t for t in raw], np.float64)
-    leaf_action = json_array(data["leaf_action"], 1, "iu", "leaf_action", bad).astype(np.int64)
-    n_splits = 2**depth - 1
-    if (
-        feature.shape != (n_splits,)
-        or threshold64.shape != (n_splits,)
-        or is_split.shape != (n_splits,)
-        or leaf_action.shape != (n_splits + 1,)
-    ):
-        raise bad(f"arrays do not have the shapes of a depth-{depth} tree")
-    if is_split.dtype != bool or n_features < 1:
-        raise bad("is_split must be booleans and n_features >= 1")
-    if np.any(feature < 0) or np.any(feature >= n_features) or np.any(leaf_action < 0):
-        raise bad("features or actions out of range")
-    if np.any(np.asarray(filler) == is_split):
-        raise bad("a threshold is null exactly where is_split is false (filler)")
-    with np.errstate(over="ignore"):
-        threshold = threshold64.astype(np.float32)
-    real = threshold[is_split]
-    if not np.all(np.isfinite(real)) or np.any(real.astype(np.float64) != threshold64[is_split]):
-        raise bad("thresholds must be finite float32 values")
-    arrays = trees.TreeArrays(
-        feature=jnp.asarray(feature, jnp.int32),
-        threshold=jnp.asarray(threshold),
-        is_split=jnp.asarray(is_split),
-        leaf_action=jnp.asarray(leaf_action, jnp.int32),
-        n_features=n_features,
-    )
-    # its actions: those of the environment it names, or of the action names it carries
-    _checked_for_env(
-        arrays, data.get("env"), data.get("feature_names"), data.get("action_names"), source
-    )
-    return arrays
+    """The :class:`~gailjax.trees.TreeArrays` of a tree file (:func:`gailjax.trees.read`: this
+    format or an older one), bit for bit, checked, and checked against the environment or the
+    action names it carries."""
+    file = trees.read(data, source)
+    _checked_for_env(file.arrays, file.env, file.feature_names, file.action_names, source)
+    return file.arrays
 
 
 def _checked_for_env(tree, env_name, feature_names, action_names, source: str, names_source=None):
@@ -550,20 +447,20 @@ def read_results_tree(path: str | Path):
         results_path, tree_path = path.parent / "results.json", path
     else:
         raise GailjaxFileNotFoundError(f"RESULTS_DIR: no such folder or file {path}")
-    data = read_json(tree_path, "RESULTS_DIR")
-    if isinstance(data, dict) and data.get("format") == EXPORT_FORMAT:
-        arrays = tree_arrays_from_json(data, str(tree_path))  # checked against its env or names
-        return arrays, data.get("env"), data.get("feature_names"), data.get("action_names")
-    tree = trees.tree_from_json(data, source=str(tree_path))
-    env_name = feature_names = action_names = None
-    if results_path.exists():
-        results = read_json(results_path, "RESULTS_DIR")
-        if isinstance(results, dict):
-            env_name = results.get("env")
-            feature_names = results.get("feature_names")
-            action_names = results.get("action_names")
+    file = trees.read(read_json(tree_path, "RESULTS_DIR"), source=str(tree_path))
+    tree = file.arrays if file.estimator is None else file.estimator
+    env_name, feature_names, action_names = file.env, file.feature_names, file.action_names
+    names_source = str(tree_path)  # an exported file says what it is for
+    if (env_name, feature_names, action_names) == (None, None, None):  # an extract's tree.json
+        names_source = str(results_path)
+        if results_path.exists():
+            results = read_json(results_path, "RESULTS_DIR")
+            if isinstance(results, dict):
+                env_name = results.get("env")
+                feature_names = results.get("feature_names")
+                action_names = results.get("action_names")
     feature_names, action_names = _checked_for_env(
-        tree, env_name, feature_names, action_names, str(tree_path), str(results_path)
+        tree, env_name, feature_names, action_names, str(tree_path), names_source
     )
     return tree, env_name, feature_names, action_names
 
@@ -607,37 +504,3 @@ def to_gymnasium_policy(tree_or_results_dir) -> TreePolicy:
         tree, _, feature_names, action_names = read_results_tree(tree_or_results_dir)
         return TreePolicy(_arrays(tree), feature_names, action_names)
     return TreePolicy(_arrays(tree_or_results_dir))
-
-
-# --- the command line: `gailjax export` (its flags: gailjax.cli) ---------------------------
-
-
-def cmd_export(args) -> int:
-    tree, env_name, feature_names, action_names = read_results_tree(args.results_dir)
-    if args.format == "python":
-        text = to_python(
-            tree, feature_names, action_names, env_name=env_name, function_name=args.name
-        )
-    elif args.format == "c":
-        text = to_c(tree, feature_names, action_names, env_name=env_name, function_name=args.name)
-    else:
-        data = to_json(tree, feature_names, action_names, env_name=env_name)
-        text = json.dumps(data, indent=2) + "\n"
-    base = args.results_dir if args.results_dir.is_dir() else args.results_dir.parent
-    out = args.out or base / FORMATS[args.format]
-    try:
-        is_folder, parent_missing = out.is_dir(), not out.parent.exists()
-    except OSError as err:  # a name too long, a path through a file...
-        raise GailjaxError(f"--out: cannot write {out} ({err.strerror})") from err
-    if is_folder:
-        raise GailjaxError(
-            f"--out: {out} is a folder; give the file to write, e.g. {out / FORMATS[args.format]}"
-        )
-    if parent_missing:
-        raise GailjaxError(f"--out: the folder {out.parent} does not exist")
-    try:
-        write_atomic(out, text.encode())
-    except OSError as err:
-        raise GailjaxError(f"--out: cannot write {out} ({err.strerror})") from err
-    print(f"wrote {out}")
-    return 0

@@ -55,6 +55,8 @@ from gailjax.checks import MAX_EPISODES, MAX_ROUNDS, check_episodes, check_seed
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError, GailjaxSettingError, GailjaxTypeError
 from gailjax.policies import Policy, check_expert_for_env
+from gailjax.refinement.parameters import HeapLayout as HeapLayout
+from gailjax.refinement.parameters import heap_layout, with_parameters
 from gailjax.rollout import rollout, rollout_batch
 
 REFINE_TAG = zlib.crc32(b"gailjax refine: training episodes")
@@ -354,7 +356,7 @@ def refine(
     space, scale = _search_space(env, expert, extraction_or_tree, tree, keys, config)
     theta, pool, history = _search(env, space, keys, config)
     labelled, candidates, selection_means, best = _select(env, space, theta, pool, keys, config)
-    refined_tree = trees.with_parameters(tree, jax.tree.map(lambda x: x[best], candidates))
+    refined_tree = with_parameters(tree, jax.tree.map(lambda x: x[best], candidates))
     if test_set is None:
         test_set = protocol.expert_test_set(env, expert, seed, n_test_episodes)
     key_eval = protocol.evaluation_key(seed)
@@ -421,7 +423,7 @@ def _search_space(env, expert, extraction_or_tree, tree, keys, config: RefineCon
     # the split features' spread on expert states (an oblique tree's: its projected features)
     split_states = trees.project_states(base, expert_states).astype(np.float64)
     scale = np.maximum(split_states.std(axis=0), MIN_SCALE)
-    layout = trees.heap_layout(tree, base.max_depth)
+    layout = heap_layout(tree, base.max_depth)
     rotated = np.zeros(0, np.int64)
     if config.weights:
         if not trees.is_oblique(base):

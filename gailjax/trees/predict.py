@@ -1,0 +1,241 @@
+"""Prediction: THE walk (:func:`leaf_index`) of a compiled tree, its batch and device paths,
+and the tree as a :class:`~gailjax.policies.Policy`.
+
+Prediction is ``depth`` steps of index arithmetic on the heap, ``node = 2 node + 1 +
+(x[f] > t)``, with no branches and no child pointers; an oblique tree projects the state first
+(:func:`_project_one`, the same float32 operations as
+:func:`gailjax.trees.fit.project_states`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+from sklearn.tree import DecisionTreeClassifier, DecisionTreeRegressor
+
+from gailjax import spaces
+from gailjax.checks import check_states
+from gailjax.errors import GailjaxError, GailjaxTypeError
+from gailjax.policies import Policy
+from gailjax.trees.arrays import SKLEARN_TREES, TreeArrays, compile_tree
+
+# Trees with at most this many (split, feature) pairs walk by selection, the others by gathers:
+# the select walk's compile time grows with the pairs. Which walk runs faster depends on the
+# CPU (`python benchmarks/tree_predict.py` times both, side by side).
+SELECT_WALK_LIMIT = 192
+
+
+def leaf_index(tree: TreeArrays, obs: jax.Array) -> jax.Array:
+    """THE walk: the heap leaf (``0 .. 2**d - 1``) ONE observation ``[n_features]`` reaches,
+    ``node = 2 node + 1 + (x[f] > t)`` for ``d`` steps; jittable, vmap it for batches.
+
+    Small trees (``(2**d - 1) x n_features <= SELECT_WALK_LIMIT``: depth <= 5 on up to 6
+    features) take each step without a gather: the feature a split reads is chosen from the
+    state's features by ``where`` on its index, and the step by ``where`` on the node, so under
+    ``vmap`` the whole walk is element-wise over columns and XLA fuses it into one loop over
+    the states instead of a gather per step (which is faster depends on the CPU:
+    ``benchmarks/tree_predict.py``). The comparisons are the
+    same float32 ``x > t``, so both forms reach the same leaf for every state, NaN and +-inf
+    included."""
+    chex.assert_shape(obs, (tree.n_features,))  # one state (trace time); vmap for batches
+    obs = _project_one(tree, obs)  # oblique trees: the projection in front of the walk
+    n_splits, n_columns = tree.feature.shape[-1], obs.shape[-1]
+    node = jnp.int32(0)
+    if n_splits * n_columns > SELECT_WALK_LIMIT:
+        for _ in range(tree.max_depth):
+            go_right = obs[tree.feature[node]] > tree.threshold[node]
+            node = 2 * node + 1 + go_right.astype(jnp.int32)
+        return node - n_splits
+    columns = [obs[j] for j in range(n_columns)]
+    for level in range(tree.max_depth):
+        go_right = jnp.bool_(False)
+        for k in range(2**level - 1, 2 ** (level + 1) - 1):  # the splits of this level
+            x = columns[0]
+            for j in range(1, n_columns):
+                x = jnp.where(tree.feature[k] == j, columns[j], x)
+            go_right = go_right | ((node == k) & (x > tree.threshold[k]))
+        node = 2 * node + 1 + go_right.astype(jnp.int32)
+    return node - n_splits
+
+
+def predict_one(tree: TreeArrays, obs: jax.Array) -> jax.Array:
+    """The tree's action for ONE observation ``[n_features]``: an int32 index (classifier) or
+    float32 values ``[action_dim]`` (regressor); jittable, vmap it for batches."""
+    return tree.leaf_action[leaf_index(tree, obs)]
+
+
+predict_batch = jax.vmap(predict_one, in_axes=(None, 0))
+"""The tree's actions for ``[N, n_features]`` observations; jittable."""
+
+_predict_batch_jit = jax.jit(predict_batch)
+_leaf_index_batch_jit = jax.jit(jax.vmap(leaf_index, in_axes=(None, 0)))
+
+
+def _checked(tree, states) -> tuple[TreeArrays, np.ndarray, bool]:
+    if isinstance(tree, SKLEARN_TREES):
+        tree = compile_tree(tree)
+    if not isinstance(tree, TreeArrays):
+        raise GailjaxTypeError(
+            f"tree: expected TreeArrays or a fitted DecisionTreeClassifier or "
+            f"DecisionTreeRegressor, got {type(tree).__name__}"
+        )
+    states = check_states(states, name="states", allow_inf=True, n_features=tree.n_features)
+    single = states.ndim == 1
+    return tree, states[None] if single else states, single
+
+
+ALIGN = 64  # bytes: the CPU backend uses a host array's memory as is from this alignment
+PIECE_ROWS = 1 << 16  # the smallest piece of a large batch used in place
+
+
+def _on_device(batch: np.ndarray) -> jax.Array:
+    """Checked numpy states as a device array. On the CPU backend ``jax.device_put`` of a
+    C-contiguous float32 array aligned to 64 bytes uses its memory without a copy of the bulk;
+    others are copied once, as passing numpy to a jitted
+    function would. The caller reads the result before returning, so the alias ends there."""
+    return jax.device_put(np.ascontiguousarray(batch))
+
+
+def _batch_on_device(jitted, tree: TreeArrays, batch: np.ndarray) -> np.ndarray:
+    """``jitted(tree, batch)`` as numpy, from numpy states, without a host->device copy of
+    the bulk and with few compiled shapes.
+
+    The body of a large batch, from its first row on a 64-byte boundary (numpy's large arrays
+    usually start 16 bytes past a page), is used in place: a multiple of :data:`PIECE_ROWS`
+    rows, a row count XLA vectorises well (an odd count vectorises poorly:
+    ``benchmarks/tree_predict.py`` shows both), and few compiled shapes. The rows before and
+    after it are copied into one zero-padded array of a power-of-two size (at least 64 rows),
+    so any N runs at most two programs. An array that cannot be aligned (a row stride that is
+    no multiple of 4 bytes) is copied first. The result is a new, writable array, as
+    scikit-learn's is.
+    """
+    batch = np.ascontiguousarray(batch)
+    n = batch.shape[0]
+    skip = _rows_to_alignment(batch) if n >= PIECE_ROWS else 0  # small: copied whole anyway
+    if n >= PIECE_ROWS and (batch.ctypes.data + skip * batch.strides[0]) % ALIGN:
+        batch, skip = _aligned_copy(batch), 0
+    body = (n - skip) // PIECE_ROWS * PIECE_ROWS if n - skip >= PIECE_ROWS else 0
+    skip = skip if body else 0  # a small batch is copied whole into the padded array
+    end = skip + body
+    body_out = jitted(tree, _on_device(batch[skip:end])) if body else None
+    rest_rows = n - body
+    if body and not rest_rows:
+        return np.array(body_out)
+    padded = np.zeros((max(64, 1 << (rest_rows - 1).bit_length()),) + batch.shape[1:], batch.dtype)
+    padded[:skip], padded[skip:rest_rows] = batch[:skip], batch[end:]
+    rest = np.asarray(jitted(tree, jax.device_put(padded)))
+    if not body:
+        return rest[:n].copy()
+    return np.concatenate([rest[:skip], np.asarray(body_out), rest[skip:rest_rows]])
+
+
+def _aligned_copy(batch: np.ndarray) -> np.ndarray:
+    """A C-contiguous copy of ``batch`` whose data starts on an :data:`ALIGN` boundary."""
+    raw = np.empty(batch.nbytes + ALIGN, np.uint8)
+    start = (-raw.ctypes.data) % ALIGN
+    out = raw[start : start + batch.nbytes].view(batch.dtype).reshape(batch.shape)
+    out[...] = batch
+    return out
+
+
+def _rows_to_alignment(batch: np.ndarray) -> int:
+    """Rows before the first that starts on an :data:`ALIGN` boundary (0: the first does, or
+    none can)."""
+    row, data = batch.strides[0], batch.ctypes.data
+    for k in range(ALIGN):
+        if (data + k * row) % ALIGN == 0:
+            return k
+    return 0
+
+
+def predict(tree: TreeArrays | DecisionTreeClassifier | DecisionTreeRegressor, states):
+    """Checked batch prediction: exactly ``sklearn``'s ``predict`` on the same states (a
+    regressor's as float32, in scikit-learn's shape: ``[N]`` for one output).
+
+    ``states`` is one state ``[n_features]`` or a batch ``[N, n_features]``; +-inf is allowed
+    (it goes past every threshold), NaN is an error.
+    """
+    tree, batch, single = _checked(tree, states)
+    out = _batch_on_device(_predict_batch_jit, tree, batch)
+    if tree.is_regressor and out.shape[-1] == 1:
+        out = out[:, 0]
+    return out[0] if single else out
+
+
+def leaf_indices(tree: TreeArrays | DecisionTreeClassifier | DecisionTreeRegressor, states):
+    """The heap leaf each state reaches, checked like :func:`predict`:
+    ``tree.leaf_action[leaf_indices(tree, s)] == predict(tree, s)``, and each index is the
+    ``heap_leaf`` of one of :func:`leaves`' entries."""
+    tree, batch, single = _checked(tree, states)
+    out = _batch_on_device(_leaf_index_batch_jit, tree, batch)
+    return out[0] if single else out
+
+
+def _tree_act(tree: TreeArrays, obs: jax.Array, key: jax.Array) -> jax.Array:
+    del key
+    return predict_one(tree, obs)
+
+
+class _SpaceTreeAct(NamedTuple):
+    """``act_fn`` of a tree acting in an action space: its leaf's action as the space takes it
+    (a box clips a regression tree's leaf values to its bounds)."""
+
+    space: Any
+
+    def __call__(self, tree: TreeArrays, obs: jax.Array, key: jax.Array) -> jax.Array:
+        del key
+        return self.space.clip(predict_one(tree, obs))
+
+
+def as_policy(
+    tree: TreeArrays | DecisionTreeClassifier | DecisionTreeRegressor,
+    name: str = "tree",
+    *,
+    space=None,
+    action_low: Sequence[float] | None = None,
+    action_high: Sequence[float] | None = None,
+) -> Policy:
+    """A compiled tree as a :class:`~gailjax.policies.Policy` (deterministic), acting in
+    ``space`` (an :class:`~gailjax.envs.EnvSpec`'s ``action_space``: a box clips a regression
+    tree's actions to its bounds). ``action_low`` and ``action_high`` stand for a box."""
+    if isinstance(tree, SKLEARN_TREES):
+        tree = compile_tree(tree)
+    if (action_low is None) != (action_high is None):
+        raise GailjaxError("action_low, action_high: give both or neither")
+    if action_low is not None:
+        if not tree.is_regressor:
+            raise GailjaxError("action_low, action_high: only a regression tree is clipped")
+        bounds = (tuple(map(float, action_low)), tuple(map(float, action_high)))
+        if len(bounds[0]) != tree.leaf_action.shape[-1] or len(bounds[1]) != len(bounds[0]):
+            raise GailjaxError(
+                f"action_low, action_high: expected {tree.leaf_action.shape[-1]} bounds each "
+                f"(the tree's outputs), got {len(bounds[0])} and {len(bounds[1])}"
+            )
+        space = spaces.Box(*bounds)
+    if space is None:
+        return Policy(params=tree, act_fn=_tree_act, name=name)
+    return Policy(params=tree, act_fn=_SpaceTreeAct(space), name=name)
+
+
+def _project_one(tree: TreeArrays, obs: jax.Array) -> jax.Array:
+    """The projected features of ONE observation, as :func:`project_states` computes them."""
+    if tree.proj_weight is None:
+        return obs
+    w = tree.proj_weight
+    terms = jnp.where(w != 0, obs[tree.proj_feature] * w, jnp.float32(0))  # [n_directions, k]
+    # XLA fuses a multiply and the add after it into one fused multiply-add (rounded once);
+    # the reference rounds the product first. An integer identity the compiler cannot see
+    # through (x ^ (f >> 31) with feature indices f >= 0) keeps each product its own float32.
+    opaque = tree.proj_feature >> 31
+    terms = jax.lax.bitcast_convert_type(
+        jax.lax.bitcast_convert_type(terms, jnp.int32) ^ opaque, jnp.float32
+    )
+    z = terms[:, 0]
+    for slot in range(1, terms.shape[-1]):
+        z = z + terms[:, slot]
+    return z
