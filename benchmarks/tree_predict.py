@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import importlib
 import json
 import statistics
 import sys
@@ -37,6 +38,7 @@ import numpy as np
 from gailjax import trees
 from gailjax.provenance import machine_info
 
+PREDICT = importlib.import_module("gailjax.trees.predict")  # where leaf_index reads its limit
 SCRIPT_NAME = Path(__file__).stem
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / f"{SCRIPT_NAME}.json"
 N_FEATURES = 4
@@ -272,10 +274,10 @@ def compare_walks(spec: str, repeats: int, seed: int) -> list[dict]:
         )
         states = jax.device_put(rng.normal(size=(1 << 20, n_features)).astype(np.float32))
         row = {"depth": depth, "n_features": n_features}
-        limit = trees.SELECT_WALK_LIMIT
+        limit = PREDICT.SELECT_WALK_LIMIT
         outputs = []
         for form, lim in (("select", 1 << 30), ("gather", 0)):
-            trees.SELECT_WALK_LIMIT = lim
+            PREDICT.SELECT_WALK_LIMIT = lim
             fn = jax.jit(lambda t, s: trees.predict_batch(t, s))  # a new trace per form
             start = time.perf_counter()
             compiled = fn.lower(tree, states).compile()
@@ -285,7 +287,7 @@ def compare_walks(spec: str, repeats: int, seed: int) -> list[dict]:
                 lambda c=compiled, a=tree, b=states: jax.block_until_ready(c(a, b)), repeats
             )
             row[f"{form}_median_seconds"] = t["median_seconds"]
-        trees.SELECT_WALK_LIMIT = limit
+        PREDICT.SELECT_WALK_LIMIT = limit
         row["identical"] = bool(np.array_equal(*outputs))
         rows.append(row)
         first = first or (tree, states)

@@ -14,6 +14,7 @@ import subprocess
 import sys
 import time
 import tokenize
+from pathlib import Path
 
 import flax.linen as nn
 import jax
@@ -720,6 +721,15 @@ LABELS_WITH = {
 }
 
 
+def _relabel(data: dict, classes: list[int]) -> None:
+    """A tree file's classes renamed, in its nodes and in its compiled leaf actions alike (the
+    reader refuses arrays that are not its nodes' compiled form)."""
+    old = np.asarray(data["classes"])
+    leaf = np.asarray(data["arrays"]["leaf_action"])
+    data["arrays"]["leaf_action"] = np.asarray(classes)[np.searchsorted(old, leaf)].tolist()
+    data["classes"] = classes
+
+
 @pytest.mark.parametrize("classes", sorted(LABELS_WITH))
 def test_report_refuses_a_tree_whose_classes_are_not_the_envs_actions(
     extract_dir, tmp_path, capsys, monkeypatch, classes
@@ -730,7 +740,7 @@ def test_report_refuses_a_tree_whose_classes_are_not_the_envs_actions(
     shared.mkdir()
     (shared / "results.json").write_bytes((extract_dir / "results.json").read_bytes())
     data = json.loads((extract_dir / "tree.json").read_text())
-    data["classes"] = json.loads(classes)
+    _relabel(data, json.loads(classes))
     (shared / "tree.json").write_text(json.dumps(data))
     assert cli.main(["report", str(shared)]) == 2
     err = capsys.readouterr().err
@@ -855,11 +865,20 @@ EXPORT_DAMAGE = {
     "max_depth as a string": lambda d: d.update(max_depth="3"),
     "max_depth smaller than the arrays": lambda d: d.update(max_depth=2),
 }
+OLD_EXPORT = Path(__file__).parent / "data" / "trees" / "export_v1.json"  # gailjax.tree-arrays/1
 
 
 @pytest.mark.parametrize("damage", sorted(EXPORT_DAMAGE))
-def test_a_damaged_export_json_is_refused(damage):
-    data = json.loads(json.dumps(export.to_json(DEEP_TREE)))
-    EXPORT_DAMAGE[damage](data)
-    with pytest.raises(GailjaxError, match="^p.json: not a gailjax exported tree"):
+@pytest.mark.parametrize("where", ["arrays", "old export", "arrays alone"])
+def test_a_damaged_export_json_is_refused(damage, where):
+    """The arrays of a tree file (with its estimator, alone, or an old export's) are checked."""
+    if where == "old export":
+        data = json.loads(OLD_EXPORT.read_text())
+        arrays = data
+    else:
+        tree = DEEP_TREE if where == "arrays" else trees.compile_tree(DEEP_TREE)
+        data = json.loads(json.dumps(export.to_json(tree)))
+        arrays = data["arrays"]
+    EXPORT_DAMAGE[damage](arrays)
+    with pytest.raises(GailjaxError, match="^p.json: not a gailjax tree file"):
         export.tree_arrays_from_json(data, "p.json")

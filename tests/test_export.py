@@ -171,18 +171,18 @@ def test_json_loads_back_bit_for_bit_and_rejects_damage():
             np.asarray(back.threshold).view(np.uint32), np.asarray(arrays.threshold).view(np.uint32)
         )
         assert back.n_features == arrays.n_features and back.max_depth == arrays.max_depth
-        assert data["n_leaves"] == arrays.n_leaves
+        assert data["arrays"]["n_leaves"] == arrays.n_leaves
     root = data["tree"]
     assert set(root) in (
         {"action", "action_name"},
         {"feature", "feature_name", "threshold", "left", "right"},
     )
-    data["threshold"][0] = 0.1  # not a float32 value
+    data["arrays"]["threshold"][0] = 0.1  # not a float32 value
     with pytest.raises(
-        GailjaxError, match="src: not a gailjax exported tree .thresholds must be finite float32"
+        GailjaxError, match="src: not a gailjax tree file .thresholds must be finite float32"
     ):
         export.tree_arrays_from_json(data, "src")
-    data["threshold"] = data["threshold"][:-1]
+    data["arrays"]["threshold"] = data["arrays"]["threshold"][:-1]
     with pytest.raises(GailjaxError, match="shapes of a depth-8 tree"):
         export.tree_arrays_from_json(data, "src")
 
@@ -448,7 +448,8 @@ def test_export_out_a_folder_is_refused_and_leaves_nothing(tmp_path, capsys):
 
 # --- issue 34 item 7: a tree acts in its environment's actions, or is refused ---------------------
 
-TWO_ACTIONS = trees.fit(X4, (X4[:, 0] > 0).astype(int), max_depth=2)  # for CartPole-v1
+TWO_ACTIONS_LABELS = (X4[:, 0] > 0).astype(int)
+TWO_ACTIONS = trees.fit(X4, TWO_ACTIONS_LABELS, max_depth=2)  # for CartPole-v1
 
 
 def _tree_folder(folder: Path, tree_data: dict, results: dict | None) -> Path:
@@ -471,7 +472,9 @@ def _one_line_error(capsys, *parts) -> str:
 def test_a_tree_json_whose_classes_are_not_the_envs_actions_is_refused(tmp_path, capsys, classes):
     """Issue 34 item 7: classes [-1, 1] were exported as `return -1  # push right`, and a
     gymnasium policy of classes [0, 7] returned 7 to CartPole."""
-    data = {**trees.tree_to_json(TWO_ACTIONS), "classes": classes}
+    # a tree fitted on those classes (a file's arrays are its nodes' compiled form, so the
+    # classes cannot be changed alone: tests/test_trees_io.py)
+    data = trees.tree_to_json(trees.fit(X4, np.asarray(classes)[TWO_ACTIONS_LABELS], max_depth=2))
     folder = _tree_folder(tmp_path / "run", data, {"env": "CartPole-v1"})
     for fmt in ("python", "c", "json"):
         assert cli.main(["export", str(folder), "--format", fmt]) == 2
@@ -499,8 +502,9 @@ def test_a_tree_json_whose_classes_are_not_the_envs_actions_is_refused(tmp_path,
 
 def test_an_export_json_whose_leaf_actions_are_not_its_actions_is_refused(tmp_path, capsys):
     """Issue 34 item 7: an export JSON with leaf_action 99 became a policy that returned 99."""
-    data = export.to_json(SMALL_TREE, *PLAIN, env_name="mine")
-    data["leaf_action"][0] = 99
+    # the arrays alone (an estimator's arrays must be its nodes' compiled form)
+    data = export.to_json(trees.compile_tree(SMALL_TREE), *PLAIN, env_name="mine")
+    data["arrays"]["leaf_action"][0] = 99
     path = tmp_path / "policy.json"
     path.write_text(json.dumps(data))
     with pytest.raises(GailjaxError, match=r"policy.json: leaf actions \[0, 1, 2, 99\]"):
@@ -513,9 +517,12 @@ def test_an_export_json_whose_leaf_actions_are_not_its_actions_is_refused(tmp_pa
     )
     # where it names an environment gailjax knows, its actions are that environment's
     data = export.to_json(
-        TWO_ACTIONS, PLAIN[0], ["push left", "push right"], env_name="CartPole-v1"
+        trees.compile_tree(TWO_ACTIONS),
+        PLAIN[0],
+        ["push left", "push right"],
+        env_name="CartPole-v1",
     )
-    data["leaf_action"][0] = 2
+    data["arrays"]["leaf_action"][0] = 2
     with pytest.raises(GailjaxError, match="src: leaf actions .* not all actions of CartPole-v1"):
         export.tree_arrays_from_json(data, "src")
     data = export.to_json(SMALL_TREE, *PLAIN, env_name="CartPole-v1")  # 3 actions

@@ -1,0 +1,115 @@
+"""gailjax.trees.predict: the one walk (both forms), traced or eager, and batches from numpy."""
+
+import importlib
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from sklearn.tree import DecisionTreeClassifier
+from test_trees import _edge_states, _expert_data, _trees_for
+
+from gailjax import trees
+
+PREDICT = importlib.import_module("gailjax.trees.predict")  # trees.predict is the function
+
+
+def test_both_forms_of_the_walk_reach_the_same_leaf(monkeypatch):
+    # the gather walk and the select walk (trees.SELECT_WALK_LIMIT) on the same trees and
+    # edge states: the same leaf for every state
+    rng = np.random.default_rng(11)
+    for tree in _trees_for(4, rng)[:8]:
+        arrays = trees.compile_tree(tree)
+        states = _edge_states(tree, 4, rng)
+        walk = jax.jit(jax.vmap(trees.leaf_index, in_axes=(None, 0)))
+        by_select = np.asarray(walk(arrays, states))
+        monkeypatch.setattr(PREDICT, "SELECT_WALK_LIMIT", 0)
+        walk = jax.jit(jax.vmap(trees.leaf_index, in_axes=(None, 0)))
+        np.testing.assert_array_equal(np.asarray(walk(arrays, states)), by_select)
+        monkeypatch.undo()
+
+
+def test_predict_one_under_jit_matches_batch():
+    rng = np.random.default_rng(3)
+    tree = _trees_for(4, rng)[4]
+    arrays = trees.compile_tree(tree)
+    X = rng.normal(size=(64, 4)).astype(np.float32)
+    one = jax.jit(trees.predict_one)
+    np.testing.assert_array_equal([int(one(arrays, jnp.asarray(x))) for x in X], tree.predict(X))
+    assert trees.predict(arrays, X[0]) == tree.predict(X[:1])[0]  # a single state
+
+
+def test_nan_state_is_an_error():
+    X, y = _expert_data("CartPole-v1", 1)
+    arrays = trees.compile_tree(trees.fit(X, y, max_depth=2))
+    bad = X[:10].copy()
+    bad[4, 2] = np.nan
+    with pytest.raises(ValueError, match=r"states: contains NaN \(1 state\(s\), first at row 4\)"):
+        trees.predict(arrays, bad)
+    with pytest.raises(ValueError, match="states: contains NaN"):
+        trees.fit(bad, y[:10], max_depth=2)
+
+
+class TestTheWalkWithAndWithoutJit(chex.TestCase):
+    """The one walk gives scikit-learn's answer traced or eager (chex variants)."""
+
+    @chex.variants(with_jit=True, without_jit=True)
+    def test_predict_one_and_leaf_index_are_sklearns(self):
+        rng = np.random.default_rng(5)
+        X = rng.normal(size=(300, 3)).astype(np.float32)
+        y = (X[:, 0] + X[:, 1] ** 2 > 0.5).astype(int) + (X[:, 2] > 1)
+        tree = trees.fit(X, y, max_depth=3, ccp_alpha=0.0)
+        arrays = trees.compile_tree(tree, max_depth=4)  # padded: filler splits on the way
+        predict_one = self.variant(trees.predict_one)
+        leaf_index = self.variant(trees.leaf_index)
+        states = X[:40]
+        got = [int(predict_one(arrays, jnp.asarray(x))) for x in states]
+        np.testing.assert_array_equal(got, tree.predict(states))
+        heap = [int(leaf_index(arrays, jnp.asarray(x))) for x in states]
+        by_leaf = {leaf.heap_leaf: leaf for leaf in trees.leaves(arrays)}
+        assert set(heap) <= set(by_leaf)  # filler sends a state to its leaf's one heap leaf
+        # scikit-learn's own leaf of each state, numbered left to right, is the same leaf
+        sk_leaves = tree.apply(states)
+        order = {node: i + 1 for i, node in enumerate(_sklearn_leaves_in_order(tree))}
+        assert [by_leaf[h].number for h in heap] == [order[n] for n in sk_leaves]
+
+
+def _sklearn_leaves_in_order(tree):
+    t, out, stack = tree.tree_, [], [0]
+    while stack:
+        node = stack.pop()
+        if t.children_left[node] == -1:
+            out.append(node)
+        else:
+            stack += [t.children_right[node], t.children_left[node]]
+    return out
+
+
+@pytest.mark.parametrize("offset, n_features", [(0, 4), (4, 4), (16, 4), (20, 6), (8, 6)])
+def test_predict_from_numpy_at_any_alignment_and_never_aliased(offset, n_features, monkeypatch):
+    # a 64-byte aligned float32 array goes to the device without a copy (its memory is used
+    # as is), a large unaligned one from its first aligned row, in pieces of 1024 << k rows
+    # here, the rows before and after them padded; views and other dtypes are copied: the
+    # same answers every way, and the returned actions never change when the caller's array
+    # does
+    monkeypatch.setattr(PREDICT, "PIECE_ROWS", 1024)
+    rng = np.random.default_rng(offset)
+    states = rng.normal(size=(4000, n_features)).astype(np.float32)
+    sk = DecisionTreeClassifier(max_depth=3, random_state=0).fit(states, states[:, 0] > 0.1)
+    raw = np.empty(states.nbytes + 128, np.uint8)
+    start = (-raw.ctypes.data) % 64 + offset
+    placed = raw[start : start + states.nbytes].view(np.float32).reshape(states.shape)
+    placed[...] = states
+    assert (placed.ctypes.data % 64 == 0) == (offset == 0)
+    got = trees.predict(sk, placed)
+    np.testing.assert_array_equal(got, sk.predict(states))
+    np.testing.assert_array_equal(trees.predict(sk, placed[::2]), sk.predict(states[::2]))
+    np.testing.assert_array_equal(trees.predict(sk, placed[:999]), sk.predict(states[:999]))
+    assert trees.predict(sk, placed[:0]).shape == (0,)  # an empty batch: an empty answer
+    assert trees.leaf_indices(sk, placed[:0]).shape == (0,)
+    np.testing.assert_array_equal(trees.leaf_indices(sk, placed), trees.leaf_indices(sk, states))
+    np.testing.assert_array_equal(trees.predict(sk, states.astype(np.float64)), got)
+    before = got.copy()
+    placed[...] = -placed
+    np.testing.assert_array_equal(got, before)
