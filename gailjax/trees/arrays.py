@@ -161,6 +161,14 @@ def is_oblique(tree) -> bool:
     return isinstance(tree, OBLIQUE_TREES)
 
 
+def projection(tree) -> tuple[np.ndarray, np.ndarray]:
+    """``(feature [n_directions, k], weight [n_directions, k])`` of an oblique tree
+    (estimator or :class:`TreeArrays`): which raw features each direction weighs, and how."""
+    if isinstance(tree, TreeArrays):
+        return np.asarray(tree.proj_feature), np.asarray(tree.proj_weight)
+    return tree.projection_feature_, tree.projection_weight_
+
+
 def _projection_fields(tree) -> dict:
     """The :class:`TreeArrays` projection fields of a fitted estimator (none if axis-aligned)."""
     if not is_oblique(tree):

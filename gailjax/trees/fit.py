@@ -15,7 +15,7 @@ from gailjax.checks import check_depth, check_states
 from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.settings import PAPER_CCP_ALPHA as PAPER_CCP_ALPHA
 from gailjax.settings import SPLITS
-from gailjax.trees.arrays import KINDS, TreeArrays, is_oblique
+from gailjax.trees.arrays import KINDS, is_oblique, projection
 
 MAX_FEATURES_PER_SPLIT = 2
 MAX_FEATURES_PER_SPLIT = 2
@@ -208,10 +208,7 @@ def project_states(tree, states) -> np.ndarray:
     x = np.asarray(states, np.float32)
     if not is_oblique(tree):
         return x
-    if isinstance(tree, TreeArrays):
-        feature, weight = np.asarray(tree.proj_feature), np.asarray(tree.proj_weight)
-    else:
-        feature, weight = tree.projection_feature_, tree.projection_weight_
+    feature, weight = projection(tree)
     with np.errstate(invalid="ignore", over="ignore"):
         terms = np.where(weight != 0, x[..., feature] * weight, np.float32(0)).astype(np.float32)
         z = terms[..., 0]

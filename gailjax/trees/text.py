@@ -14,7 +14,7 @@ import numpy as np
 from sklearn.tree import DecisionTreeClassifier, DecisionTreeRegressor
 
 from gailjax.errors import GailjaxError
-from gailjax.trees.arrays import SKLEARN_TREES, TreeArrays, compile_tree, is_oblique
+from gailjax.trees.arrays import SKLEARN_TREES, TreeArrays, compile_tree, is_oblique, projection
 from gailjax.trees.fit import OBLIQUE_DIGITS
 
 
@@ -163,10 +163,7 @@ def split_feature_names(tree, feature_names: Sequence[str] | None) -> list[str]:
     names = list(feature_names) if feature_names is not None else [f"x[{i}]" for i in range(n_raw)]
     if not is_oblique(tree):
         return names
-    if isinstance(tree, TreeArrays):
-        feature, weight = np.asarray(tree.proj_feature), np.asarray(tree.proj_weight)
-    else:
-        feature, weight = tree.projection_feature_, tree.projection_weight_
+    feature, weight = projection(tree)
     out = []
     for fs, ws in zip(feature, weight, strict=True):
         terms = [(float(w), names[int(f)]) for f, w in zip(fs, ws, strict=True) if w != 0]
