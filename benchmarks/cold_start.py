@@ -36,6 +36,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import record  # benchmarks/record.py: results as data
+
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "cold_start.json"
 DEPENDENCIES = ("jax", "sklearn.tree", "gymnax", "flax.linen", "optax")
 
@@ -180,6 +182,56 @@ def report(r: dict) -> None:
     print(f"  floor (start + dependencies + second call): {r['floor']:.2f} s")
 
 
+def tables(results: list[dict]) -> list[dict]:
+    """One table: each command's wall times and the parts of one warm process, in seconds."""
+    columns = ["seconds", *(f"`gailjax {' '.join(r['argv'])}`" for r in results)]
+
+    def line(label, cell):
+        return [label, *(cell(r) for r in results)]
+
+    def event(key):
+        return lambda r: f"{r['parts']['first_call_events'].get(key, 0.0):.2f}"
+
+    def baseline(r):
+        if not r["baseline_warm"]:
+            return "-"
+        return f"{statistics.median(r['baseline_warm']):.2f} ({r['baseline']})"
+
+    rows = [
+        line("cold wall (empty cache)", lambda r: f"{r['cold']:.2f}"),
+        line(
+            "warm wall, median (runs)",
+            lambda r: f"{r['warm_median']:.2f} ({', '.join(f'{w:.2f}' for w in r['warm'])})",
+        ),
+        line("warm wall of --baseline, median, alternated", baseline),
+        line("Python's start", lambda r: f"{r['python_start']:.2f}"),
+        line(
+            f"import {', '.join(DEPENDENCIES)}",
+            lambda r: f"{r['parts']['dependencies_import']:.2f}",
+        ),
+        line("import gailjax.cli", lambda r: f"{r['parts']['gailjax_import']:.2f}"),
+        line("the command, first call", lambda r: f"{r['parts']['first_call']:.2f}"),
+        line("of which tracing", event("jaxpr_trace_duration")),
+        line("of which lowering", event("jaxpr_to_mlir_module_duration")),
+        line("of which compiling (or loading)", event("backend_compile_duration")),
+        line("of which loads from the cache", event("cache_retrieval_time_sec")),
+        line("the command again, same process", lambda r: f"{r['parts']['second_call']:.2f}"),
+        line("exit, the usual teardown", lambda r: f"{r['parts']['exit']:.2f}"),
+        line("exit, gailjax.cli.console", lambda r: f"{r['exit_console']:.2f}"),
+        line("floor (start + dependencies + second call)", lambda r: f"{r['floor']:.2f}"),
+    ]
+    if not any(r["baseline_warm"] for r in results):
+        rows = [row for row in rows if not row[0].startswith("warm wall of --baseline")]
+    return [
+        record.table(
+            "Where a command's wall time goes, in seconds (fresh processes, a fresh compilation "
+            "cache; the parts from one more process with the warm cache)",
+            columns,
+            rows,
+        )
+    ]
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument(
@@ -198,7 +250,6 @@ def main(argv=None) -> int:
     )
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
     args = parser.parse_args(argv)
-    from gailjax.provenance import machine_info
 
     results = []
     for name in args.commands.split(","):
@@ -206,10 +257,7 @@ def main(argv=None) -> int:
             parser.error(f"--commands: expected names from {tuple(COMMANDS)}, got {name!r}")
         results.append(measure(name, COMMANDS[name](args.env), args.repeats, args.baseline))
         report(results[-1])
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    payload = {"machine": machine_info(), "results": results}
-    args.out.write_text(json.dumps(payload, indent=2) + "\n")
-    print(f"\nwrote {args.out}")
+    record.save(args.out, "cold_start", {"results": results}, tables(results), argv)
     return 0
 
 
