@@ -1,20 +1,23 @@
 """Tree quality on the zoo experts: every extractor x {plain, refined} x depth, with Pareto
 tables of return vs fidelity vs leaves. Not asserted.
 
-For each environment, algorithm and depth (seed ``--seed``): extract a tree, refine it with
-``gailjax.refine`` (ES on the seed's training stream, the choice on its selection stream), and
-evaluate the plain and the refined tree on the SAME ``--episodes`` evaluation episodes of the
-seed's evaluation stream (mean, 95% t-interval), with fidelity on one shared expert test set of
+For each environment, algorithm, depth and seed (``--seeds``, default 5): extract a tree,
+refine it with ``gailjax.refine`` (ES on the seed's training stream, the choice on its selection
+stream), and evaluate the plain and the refined tree on the SAME ``--episodes`` evaluation
+episodes of the seed's evaluation stream, with fidelity on one shared expert test set of
 ``--test-episodes`` episodes (the test-set stream of seed 0) and on the tree's own states.
-Wall time per row: the extraction's (plain), extraction plus refinement's (refined).
+Wall time per run: the extraction's (plain), extraction plus refinement's (refined).
 
-Each row also carries its selection score: the tree's mean return on the seed's selection
-episodes (the original's and the refined's, as ``refine`` measured them to choose). The target
-lines pick, among the rows a target allows, the row with the best SELECTION score, and report
-its EVALUATION numbers: no row is chosen on the numbers it reports.
+A row is one configuration over the seeds (benchmarks/seeds.py): the median across seeds with
+the 95% t-interval of the mean across seeds, each seed's number being its tree's mean return
+over the evaluation episodes; the per-seed runs stay in the JSON (``runs``). Each run also
+carries its selection score: the tree's mean return on the seed's selection episodes (the
+original's and the refined's, as ``refine`` measured them to choose). The target lines pick,
+among the rows a target allows, the row with the best SELECTION score (its median over seeds),
+and report its EVALUATION numbers: no row is chosen on the numbers it reports.
 
-    python benchmarks/quality.py                      # bc, dagger, viper; depths 1-3; 500 episodes
-    python benchmarks/quality.py --quick              # smoke test: CartPole, bc, depth 1
+    python benchmarks/quality.py                      # bc, dagger, viper; depths 1-3; 5 seeds
+    python benchmarks/quality.py --quick              # smoke test: CartPole, bc, depth 1, 2 seeds
     python benchmarks/quality.py --algorithms bc,dagger,viper,gail --envs Acrobot-v1
     python benchmarks/quality.py --tables-from axis.json oblique.json   # two runs' rows together
 """
@@ -28,11 +31,13 @@ from pathlib import Path
 
 import jax
 import numpy as np
+import record  # benchmarks/: results as data
+import render_results
+import seeds
 
 from gailjax import envs, protocol, refinement, trees
 from gailjax.algorithms import GAILConfig, behavioural_cloning, dagger, gail, viper
 from gailjax.experts import zoo
-from gailjax.provenance import machine_info
 from gailjax.sweep.tables import mean_ci95
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "quality.json"
@@ -74,23 +79,21 @@ TARGETS = [
 
 def pareto(rows: list[dict]) -> list[dict]:
     """The rows no other row beats on all of return (higher), fidelity (higher) and leaves
-    (fewer) while being strictly better on one."""
+    (fewer) while being strictly better on one: medians over seeds."""
+
+    def key(r):
+        return (
+            r["return"]["median"],
+            r["fidelity_expert_states"]["median"],
+            -r["n_leaves"]["median"],
+        )
 
     def dominates(a, b):
-        ge = (
-            a["return_mean"] >= b["return_mean"]
-            and a["fidelity_expert_states"] >= b["fidelity_expert_states"]
-            and a["n_leaves"] <= b["n_leaves"]
-        )
-        gt = (
-            a["return_mean"] > b["return_mean"]
-            or a["fidelity_expert_states"] > b["fidelity_expert_states"]
-            or a["n_leaves"] < b["n_leaves"]
-        )
-        return ge and gt
+        ka, kb = key(a), key(b)
+        return all(x >= y for x, y in zip(ka, kb, strict=True)) and ka != kb
 
     front = [r for r in rows if not any(dominates(o, r) for o in rows)]
-    return sorted(front, key=lambda r: (-r["return_mean"], -r["fidelity_expert_states"]))
+    return sorted(front, key=lambda r: (-key(r)[0], -key(r)[1]))
 
 
 def row_of(env, algo, split, depth, seed, refined, record, n_leaves, seconds, selection, extra):
@@ -117,52 +120,177 @@ def row_of(env, algo, split, depth, seed, refined, record, n_leaves, seconds, se
     }
 
 
-def print_rows(rows, title):
-    print(f"\n{title}\n")
-    print(
-        "| env | algorithm | split | refined | depth | leaves | return (95% CI) | min | "
-        "fidelity | own-state fidelity | selection return | wall s |"
-    )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for r in rows:
-        print(
-            f"| {r['env']} | {r['algorithm']} | {r['split']} | "
-            f"{'refined' if r['refined'] else 'plain'} | {r['depth']} | {r['n_leaves']} | "
-            f"{r['return_mean']:.2f} ± {r['return_ci95']:.2f} | {r['return_min']:g} | "
-            f"{r['fidelity_expert_states']:.1%} | {r['fidelity_own_states']:.1%} | "
-            f"{r['selection_return']:.2f} | {r['seconds']:.1f} |"
-        )
+CONFIG = ("env", "algorithm", "split", "refined", "depth")  # what makes a row; seeds vary
+OVER_SEEDS = (
+    "return_mean",
+    "return_min",
+    "fidelity_expert_states",
+    "fidelity_own_states",
+    "n_leaves",
+    "seconds",
+    "selection_return",
+    "expert_return",
+)
 
 
-def print_tables(rows: list[dict]) -> None:
-    """All rows, the Pareto front per environment, the targets and the refinement timings."""
-    names = list(dict.fromkeys(r["env"] for r in rows))
-    print_rows(rows, "All rows")
-    for name in names:
-        print_rows(pareto([r for r in rows if r["env"] == name]), f"Pareto front, {name}")
-    print("\nTargets (the row with the best selection return among those allowed):\n")
+def summarise(runs: list[dict]) -> list[dict]:
+    """One row per configuration: each figure over its seeds (median, 95% t-interval, the
+    per-seed values); ``return`` is the per-seed evaluation means' summary."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in runs:
+        groups.setdefault(tuple(r[k] for k in CONFIG), []).append(r)
+    rows = []
+    for config, group in groups.items():
+        row = dict(zip(CONFIG, config, strict=True))
+        row["seeds"] = [r["seed"] for r in group]
+        for field in OVER_SEEDS:
+            name = "return" if field == "return_mean" else field
+            row[name] = seeds.summary([r[field] for r in group])
+        rows.append(row)
+    return rows
+
+
+def _label(r: dict) -> str:
+    refined = "refined" if r["refined"] else "plain"
+    return f"{r['algorithm']} {r['split']} depth {r['depth']} {refined}"
+
+
+def targets(rows: list[dict]) -> list[dict]:
+    """Per target: among the rows it allows, the one with the best median SELECTION return,
+    reported by its EVALUATION numbers."""
+    out = []
     for env, allowed, target, ok in TARGETS:
         candidates = [r for r in rows if r["env"] == env and ok(r)]
         if not candidates:
             continue
-        best = max(candidates, key=lambda r: r["selection_return"])
-        hit = [r for r in candidates if r["return_mean"] >= target]
-        verdict = "met" if best["return_mean"] >= target else "NOT met"
-        print(
-            f"- {env}, {allowed}, target {target:g}: selected {best['algorithm']} "
-            f"{best['split']} depth {best['depth']} {'refined' if best['refined'] else 'plain'}: "
-            f"{best['return_mean']:.2f} ± {best['return_ci95']:.2f}, fidelity "
-            f"{best['fidelity_expert_states']:.1%} -> {verdict}"
-            f"; rows at or above the target: {len(hit)} of {len(candidates)}"
+        best = max(candidates, key=lambda r: r["selection_return"]["median"])
+        out.append(
+            {
+                "env": env,
+                "allowed": allowed,
+                "target": target,
+                "selected": _label(best),
+                "selection_return": best["selection_return"]["median"],
+                "return": best["return"],
+                "fidelity_expert_states": best["fidelity_expert_states"]["median"],
+                "met": best["return"]["median"] >= target,
+                "rows_at_or_above": sum(r["return"]["median"] >= target for r in candidates),
+                "rows_allowed": len(candidates),
+            }
         )
-    timed = [r for r in rows if r["refined"] and "refine_seconds_warm" in r]
+    return out
+
+
+def rows_table(rows: list[dict], episodes) -> dict:
+    front = {
+        id(r)
+        for name in dict.fromkeys(r["env"] for r in rows)
+        for r in pareto([r for r in rows if r["env"] == name])
+    }
+    n = sorted({r["return"]["n_seeds"] for r in rows}) or [0]
+    return record.table(
+        f"Every configuration: median over {'/'.join(map(str, n))} seeds (mean ± 95% "
+        f"t-interval across seeds); each seed's return is over {episodes} evaluation episodes "
+        "of its own evaluation stream",
+        [
+            "env",
+            "algorithm",
+            "split",
+            "refined",
+            "depth",
+            "leaves",
+            "return",
+            "seed range",
+            "worst episode",
+            "fidelity",
+            "own-state fidelity",
+            "selection return",
+            "wall s",
+            "Pareto",
+        ],
+        [
+            [
+                r["env"],
+                r["algorithm"],
+                r["split"],
+                "refined" if r["refined"] else "plain",
+                r["depth"],
+                f"{r['n_leaves']['median']:g}",
+                seeds.cell(r["return"], ".2f"),
+                f"{r['return']['min']:.2f} .. {r['return']['max']:.2f}",
+                f"{r['return_min']['min']:g}",
+                f"{r['fidelity_expert_states']['median']:.1%}",
+                f"{r['fidelity_own_states']['median']:.1%}",
+                f"{r['selection_return']['median']:.2f}",
+                f"{r['seconds']['median']:.1f}",
+                "yes" if id(r) in front else "",
+            ]
+            for r in rows
+        ],
+        note="Pareto: no other row of its environment is at least as good on return, fidelity "
+        "and leaves (medians) and better on one.",
+    )
+
+
+def targets_table(chosen: list[dict]) -> dict:
+    return record.table(
+        "Targets: the row with the best median selection return among those a target allows, "
+        "reported by its evaluation return (median over seeds, mean ± 95% t-interval)",
+        [
+            "env",
+            "rows allowed",
+            "target",
+            "selected",
+            "return",
+            "fidelity",
+            "verdict",
+            "rows at or above the target",
+        ],
+        [
+            [
+                t["env"],
+                t["allowed"],
+                f"{t['target']:g}",
+                t["selected"],
+                seeds.cell(t["return"], ".2f"),
+                f"{t['fidelity_expert_states']:.1%}",
+                "met" if t["met"] else "NOT met",
+                f"{t['rows_at_or_above']} of {t['rows_allowed']}",
+            ]
+            for t in chosen
+        ],
+    )
+
+
+def print_tables(runs: list[dict]) -> list[dict]:
+    """All rows (over seeds), the Pareto front per environment, the targets and the
+    refinement timings; returns the result's tables (all rows, targets)."""
+    rows = summarise(runs)
+    episodes = "/".join(sorted({str(r["n_episodes"]) for r in runs}, key=int))
+    tables = [rows_table(rows, episodes), targets_table(targets(rows))]
+    print()
+    print(render_results.markdown_table(tables[0]))
+    for name in dict.fromkeys(r["env"] for r in rows):
+        front = pareto([r for r in rows if r["env"] == name])
+        print(
+            f"\nPareto front, {name}: "
+            + "; ".join(
+                f"{_label(r)} ({r['return']['median']:.2f}, "
+                f"{r['fidelity_expert_states']['median']:.1%}, {r['n_leaves']['median']:g} leaves)"
+                for r in front
+            )
+        )
+    print()
+    print(render_results.markdown_table(tables[1]))
+    timed = [r for r in runs if r["refined"] and "refine_seconds_warm" in r]
     for r in timed:
         print(
-            f"- refine {r['env']} {r['algorithm']} {r['split']} depth 3: "
+            f"- refine {r['env']} {r['algorithm']} {r['split']} depth 3 seed {r['seed']}: "
             f"{r['refine_seconds']:.1f} s "
             f"(first call, with compilation), {r['refine_seconds_warm']:.1f} s (again); "
             f"same tree: {r['refine_repeats_bit_for_bit']}"
         )
+    return tables
 
 
 def main(argv=None) -> int:
@@ -174,7 +302,12 @@ def main(argv=None) -> int:
     parser.add_argument("--algorithms", default="bc,dagger,viper")
     parser.add_argument("--depths", default="1,2,3")
     parser.add_argument("--splits", default="axis,oblique")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--seeds",
+        default=None,
+        help="a count N (seeds 0..N-1) or a comma-separated list ('7,' for seed 7 alone); "
+        "default 5 (2 with --quick)",
+    )
     parser.add_argument("--episodes", type=int, default=500, help="evaluation episodes")
     parser.add_argument("--test-episodes", type=int, default=100, help="fidelity test set")
     parser.add_argument("--population", type=int, default=32)
@@ -192,7 +325,9 @@ def main(argv=None) -> int:
         "--no-weights", action="store_true", help="oblique rows: refine thresholds only"
     )
     parser.add_argument(
-        "--quick", action="store_true", help="CartPole, bc, depth 1, 50 episodes (smoke test)"
+        "--quick",
+        action="store_true",
+        help="CartPole, bc, depth 1, 50 episodes, 2 seeds (smoke test)",
     )
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
     parser.add_argument(
@@ -200,33 +335,41 @@ def main(argv=None) -> int:
         nargs="+",
         type=Path,
         metavar="JSON",
-        help="print the tables of earlier runs' JSON files together (rows concatenated, "
-        "nothing re-run): e.g. an axis run and an oblique run",
+        help="print the tables of earlier runs' JSON files together (their per-seed runs "
+        "concatenated, nothing re-run): e.g. an axis run and an oblique run",
     )
     args = parser.parse_args(argv)
     if args.tables_from:
-        print_tables([r for f in args.tables_from for r in json.loads(f.read_text())["rows"]])
+        runs = []
+        for f in args.tables_from:
+            data = json.loads(f.read_text())
+            runs += data.get("runs", data["rows"])  # before --seeds, a file's rows were runs
+        print_tables(runs)
         return 0
     if args.ccp_alpha is not None:
         PRUNING["ccp_alpha"] = args.ccp_alpha
     if args.quick:
         args.envs, args.algorithms, args.depths = "CartPole-v1", "bc", "1"
         args.episodes, args.test_episodes, args.generations = 50, 20, 5
+        args.seeds = args.seeds or "2"
+    args.seeds = args.seeds or "5"
+    seed_values = seeds.seed_list(args.seeds)
     names = list(envs.ENV_NAMES) if args.envs == "all" else args.envs.split(",")
     algos = args.algorithms.split(",")
     depths = [int(d) for d in args.depths.split(",")]
     splits = args.splits.split(",")
 
-    rows = []
+    runs = []  # one per configuration and seed
     for name in names:
         expert = zoo.zoo_expert(name)
         test_set = protocol.expert_test_set(name, expert, seed=0, n_episodes=args.test_episodes)
-        for algo, split, depth in ((a, s, d) for a in algos for s in splits for d in depths):
+        configs = ((a, s, d, k) for a in algos for s in splits for d in depths for k in seed_values)
+        for algo, split, depth, seed in configs:
             started = time.perf_counter()
-            ex = ALGORITHMS[algo](name, expert, depth, args.seed, split)
+            ex = ALGORITHMS[algo](name, expert, depth, seed, split)
             extract_s = time.perf_counter() - started
             settings = dict(
-                seed=args.seed,
+                seed=seed,
                 population=args.population,
                 generations=args.generations,
                 episodes=args.refine_episodes,
@@ -239,7 +382,7 @@ def main(argv=None) -> int:
             r = refinement.refine(name, ex, expert, **settings)
             refine_s = time.perf_counter() - started
             extra = {"refine_seconds": refine_s, "extract_seconds": extract_s}
-            if depth == 3:  # the same call again: warm timing, and determinism
+            if depth == 3 and seed == seed_values[0]:  # again: warm timing, and determinism
                 started = time.perf_counter()
                 again = refinement.refine(name, ex, expert, **settings)
                 extra["refine_seconds_warm"] = time.perf_counter() - started
@@ -253,38 +396,38 @@ def main(argv=None) -> int:
             spec = envs.make(name)
             extra["rules_plain"] = trees.rules(ex.arrays, spec.feature_names, spec.action_names)
             extra["rules_refined"] = trees.rules(r.arrays, spec.feature_names, spec.action_names)
-            rows.append(
+            runs.append(
                 row_of(
-                    name, algo, split, depth, args.seed, False, r.before, n_leaves, extract_s,
+                    name, algo, split, depth, seed, False, r.before, n_leaves, extract_s,
                     r.selection_returns["original"], extra,
                 )
             )  # fmt: skip
-            rows.append(
+            runs.append(
                 row_of(
-                    name, algo, split, depth, args.seed, True, r.after, n_leaves,
+                    name, algo, split, depth, seed, True, r.after, n_leaves,
                     extract_s + refine_s, r.selection_returns[r.selected],
                     {**extra, "selected": r.selected},
                 )
             )  # fmt: skip
-            b, a = rows[-2], rows[-1]
+            b, a = runs[-2], runs[-1]
             print(
-                f"{name:<15} {algo:<7} {split:<8} depth {depth}  plain {b['return_mean']:8.2f} "
+                f"{name:<15} {algo:<7} {split:<8} depth {depth} seed {seed}  plain "
+                f"{b['return_mean']:8.2f} "
                 f"({b['fidelity_expert_states']:.1%})  refined {a['return_mean']:8.2f} "
                 f"({a['fidelity_expert_states']:.1%})  extract {extract_s:.0f} s, refine "
                 f"{refine_s:.1f} s",
                 flush=True,
             )
 
-    print_tables(rows)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(
-        json.dumps(
-            {"machine": machine_info(), "args": vars(args) | {"out": str(args.out)}, "rows": rows},
-            indent=2,
-        )
-        + "\n"
-    )
-    print(f"wrote {args.out}")
+    tables = print_tables(runs)
+    rows = summarise(runs)
+    payload = {
+        "args": vars(args) | {"out": str(args.out)},
+        "rows": rows,
+        "targets": targets(rows),
+        "runs": runs,
+    }
+    record.save(args.out, "quality", payload, tables, argv)
     return 0
 
 
