@@ -15,12 +15,12 @@ what it computes (the root of its fused computation, from the compiled program's
 from __future__ import annotations
 
 import argparse
-import datetime as dt
 import json
 import os
-import platform
 import time
 from pathlib import Path
+
+import record as results_record  # benchmarks/record.py: results as data
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "disc_layouts.json"
 
@@ -56,7 +56,6 @@ def main(argv=None) -> int:
     import numpy as np
 
     from gailjax import discriminator as disc
-    from gailjax.provenance import versions
 
     def best(fn, *a, repeats=args.repeats):
         jax.block_until_ready(fn(*a))
@@ -130,25 +129,59 @@ def main(argv=None) -> int:
         name = f"block-diagonal packs of {p}: [{g // p},{rows},{p * h}]"
         record(name, best(batched, packed_x, jnp.asarray(packed_w), repeats=30))
 
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(
-        json.dumps(
-            {
-                "args": {k: str(v) for k, v in vars(args).items()},
-                "when": dt.datetime.now(dt.UTC).isoformat(),
-                "platform": platform.platform(),
-                "cpus": os.cpu_count(),
-                "versions": versions(),
-                "ceiling_gflops": ceiling,
-                "trainer": trainer_rows,
-                "layouts": layout_rows,
-                "ops": op_rows,
-            },
-            indent=2,
-        )
+    payload = {
+        "args": {k: str(v) for k, v in vars(args).items()},
+        "ceiling_gflops": ceiling,
+        "trainer": trainer_rows,
+        "layouts": layout_rows,
+        "ops": op_rows,
+    }
+    results_record.save(
+        args.out, "disc_layouts", payload, tables(ceiling, trainer_rows, layout_rows, op_rows), argv
     )
-    print(f"wrote {args.out}")
     return 0
+
+
+def tables(ceiling, trainer_rows, layout_rows, op_rows) -> list[dict]:
+    """The trainer against the ceiling, the hidden layer's layouts, and (--ops) the profile."""
+    out = [
+        results_record.table(
+            f"The lockstep discriminator trainer, one CPU, against the 32-wide matmul ceiling "
+            f"({ceiling:.1f} GFLOP/s)",
+            ["variant", "seconds", "GFLOP/s", "of the ceiling"],
+            [
+                [r["variant"], f"{r['seconds']:.3f}", f"{r['gflops']:.1f}", f"{r['fraction']:.0%}"]
+                for r in trainer_rows
+            ],
+        ),
+        results_record.table(
+            "The hidden layer's product in each layout (useful GFLOP/s: the 32-wide products' "
+            "FLOPs)",
+            ["layout", "ms", "useful GFLOP/s"],
+            [
+                [r["layout"], f"{r['seconds'] * 1e3:.3f}", f"{r['useful_gflops']:.1f}"]
+                for r in layout_rows
+            ],
+        ),
+    ]
+    if op_rows:
+        out.append(
+            results_record.table(
+                "One call of the default trainer, per XLA operation (largest first)",
+                ["operation", "ms", "share", "calls", "computes"],
+                [
+                    [
+                        f"`{r['op']}`",
+                        f"{r['ms']:.2f}",
+                        f"{r['share']:.1%}",
+                        r["calls"],
+                        f"`{r['computes'][:90]}`",
+                    ]
+                    for r in op_rows
+                ],
+            )
+        )
+    return out
 
 
 def _describe_ops(hlo: str) -> dict[str, str]:
