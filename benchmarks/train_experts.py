@@ -11,13 +11,13 @@ Nothing is written to the zoo; ``gailjax train-expert`` does that.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
+import record  # benchmarks/record.py: results as data
+
 from gailjax import envs, metrics
 from gailjax.experts import dqn, zoo
-from gailjax.provenance import machine_info
 
 TARGET_SECONDS = 60.0
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "train_experts.json"
@@ -62,10 +62,22 @@ def main(argv=None) -> int:
         ret = f"{r['return']['mean']:.2f} +- {r['return']['std']:.2f}"
         ok = "yes" if r["seconds"] <= TARGET_SECONDS else "NO"
         print(f"{r['env']:<16} {r['seconds']:>8.1f} {r['env_steps_per_s']:>12,.0f} {ret:>26}  {ok}")
-    info = machine_info()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"machine": info, "rows": rows}, indent=2) + "\n")
-    print(f"wrote {args.out}")
+    table = record.table(
+        "DQN training of each zoo expert (wall time, compilation included)",
+        ["environment", "seed", "train s", "env steps/s", "return (100 episodes)", "<= 60 s"],
+        [
+            [
+                r["env"],
+                r["seed"],
+                f"{r['seconds']:.1f}",
+                f"{r['env_steps_per_s']:,.0f}",
+                f"{r['return']['mean']:.2f} ± {r['return']['std']:.2f} (std)",
+                "yes" if r["seconds"] <= TARGET_SECONDS else "NO",
+            ]
+            for r in rows
+        ],
+    )
+    record.save(args.out, "train_experts", {"rows": rows}, [table], argv)
     return 0
 
 
