@@ -92,7 +92,10 @@ def load(results: Path = RESULTS) -> list[dict]:
 
 def render(records: list[dict]) -> str:
     if not records:
-        return "No result has been recorded yet: run a benchmark, then this script."
+        return (
+            "No result has been recorded yet: run a benchmark, then "
+            "`python benchmarks/render_results.py`."
+        )
     return "\n\n".join(section(r) for r in records)
 
 
@@ -112,10 +115,9 @@ def main(argv=None) -> int:
     body = render(load(args.results))
     targets = {README: replaced(README.read_text(), body, str(README))}
     if DOCS_PAGE.parent.exists():
-        targets[DOCS_PAGE] = (
-            "# Benchmark results\n\n"
-            "Made by `python benchmarks/render_results.py` from `benchmarks/results/*.json`; "
-            "each table names its command, commit and CPU.\n\n" + body + "\n"
+        targets[DOCS_PAGE] = (  # included by docs/performance.md, under a heading of its own
+            "<!-- made by python benchmarks/render_results.py from benchmarks/results/*.json: "
+            "do not edit -->\n\n" + body + "\n"
         )
     stale = [p for p, text in targets.items() if not p.exists() or p.read_text() != text]
     if args.check:
