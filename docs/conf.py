@@ -40,7 +40,8 @@ nb_execution_mode = "off"
 myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence", "deflist"]
 myst_heading_anchors = 3
 source_suffix = {".rst": "restructuredtext", ".md": "myst-nb", ".ipynb": "myst-nb"}
-exclude_patterns = ["_build", "Thumbs.db", ".DS_Store"]
+# performance_results.md is made by benchmarks/render_results.py and included by performance.md
+exclude_patterns = ["_build", "Thumbs.db", ".DS_Store", "performance_results.md"]
 
 autodoc_member_order = "bysource"
 autodoc_typehints = "description"
