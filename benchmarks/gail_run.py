@@ -32,7 +32,6 @@ then ``python -m gailjax extract`` (the README's default: BC on CartPole-v1) war
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
@@ -43,11 +42,11 @@ from pathlib import Path
 import gymnasium
 import jax
 import numpy as np
+import record  # benchmarks/record.py: results as data
 
 from gailjax import costs, envs, protocol
 from gailjax.algorithms import GAILConfig, gail
 from gailjax.experts import zoo
-from gailjax.provenance import machine_info
 from gailjax.sweep.tables import mean_ci95
 from gailjax.trees import PAPER_CCP_ALPHA, fit
 
@@ -290,6 +289,90 @@ def quality(name, expert, seeds, n_episodes):
     }
 
 
+def tables(speed: list[dict], cli: list[dict], quality_rows: list[dict]) -> list[dict]:
+    """The speed table, the command line's wall times and the quality table, each if measured."""
+    out = []
+    if speed:
+        out.append(
+            record.table(
+                "The paper's GAIL configuration (depth 3, all options), gailjax against the "
+                "classic stack, same run",
+                [
+                    "environment",
+                    "classic s",
+                    "gailjax s",
+                    "(1st run, compiling)",
+                    "speed-up",
+                    "(1st run)",
+                ],
+                [
+                    [
+                        r["env"],
+                        f"{r['classic_s']:.1f}",
+                        f"{r['gailjax_compiled_s']:.2f}",
+                        f"{r['gailjax_first_s']:.2f}",
+                        f"{r['speedup_compiled']:.0f}x",
+                        f"{r['speedup_first']:.0f}x",
+                    ]
+                    for r in speed
+                ],
+                note="Target: >= 100x.",
+            )
+        )
+    if cli:
+        out.append(
+            record.table(
+                "The command line's wall time, fresh processes (Python's start included)",
+                [
+                    "command",
+                    "cold s (target <= 15)",
+                    "warm s (target <= 5)",
+                    "`gailjax extract` warm s (target <= 5)",
+                    "cache entries",
+                ],
+                [
+                    [
+                        f"`{r['command']}`",
+                        f"{r['gail_all_options_cold_s']:.1f}",
+                        f"{r['gail_all_options_warm_s']:.1f}",
+                        f"{r['extract_default_warm_s']:.1f}",
+                        r["cache_entries"],
+                    ]
+                    for r in cli
+                ],
+            )
+        )
+    if quality_rows:
+        out.append(
+            record.table(
+                "The best GAIL tree at depth <= 3, all options, zoo experts (chosen on selection "
+                "episodes, reported on evaluation episodes)",
+                [
+                    "environment",
+                    "depth",
+                    "return (95% CI)",
+                    "fidelity",
+                    "own-state fidelity",
+                    "paper",
+                    "target",
+                ],
+                [
+                    [
+                        r["env"],
+                        r["depth"],
+                        f"{r['return_mean']:.2f} ± {r['return_ci95']:.2f}",
+                        f"{r['fidelity_expert_states']:.1%}",
+                        f"{r['fidelity_own_states']:.1%}",
+                        f"{PAPER[r['env']][0]} / {PAPER[r['env']][1]:.1%}",
+                        f"{TARGETS[r['env']][0]} / {TARGETS[r['env']][1]:.1%}",
+                    ]
+                    for r in quality_rows
+                ],
+            )
+        )
+    return out
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(
         description="GAIL (paper configuration) in gailjax vs the classic stack; tree quality.",
@@ -395,12 +478,8 @@ def main(argv=None) -> int:
                 f"{target_r:>6} / {target_f:.1%}"
             )
 
-    info = machine_info()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(
-        json.dumps({"machine": info, "speed": speed, "cli": cli, "quality": table}, indent=2) + "\n"
-    )
-    print(f"wrote {args.out}")
+    payload = {"speed": speed, "cli": cli, "quality": table}
+    record.save(args.out, "gail_run", payload, tables(speed, cli, table), argv)
     return 0
 
 
