@@ -58,6 +58,9 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
+import record  # benchmarks/record.py: results as data
+import render_results
+
 COMPILE_EVENTS = {
     "/jax/core/compile/backend_compile_duration": "compile",
     "/jax/core/compile/jaxpr_trace_duration": "trace",
@@ -249,27 +252,84 @@ def _engines_table(passes: dict, engines: list[str]) -> list[dict]:
     return table
 
 
-def _print_engines(table: list[dict]) -> None:
+def engine_tables(table: list[dict]) -> list[dict]:
+    """Local against Ray (when both ran), and the scaling on paper from each engine's tasks."""
+    out = []
     if len(table) == 2:
-        print("\n| engine | runs | wall time | runs/s | tasks | worker time, summed |")
-        print("|---|---|---|---|---|---|")
-        for e in table:
-            print(
-                f"| {e['engine']} | {e['runs']} | {e['wall_seconds']:.1f} s | "
-                f"{e['runs_per_second']:.2f} | {e['tasks']} | {e['worker_seconds']:.1f} s |"
+        out.append(
+            record.table(
+                "The grid on the local engine and on Ray, side by side (each from its own cold "
+                "cache)",
+                ["engine", "runs", "wall time", "runs/s", "tasks", "worker time, summed"],
+                [
+                    [
+                        e["engine"],
+                        e["runs"],
+                        f"{e['wall_seconds']:.1f} s",
+                        f"{e['runs_per_second']:.2f}",
+                        e["tasks"],
+                        f"{e['worker_seconds']:.1f} s",
+                    ]
+                    for e in table
+                ],
+                note=f"Ray's overhead: (ray - local) / local = {table[1]['overhead']:+.1%} of the "
+                "wall time.",
             )
-        overhead = table[1]["overhead"]
-        print(f"\nRay's overhead: (ray - local) / local = {overhead:+.1%} of the wall time")
-    for e in table:
-        print(
-            f"\nscaling on paper, from the {e['engine']} engine's {e['tasks']} task times "
-            f"(critical path: {e['critical_path']}, {e['critical_path_seconds']:.1f} s):\n"
         )
-        print("| nodes (2 cores each) | this grid | the grid with 5x the runs |")
-        print("|---|---|---|")
-        for row in e["scaling"]:
-            seconds = f"{row['grid_seconds']:.1f} s | {row['grid_x5_seconds']:.1f} s"
-            print(f"| {row['nodes']} | {seconds} |")
+    for e in table:
+        out.append(
+            record.table(
+                f"Scaling on paper, from the {e['engine']} engine's {e['tasks']} task times "
+                f"(critical path: {e['critical_path']}, {e['critical_path_seconds']:.1f} s)",
+                ["nodes (2 cores each)", "this grid", "the grid with 5x the runs"],
+                [
+                    [
+                        row["nodes"],
+                        f"{row['grid_seconds']:.1f} s",
+                        f"{row['grid_x5_seconds']:.1f} s",
+                    ]
+                    for row in e["scaling"]
+                ],
+            )
+        )
+    return out
+
+
+def measure_table(passes, ceiling, workers, profiles, comparisons) -> dict:
+    """Every pass's wall time, rate and discriminator arithmetic; the ceiling, compile times and
+    the lockstep speed-ups."""
+    rows = []
+    for name, grid in passes.items():
+        ran, n_gail = grid["runs"], grid["gail_runs"]
+        rows += [
+            [f"{name}: runs", f"{ran} ({n_gail} GAIL + {ran - n_gail} others)"],
+            [f"{name}: wall time (compilation included)", f"{grid['wall_seconds']:.1f} s"],
+            [f"{name}: runs per second", f"{grid['runs_per_second']:.2f}"],
+            [
+                f"{name}: discriminator",
+                f"{grid['disc_tflop']:.2f} TFLOP at {grid['disc_gflops_per_second']:.1f} GFLOP/s "
+                f"({grid['fraction_of_ceiling']:.0%})",
+            ],
+            [
+                f"{name}: that arithmetic at the ceiling (a floor)",
+                f"{grid['disc_seconds_at_ceiling']:.1f} s",
+            ],
+            [f"{name}: GAIL runs stopped early", grid["gail_stopped_early"]],
+        ]
+        for algorithm, seconds in sorted(grid["worker_seconds_by_algorithm"].items()):
+            rows.append([f"{name}: worker time, {algorithm}", f"{seconds:.1f} s"])
+    rows.append([f"32-wide matmul ceiling ({workers} workers)", f"{ceiling:.1f} GFLOP/s"])
+    for p in profiles:
+        rows.append(
+            [
+                f"compile, program {'/'.join(p['program'])}",
+                f"{p['compile_seconds']:.1f} s (+ {p['trace_seconds'] + p['lower_seconds']:.1f} s "
+                "trace/lower)",
+            ]
+        )
+    for c in comparisons:
+        rows.append([f"lockstep speed-up, {c['task']}", f"{c['speedup']:.2f}x"])
+    return record.table("The grid, measured", ["measure", "value"], rows)
 
 
 def select_specs(args):
@@ -379,7 +439,6 @@ def main(argv=None) -> int:
         print(json.dumps(profile_compilation(json.loads(args.child_profile))))
         return 0
 
-    from gailjax.provenance import machine_info
     from gailjax.sweep.local import WORKER_XLA_FLAGS, _on_one_cpu, _worker_init
     from gailjax.sweep.tasks import plan
 
@@ -501,50 +560,22 @@ def main(argv=None) -> int:
                 flush=True,
             )
 
-    _print_engines(engines_table)
-    print("\n| measure | value |\n|---|---|")
-    for name, grid in passes.items():
-        ran, n_gail = grid["runs"], grid["gail_runs"]
-        print(f"| {name}: runs | {ran} ({n_gail} GAIL + {ran - n_gail} others) |")
-        print(f"| {name}: wall time (compilation included) | {grid['wall_seconds']:.1f} s |")
-        print(f"| {name}: runs per second | {grid['runs_per_second']:.2f} |")
-        print(
-            f"| {name}: discriminator | {grid['disc_tflop']:.2f} TFLOP at "
-            f"{grid['disc_gflops_per_second']:.1f} GFLOP/s ({grid['fraction_of_ceiling']:.0%}) |"
-        )
-        print(
-            f"| {name}: that arithmetic at the ceiling (a floor) | "
-            f"{grid['disc_seconds_at_ceiling']:.1f} s |"
-        )
-        print(f"| {name}: GAIL runs stopped early | {grid['gail_stopped_early']} |")
-        for algorithm, seconds in sorted(grid["worker_seconds_by_algorithm"].items()):
-            print(f"| {name}: worker time, {algorithm} | {seconds:.1f} s |")
-    print(f"| 32-wide matmul ceiling ({args.workers} workers) | {ceiling:.1f} GFLOP/s |")
-    for p in profiles:
-        print(
-            f"| compile, program {'/'.join(p['program'])} | {p['compile_seconds']:.1f} s "
-            f"(+ {p['trace_seconds'] + p['lower_seconds']:.1f} s trace/lower) |"
-        )
-    for c in comparisons:
-        print(f"| lockstep speed-up, {c['task']} | {c['speedup']:.2f}x |")
+    tables = [*engine_tables(engines_table)]
+    tables.append(measure_table(passes, ceiling, args.workers, profiles, comparisons))
+    for t in tables:
+        print()
+        print(render_results.markdown_table(t))
 
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(
-        json.dumps(
-            {
-                "args": {k: str(v) for k, v in vars(args).items()},
-                "ceiling_gflops_per_worker": per_worker,
-                "ceiling_gflops": ceiling,
-                "passes": passes,
-                "engines": engines_table,
-                "compile_per_program": profiles,
-                "lockstep_vs_sequential": comparisons,
-                "machine": machine_info(),
-            },
-            indent=2,
-        )
-    )
-    print(f"\nwrote {args.out}")
+    payload = {
+        "args": {k: str(v) for k, v in vars(args).items()},
+        "ceiling_gflops_per_worker": per_worker,
+        "ceiling_gflops": ceiling,
+        "passes": passes,
+        "engines": engines_table,
+        "compile_per_program": profiles,
+        "lockstep_vs_sequential": comparisons,
+    }
+    record.save(args.out, "sweep", payload, tables, argv)
     return 0
 
 
