@@ -37,7 +37,8 @@ import record  # benchmarks/record.py: results as data
 from gailjax import trees
 from gailjax.provenance import machine_info
 
-PREDICT = importlib.import_module("gailjax.trees.predict")  # where leaf_index reads its limit
+PREDICT = importlib.import_module("gailjax.trees.predict")  # walk_form: both forms
+WALKS = importlib.import_module("gailjax.trees.walks")  # the form chosen on this machine
 SCRIPT_NAME = Path(__file__).stem
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / f"{SCRIPT_NAME}.json"
 N_FEATURES = 4
@@ -268,7 +269,7 @@ def main(argv=None) -> int:
         tables.append(
             record.table(
                 "The two walks on 2**20 device-resident states (same leaves in every row)",
-                ["tree", "selection walk ms", "gather walk ms", "faster", "same leaves"],
+                ["tree", "selection walk ms", "gather walk ms", "faster", "chosen", "same leaves"],
                 [
                     [
                         f"depth {w['depth']} x {w['n_features']} features",
@@ -277,6 +278,7 @@ def main(argv=None) -> int:
                         "selection"
                         if w["select_median_seconds"] < w["gather_median_seconds"]
                         else "gathers",
+                        w["chosen"],
                         str(w["identical"]),
                     ]
                     for w in shapes
@@ -305,11 +307,14 @@ def compare_walks(spec: str, repeats: int, seed: int) -> list[dict]:
         )
         states = jax.device_put(rng.normal(size=(1 << 20, n_features)).astype(np.float32))
         row = {"depth": depth, "n_features": n_features}
-        limit = PREDICT.SELECT_WALK_LIMIT
         outputs = []
-        for form, lim in (("select", 1 << 30), ("gather", 0)):
-            PREDICT.SELECT_WALK_LIMIT = lim
-            fn = jax.jit(lambda t, s: trees.predict_batch(t, s))  # a new trace per form
+        for form in ("select", "gather"):
+            fn = jax.jit(
+                jax.vmap(
+                    lambda t, o, f=form: t.leaf_action[PREDICT.walk_form(f, t, o)],
+                    in_axes=(None, 0),
+                )
+            )
             start = time.perf_counter()
             compiled = fn.lower(tree, states).compile()
             row[f"{form}_compile_seconds"] = time.perf_counter() - start
@@ -318,7 +323,7 @@ def compare_walks(spec: str, repeats: int, seed: int) -> list[dict]:
                 lambda c=compiled, a=tree, b=states: jax.block_until_ready(c(a, b)), repeats
             )
             row[f"{form}_median_seconds"] = t["median_seconds"]
-        PREDICT.SELECT_WALK_LIMIT = limit
+        row["chosen"] = WALKS.form(depth, n_features)  # what predict takes on this machine
         row["identical"] = bool(np.array_equal(*outputs))
         rows.append(row)
         first = first or (tree, states)

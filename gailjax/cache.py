@@ -70,6 +70,12 @@ def enable(path: str | Path | None = None) -> Path | None:
     return folder
 
 
+def folder() -> Path | None:
+    """The cache folder this process enabled, or None (not enabled, or turned off): where
+    other per-machine facts (:mod:`gailjax.trees.walks`) are kept beside the programs."""
+    return _state["dir"]
+
+
 def disable_for_children() -> None:
     """``--no-cache``: neither this process (call before :func:`enable`) nor any it starts."""
     os.environ[ENV_OFF] = "1"

@@ -1,6 +1,7 @@
 """gailjax.trees.predict: the one walk (both forms), traced or eager, and batches from numpy."""
 
 import importlib
+import json
 
 import chex
 import jax
@@ -16,18 +17,55 @@ PREDICT = importlib.import_module("gailjax.trees.predict")  # trees.predict is t
 
 
 def test_both_forms_of_the_walk_reach_the_same_leaf(monkeypatch):
-    # the gather walk and the select walk (trees.SELECT_WALK_LIMIT) on the same trees and
+    # the gather walk and the select walk (forced by GAILJAX_TREE_WALK) on the same trees and
     # edge states: the same leaf for every state
     rng = np.random.default_rng(11)
     for tree in _trees_for(4, rng)[:8]:
         arrays = trees.compile_tree(tree)
         states = _edge_states(tree, 4, rng)
-        walk = jax.jit(jax.vmap(trees.leaf_index, in_axes=(None, 0)))
-        by_select = np.asarray(walk(arrays, states))
-        monkeypatch.setattr(PREDICT, "SELECT_WALK_LIMIT", 0)
-        walk = jax.jit(jax.vmap(trees.leaf_index, in_axes=(None, 0)))
-        np.testing.assert_array_equal(np.asarray(walk(arrays, states)), by_select)
-        monkeypatch.undo()
+        by_form = []
+        for form in ("select", "gather"):
+            monkeypatch.setenv("GAILJAX_TREE_WALK", form)
+            walk = jax.jit(jax.vmap(trees.leaf_index, in_axes=(None, 0)))  # a new trace
+            by_form.append(np.asarray(walk(arrays, states)))
+        np.testing.assert_array_equal(*by_form)
+        np.testing.assert_array_equal(by_form[0], trees.leaf_indices(tree, states))
+
+
+def test_the_walk_is_chosen_by_measurement_and_kept_beside_the_cache(monkeypatch, tmp_path):
+    walks = importlib.import_module("gailjax.trees.walks")
+    cache = importlib.import_module("gailjax.cache")
+    monkeypatch.delenv("GAILJAX_TREE_WALK", raising=False)
+    monkeypatch.setitem(cache._state, "dir", tmp_path)
+    monkeypatch.setattr(walks, "_chosen", {})
+    calls = []
+    real = walks.time_forms
+
+    def timed(*args, **kwargs):
+        calls.append(args)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(walks, "time_forms", timed)
+    # chosen while a jit traces (the probe runs in a thread of its own), once per shape class
+    tree = trees.compile_tree(_trees_for(4, np.random.default_rng(2))[3])
+    states = np.random.default_rng(0).normal(size=(100, 4)).astype(np.float32)
+    leaves = jax.jit(jax.vmap(trees.leaf_index, in_axes=(None, 0)))(tree, states)
+    np.testing.assert_array_equal(np.asarray(leaves), trees.leaf_indices(tree, states))
+    key = (tree.max_depth, 4)
+    assert calls == [key] and walks.choices()[key] in walks.FORMS
+    stored = json.loads((tmp_path / "walks.json").read_text())[walks.machine_key()]
+    entry = stored[f"{key[0]}x{key[1]}"]
+    assert entry["form"] == walks.choices()[key]
+    assert entry["form"] == min(walks.FORMS, key=lambda f: entry[f"{f}_seconds"])
+    # a new process (forgotten choices) reads the file instead of measuring again
+    walks.forget()
+    assert walks.form(*key) == entry["form"] and calls == [key]
+    # a forced form wins; a large tree always gathers; a wrong value is refused
+    monkeypatch.setenv("GAILJAX_TREE_WALK", "select")
+    assert walks.form(*key) == "select" and walks.form(8, 6) == "gather"
+    monkeypatch.setenv("GAILJAX_TREE_WALK", "fast")
+    with pytest.raises(ValueError, match="GAILJAX_TREE_WALK='fast': expected select, gather"):
+        walks.form(*key)
 
 
 def test_predict_one_under_jit_matches_batch():

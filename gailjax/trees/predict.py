@@ -22,31 +22,34 @@ from gailjax import spaces
 from gailjax.checks import check_states
 from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.policies import Policy
+from gailjax.trees import walks
 from gailjax.trees.arrays import SKLEARN_TREES, TreeArrays, compile_tree
-
-# Trees with at most this many (split, feature) pairs walk by selection, the others by gathers:
-# the select walk's compile time grows with the pairs. Which walk runs faster depends on the
-# CPU (`python benchmarks/tree_predict.py` times both, side by side).
-SELECT_WALK_LIMIT = 192
+from gailjax.trees.walks import SELECT_WALK_LIMIT as SELECT_WALK_LIMIT
 
 
 def leaf_index(tree: TreeArrays, obs: jax.Array) -> jax.Array:
     """THE walk: the heap leaf (``0 .. 2**d - 1``) ONE observation ``[n_features]`` reaches,
     ``node = 2 node + 1 + (x[f] > t)`` for ``d`` steps; jittable, vmap it for batches.
 
-    Small trees (``(2**d - 1) x n_features <= SELECT_WALK_LIMIT``: depth <= 5 on up to 6
-    features) take each step without a gather: the feature a split reads is chosen from the
-    state's features by ``where`` on its index, and the step by ``where`` on the node, so under
-    ``vmap`` the whole walk is element-wise over columns and XLA fuses it into one loop over
-    the states instead of a gather per step (which is faster depends on the CPU:
-    ``benchmarks/tree_predict.py``). The comparisons are the
-    same float32 ``x > t``, so both forms reach the same leaf for every state, NaN and +-inf
-    included."""
+    It takes one of two forms (:func:`walk_form`), the one :func:`gailjax.trees.walks.form`
+    measured faster on this machine for the tree's shape class; both compare the same float32
+    ``x > t``, so both reach the same leaf for every state, NaN and +-inf included."""
     chex.assert_shape(obs, (tree.n_features,))  # one state (trace time); vmap for batches
     obs = _project_one(tree, obs)  # oblique trees: the projection in front of the walk
+    return walk_form(walks.form(tree.max_depth, obs.shape[-1]), tree, obs)
+
+
+def walk_form(name: str, tree: TreeArrays, obs: jax.Array) -> jax.Array:
+    """The walk in form ``name`` on an (already projected) observation.
+
+    ``"gather"``: each step reads ``obs[feature[node]]`` and ``threshold[node]``.
+    ``"select"``: each step takes the feature a split reads from the state's features by
+    ``where`` on its index, and the step by ``where`` on the node, so under ``vmap`` the whole
+    walk is element-wise over columns and XLA fuses it into one loop over the states instead of
+    a gather per step; its program grows with (splits x columns)."""
     n_splits, n_columns = tree.feature.shape[-1], obs.shape[-1]
     node = jnp.int32(0)
-    if n_splits * n_columns > SELECT_WALK_LIMIT:
+    if name == "gather":
         for _ in range(tree.max_depth):
             go_right = obs[tree.feature[node]] > tree.threshold[node]
             node = 2 * node + 1 + go_right.astype(jnp.int32)
