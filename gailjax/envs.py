@@ -50,6 +50,14 @@ class EnvSpec(spaces.ReadsItsSpace):
     feature_names: tuple[str, ...] = struct.field(pytree_node=False)
     action_space: spaces.ActionSpace = struct.field(pytree_node=False)
     max_steps: int = struct.field(pytree_node=False)
+    # "jax": a gymnax environment, rolled out inside jit; "host": a gymnasium environment
+    # stepped on the host (gailjax.host), ``env`` its HostEnv and ``params`` None
+    backend: str = struct.field(pytree_node=False, default="jax")
+
+    @property
+    def on_host(self) -> bool:
+        """Whether episodes are stepped on the host (a gymnasium environment)."""
+        return self.backend == "host"
 
     @property
     def obs_dim(self) -> int:
@@ -97,7 +105,24 @@ _KNOWN: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     # continuous: one name per action dimension
     "Pendulum-v1": (("cos(angle)", "sin(angle)", "angular velocity"), ("torque",)),
     "MountainCarContinuous-v0": (("car position", "car velocity"), ("force",)),
+    # gymnasium's (stepped on the host)
+    "LunarLander-v3": (
+        (
+            "x",
+            "y",
+            "vx",
+            "vy",
+            "angle",
+            "angular velocity",
+            "left leg contact",
+            "right leg contact",
+        ),
+        ("do nothing", "fire left", "fire main", "fire right"),
+    ),
 }
+# the environment ids that are JAX-native here: a plain name among them stays on the JAX
+# backend ("gymnasium:ID" moves it to the host)
+GYMNAX_PREFIX, GYMNASIUM_PREFIX = "gymnax:", "gymnasium:"
 
 
 class ContinuousMountainCar(continuous_mountain_car.ContinuousMountainCar):
@@ -125,6 +150,55 @@ class ContinuousMountainCar(continuous_mountain_car.ContinuousMountainCar):
         return obs, state, reward, done, {"discount": self.discount(state, params)}
 
 
+class Flattened(gymnax.environments.environment.Environment):
+    """A gymnax environment whose observations (a grid, an image, a scalar) are flattened to
+    one float32 vector, row-major: feature ``x{i}`` is element ``i`` of ``obs.reshape(-1)``."""
+
+    def __init__(self, inner):
+        self.inner = inner
+
+    @property
+    def name(self) -> str:
+        return getattr(self.inner, "name", type(self.inner).__name__)
+
+    @property
+    def default_params(self):
+        return self.inner.default_params
+
+    @property
+    def num_actions(self) -> int:
+        return self.inner.num_actions
+
+    def reset_env(self, key, params):
+        obs, state = self.inner.reset_env(key, params)
+        return _flat(obs), state
+
+    def step_env(self, key, state, action, params):
+        obs, state, reward, done, info = self.inner.step_env(key, state, action, params)
+        return _flat(obs), state, reward, done, info
+
+    def is_truncated(self, state, params):
+        return self.inner.is_truncated(state, params)
+
+    def action_space(self, params=None):
+        return self.inner.action_space(params)
+
+    def observation_space(self, params):
+        space = self.inner.observation_space(params)
+        shape = tuple(space.shape)
+        size = int(np.prod(shape))
+        low = np.broadcast_to(np.asarray(space.low, np.float32), shape).reshape(size)
+        high = np.broadcast_to(np.asarray(space.high, np.float32), shape).reshape(size)
+        return gymnax.environments.spaces.Box(low, high, (size,), jnp.float32)
+
+    def __repr__(self) -> str:
+        return f"Flattened({self.inner})"
+
+
+def _flat(obs):
+    return jnp.asarray(obs, jnp.float32).reshape(-1)
+
+
 @functools.cache
 def _gymnax_env(name: str):
     # One instance per name: the instance is hashed into compiled functions, so reusing it
@@ -132,8 +206,88 @@ def _gymnax_env(name: str):
     if name == "MountainCarContinuous-v0":
         env = ContinuousMountainCar()
         return env, env.default_params
-    env, params = gymnax.make(name)
-    return env, params
+    try:
+        env, params = gymnax.make(name)
+    except Exception as err:  # gymnax's own failure (MNISTBandit downloads its data)
+        raise GailjaxError(
+            f"env: gymnax could not make {name!r} ({type(err).__name__}: {err}); "
+            "choose another environment"
+        ) from None
+    return _flattened(env, params), params
+
+
+def _flattened(env, params):
+    """``env`` as is when its observations are float vectors, else :class:`Flattened`; a
+    refusal for observations that are not one array of numbers."""
+    obs, _ = jax.eval_shape(env.reset_env, jax.random.key(0), params)
+    if not hasattr(obs, "shape") or not hasattr(obs, "dtype"):
+        raise GailjaxError(
+            f"env: {getattr(env, 'name', env)} gives {type(obs).__name__} observations; "
+            "gailjax needs one array of numbers (flattened to a vector)"
+        )
+    if not (jnp.issubdtype(obs.dtype, jnp.number) or obs.dtype == jnp.bool_):
+        raise GailjaxError(
+            f"env: {getattr(env, 'name', env)} gives observations of dtype {obs.dtype}; "
+            "gailjax needs numbers"
+        )
+    if len(obs.shape) == 1 and obs.dtype == jnp.float32:
+        return env
+    return Flattened(env)
+
+
+def _host_spec(host_env, obs_dim, space, name, feature_names, action_names, known) -> EnvSpec:
+    known_features, known_actions = known
+    features = tuple(feature_names or known_features or (f"x{i}" for i in range(obs_dim)))
+    actions = tuple(action_names or known_actions or space.default_names())
+    if len(features) != obs_dim:
+        raise GailjaxError(
+            f"feature_names: {len(features)} names given but {name} observations have "
+            f"{obs_dim} features"
+        )
+    space.check_width(len(actions), name)
+    return EnvSpec(
+        params=None,
+        env=host_env,
+        name=name,
+        feature_names=features,
+        action_space=space.with_names(actions),
+        max_steps=host_env.max_steps,
+        backend="host",
+    )
+
+
+def _known_env_message(env: str) -> str:
+    return (
+        f"env: unknown environment {env!r}; known: {', '.join(ALL_ENV_NAMES)}, any gymnax id "
+        f"(gymnax.registered_envs, or 'gymnax:ID'), any registered gymnasium id "
+        f"('gymnasium:ID' to step it on the host), or a gymnax or gymnasium Env instance"
+    )
+
+
+def resolve(env: str) -> tuple[str, str]:
+    """``(backend, id)`` of an environment name: a prefix forces one; a JAX-native name (the
+    registry's or gymnax's) stays JAX-native; any other id gymnasium knows is stepped on the
+    host. Unknown: a one-line refusal."""
+    if env.startswith(GYMNAX_PREFIX):
+        bare = env[len(GYMNAX_PREFIX) :]
+        if bare not in _KNOWN_JAX and bare not in gymnax.registered_envs:
+            raise GailjaxError(
+                f"env: gymnax has no environment {bare!r}; its ids are "
+                f"{', '.join(gymnax.registered_envs)}"
+            )
+        return "jax", bare
+    if env.startswith(GYMNASIUM_PREFIX):
+        return "host", env[len(GYMNASIUM_PREFIX) :]
+    if env in _KNOWN_JAX or env in gymnax.registered_envs:
+        return "jax", env
+    from gailjax import host
+
+    if host.registered(env):
+        return "host", env
+    raise GailjaxError(_known_env_message(env))
+
+
+_KNOWN_JAX = frozenset(ALL_ENV_NAMES)
 
 
 def make(
@@ -142,35 +296,58 @@ def make(
     *,
     feature_names: tuple[str, ...] | list[str] | None = None,
     action_names: tuple[str, ...] | list[str] | None = None,
+    max_steps: int | None = None,
 ) -> EnvSpec:
     """Return the :class:`EnvSpec` for ``env``.
 
     Args:
-      env: one of :data:`ENV_NAMES`, an existing :class:`EnvSpec` (returned as is), or a gymnax
-        ``Environment`` instance of your own.
-      params: the environment's parameters; defaults to ``env.default_params``.
+      env: a name: one of :data:`ALL_ENV_NAMES`, any gymnax id (``"Catch-bsuite"``), any
+        registered gymnasium id (``"LunarLander-v3"``: stepped on the host, see
+        :mod:`gailjax.host`); ``"gymnax:ID"`` and ``"gymnasium:ID"`` force a backend
+        (``"gymnasium:CartPole-v1"``). Or an existing :class:`EnvSpec` (returned as is), a gymnax
+        ``Environment`` instance of your own, or a ``gymnasium.Env`` instance (or a function
+        that makes one), stepped on the host.
+      params: a gymnax environment's parameters; defaults to ``env.default_params``.
       feature_names, action_names: readable names; default to the registry's for known
-        environments and to ``x0, x1, ...`` / ``action 0, ...`` for your own.
+        environments and to ``x0, x1, ...`` / ``action 0, ...`` otherwise.
+      max_steps: a gymnasium environment without a time limit: its episodes' step limit.
     """
     if isinstance(env, EnvSpec):
         return env
     if isinstance(env, str):
-        if env not in _KNOWN:
-            raise GailjaxError(
-                f"env: unknown environment {env!r}; known environments are "
-                f"{', '.join(ENV_NAMES)} (or pass a gymnax Environment instance)"
-            )
-        gym_env, default_params = _gymnax_env(env)
-        known_features, known_actions = _KNOWN[env]
-        name = env
+        backend, bare = resolve(env)
+        known = _KNOWN.get(bare, (None, None))
+        if backend == "host":
+            from gailjax import host
+
+            host_env, obs_dim, space = host.from_id(bare)
+            name = bare if not (bare in _KNOWN_JAX or bare in gymnax.registered_envs) else env
+            return _host_spec(host_env, obs_dim, space, name, feature_names, action_names, known)
+        gym_env, default_params = _gymnax_env(bare)
+        known_features, known_actions = known
+        name = bare
     elif hasattr(env, "step_env") and hasattr(env, "reset_env"):
-        gym_env, default_params = env, env.default_params
+        default_params = env.default_params
+        gym_env = _flattened(env, default_params if params is None else params)
         name = getattr(env, "name", type(env).__name__)
         known_features, known_actions = _KNOWN.get(name, (None, None))
+    elif _is_gymnasium_env(env):
+        from gailjax import host
+
+        host_env, obs_dim, space = host.from_instance(env, max_steps)
+        return _host_spec(
+            host_env,
+            obs_dim,
+            space,
+            host_env.name,
+            feature_names,
+            action_names,
+            _KNOWN.get(host_env.name, (None, None)),
+        )
     else:
         raise GailjaxTypeError(
-            f"env: expected an environment name ({', '.join(ENV_NAMES)}), an EnvSpec or a gymnax "
-            f"Environment, got {type(env).__name__}"
+            f"env: expected an environment name ({', '.join(ENV_NAMES)}, a gymnax or gymnasium "
+            f"id), an EnvSpec, a gymnax Environment or a gymnasium.Env, got {type(env).__name__}"
         )
     params = default_params if params is None else params
 
@@ -195,6 +372,14 @@ def make(
         action_space=space.with_names(actions),
         max_steps=max_steps,
     )
+
+
+def _is_gymnasium_env(env) -> bool:
+    try:
+        import gymnasium
+    except ImportError:  # pragma: no cover
+        return False
+    return isinstance(env, gymnasium.Env) or (callable(env) and not isinstance(env, type))
 
 
 def _observation_size(env, params) -> int:

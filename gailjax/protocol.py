@@ -202,8 +202,14 @@ def _measure(env: EnvSpec, expert: Policy, policy: Policy, key, test_set, n_epis
     expert on the test set's true and shifted pairs and on its own states (labelled by the
     expert), as the space defines agreement (``tolerance``: its absolute tolerance); jittable
     (vmapped over tree stacks)."""
-    space = env.action_space
     own = rollout_batch(env, policy, key, n_episodes)
+    return _agreements(env, expert, policy, own, test_set, tolerance)
+
+
+def _agreements(env: EnvSpec, expert: Policy, policy: Policy, own, test_set, tolerance):
+    """The measurement part of :func:`_measure`, given the policy's own episodes ``own``
+    (rolled out inside jit, or on the host for a gymnasium environment)."""
+    space = env.action_space
 
     def agreement(states, labels, mask):
         return metrics.agreement_batch(policy, states, labels, mask, space, tolerance)
@@ -227,6 +233,31 @@ def _measure_stack(env, expert, arrays, keys, test_set, n_episodes: int, toleran
 
 
 _measure_stack_jit = jax.jit(_measure_stack, static_argnames=("n_episodes",))
+
+
+def _agreements_stack(env, expert, arrays, owns, test_set, tolerance):
+    def one(tree_arrays, own):
+        policy = trees.as_policy(tree_arrays, space=env.action_space)
+        return _agreements(env, expert, policy, own, test_set, tolerance)
+
+    return jax.vmap(one)(arrays, owns)
+
+
+_agreements_stack_jit = jax.jit(_agreements_stack)
+
+
+def _measure_stack_on_host(env, expert, arrays, keys, test_set, n_episodes: int, tolerance):
+    """:func:`_measure_stack` for a host environment: each tree's episodes stepped on the host
+    (its policy one jitted call per step), then the same measurement, batched, in one call."""
+    from gailjax import host
+
+    owns = []
+    for m, key in enumerate(keys):
+        tree_arrays = jax.tree.map(lambda x, m=m: x[m], arrays)
+        policy = trees.as_policy(tree_arrays, space=env.action_space)
+        owns.append(host.rollout(env, policy, key, n_episodes))
+    owns = stack_members(owns)
+    return _agreements_stack_jit(env, expert, arrays, owns, test_set, tolerance)
 
 
 def _as_sklearn(tree) -> DecisionTreeClassifier | DecisionTreeRegressor:
@@ -339,7 +370,8 @@ def _measure_all(env: EnvSpec, expert, arrays, keys, test_set, n_episodes: int, 
     numbers beyond fidelity that the action space measures (a box's action errors and R^2),
     named as the record's fields."""
     absolute = env.action_space.absolute_tolerance(tolerance)
-    own, on_test, fid_shifted, on_own, unlabelled = _measure_stack_jit(
+    measure = _measure_stack_on_host if env.on_host else _measure_stack_jit
+    own, on_test, fid_shifted, on_own, unlabelled = measure(
         env, expert, arrays, jnp.stack(keys), test_set, n_episodes, absolute
     )
     if int(np.asarray(unlabelled).sum()):

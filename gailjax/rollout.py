@@ -88,7 +88,13 @@ def rollout_batch(
     the compiled code. ``start`` continues episodes from given states (e.g. to branch from a
     copied mid-episode state); the time limit still counts from the state's own ``time``.
     ``record_states`` also returns the environment state in which each action was taken.
+    A host (gymnasium) environment cannot be stepped here: :func:`rollout` steps it.
     """
+    if env.on_host:
+        raise GailjaxError(
+            f"env: {env.name} is a gymnasium environment stepped on the host, which "
+            "rollout_batch (pure, inside jit) cannot step; use gailjax.rollout(...)"
+        )
     gym_env, params = env.env, env.params
 
     def episode(key_episode, start_obs, start_state, start_done):
@@ -163,7 +169,8 @@ def rollout(
     """Checked public entry to :func:`rollout_batch` (compiled once per env/policy kind/size).
 
     Args:
-      env: an environment name or :class:`~gailjax.envs.EnvSpec`.
+      env: an environment name or :class:`~gailjax.envs.EnvSpec`; a gymnasium environment is
+        stepped on the host (:mod:`gailjax.host`) and gives the same :class:`Trajectories`.
       policy: a :class:`~gailjax.policies.Policy`.
       key: a JAX PRNG key or an integer seed.
       n_episodes: number of independent episodes (>= 1).
@@ -175,7 +182,17 @@ def rollout(
             "with gailjax.policies.from_function(fn) or a tree with gailjax.trees.as_policy(tree)"
         )
     n_episodes = check_positive_int(n_episodes, "n_episodes")
-    traj = _rollout_jit(env, policy, as_key(key), n_episodes, record_states=record_states)
+    if env.on_host:
+        if record_states:
+            raise GailjaxError(
+                f"record_states: {env.name} is a gymnasium environment stepped on the host, "
+                "whose states gailjax cannot copy or restore"
+            )
+        from gailjax import host
+
+        traj = host.rollout(env, policy, as_key(key), n_episodes)
+    else:
+        traj = _rollout_jit(env, policy, as_key(key), n_episodes, record_states=record_states)
     _check_actions_in_range(traj, env, policy)
     return traj
 

@@ -14,8 +14,8 @@ from gailjax import envs, metrics, policies
 
 
 def test_unknown_env_lists_known_names():
-    with pytest.raises(ValueError, match="env: unknown environment 'CartPole-v0'") as err:
-        envs.make("CartPole-v0")
+    with pytest.raises(ValueError, match="env: unknown environment 'CartPole-v9'") as err:
+        envs.make("CartPole-v9")
     for name in envs.ENV_NAMES:
         assert name in str(err.value)
 

@@ -31,6 +31,7 @@ from gailjax.algorithms.base import (
     extraction_from_candidates,
     fit_round,
     require_discrete,
+    require_jax,
     scored,
 )
 from gailjax.envs import EnvSpec
@@ -82,6 +83,12 @@ def aggrevate(
     of its fields.
     """
     config, env = begin(AggreVaTeConfig, config, settings, env, expert)
+    require_jax(
+        env,
+        "aggrevate",
+        "AggreVaTe branches rollouts from visited states, which needs to copy and restore an "
+        "environment's state (a gymnasium environment cannot)",
+    )
     require_discrete(
         env,
         "aggrevate",

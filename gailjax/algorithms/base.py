@@ -99,6 +99,13 @@ def require_discrete(env: EnvSpec, algorithm: str, reason: str) -> None:
         )
 
 
+def require_jax(env: EnvSpec, algorithm: str, reason: str) -> None:
+    """Refuse a host (gymnasium) environment for ``algorithm``, saying why."""
+    from gailjax.host import require_jax as refuse_host
+
+    refuse_host(env, algorithm, reason)
+
+
 def begin(config_class, config, settings: dict, env, expert: Policy):
     """What every extractor does first: its config (``config`` with ``settings`` replaced,
     checked), the environment, and the expert checked against it."""

@@ -28,6 +28,7 @@ from gailjax import envs as envs_lib
 from gailjax.envs import EnvSpec
 from gailjax.experts import offpolicy
 from gailjax.experts.offpolicy import Replay, TrainerConfig, TrainState, sample_batch
+from gailjax.host import require_jax
 from gailjax.policies import Expert, expert_from_flax
 
 
@@ -130,6 +131,12 @@ def train(
     ``progress=True`` shows a progress bar, one tick per evaluation.
     """
     env = envs_lib.make(env)
+    require_jax(
+        env,
+        "train-expert",
+        "expert training steps thousands of environments inside jit",
+        "train an expert elsewhere (Stable-Baselines3) and load it with --expert sb3:PATH.zip",
+    )
     module = make_network(env, config)
     trained = offpolicy.train(DoubleDQN(env, module, config), seed, progress=progress)
     expert = network_expert(module, trained.params, env, name=f"DQN {env.name} seed {seed}")

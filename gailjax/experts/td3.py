@@ -35,6 +35,7 @@ from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError
 from gailjax.experts import offpolicy
 from gailjax.experts.offpolicy import Replay, TrainerConfig, TrainState, sample_batch
+from gailjax.host import require_jax
 from gailjax.policies import Expert, expert_from_flax
 
 
@@ -186,6 +187,12 @@ def train(
     """Train a TD3 expert on a continuous-action ``env``; the same seed and config give the
     same parameters. ``progress=True`` shows a progress bar, one tick per evaluation."""
     env = envs_lib.make(env)
+    require_jax(
+        env,
+        "train-expert",
+        "expert training steps thousands of environments inside jit",
+        "train an expert elsewhere (Stable-Baselines3) and load it with --expert sb3:PATH.zip",
+    )
     if not env.continuous:
         raise GailjaxError(
             f"env: TD3 trains continuous-action experts; {env.name} has discrete actions "

@@ -109,7 +109,25 @@ def check_sweep_env(env: str, where: str) -> str:
             f"discrete actions ({', '.join(ENV_NAMES)}); extract continuous trees one at a time "
             f"with `gailjax extract --env {env} --algo gail` (or bc, dagger, viper)"
         )
+    if env not in ENV_NAMES and _on_host(env):
+        raise GailjaxError(
+            f"{where}: {env} is a gymnasium environment stepped on the host; the sweep's "
+            "groups (GAIL's members as one jitted program, AggreVaTe's branch rollouts) step "
+            f"only JAX-native environments; extract on it one run at a time with "
+            f"`gailjax extract --env {env} --algo bc` (or dagger, viper)"
+        )
     return env
+
+
+def _on_host(env: str) -> bool:
+    """Whether ``env`` names a gymnasium environment (asked only of names the sweep does not
+    know, so the sweep's own names never import gymnasium)."""
+    from gailjax import envs
+
+    try:
+        return envs.resolve(env)[0] == "host"
+    except GailjaxError:
+        return False
 
 
 def check_grid_size(n_runs: int, where: str = "grid") -> int:
