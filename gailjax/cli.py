@@ -81,7 +81,16 @@ def _add_extract(sub, compiling) -> None:
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    ex.add_argument("--env", default="CartPole-v1", choices=ALL_ENV_NAMES, help="environment")
+    ex.add_argument(
+        "--env",
+        default="CartPole-v1",
+        metavar="ENV",
+        help=(
+            f"environment: {', '.join(ALL_ENV_NAMES)}, any gymnax id (Catch-bsuite, "
+            "Breakout-MinAtar, ...; gymnax:ID), or any gymnasium id (LunarLander-v3; "
+            "gymnasium:ID steps a JAX-native one on the host too)"
+        ),
+    )
     ex.add_argument(
         "--expert",
         default="zoo",
@@ -548,7 +557,25 @@ def cmd_envs(args) -> int:
                 f"  zoo expert: {kind}, return {ev['mean']:.2f} +- {ev['std']:.2f} over "
                 f"{ev['n_episodes']} episodes"
             )
+    print(
+        "\nAlso: any gymnax id (gymnax.registered_envs; features x0, x1, ...) and any "
+        "registered gymnasium id (LunarLander-v3, ...), stepped on the host; "
+        "'gymnasium:CartPole-v1' steps a JAX-native one on the host."
+    )
     return 0
+
+
+def _extract_env(args):
+    """--env as an environment, checked before any work (and --refine's need of a JAX one)."""
+    from gailjax import envs
+    from gailjax.host import JAX_ONLY, require_jax
+
+    env = envs.make(args.env)
+    if args.algo in JAX_ONLY:
+        require_jax(env, args.algo, JAX_ONLY[args.algo])
+    if args.refine:
+        require_jax(env, "--refine", JAX_ONLY["refine"], "extract without --refine")
+    return env
 
 
 def cmd_extract(args) -> int:
@@ -557,11 +584,12 @@ def cmd_extract(args) -> int:
     check_seed(args.seed, "--seed")
     check_episodes(args.n_eval_episodes, "--n-eval-episodes")
     found, config = config_from_args(args)
+    env = _extract_env(args)
     out = args.out or job.default_folder(args.env, found, config.depth, args.seed)
     prepare_output_folder(out)  # before the work, not after it
     _say(f"extracting a depth-{config.depth} tree with {args.algo} (expert: {args.expert}) ...")
     result = job.extract(
-        args.env,
+        env,
         args.expert,
         config,
         seed=args.seed,

@@ -264,6 +264,15 @@ def _known_env_message(env: str) -> str:
     )
 
 
+def bare_id(name: str) -> str:
+    """An environment name without its backend prefix (``gymnasium:CartPole-v1`` ->
+    ``CartPole-v1``): the dynamics, and so the experts, are the same."""
+    for prefix in (GYMNAX_PREFIX, GYMNASIUM_PREFIX):
+        if name.startswith(prefix):
+            return name[len(prefix) :]
+    return name
+
+
 def resolve(env: str) -> tuple[str, str]:
     """``(backend, id)`` of an environment name: a prefix forces one; a JAX-native name (the
     registry's or gymnax's) stays JAX-native; any other id gymnasium knows is stepped on the

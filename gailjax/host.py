@@ -303,6 +303,15 @@ def rollout(env, policy, key, n_episodes: int):
     )
 
 
+# why each of these steps only JAX-native environments (their refusals of a host one)
+JAX_ONLY = {
+    "aggrevate": "AggreVaTe branches rollouts from visited states, which needs to copy and "
+    "restore an environment's state (a gymnasium environment cannot)",
+    "gail": "GAIL's generator rollouts, discriminator and selection run as one jitted program, "
+    "which steps only JAX-native environments",
+    "refine": "the refinement rolls stacks of trees out inside one jitted program, which steps "
+    "only JAX-native environments",
+}
 EXTRACT_ON_HOST = "extract with bc, dagger or viper, or use a JAX-native (gymnax) environment"
 
 

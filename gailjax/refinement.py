@@ -54,7 +54,7 @@ from gailjax.algorithms.base import Settings, setting, tree_policy
 from gailjax.checks import MAX_EPISODES, MAX_ROUNDS, check_episodes, check_seed
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError, GailjaxSettingError, GailjaxTypeError
-from gailjax.host import require_jax
+from gailjax.host import JAX_ONLY, require_jax
 from gailjax.policies import Policy, check_expert_for_env
 from gailjax.rollout import rollout, rollout_batch
 
@@ -395,12 +395,7 @@ def refine(
 def _inputs(env, extraction_or_tree, expert):
     """The environment, the expert (default: the zoo's) and the tree, checked together."""
     env = envs_lib.make(env)
-    require_jax(
-        env,
-        "refine",
-        "the refinement rolls stacks of trees out inside one jitted program, which steps only "
-        "JAX-native environments",
-    )
+    require_jax(env, "refine", JAX_ONLY["refine"])
     if expert is None:
         from gailjax.experts.zoo import zoo_expert
 

@@ -215,3 +215,23 @@ def test_lunar_lander_with_its_names_and_a_function_expert():
     assert set(np.unique(ex.expert_data.actions)) <= {0, 2}
     rules = trees.rules(ex.arrays, spec.feature_names, spec.action_names)
     assert "vy" in rules and "fire main" in rules
+
+
+@pytest.mark.parametrize(
+    "env, extra, message",
+    [
+        ("Nope-v0", [], "env: unknown environment 'Nope-v0'; known: CartPole-v1"),
+        ("FrozenLake-v1", [], "env: FrozenLake-v1 has Discrete observations"),
+        (HOST_CARTPOLE, ["--algo", "aggrevate"], "aggrevate: gymnasium:CartPole-v1 is a gymnasium"),
+        (HOST_CARTPOLE, ["--refine"], "--refine: gymnasium:CartPole-v1 is a gymnasium"),
+    ],
+)
+def test_the_cli_refuses_a_bad_env_in_one_line_before_any_work(
+    env, extra, message, tmp_path, capsys
+):
+    from gailjax import cli
+
+    out = tmp_path / "run"
+    assert cli.main(["extract", "--env", env, *extra, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert message in err[-1] and not out.exists()

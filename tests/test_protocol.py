@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import gailjax as gj
-from gailjax import cli, job, metrics, protocol, rollout, trees
+from gailjax import cli, host, job, metrics, protocol, rollout, trees
 from gailjax.algorithms import GAILConfig, behavioural_cloning, dagger, gail, viper
 from gailjax.sweep import RunSpec
 from gailjax.sweep.tasks import GroupTask, plan, run_task
@@ -69,6 +69,43 @@ class StartSpy:
         assert self.phase == "evaluation"
         assert self.starts["training"] and self.starts["evaluation"]
         assert not self.starts["training"] & self.starts["evaluation"]
+
+
+class HostStartSpy(StartSpy):
+    """:class:`StartSpy` for host (gymnasium) environments: records each episode's reset seed
+    and start observation, through gailjax.host.rollout."""
+
+    def __init__(self, monkeypatch, module, name):
+        super().__init__(monkeypatch, module, name)
+        self.seeds = {"training": set(), "evaluation": set()}
+        real_rollout = host.rollout
+
+        def spy(env, policy, key, n_episodes):
+            traj = real_rollout(env, policy, key, n_episodes)
+            self.seeds[self.phase] |= set(host.reset_seeds(key, n_episodes).tolist())
+            self.starts[self.phase] |= _rows(np.asarray(traj.obs)[:, 0])
+            return traj
+
+        monkeypatch.setattr(host, "rollout", spy)
+
+    def check_disjoint(self):
+        super().check_disjoint()
+        assert self.seeds["training"] and self.seeds["evaluation"]
+        assert not self.seeds["training"] & self.seeds["evaluation"]
+
+
+@pytest.mark.parametrize("algo", ["bc", "dagger", "viper"])
+def test_on_a_host_env_no_training_episode_is_measured_on(algo, tmp_path, monkeypatch):
+    spy = HostStartSpy(monkeypatch, job, "run_algorithm")
+    argv = ["extract", "--algo", algo, "--env", "gymnasium:CartPole-v1", "--depth", "2"]
+    args = [*argv, *CLI_ARGS[algo], "--n-eval-episodes", "4", "--seed", "3"]
+    assert cli.main([*args, "--out", str(tmp_path / algo)]) == 0
+    spy.check_disjoint()
+    results = json.loads((tmp_path / algo / "results.json").read_text())
+    assert (
+        results["env"] == "gymnasium:CartPole-v1"
+        and results["metrics"]["reward"]["n_episodes"] == 4
+    )
 
 
 def test_streams_are_independent_of_any_split_an_algorithm_makes():

@@ -35,6 +35,7 @@ from gailjax.algorithms.base import (
     scored,
 )
 from gailjax.envs import EnvSpec
+from gailjax.host import JAX_ONLY
 from gailjax.metrics import label_states
 from gailjax.policies import Policy, mixture
 from gailjax.rollout import Dataset, Start, rollout, rollout_batch
@@ -83,12 +84,7 @@ def aggrevate(
     of its fields.
     """
     config, env = begin(AggreVaTeConfig, config, settings, env, expert)
-    require_jax(
-        env,
-        "aggrevate",
-        "AggreVaTe branches rollouts from visited states, which needs to copy and restore an "
-        "environment's state (a gymnasium environment cannot)",
-    )
+    require_jax(env, "aggrevate", JAX_ONLY["aggrevate"])
     require_discrete(
         env,
         "aggrevate",

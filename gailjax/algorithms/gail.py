@@ -60,7 +60,7 @@ from gailjax.algorithms.base import (
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.hashing import uniform_at
-from gailjax.host import require_jax
+from gailjax.host import JAX_ONLY, require_jax
 from gailjax.metrics import ReturnStats, evaluate, policy_actions, return_stats
 from gailjax.policies import Policy, check_expert_for_env, nonfinite_message
 from gailjax.rollout import (
@@ -167,12 +167,7 @@ def gail_group(
     draws are counter-based and the discriminator visits only valid rows).
     """
     env = envs_lib.make(env)
-    require_jax(
-        env,
-        "gail",
-        "GAIL's generator rollouts, discriminator and selection run as one jitted program, "
-        "which steps only JAX-native environments",
-    )
+    require_jax(env, "gail", JAX_ONLY["gail"])
     members = [(c, int(s)) for c, s in members]
     configs = [c for c, _ in members]
     _check_group(configs)

@@ -325,10 +325,11 @@ def resolve_expert(spec: str, env: str | EnvSpec, vecnormalize: str | Path | Non
             f"--vecnormalize: only an SB3 expert (--expert sb3:PATH.zip) takes VecNormalize "
             f"statistics, not {spec!r}"
         )
+    name = envs_lib.bare_id(env.name)  # gymnasium:CartPole-v1 has CartPole-v1's experts
     if spec == "zoo":
-        return zoo_expert(env.name)
+        return zoo_expert(name)
     if spec == "controller":
-        return controller(env.name)
+        return controller(name)
     path = Path(spec)
     if path.suffix != ".msgpack":
         raise GailjaxError(
@@ -336,7 +337,7 @@ def resolve_expert(spec: str, env: str | EnvSpec, vecnormalize: str | Path | Non
             f"`gailjax train-expert` (or sb3:PATH.zip, a Stable-Baselines3 model), got {spec!r}"
         )
     meta = read_metadata(path) if path.exists() else None
-    if meta is not None and meta["env"] != env.name:
+    if meta is not None and envs_lib.bare_id(meta["env"]) != name:
         raise GailjaxError(f"expert: {path} was trained on {meta['env']}, not {env.name}")
     expert = load(path)
     check_expert_for_env(expert, env)
