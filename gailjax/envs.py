@@ -285,8 +285,15 @@ def resolve(env: str) -> tuple[str, str]:
                 f"{', '.join(gymnax.registered_envs)}"
             )
         return "jax", bare
+    bare = env[len(GYMNASIUM_PREFIX) :] if env.startswith(GYMNASIUM_PREFIX) else env
+    if ":" in bare:  # gymnasium would import the module named before the colon
+        raise GailjaxError(
+            f"env: {env!r} names a module to import; gailjax imports no module named in an "
+            "environment id (a results file holds one): import the module that registers "
+            "the environment yourself, then pass its id"
+        )
     if env.startswith(GYMNASIUM_PREFIX):
-        return "host", env[len(GYMNASIUM_PREFIX) :]
+        return "host", bare
     if env in _KNOWN_JAX or env in gymnax.registered_envs:
         return "jax", env
     from gailjax import host

@@ -18,10 +18,11 @@ What a host environment cannot do: restore a saved state. AggreVaTe's branch rol
 refinement's batched rollouts inside ``jit``, GAIL's jitted generator and the sweep need the
 JAX backend and refuse a host environment with the reason (:func:`require_jax`).
 
-Vector environments: ``SyncVectorEnv`` (every copy in this process) by default; measured
-against ``AsyncVectorEnv`` (one process per copy) in ``benchmarks/host_vector.py``, the
-synchronous one was faster for CartPole and LunarLander at 16 and 100 copies on the 2-core
-machine (see the README's "Your own environment").
+Vector environments: ``SyncVectorEnv`` (every copy in this process). Measured against
+``AsyncVectorEnv`` (one process per copy) by ``benchmarks/host_vector.py`` on the 2-core CPU,
+the synchronous one was 3-23x faster for CartPole-v1 and LunarLander-v3 at 16 and 100 copies
+(2026-12-22): a step of these environments costs microseconds, less than sending it to another
+process, and 100 processes share 2 cores.
 """
 
 from __future__ import annotations

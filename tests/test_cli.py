@@ -24,11 +24,11 @@ def test_extract_bad_arguments(argv, message, capsys, tmp_path):
     assert message in capsys.readouterr().err
 
 
-def test_unknown_env_is_rejected_with_choices(capsys):
-    with pytest.raises(SystemExit) as exit_info:
-        cli.main(["extract", "--env", "Pong"])
-    assert exit_info.value.code == 2
-    assert "CartPole-v1" in capsys.readouterr().err
+def test_unknown_env_is_rejected_with_choices(capsys, tmp_path):
+    assert cli.main(["extract", "--env", "Pong", "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert "error: env: unknown environment 'Pong'; known: CartPole-v1" in err
+    assert "any gymnax id" in err and not (tmp_path / "run").exists()
 
 
 def test_help_is_complete(capsys):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import gailjax as gj
-from gailjax import algorithms, envs, host, protocol, rollout, trees
+from gailjax import algorithms, envs, host, metrics, protocol, rollout, trees
 
 HOST_CARTPOLE = "gymnasium:CartPole-v1"
 
@@ -82,19 +82,25 @@ def test_the_same_seed_gives_the_same_tree_on_a_host_env(cartpole_expert):
     assert a.env_name == HOST_CARTPOLE and a.n_expert_pairs == 1000
 
 
-def test_dagger_viper_and_the_protocol_run_on_a_host_env(cartpole_expert):
-    small = dict(depth=2, seed=1, iterations=2, episodes_per_iteration=2, selection_episodes=2)
-    ex = algorithms.dagger(HOST_CARTPOLE, cartpole_expert, **small)
-    assert len(ex.candidates) == 2
-    ex = algorithms.viper(HOST_CARTPOLE, cartpole_expert, sample_budget=300, **small)
-    ev = protocol.evaluate_tree(HOST_CARTPOLE, cartpole_expert, ex, seed=1, n_episodes=3)
+def test_the_protocol_measures_a_trees_own_host_episodes(cartpole_expert):
+    # BC, DAgger and VIPER through the CLI on a host env: tests/test_protocol.py
+    ex = algorithms.behavioural_cloning(
+        HOST_CARTPOLE, cartpole_expert, depth=2, n_expert_episodes=1
+    )
+    ev = protocol.evaluate_tree(
+        HOST_CARTPOLE, cartpole_expert, ex, seed=1, n_episodes=3, n_test_episodes=2
+    )
     rec = ev.record
     assert rec.reward.n_episodes == 3 and rec.expert_reward.mean == 500.0
     assert 0.5 < rec.fidelity_expert_states <= 1.0 and 0.0 <= rec.fidelity_own_states <= 1.0
-    assert ev.tree_episodes.obs.shape == (3, 500, 4)
+    assert ev.tree_episodes.obs.shape == (3, 500, 4) and rec.n_test_episodes == 2
     # the measured episodes are the tree's own host episodes of the evaluation key
     again = rollout.rollout(HOST_CARTPOLE, ex.policy, protocol.evaluation_key(1), 3)
-    np.testing.assert_array_equal(np.asarray(ev.tree_episodes.returns), np.asarray(again.returns))
+    np.testing.assert_array_equal(np.asarray(ev.tree_episodes.obs), np.asarray(again.obs))
+    labels = np.asarray(metrics.label_states(cartpole_expert, again.obs))
+    mask = np.asarray(again.mask)
+    own = np.mean((labels == np.asarray(again.actions))[mask])
+    assert rec.fidelity_own_states == pytest.approx(own, abs=1e-6)
 
 
 @pytest.mark.parametrize(
@@ -180,6 +186,17 @@ def test_bad_host_envs_are_refused_in_one_line_before_any_work():
     wrong = gj.expert_from_function(lambda o: o[:2], obs_dim=3, n_actions=2, name="wrong")
     with pytest.raises(ValueError, match="takes observations of size 3, but gymnasium:CartPole-v1"):
         algorithms.behavioural_cloning(HOST_CARTPOLE, wrong)
+
+
+def test_a_box_action_host_env_gives_the_jax_rollouts_shapes_and_a_regression_tree():
+    controller = gj.controller("Pendulum-v1")
+    on_host = rollout.rollout("gymnasium:Pendulum-v1", controller, 0, 2)
+    in_jax = rollout.rollout("Pendulum-v1", controller, 0, 2)
+    for a, b in zip(on_host[:8], in_jax[:8], strict=True):
+        assert a.shape == b.shape and a.dtype == b.dtype
+    assert on_host.actions.shape == (2, 200, 1) and on_host.actions.dtype == jnp.float32
+    ex = algorithms.behavioural_cloning("gymnasium:Pendulum-v1", controller, n_expert_episodes=2)
+    assert ex.tree.__class__.__name__ == "DecisionTreeRegressor" and ex.n_expert_pairs == 400
 
 
 def test_box2d_missing_names_the_extra(monkeypatch):
