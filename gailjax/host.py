@@ -14,9 +14,11 @@ of it), and step ``t``'s action key is ``fold_in(steps key, t)``. So the protoco
 (:mod:`gailjax.protocol`) give training, selection, evaluation and test-set episodes their own
 start states here too, and the same key gives the same episodes.
 
-What a host environment cannot do: restore a saved state. AggreVaTe's branch rollouts, the
-refinement's batched rollouts inside ``jit``, GAIL's jitted generator and the sweep need the
-JAX backend and refuse a host environment with the reason (:func:`require_jax`).
+What a host environment cannot do: restore a saved state, or step inside ``jit``. AggreVaTe's
+branch rollouts, the refinement's batched rollouts inside ``jit``, expert training and the
+sweep need the JAX backend and refuse a host environment with the reason
+(:func:`require_jax`). GAIL runs: its episodes are stepped here and handed to its jitted
+steps (``gailjax.algorithms.gail``).
 
 Vector environments: ``SyncVectorEnv`` (every copy in this process). Measured against
 ``AsyncVectorEnv`` (one process per copy) by ``benchmarks/host_vector.py`` on the 2-core CPU,
@@ -258,6 +260,12 @@ def reset_seeds(key, n_episodes: int) -> np.ndarray:
     return np.asarray(seeds).astype(np.int64)
 
 
+def reset_observations(env, key, n: int) -> np.ndarray:
+    """The first observations ``[n, obs_dim]`` of the ``n`` episodes of ``key``."""
+    obs, _ = env.env.vector(n).reset(seed=[int(s) for s in reset_seeds(key, n)])
+    return np.asarray(obs, np.float32).reshape(n, env.obs_dim)
+
+
 def rollout(env, policy, key, n_episodes: int):
     """``n_episodes`` episodes of ``policy`` in the host environment of ``env`` (an
     :class:`~gailjax.envs.EnvSpec` whose backend is ``"host"``), as
@@ -308,8 +316,6 @@ def rollout(env, policy, key, n_episodes: int):
 JAX_ONLY = {
     "aggrevate": "AggreVaTe branches rollouts from visited states, which needs to copy and "
     "restore an environment's state (a gymnasium environment cannot)",
-    "gail": "GAIL's generator rollouts, discriminator and selection run as one jitted program, "
-    "which steps only JAX-native environments",
     "refine": "the refinement rolls stacks of trees out inside one jitted program, which steps "
     "only JAX-native environments",
 }

@@ -103,20 +103,23 @@ def test_the_protocol_measures_a_trees_own_host_episodes(cartpole_expert):
     assert rec.fidelity_own_states == pytest.approx(own, abs=1e-6)
 
 
-@pytest.mark.parametrize(
-    "algo, reason",
-    [
-        ("aggrevate", "AggreVaTe branches rollouts from visited states"),
-        ("gail", "GAIL's generator rollouts"),
-    ],
-)
-def test_algorithms_that_need_jax_envs_refuse_a_host_env_with_the_reason(
-    cartpole_expert, algo, reason
-):
+def test_aggrevate_refuses_a_host_env_with_the_reason(cartpole_expert):
+    reason = "AggreVaTe branches rollouts from visited states, which needs to copy and restore"
     with pytest.raises(
-        ValueError, match=f"{algo}: gymnasium:CartPole-v1 is a gymnasium .*{reason}"
+        ValueError, match=f"aggrevate: gymnasium:CartPole-v1 is a gymnasium .*{reason}"
     ):
-        getattr(algorithms, algo)(HOST_CARTPOLE, cartpole_expert)
+        algorithms.aggrevate(HOST_CARTPOLE, cartpole_expert)
+
+
+@pytest.mark.slow  # two GAIL runs on the host: ~40 s on 2 shared cores
+def test_gail_on_a_host_env_is_deterministic_and_grows_its_expert_data(cartpole_expert):
+    kw = dict(seed=2, epochs=2, disc_steps=3, selection_episodes=2, depth=2, early_stop=False)
+    a = algorithms.gail(HOST_CARTPOLE, cartpole_expert, **kw)
+    b = algorithms.gail(HOST_CARTPOLE, cartpole_expert, **kw)
+    np.testing.assert_array_equal(a.tree.tree_.threshold, b.tree.tree_.threshold)
+    assert [h["n_kept"] for h in a.history] == [h["n_kept"] for h in b.history]
+    # access_to_expert: each epoch's host episodes of the tree, labelled, join tau_E
+    assert a.history[1]["n_expert_pairs"] > a.history[0]["n_expert_pairs"] == 500
 
 
 def test_what_cannot_step_a_host_env_says_so(cartpole_expert):

@@ -94,7 +94,10 @@ class HostStartSpy(StartSpy):
         assert not self.seeds["training"] & self.seeds["evaluation"]
 
 
-@pytest.mark.parametrize("algo", ["bc", "dagger", "viper"])
+# GAIL's on a host env compiles its jitted steps for host-collected pairs: slow (~30-55 s)
+@pytest.mark.parametrize(
+    "algo", ["bc", pytest.param("gail", marks=pytest.mark.slow), "dagger", "viper"]
+)
 def test_on_a_host_env_no_training_episode_is_measured_on(algo, tmp_path, monkeypatch):
     spy = HostStartSpy(monkeypatch, job, "run_algorithm")
     argv = ["extract", "--algo", algo, "--env", "gymnasium:CartPole-v1", "--depth", "2"]

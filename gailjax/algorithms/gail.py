@@ -49,7 +49,7 @@ from sklearn.tree import DecisionTreeClassifier
 from gailjax import costs as costs_lib
 from gailjax import discriminator as disc
 from gailjax import envs as envs_lib
-from gailjax import protocol, trees
+from gailjax import host, protocol, trees
 from gailjax.algorithms.base import (
     Candidate,
     Extraction,
@@ -60,7 +60,6 @@ from gailjax.algorithms.base import (
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.hashing import uniform_at
-from gailjax.host import JAX_ONLY, require_jax
 from gailjax.metrics import ReturnStats, evaluate, policy_actions, return_stats
 from gailjax.policies import Policy, check_expert_for_env, nonfinite_message
 from gailjax.rollout import (
@@ -167,7 +166,6 @@ def gail_group(
     draws are counter-based and the discriminator visits only valid rows).
     """
     env = envs_lib.make(env)
-    require_jax(env, "gail", JAX_ONLY["gail"])
     members = [(c, int(s)) for c, s in members]
     configs = [c for c, _ in members]
     _check_group(configs)
@@ -320,6 +318,7 @@ class Group:
         arrays = stack_members([r.padded for r in runs])
         n_episodes = runs[0].config.selection_episodes
         returns = np.asarray(tree_returns(self.env, arrays, keys, n_episodes))
+        # (a host env: tree_returns steps each member's episodes on the host)
         for run, run_returns in zip(runs, returns, strict=True):
             if not run.stopped:
                 run.score(run_returns, may_stop)
@@ -329,6 +328,17 @@ class Group:
         aggregate (one jitted call)."""
         active = jnp.array([not r.stopped for r in runs])
         arrays = stack_members([r.padded for r in runs])
+        collected = None
+        if self.env.on_host and self.spec.any_own_generator:
+            own = np.asarray(self.flags.own_generator_trajectories) & np.asarray(active)
+            collected = stack_members(
+                [
+                    collect_on_host(self.env, r.padded, d, k, bool(o), self.spec)
+                    for r, d, k, o in zip(
+                        runs, _members(state.data), keys.generator, own, strict=True
+                    )
+                ]
+            )
         disc_state, pool_states, pool_actions, keep, info = select_group(
             self.env,
             self.expert,
@@ -340,6 +350,7 @@ class Group:
             self.flags,
             active,
             self.spec,
+            collected,
         )
         keep, pool_states, pool_actions = map(np.asarray, (keep, pool_states, pool_actions))
         info = {k: np.asarray(v) for k, v in info.items()}
@@ -362,8 +373,17 @@ class Group:
         grow = self.flags.access_to_expert & active
         if bool(grow.any()):
             padded = stack_members([r.padded for r in runs])
+            trajs = None
+            if self.env.on_host:  # each member's episodes stepped there (a stopped one's unused)
+                n = self.spec.n_extra_episodes
+                trajs = stack_members(
+                    [
+                        host.rollout(self.env, tree_policy(self.env, r.padded), k, n)
+                        for r, k in zip(runs, keys.aggregate, strict=True)
+                    ]
+                )
             data, unlabelled = aggregate_group(
-                self.env, self.expert, padded, data, keys.aggregate, grow, self.spec
+                self.env, self.expert, padded, data, keys.aggregate, grow, self.spec, trajs
             )
             if int(unlabelled):
                 raise GailjaxError(nonfinite_message(self.expert, int(unlabelled)))
@@ -419,7 +439,10 @@ def _starting_tree(env: EnvSpec, key, config: GAILConfig, seed: int):
     continuous actions, labelled the action box's two corners ``action_low``, ``action_high``.
     With ``split="oblique"`` it is an oblique tree too (the two states' one discriminant), so
     it stacks with the refits."""
-    states = jax.vmap(lambda k: env.env.reset_env(k, env.params)[0])(jax.random.split(key, 2))
+    if env.on_host:
+        states = host.reset_observations(env, key, 2)
+    else:
+        states = jax.vmap(lambda k: env.env.reset_env(k, env.params)[0])(jax.random.split(key, 2))
     return trees.fit(
         np.asarray(states, np.float32),
         env.action_space.corner_labels(),
@@ -440,7 +463,25 @@ def _tree_returns(env, arrays, keys, n_episodes: int):
     return jax.vmap(returns)(arrays, keys)
 
 
-tree_returns = jax.jit(_tree_returns, static_argnames=("n_episodes",))
+_tree_returns_jit = jax.jit(_tree_returns, static_argnames=("n_episodes",))
+
+
+def tree_returns(env, arrays, keys, n_episodes: int):
+    """:func:`_tree_returns`, jitted; on a host env, each member's episodes stepped there."""
+    if not env.on_host:
+        return _tree_returns_jit(env, arrays, keys, n_episodes)
+    return np.stack(
+        [
+            np.asarray(host.rollout(env, tree_policy(env, a), k, n_episodes).returns)
+            for a, k in zip(_members(arrays), keys, strict=True)
+        ]
+    )
+
+
+def _members(stacked):
+    """The members of a ``[G, ...]`` stack, one by one."""
+    n = jax.tree.leaves(stacked)[0].shape[0]
+    return [jax.tree.map(lambda x, m=m: x[m], stacked) for m in range(n)]
 
 
 def discriminator_inputs(
@@ -461,13 +502,19 @@ def discriminator_inputs(
     return jnp.concatenate(parts, axis=1)
 
 
-def generator_pairs(env, arrays, data: PairBuffer, key, own_generator, spec: GroupSpec):
+def generator_pairs(
+    env, arrays, data: PairBuffer, key, own_generator, spec: GroupSpec, collected=None
+):
     """tau_G: T's own rollouts until N pairs (episode after episode) where ``own_generator``,
-    else ``(s, T(s))`` on the states of tau_E."""
+    else ``(s, T(s))`` on the states of tau_E. ``collected``: T's own pairs, already collected
+    (on the host, :func:`collect_on_host`), instead of the rollouts here."""
     on_expert_states = trees.predict_batch(arrays, data.states)
     on_expert_states = env.action_space.clip(on_expert_states)  # as its policy takes it
     if not spec.any_own_generator:
         return data.states, on_expert_states
+    if collected is not None:
+        states = jnp.where(own_generator, collected.states, data.states)
+        return states, jnp.where(own_generator, collected.actions, on_expert_states)
     acting = tree_policy(env, arrays)
 
     def collecting(carry):
@@ -495,6 +542,23 @@ def generator_pairs(env, arrays, data: PairBuffer, key, own_generator, spec: Gro
     return states, jnp.where(own_generator, buffer.actions, on_expert_states)
 
 
+def collect_on_host(env, arrays, data: PairBuffer, key, own_generator: bool, spec: GroupSpec):
+    """:func:`generator_pairs`' loop for a host env, one member: chunks of the tree's own
+    episodes, stepped on the host, drawn with the same keys, until N pairs."""
+    buffer = empty_buffer(
+        data.capacity, env.obs_dim, env.action_space.shape, env.action_space.dtype
+    )
+    acting = tree_policy(env, arrays)
+    while own_generator and int(buffer.count) < int(data.count):
+        key, key_roll = jax.random.split(key)
+        traj = host.rollout(env, acting, key_roll, spec.generator_chunk)
+        buffer = _append_jit(buffer, paired_states(traj, spec.pairing), traj.actions, traj.mask)
+    return buffer
+
+
+_append_jit = jax.jit(append_pairs)
+
+
 class Generated(NamedTuple):
     """Step 2 of one member: tau_G and both sides' discriminator inputs, rows ``[C, ...]``."""
 
@@ -508,14 +572,17 @@ class Generated(NamedTuple):
     gen_costs: jax.Array | None  # c(s) of tau_G's valid rows
 
 
-def generate(env, expert, arrays, data: PairBuffer, key, flags: Flags, spec: GroupSpec):
-    """Step 2 for one member: generator pairs and both sides' discriminator inputs."""
+def generate(
+    env, expert, arrays, data: PairBuffer, key, flags: Flags, spec: GroupSpec, collected=None
+):
+    """Step 2 for one member: generator pairs and both sides' discriminator inputs
+    (``collected``: see :func:`generator_pairs`)."""
     n = data.count
     n_val = (n // 5).astype(jnp.int32)  # floor(0.2 N): held out, only reported
     rows = jnp.arange(data.capacity)
     valid = rows < n
     gen_states, gen_actions = generator_pairs(
-        env, arrays, data, key, flags.own_generator_trajectories, spec
+        env, arrays, data, key, flags.own_generator_trajectories, spec, collected
     )
     with_cost = flags.discriminate_with_cost
     space = env.action_space
@@ -579,18 +646,29 @@ def accept(params, data, gen: Generated, key, sample_with_cost, spec: GroupSpec)
 
 
 def _select_group(
-    env, expert, arrays, disc_state, data, key_gen, key_internal, flags, active, spec: GroupSpec
+    env,
+    expert,
+    arrays,
+    disc_state,
+    data,
+    key_gen,
+    key_internal,
+    flags,
+    active,
+    spec: GroupSpec,
+    collected=None,
 ):
     """Steps 2-4 for a whole group: generator pairs, G discriminators trained side by side,
-    cost sampling, acceptance. Members not ``active`` (stopped early) keep their state."""
+    cost sampling, acceptance. Members not ``active`` (stopped early) keep their state.
+    ``collected`` (a host env): each member's own generator pairs, ``[G, ...]``."""
     # every member's inputs carry the group axis first (trace-time check)
     chex.assert_tree_shape_prefix(
         (arrays, disc_state, data, key_gen, key_internal, flags, active), active.shape
     )
     split = jax.vmap(lambda k: jax.random.split(k, 2))(key_internal)
     key_train, key_accept = split[:, 0], split[:, 1]
-    gen = jax.vmap(lambda a, d, k, f: generate(env, expert, a, d, k, f, spec))(
-        arrays, data, key_gen, flags
+    gen = jax.vmap(lambda a, d, k, f, c: generate(env, expert, a, d, k, f, spec, c))(
+        arrays, data, key_gen, flags, collected
     )
     train_rows = gen.train_rows & active[:, None]
     trained, disc_metrics = disc.train_group(
@@ -627,13 +705,16 @@ def _where_member(which, new, old):
     return jax.tree.map(pick, new, old)
 
 
-def _aggregate(env, expert, arrays, data: PairBuffer, key, spec: GroupSpec) -> PairBuffer:
+def _aggregate(
+    env, expert, arrays, data: PairBuffer, key, spec: GroupSpec, traj=None
+) -> PairBuffer:
     """Step 6: every state the tree visits in ``n_extra_episodes``, labelled by the expert.
 
     The expert labels the state the pair stores: ``(s_t, E(s_t))``, or with
     ``pairing="next_state"`` ``(s_{t+1}, E(s_{t+1}))`` as the original code relabels its
-    (shifted) stored states."""
-    traj = rollout_batch(env, tree_policy(env, arrays), key, spec.n_extra_episodes)
+    (shifted) stored states. ``traj``: those episodes, already stepped (a host env)."""
+    if traj is None:
+        traj = rollout_batch(env, tree_policy(env, arrays), key, spec.n_extra_episodes)
     states = paired_states(traj, spec.pairing)
     labels = policy_actions(expert, states.reshape(-1, env.obs_dim), key, env.action_space)
     labels = labels.reshape(traj.actions.shape)
@@ -641,10 +722,11 @@ def _aggregate(env, expert, arrays, data: PairBuffer, key, spec: GroupSpec) -> P
     return append_pairs(data, states, labels, traj.mask), unlabelled
 
 
-def _aggregate_group(env, expert, arrays, data, keys, grow, spec: GroupSpec):
-    """Step 6 for the members where ``grow`` (access to the expert, still running)."""
-    grown, unlabelled = jax.vmap(lambda a, d, k: _aggregate(env, expert, a, d, k, spec))(
-        arrays, data, keys
+def _aggregate_group(env, expert, arrays, data, keys, grow, spec: GroupSpec, trajs=None):
+    """Step 6 for the members where ``grow`` (access to the expert, still running);
+    ``trajs`` (a host env): each member's episodes, ``[G, ...]``."""
+    grown, unlabelled = jax.vmap(lambda a, d, k, t: _aggregate(env, expert, a, d, k, spec, t))(
+        arrays, data, keys, trajs
     )
     return _where_member(grow, grown, data), jnp.sum(jnp.where(grow, unlabelled, 0))
 

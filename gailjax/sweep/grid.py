@@ -111,10 +111,11 @@ def check_sweep_env(env: str, where: str) -> str:
         )
     if env not in ENV_NAMES and _on_host(env):
         raise GailjaxError(
-            f"{where}: {env} is a gymnasium environment stepped on the host; the sweep's "
-            "groups (GAIL's members as one jitted program, AggreVaTe's branch rollouts) step "
-            f"only JAX-native environments; extract on it one run at a time with "
-            f"`gailjax extract --env {env} --algo bc` (or dagger, viper)"
+            f"{where}: {env} is a gymnasium environment stepped on the host; the sweep runs "
+            "the paper's grid, whose AggreVaTe runs branch rollouts from visited states (a "
+            "host env cannot restore a state) and whose lockstep groups are sized for JAX "
+            f"rollouts; extract on it one run at a time with "
+            f"`gailjax extract --env {env} --algo bc` (or gail, dagger, viper)"
         )
     return env
 
