@@ -114,6 +114,7 @@ def test_aggrevate_refuses_a_host_env_with_the_reason(cartpole_expert):
 @pytest.mark.slow  # two GAIL runs on the host: ~40 s on 2 shared cores
 def test_gail_on_a_host_env_is_deterministic_and_grows_its_expert_data(cartpole_expert):
     kw = dict(seed=2, epochs=2, disc_steps=3, selection_episodes=2, depth=2, early_stop=False)
+    kw["access_to_expert"] = True
     a = algorithms.gail(HOST_CARTPOLE, cartpole_expert, **kw)
     b = algorithms.gail(HOST_CARTPOLE, cartpole_expert, **kw)
     np.testing.assert_array_equal(a.tree.tree_.threshold, b.tree.tree_.threshold)
