@@ -120,8 +120,8 @@ _KNOWN: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
         ("do nothing", "fire left", "fire main", "fire right"),
     ),
 }
-# the environment ids that are JAX-native here: a plain name among them stays on the JAX
-# backend ("gymnasium:ID" moves it to the host)
+# prefixes that force a backend: "gymnax:ID" (JAX-native), "gymnasium:ID" (stepped on the host,
+# also for an id that is JAX-native here)
 GYMNAX_PREFIX, GYMNASIUM_PREFIX = "gymnax:", "gymnasium:"
 
 
@@ -332,6 +332,7 @@ def make(
         return env
     if isinstance(env, str):
         backend, bare = resolve(env)
+        _check_backend_arguments(env, backend, params, max_steps)
         known = _KNOWN.get(bare, (None, None))
         if backend == "host":
             from gailjax import host
@@ -343,6 +344,7 @@ def make(
         known_features, known_actions = known
         name = bare
     elif hasattr(env, "step_env") and hasattr(env, "reset_env"):
+        _check_backend_arguments(getattr(env, "name", env), "jax", params, max_steps)
         default_params = env.default_params
         gym_env = _flattened(env, default_params if params is None else params)
         name = getattr(env, "name", type(env).__name__)
@@ -350,6 +352,7 @@ def make(
     elif _is_gymnasium_env(env):
         from gailjax import host
 
+        _check_backend_arguments(env, "host", params, None)
         host_env, obs_dim, space = host.from_instance(env, max_steps)
         return _host_spec(
             host_env,
@@ -388,6 +391,20 @@ def make(
         action_space=space.with_names(actions),
         max_steps=max_steps,
     )
+
+
+def _check_backend_arguments(env, backend: str, params, max_steps) -> None:
+    """``params`` are a gymnax environment's, ``max_steps`` a gymnasium one's."""
+    if backend == "host" and params is not None:
+        raise GailjaxError(
+            f"params: {env} is a gymnasium environment, which takes no gymnax params "
+            "(configure it with gymnasium.make's keywords and pass the instance)"
+        )
+    if backend == "jax" and max_steps is not None:
+        raise GailjaxError(
+            f"max_steps: {env} is a gymnax environment, whose step limit is "
+            "params.max_steps_in_episode (pass params=...)"
+        )
 
 
 def _is_gymnasium_env(env) -> bool:

@@ -178,6 +178,12 @@ def test_bad_host_envs_are_refused_in_one_line_before_any_work():
     with pytest.raises(ValueError, match="env: gymnasium has no environment 'Nope-v0'; register"):
         gj.make("gymnasium:Nope-v0")
     with pytest.raises(
+        ValueError, match="params: gymnasium:CartPole-v1 is a gymnasium environment"
+    ):
+        gj.make(HOST_CARTPOLE, params=envs.make("CartPole-v1").params)
+    with pytest.raises(ValueError, match="max_steps: CartPole-v1 is a gymnax environment"):
+        gj.make("CartPole-v1", max_steps=10)
+    with pytest.raises(
         ValueError, match="env: _DictEnv has Dict observations; gailjax needs a flat"
     ):
         gj.make(_DictEnv(), max_steps=5)
