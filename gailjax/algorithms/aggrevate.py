@@ -31,9 +31,11 @@ from gailjax.algorithms.base import (
     extraction_from_candidates,
     fit_round,
     require_discrete,
+    require_jax,
     scored,
 )
 from gailjax.envs import EnvSpec
+from gailjax.host import JAX_ONLY
 from gailjax.metrics import label_states
 from gailjax.policies import Policy, mixture
 from gailjax.rollout import Dataset, Start, rollout, rollout_batch
@@ -82,6 +84,7 @@ def aggrevate(
     of its fields.
     """
     config, env = begin(AggreVaTeConfig, config, settings, env, expert)
+    require_jax(env, "aggrevate", JAX_ONLY["aggrevate"])
     require_discrete(
         env,
         "aggrevate",
