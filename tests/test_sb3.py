@@ -2,7 +2,8 @@
 
 The fixtures in tests/data/sb3 were made by tests/data/make_sb3_fixtures.py (SB3 + PyTorch, in a
 separate venv): each NAME.zip is what ``model.save`` wrote, NAME.npz holds fixed states, the
-network's action values PyTorch computed on them and ``model.predict(deterministic=True)``.
+network's action values PyTorch computed on them and ``model.predict(deterministic=True)``; for
+Box actions (``--box``) the predicted actions and, for SAC/TD3/DDPG, the critic's Q(s, a).
 PyTorch is not needed (nor imported) here.
 """
 
@@ -36,6 +37,17 @@ MODELS = {
     "a2c_acrobot": ("Acrobot-v1", "A2C", "logits", "tanh"),
     "ppo_mountaincar_vecnormalize": ("MountainCar-v0", "PPO", "logits", "relu"),
     "qrdqn_cartpole": ("CartPole-v1", "QR-DQN", "q_values", "relu"),
+}
+# Box actions: fixture -> (environment, algorithm gailjax reports, activation, has a critic)
+BOX_MODELS = {
+    "sac_pendulum": ("Pendulum-v1", "SAC", "relu", True),
+    "td3_pendulum": ("Pendulum-v1", "TD3", "relu", True),
+    "ddpg_pendulum": ("Pendulum-v1", "DDPG", "tanh", True),
+    "ppo_pendulum": ("Pendulum-v1", "PPO", "tanh", False),
+    "a2c_pendulum": ("Pendulum-v1", "A2C", "tanh", False),
+    "ppo_pendulum_sde_squash": ("Pendulum-v1", "PPO", "tanh", False),
+    "ppo_pendulum_continuous": ("Pendulum-v1", "PPO", "tanh", False),
+    "sac_mountaincarcontinuous_vecnormalize": ("MountainCarContinuous-v0", "SAC", "relu", True),
 }
 
 
@@ -80,9 +92,192 @@ def test_network_matches_pytorch_and_predict(name):
     assert len(np.unique(ref["actions"])) > 1  # the fixture can tell a wrong argmax
 
 
-def test_pytorch_is_not_needed():
-    gj.expert_from_sb3(DATA / "dqn_cartpole.zip")
+def _box_actions(expert, states):
+    return np.asarray(
+        jax.jit(jax.vmap(lambda o: expert.act(o, jax.random.key(0))))(jnp.asarray(states))
+    )
+
+
+def _q(expert, states, actions):
+    return np.asarray(jax.jit(jax.vmap(expert.q_value))(jnp.asarray(states), jnp.asarray(actions)))
+
+
+@pytest.mark.parametrize("name", list(BOX_MODELS))
+def test_box_network_matches_predict_and_the_critic(name):
+    env, algorithm, activation, has_critic = BOX_MODELS[name]
+    ref = np.load(DATA / f"{name}.npz")
+    expert = gj.expert_from_sb3(DATA / f"{name}.zip", vecnormalize=_vecnormalize(name), env=env)
+    assert expert.kind == "continuous" and not expert.has_values
+    assert f"SB3 {algorithm} expert" in expert.name
+    assert read_sb3(DATA / f"{name}.zip").activation == activation
+    actions = _box_actions(expert, ref["states"])
+    assert actions.shape == ref["actions"].shape == (len(ref["states"]), 1)
+    np.testing.assert_allclose(actions, ref["actions"], rtol=1e-5, atol=1e-5)
+    assert np.ptp(ref["actions"]) > 1e-3  # the fixture can tell a constant action
+    assert expert.has_critic == has_critic
+    if has_critic:
+        q = _q(expert, ref["states"], ref["q_actions"])
+        np.testing.assert_allclose(q, ref["q"], rtol=1e-5, atol=1e-5)
+        q_policy = _q(expert, ref["states"], actions)
+        np.testing.assert_allclose(q_policy, ref["q_policy"], rtol=1e-5, atol=1e-5)
+        assert np.ptp(ref["q"]) > 1e-2
+
+
+def test_what_predict_does_to_the_mean_clip_or_squash():
+    """PPO/A2C: predict clips the Gaussian's mean to the box (these fixtures' means reach past
+    [-2, 2]); gSDE with squash_output, SAC and TD3: unscale(tanh(mean))."""
+    for name in ("ppo_pendulum", "a2c_pendulum"):
+        ref = np.load(DATA / f"{name}.npz")
+        assert (np.abs(ref["mean"]) > 2.0).any() and (np.abs(ref["mean"]) < 2.0).any()
+        np.testing.assert_allclose(ref["actions"], np.clip(ref["mean"], -2.0, 2.0), atol=1e-6)
+        assert not read_sb3(DATA / f"{name}.zip").squash
+    for name in ("ppo_pendulum_sde_squash", "sac_pendulum"):
+        ref = np.load(DATA / f"{name}.npz")
+        np.testing.assert_allclose(ref["actions"], 2.0 * np.tanh(ref["mean"]), atol=1e-5)
+        assert read_sb3(DATA / f"{name}.zip").squash
+    ref = np.load(DATA / "td3_pendulum.npz")  # TD3's mu ends in its tanh
+    np.testing.assert_allclose(ref["actions"], 2.0 * ref["mean"], atol=1e-5)
+
+
+def test_the_critic_is_sacs_min_over_its_twins_and_td3s_first():
+    """SAC's actor maximises min_i Q_i, TD3's and DDPG's q1_forward (qf0): the expert's Q is
+    that one, and the fixtures' two critics differ enough to tell which was taken."""
+    sac, td3 = np.load(DATA / "sac_pendulum.npz"), np.load(DATA / "td3_pendulum.npz")
+    np.testing.assert_array_equal(sac["q"], sac["q_all"].min(axis=1))
+    np.testing.assert_array_equal(td3["q"], td3["q_all"][:, 0])
+    for ref in (sac, td3):
+        assert np.abs(ref["q_all"][:, 0] - ref["q_all"][:, 1]).max() > 1e-2
+    assert read_sb3(DATA / "sac_pendulum.zip").critic_reduce == "min"
+    network = read_sb3(DATA / "td3_pendulum.zip")
+    assert network.critic_reduce == "first" and len(network.critics) == 2
+    assert len(read_sb3(DATA / "ddpg_pendulum.zip").critics) == 1
+
+
+def test_an_sb3_sac_rolls_out_and_its_critic_weighs_states():
+    from gailjax import costs
+
+    expert = resolve_expert(f"sb3:{DATA / 'sac_pendulum.zip'}", "Pendulum-v1")  # as the CLI does
+    jaxpr = str(jax.make_jaxpr(lambda o: expert.act(o, jax.random.key(0)))(jnp.zeros(3)))
+    assert "callback" not in jaxpr
+    stats = gj.evaluate("Pendulum-v1", expert, 0, 2)
+    assert np.isfinite(stats.mean) and stats.mean < 0  # Pendulum's rewards are all <= 0
+    # VIPER's weights: max_a Q - min_a Q over a grid of the box, from SAC's min-of-twins critic
+    states = jnp.asarray(np.load(DATA / "sac_pendulum.npz")["states"][:8])
+    spreads = np.asarray(costs.critic_spreads(expert, states))
+    assert np.all(np.isfinite(spreads)) and np.all(spreads > 0)
+
+
+@pytest.mark.slow  # ~25 s on 2 shared cores: compiles DAgger's rollouts for a new expert
+def test_an_sb3_sac_extracts_a_tree_with_dagger():
+    result = gj.extract(
+        "Pendulum-v1",
+        f"sb3:{DATA / 'sac_pendulum.zip'}",
+        algorithm="dagger",
+        depth=1,
+        iterations=1,
+        episodes_per_iteration=1,
+        selection_episodes=1,
+        n_eval_episodes=2,
+    )
+    assert result.extraction.arrays.is_regressor
+
+
+def test_a_box_expert_on_the_wrong_environment_is_one_line():
+    sac = DATA / "sac_pendulum.zip"
+    cases = [
+        ("MountainCarContinuous-v0", "takes observations of size 3, but MountainCarContinuous"),
+        ("CartPole-v1", "has continuous actions, but CartPole-v1 has discrete actions"),
+    ]
+    for env, message in cases:
+        with pytest.raises(GailjaxError, match=re.escape(message)) as info:
+            gj.expert_from_sb3(sac, env=env)
+        assert "\n" not in str(info.value)
+    with pytest.raises(GailjaxError, match="has discrete actions, but Pendulum-v1 has continuous"):
+        gj.expert_from_sb3(DATA / "dqn_cartpole.zip", env="Pendulum-v1")
+
+
+def test_a_box_with_other_bounds_than_the_env_is_refused(tmp_path):
+    def wider(data):
+        data["action_space"]["low"], data["action_space"]["high"] = "[-3.]", "[3.]"
+
+    edited = _edited_zip(DATA / "td3_pendulum.zip", tmp_path / "wide.zip", wider)
+    with pytest.raises(GailjaxError, match=r"acts in \[\(-3.0,\), \(3.0,\)\], but Pendulum-v1"):
+        gj.expert_from_sb3(edited, env="Pendulum-v1")
+    # without an env it acts in its own box: the same tanh, scaled by 3 instead of 2
+    ref = np.load(DATA / "td3_pendulum.npz")
+    actions = _box_actions(gj.expert_from_sb3(edited), ref["states"])
+    np.testing.assert_allclose(actions, 1.5 * ref["actions"], rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (
+            lambda d: d["action_space"].update(low="[-inf]"),
+            "the Box action space's bounds [-inf] .. [2.] are not finite with low < high",
+        ),
+        (
+            lambda d: d["action_space"].update(high="two"),
+            "cannot read the Box action space's high from its data JSON ('two' is not a",
+        ),
+        (
+            lambda d: d["action_space"].pop("low"),
+            "cannot read the Box action space's low from its data JSON (no 'low' entry)",
+        ),
+        (
+            lambda d: d["action_space"].update(low="[-2. -2.]", high="[2. 2.]"),
+            "the Box action space has shape (1,) but 2 bounds",
+        ),
+        (
+            lambda d: d["action_space"].update(_shape=[1, 1]),
+            "a Box action space of shape (1, 1) is not supported",
+        ),
+        (
+            lambda d: d["action_space"].update(
+                {":type:": "<class 'gymnasium.spaces.multi_discrete.MultiDiscrete'>"}
+            ),
+            "MultiDiscrete actions are not supported; gailjax needs a Discrete or a Box",
+        ),
+        (
+            lambda d: d.pop("action_space"),
+            "a SAC network needs a Box action space, and its data JSON names none",
+        ),
+        (lambda d: d.update(use_sde=True), "SAC with gSDE (use_sde=True) is not supported"),
+    ],
+)
+def test_box_files_that_gailjax_cannot_read_say_why(tmp_path, edit, message):
+    edited = _edited_zip(DATA / "sac_pendulum.zip", tmp_path / "sac.zip", edit)
+    with pytest.raises(GailjaxError, match="^" + re.escape(f"{edited}: {message}")) as info:
+        gj.expert_from_sb3(edited)
+    assert "\n" not in str(info.value)
+
+
+def test_a_tqc_like_critic_is_refused_by_its_weights(tmp_path):
+    """A SAC actor beside a critic that is not SB3's ContinuousCritic (sb3-contrib's TQC has
+    critic.quantile_critics.*): renaming qf0/qf1 (same length, the pickle stays valid)."""
+    with zipfile.ZipFile(DATA / "sac_pendulum.zip") as z:
+        pth = z.read("policy.pth")
+    inner = io.BytesIO()
+    with zipfile.ZipFile(io.BytesIO(pth)) as zin, zipfile.ZipFile(inner, "w") as zout:
+        for name in zin.namelist():
+            content = zin.read(name)
+            if name.endswith("data.pkl"):
+                content = content.replace(b"critic.qf", b"critic.zq")
+            zout.writestr(name, content)
+    edited = _edited_zip(
+        DATA / "sac_pendulum.zip", tmp_path / "tqc.zip", members={"policy.pth": inner.getvalue()}
+    )
+    with pytest.raises(GailjaxError, match=r"no SB3 ContinuousCritic \(critic.qf0.\*\)"):
+        gj.expert_from_sb3(edited)
+
+
+def test_pytorch_is_not_needed(monkeypatch):
+    """Every fixture, discrete and Box, loads where ``import torch`` fails."""
     assert "torch" not in sys.modules
+    monkeypatch.setitem(sys.modules, "torch", None)  # import torch: ImportError
+    for name in [*MODELS, *BOX_MODELS]:
+        gj.expert_from_sb3(DATA / f"{name}.zip", vecnormalize=_vecnormalize(name))
+    read_sb3(DATA / "dqn_cartpole_legacy_pth.zip")
 
 
 def test_legacy_pytorch_format_reads_the_same_weights():
@@ -166,7 +361,6 @@ def test_activation_from_file_and_override(tmp_path):
 @pytest.mark.parametrize(
     "name, reason",
     [
-        ("ppo_pendulum_continuous", "SB3 models with Box (continuous) actions are not supported"),
         ("ppo_cartpole_dict_obs", "Dict observations (a MultiInputPolicy) are not supported"),
         ("dqn_tiny_cnn", "observations of shape (1, 8, 8) (images, a CnnPolicy) are not"),
     ],
@@ -306,3 +500,16 @@ def test_cli_extract_with_vecnormalize_records_it(tmp_path):
     )
     ref = np.load(DATA / f"{name}.npz")
     np.testing.assert_array_equal(_values_and_actions(expert, ref["states"])[1], ref["actions"])
+
+
+@pytest.mark.slow  # ~20 s on 2 shared cores: compiles BC's rollouts for a new expert
+def test_cli_extract_with_an_sb3_sac_on_pendulum(tmp_path):
+    from gailjax import cli
+
+    out = tmp_path / "run"
+    argv = ["extract", "--expert", f"sb3:{DATA / 'sac_pendulum.zip'}", "--env", "Pendulum-v1"]
+    argv += ["--depth", "1", "--n-expert-episodes", "1", "--n-eval-episodes", "2"]
+    assert cli.main([*argv, "--out", str(out)]) == 0
+    results = json.loads((out / "results.json").read_text())
+    assert results["expert"]["spec"] == f"sb3:{DATA / 'sac_pendulum.zip'}"
+    assert results["metrics"]["fidelity_definition"] == "tolerance"

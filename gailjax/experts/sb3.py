@@ -13,6 +13,25 @@ JSON. Supported: MlpPolicy of
   ``(Linear, act)*`` (after an older SB3's ``shared_net``); values are the raw logits (their
   softmax is the policy, their argmax ``predict(deterministic=True)``).
 
+and of a ``Box`` action space (one dimension or more, finite bounds read from ``data``), the
+action that ``predict(deterministic=True)`` gives, which is a box expert's function here:
+
+- ``SAC``: ``mean = mu(latent_pi(obs))``, the action ``unscale(tanh(mean))`` (the mode of SAC's
+  squashed Gaussian; ``log_std`` is not needed), where ``unscale(a) = low + (a + 1) (high - low)
+  / 2`` is SB3's ``policy.unscale_action``; gSDE (``use_sde``) is refused;
+- ``TD3`` / ``DDPG``: ``mu`` is ``(Linear, act)*, Linear, Tanh``; the action ``unscale(mu(obs))``;
+- ``PPO`` / ``A2C``: the Gaussian's mean ``action_net(policy_net(obs))`` clipped to the box (as
+  ``BasePolicy.predict``'s ``np.clip``; ``log_std`` is ignored), or with gSDE and
+  ``squash_output=True`` ``unscale(tanh(mean))``.
+
+SAC, TD3 and DDPG carry their critic, SB3's ``ContinuousCritic``: ``Q_i(s, a) = qf_i([obs,
+scale(a)])``, an MLP on the observation (normalised, as the actor sees it) beside the action
+scaled to ``[-1, 1]`` (``policy.scale_action``; the replay buffer holds scaled actions, so that is
+what the critic was trained on). The expert's critic ``Q(s, a)`` takes the environment's action
+and is the Q that the algorithm's own actor maximises: for TD3 and DDPG ``qf0`` alone (their actor
+loss is ``-critic.q1_forward(obs, actor(obs))``), for SAC the minimum over its twin critics (its
+actor loss takes ``min_i Q_i``). VIPER's weights and GAIL's costs read this critic.
+
 With a ``vecnormalize.pkl`` the network sees SB3's normalised observation
 ``clip((obs - mean) / sqrt(var + eps), -clip_obs, clip_obs)``, so the expert takes the
 environment's raw observations. The network is a plain function of its params, inside
@@ -61,42 +80,110 @@ _TORCH_ACTIVATIONS = {
     "Identity": "identity",
 }
 # SB3's default activation per policy family
-_DEFAULT_ACTIVATION = {"dqn": "relu", "qrdqn": "relu", "actor_critic": "tanh"}
-_FAMILY_NAMES = {"dqn": "DQN", "qrdqn": "QR-DQN", "actor_critic": "PPO/A2C"}
+_DEFAULT_ACTIVATION = {
+    "dqn": "relu",
+    "qrdqn": "relu",
+    "actor_critic": "tanh",
+    "sac": "relu",
+    "td3": "relu",
+}
+_FAMILY_NAMES = {
+    "dqn": "DQN",
+    "qrdqn": "QR-DQN",
+    "actor_critic": "PPO/A2C",
+    "sac": "SAC",
+    "td3": "TD3/DDPG",
+}
+# the families of each action space
+_DISCRETE_FAMILIES = ("dqn", "qrdqn", "actor_critic")
+_BOX_FAMILIES = ("sac", "td3", "actor_critic")
 
 
 @dataclasses.dataclass(frozen=True)
 class SB3Network:
     """What was read from an SB3 file: the layers, their activation and how to read the output."""
 
-    family: str  # "dqn", "qrdqn" or "actor_critic"
-    algorithm: str  # "DQN", "QR-DQN", "PPO", "A2C" (or "PPO/A2C" where the file does not say)
+    family: str  # "dqn", "qrdqn", "actor_critic", "sac" or "td3" (TD3 and DDPG)
+    algorithm: str  # "DQN", "QR-DQN", "PPO", "A2C", "SAC", "TD3", "DDPG" (or the family's name)
     layers: tuple[tuple[np.ndarray, np.ndarray], ...]  # (weight [out, in], bias [out]) in order
     activation: str
-    n_actions: int
+    n_actions: int  # a Box: the action's dimension
     n_quantiles: int = 1
     obs_mean: np.ndarray | None = None  # VecNormalize: float32 [obs_dim]
     obs_std: np.ndarray | None = None  # sqrt(var + eps), float32 [obs_dim]
     clip_obs: float | None = None
+    # a Box action space: its bounds (float32 [n_actions]); None for Discrete actions
+    action_low: np.ndarray | None = None
+    action_high: np.ndarray | None = None
+    squash: bool = False  # the action is unscale(tanh(output)), else the output clipped
+    # SAC/TD3/DDPG: each Q-network's layers (qf0, qf1, ...), and how "the" Q is read from them
+    critics: tuple[tuple[tuple[np.ndarray, np.ndarray], ...], ...] = ()
+    critic_reduce: str = "first"  # "first": qf0 (TD3, DDPG); "min": over the critics (SAC)
 
     @property
     def obs_dim(self) -> int:
         return int(self.layers[0][0].shape[1])
 
     @property
+    def continuous(self) -> bool:
+        return self.action_low is not None
+
+    @property
     def kind(self) -> str:
+        if self.continuous:
+            return "continuous"
         return "logits" if self.family == "actor_critic" else "q_values"
 
     def params(self) -> dict:
         """The network's parameters as a dict of jnp arrays (the traced half of the pair)."""
-        params = {
-            f"layer_{i}": {"weight": jnp.asarray(w), "bias": jnp.asarray(b)}
-            for i, (w, b) in enumerate(self.layers)
-        }
+        params = _mlp_params(self.layers)
         if self.obs_mean is not None:
             params["obs_mean"] = jnp.asarray(self.obs_mean)
             params["obs_std"] = jnp.asarray(self.obs_std)
+        if self.continuous:
+            params["action_low"] = jnp.asarray(self.action_low)
+            params["action_high"] = jnp.asarray(self.action_high)
         return params
+
+    def critic_params(self) -> dict:
+        """The critic's parameters: ``q_{i}`` per Q-network used, the observation statistics
+        and the bounds (to scale the action)."""
+        used = self.critics[:1] if self.critic_reduce == "first" else self.critics
+        params = {f"q_{i}": _mlp_params(layers) for i, layers in enumerate(used)}
+        for key in ("obs_mean", "obs_std", "action_low", "action_high"):
+            value = getattr(self, key)
+            if value is not None:
+                params[key] = jnp.asarray(value)
+        return params
+
+
+def _mlp_params(layers) -> dict:
+    return {
+        f"layer_{i}": {"weight": jnp.asarray(w), "bias": jnp.asarray(b)}
+        for i, (w, b) in enumerate(layers)
+    }
+
+
+def _normalised(params: dict, obs: jax.Array, clip_obs: float | None) -> jax.Array:
+    """The observation as the network saw it in training (VecNormalize), float32."""
+    x = jnp.asarray(obs, jnp.float32)
+    if "obs_mean" in params:
+        x = (x - params["obs_mean"]) / params["obs_std"]
+        if clip_obs is not None:
+            x = jnp.clip(x, -clip_obs, clip_obs)
+    return x
+
+
+def _mlp(params: dict, x: jax.Array, activation: str) -> jax.Array:
+    """``x_{k+1} = act(W_k x_k + b_k)`` for every layer but the last, which is linear."""
+    act = ACTIVATIONS[activation]
+    n_layers = sum(1 for k in params if k.startswith("layer_"))
+    for i in range(n_layers):
+        layer = params[f"layer_{i}"]
+        x = layer["weight"] @ x + layer["bias"]
+        if i < n_layers - 1:
+            x = act(x)
+    return x
 
 
 def network_values(
@@ -116,21 +203,44 @@ def network_values(
     ``action_net`` is the last layer). QR-DQN's output ``[n_quantiles * n_actions]`` is read
     as ``[n_quantiles, n_actions]`` (SB3's ``view``) and averaged over quantiles.
     """
-    x = jnp.asarray(obs, jnp.float32)
-    if "obs_mean" in params:
-        x = (x - params["obs_mean"]) / params["obs_std"]
-        if clip_obs is not None:
-            x = jnp.clip(x, -clip_obs, clip_obs)
-    act = ACTIVATIONS[activation]
-    n_layers = sum(1 for k in params if k.startswith("layer_"))
-    for i in range(n_layers):
-        layer = params[f"layer_{i}"]
-        x = layer["weight"] @ x + layer["bias"]
-        if i < n_layers - 1:
-            x = act(x)
+    x = _mlp(params, _normalised(params, obs, clip_obs), activation)
     if family == "qrdqn":
         x = x.reshape(n_quantiles, n_actions).mean(axis=0)
     return x
+
+
+def network_action(
+    params: dict, obs: jax.Array, *, activation: str, squash: bool, clip_obs: float | None
+) -> jax.Array:
+    """The action ``predict(deterministic=True)`` gives for ONE observation of a Box model:
+    ``low + (tanh(out) + 1) (high - low) / 2`` (SB3's ``unscale_action``) where the policy
+    squashes (SAC, TD3, DDPG, gSDE with ``squash_output``), else the network's output (PPO's and
+    A2C's mean), which the expert clips to the box as ``BasePolicy.predict`` does."""
+    x = _mlp(params, _normalised(params, obs, clip_obs), activation)
+    if squash:
+        low, high = params["action_low"], params["action_high"]
+        x = low + 0.5 * (jnp.tanh(x) + 1.0) * (high - low)
+    return x
+
+
+def network_q(
+    params: dict,
+    obs: jax.Array,
+    action: jax.Array,
+    *,
+    activation: str,
+    clip_obs: float | None,
+) -> jax.Array:
+    """``Q(s, a)`` of ONE state and the environment's action: each Q-network on ``[obs,
+    scale(a)]`` with ``scale(a) = 2 (a - low) / (high - low) - 1`` (SB3's ``scale_action``),
+    then their minimum (SAC's params hold every Q-network, TD3's and DDPG's only ``qf0``)."""
+    x = _normalised(params, obs, clip_obs)
+    low, high = params["action_low"], params["action_high"]
+    scaled = 2.0 * ((jnp.asarray(action, jnp.float32) - low) / (high - low)) - 1.0
+    x = jnp.concatenate([x, jnp.reshape(scaled, low.shape)])
+    n_critics = sum(1 for k in params if k.startswith("q_"))
+    qs = [_mlp(params[f"q_{i}"], x, activation)[0] for i in range(n_critics)]
+    return functools.reduce(jnp.minimum, qs)
 
 
 def expert_from_sb3(
@@ -141,7 +251,10 @@ def expert_from_sb3(
     env=None,
     name: str | None = None,
 ) -> Expert:
-    """An SB3 ``DQN``, ``QR-DQN``, ``PPO`` or ``A2C`` MlpPolicy ``.zip`` as a gailjax Expert.
+    """An SB3 MlpPolicy ``.zip`` as a gailjax Expert: ``DQN``, ``QR-DQN``, ``PPO`` or ``A2C`` of
+    Discrete actions (action values), or ``SAC``, ``TD3``, ``DDPG``, ``PPO`` or ``A2C`` of a Box
+    (the action of ``predict(deterministic=True)``; SAC, TD3 and DDPG with their critic, see the
+    module's docstring for which Q).
 
     Args:
       path: the file ``model.save`` wrote (SB3 with gymnasium, or an older one with gym).
@@ -151,12 +264,52 @@ def expert_from_sb3(
         file does not say it in plain JSON (a custom activation class); it must agree with the
         file where the file does say it.
       env: an environment name or EnvSpec; if given, the model's observation size and action
-        count are checked against it.
+        space (count, or box and bounds) are checked against it.
     Raises:
       GailjaxError naming the file: what is unsupported (CNN policies, Dict observations,
-      continuous actions, ...) or damaged, and a pickle that asks for anything but tensors.
+      MultiDiscrete actions, SAC with gSDE, ...) or damaged, and a pickle that asks for anything
+      but tensors.
     """
     network = read_sb3(path, vecnormalize=vecnormalize, activation=activation)
+    name = name or f"SB3 {network.algorithm} expert {Path(path).name}"
+    if network.continuous:
+        expert = _box_expert(network, name)
+    else:
+        expert = _discrete_expert(network, name)
+    if env is not None:
+        from gailjax import envs as envs_lib
+
+        check_expert_for_env(expert, envs_lib.make(env))
+    return expert
+
+
+def _box_expert(network: SB3Network, name: str) -> Expert:
+    action = functools.partial(
+        _action_with_params,
+        network.params(),
+        activation=network.activation,
+        squash=network.squash,
+        clip_obs=network.clip_obs,
+    )
+    critic = None
+    if network.critics:
+        critic = functools.partial(
+            _q_with_params,
+            network.critic_params(),
+            activation=network.activation,
+            clip_obs=network.clip_obs,
+        )
+    return expert_from_function(
+        action,
+        obs_dim=network.obs_dim,
+        action_low=tuple(map(float, network.action_low)),
+        action_high=tuple(map(float, network.action_high)),
+        critic=critic,
+        name=name,
+    )
+
+
+def _discrete_expert(network: SB3Network, name: str) -> Expert:
     values = functools.partial(
         _values_with_params,
         network.params(),
@@ -166,22 +319,25 @@ def expert_from_sb3(
         n_quantiles=network.n_quantiles,
         clip_obs=network.clip_obs,
     )
-    expert = expert_from_function(
+    return expert_from_function(
         values,
         obs_dim=network.obs_dim,
         n_actions=network.n_actions,
         kind=network.kind,
-        name=name or f"SB3 {network.algorithm} expert {Path(path).name}",
+        name=name,
     )
-    if env is not None:
-        from gailjax import envs as envs_lib
-
-        check_expert_for_env(expert, envs_lib.make(env))
-    return expert
 
 
 def _values_with_params(params, obs, **config):
     return network_values(params, obs, **config)
+
+
+def _action_with_params(params, obs, **config):
+    return network_action(params, obs, **config)
+
+
+def _q_with_params(params, obs, action, **config):
+    return network_q(params, obs, action, **config)
 
 
 def read_sb3(
@@ -193,6 +349,21 @@ def read_sb3(
     source = str(path)
     n_actions = _check_spaces(data, source)
     family, layers = _layers(state, source)
+    box = _box_bounds(data, source) if _space_type(data.get("action_space")) == "Box" else None
+    if box is not None and family not in _BOX_FAMILIES:
+        raise GailjaxError(
+            f"{source}: a {_FAMILY_NAMES[family]} network with a Box action space (damaged file?)"
+        )
+    if box is None and "log_std" in state:
+        raise GailjaxError(
+            f"{source}: the policy has a log_std (a Gaussian policy of continuous actions), "
+            "but its data JSON names no Box action space (damaged file?)"
+        )
+    if box is None and family not in _DISCRETE_FAMILIES:
+        raise GailjaxError(
+            f"{source}: a {_FAMILY_NAMES[family]} network needs a Box action space, and its "
+            "data JSON names none (damaged file?)"
+        )
     algorithm = _algorithm(data, family)
     obs_dim = int(layers[0][0].shape[1])
     shape = _space_shape(data.get("observation_space"))
@@ -202,6 +373,11 @@ def read_sb3(
             f"takes {obs_dim} inputs (damaged file?)"
         )
     n_out = int(layers[-1][0].shape[0])
+    if box is not None:
+        network = _box_network(data, state, family, algorithm, layers, box, source, activation)
+        if vecnormalize is not None:
+            network = _with_vecnormalize(network, Path(vecnormalize))
+        return network
     n_quantiles = 1
     if family == "qrdqn":
         if n_actions is None or n_out % n_actions:
@@ -315,18 +491,13 @@ def _check_spaces(data: dict, source: str) -> int | None:
             f"{source}: observations of shape {tuple(shape)} (images, a CnnPolicy) are not "
             "supported; gailjax needs flat vector observations (an MlpPolicy)"
         )
-    if action_type == "Box":
-        raise GailjaxError(
-            f"{source}: SB3 models with Box (continuous) actions are not supported yet; "
-            "gailjax reads SB3 models with a Discrete action space"
-        )
-    if action_type and action_type != "Discrete":
+    if action_type and action_type not in ("Discrete", "Box"):
         raise GailjaxError(
             f"{source}: {action_type} actions are not supported; gailjax needs a Discrete "
-            "action space"
+            "or a Box action space"
         )
-    if not action_type:
-        return None
+    if action_type != "Discrete":
+        return None  # a Box: _box_bounds reads it
     try:
         n = int(action_space.get("n"))  # a string in gymnasium files, an int in old gym ones
         start = int(action_space.get("start", 0) or 0)
@@ -338,6 +509,114 @@ def _check_spaces(data: dict, source: str) -> int | None:
             "(gailjax actions are 0 .. n-1)"
         )
     return n
+
+
+def _box_bounds(data: dict, source: str) -> tuple[np.ndarray, np.ndarray]:
+    """A Box action space's ``(low, high)``, float32 ``[action_dim]``, from the data JSON: SB3
+    writes each as the array's ``str`` (e.g. ``"[-2.]"``, ``"[-1. -1.  1.]"``); the exact
+    space is only in its ``:serialized:`` pickle, which gailjax does not unpickle."""
+    space = data["action_space"]
+    shape = _space_shape(space)
+    if shape is not None and len(shape) != 1:
+        raise GailjaxError(
+            f"{source}: a Box action space of shape {tuple(shape)} is not supported; gailjax "
+            "needs a flat vector of actions"
+        )
+    bounds = []
+    for key in ("low", "high"):
+        raw = space.get(key)
+        try:
+            if isinstance(raw, str):
+                text = raw.strip()
+                if not (text.startswith("[") and text.endswith("]")) or "..." in text:
+                    raise ValueError(f"{raw!r} is not a printed vector")
+                values = [float(v) for v in text[1:-1].split()]
+            elif isinstance(raw, list):
+                values = [float(v) for v in raw]
+            elif isinstance(raw, (int, float)) and not isinstance(raw, bool):
+                values = [float(raw)] * (shape[0] if shape else 1)
+            else:
+                raise ValueError(f"no {key!r} entry" if raw is None else f"{raw!r}")
+        except (TypeError, ValueError, OverflowError) as err:
+            raise GailjaxError(
+                f"{source}: cannot read the Box action space's {key} from its data JSON ({err})"
+            ) from err
+        bounds.append(np.asarray(values, np.float32))
+    low, high = bounds
+    if low.ndim != 1 or low.shape != high.shape or low.size == 0:
+        raise GailjaxError(
+            f"{source}: the Box action space's low {low.shape} and high {high.shape} are not "
+            "two vectors of one length"
+        )
+    if shape is not None and tuple(shape) != low.shape:
+        raise GailjaxError(
+            f"{source}: the Box action space has shape {tuple(shape)} but {low.size} bounds"
+        )
+    if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high)) and np.all(low < high)):
+        raise GailjaxError(
+            f"{source}: the Box action space's bounds {low} .. {high} are not finite with low "
+            "< high; gailjax needs a bounded box"
+        )
+    return low, high
+
+
+def _box_network(data, state, family, algorithm, layers, box, source, activation) -> SB3Network:
+    """An SB3Network of a Box action space: its actor's layers, bounds, squashing and critic."""
+    low, high = box
+    action_dim, obs_dim = int(low.size), int(layers[0][0].shape[1])
+    n_out = int(layers[-1][0].shape[0])
+    if n_out != action_dim:
+        raise GailjaxError(
+            f"{source}: the actor's last layer has {n_out} outputs but the Box action space "
+            f"has {action_dim} dimensions"
+        )
+    if family == "sac" and (data.get("use_sde") or _policy_kwargs(data).get("use_sde")):
+        raise GailjaxError(
+            f"{source}: SAC with gSDE (use_sde=True) is not supported; gailjax reads SAC "
+            "models trained without it"
+        )
+    critics: list = []
+    if family in ("sac", "td3"):
+        critics = _critics(state, obs_dim + action_dim, source)
+    if family == "actor_critic":
+        squash = _policy_kwargs(data).get("squash_output") is True  # only with gSDE
+    else:
+        squash = True  # SAC's squashed Gaussian, TD3's tanh
+    return SB3Network(
+        family=family,
+        algorithm=algorithm,
+        layers=tuple(layers),
+        activation=_activation(data, family, activation, source),
+        n_actions=action_dim,
+        action_low=low,
+        action_high=high,
+        squash=squash,
+        critics=tuple(tuple(c) for c in critics),
+        critic_reduce="min" if family == "sac" else "first",
+    )
+
+
+def _critics(state: dict, n_inputs: int, source: str) -> list:
+    """The ContinuousCritic's Q-networks ``critic.qf0``, ``critic.qf1``, ... (not the targets),
+    each an MLP from ``obs_dim + action_dim`` inputs to one Q-value."""
+    critics = []
+    while any(k.startswith(f"critic.qf{len(critics)}.") for k in state):
+        prefix = f"critic.qf{len(critics)}"
+        layers = _checked(_sequential(state, prefix, source), source, prefix)
+        if layers[0][0].shape[1] != n_inputs or layers[-1][0].shape[0] != 1:
+            raise GailjaxError(
+                f"{source}: {prefix} maps {layers[0][0].shape[1]} inputs to "
+                f"{layers[-1][0].shape[0]} outputs; SB3's critic maps observation + action "
+                f"({n_inputs}) to one Q-value"
+            )
+        critics.append(layers)
+    if not critics:
+        names = ", ".join(sorted(k for k in state if k.startswith("critic"))[:4]) or "none"
+        raise GailjaxError(
+            f"{source}: no SB3 ContinuousCritic (critic.qf0.*) among its weights (critic "
+            f"weights: {names}); a TQC or another critic is not supported"
+        )
+    return critics
 
 
 def _policy_kwargs(data: dict) -> dict:
@@ -354,6 +633,11 @@ def _algorithm(data: dict, family: str) -> str:
             return "TRPO"
         if "gae_lambda" in data:
             return "A2C"
+    if family == "td3":  # DDPG is TD3 with one critic and neither delay nor target noise
+        if data.get("policy_delay") == 1 and data.get("target_noise_clip") == 0:
+            return "DDPG"
+        if "policy_delay" in data:
+            return "TD3"
     return _FAMILY_NAMES[family]
 
 
@@ -424,11 +708,6 @@ def _layers(state: dict, source: str) -> tuple[str, list[tuple[np.ndarray, np.nd
             f"{source}: the policy has a features extractor with weights ({extractor[0]}, ...: "
             "a CnnPolicy or a custom extractor); only MlpPolicy models are supported"
         )
-    if "log_std" in state:
-        raise GailjaxError(
-            f"{source}: the policy has a log_std (a Gaussian policy for continuous actions); "
-            "SB3 models with continuous actions are not supported yet"
-        )
     if any(k.startswith("q_net.q_net.") for k in state):
         family, layers = "dqn", _sequential(state, "q_net.q_net", source)
     elif any(k.startswith("quantile_net.quantile_net.") for k in state):
@@ -440,14 +719,30 @@ def _layers(state: dict, source: str) -> tuple[str, list[tuple[np.ndarray, np.nd
             + _sequential(state, "mlp_extractor.policy_net", source)
             + _linear(state, "action_net", source)
         )
+    elif any(k.startswith("actor.latent_pi.") for k in state) or "actor.mu.weight" in state:
+        family = "sac"  # latent_pi (Linear, act)*, then mu: Linear (gSDE: Linear, Hardtanh)
+        if "actor.mu.0.weight" in state:
+            raise GailjaxError(
+                f"{source}: SAC with gSDE (use_sde=True; its mu is Linear + Hardtanh) is not "
+                "supported; gailjax reads SAC models trained without it"
+            )
+        layers = _sequential(state, "actor.latent_pi", source) + _linear(state, "actor.mu", source)
+    elif any(k.startswith("actor.mu.") for k in state):
+        family = "td3"  # TD3 and DDPG: mu is (Linear, act)*, Linear, Tanh
+        layers = _sequential(state, "actor.mu", source)
     else:
         names = ", ".join(sorted(state)[:6]) or "none"
         raise GailjaxError(
-            f"{source}: not a supported SB3 policy (DQN, QR-DQN, PPO or A2C MlpPolicy): its "
-            f"weights are named {names}"
+            f"{source}: not a supported SB3 policy (a DQN, QR-DQN, PPO, A2C, SAC, TD3 or DDPG "
+            f"MlpPolicy): its weights are named {names}"
         )
+    return family, _checked(layers, source, _FAMILY_NAMES[family])
+
+
+def _checked(layers: list, source: str, what: str) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Linear layers that chain, with finite weights, as float32."""
     if not layers:
-        raise GailjaxError(f"{source}: the {_FAMILY_NAMES[family]} network has no layers")
+        raise GailjaxError(f"{source}: the {what} network has no layers")
     width = None
     for i, (weight, bias) in enumerate(layers):
         if weight.ndim != 2 or bias.shape != (weight.shape[0],):
@@ -463,10 +758,10 @@ def _layers(state: dict, source: str) -> tuple[str, list[tuple[np.ndarray, np.nd
         if not (np.all(np.isfinite(weight)) and np.all(np.isfinite(bias))):
             raise GailjaxError(f"{source}: layer {i} has NaN or inf weights")
         width = weight.shape[0]
-    layers = [(w.astype(np.float32), b.astype(np.float32)) for w, b in layers]
     # actor-critic: every policy_net layer is followed by the activation, action_net is not;
-    # DQN: every layer but the last. Both are "activation between layers": one rule for both.
-    return family, layers
+    # DQN and the critics: every layer but the last; SAC: latent_pi's all, mu not; TD3: all but
+    # the last, then tanh. All are "activation between layers": one rule for all.
+    return [(w.astype(np.float32), b.astype(np.float32)) for w, b in layers]
 
 
 # --- VecNormalize --------------------------------------------------------------------------------
