@@ -271,6 +271,21 @@ def test_a_tqc_like_critic_is_refused_by_its_weights(tmp_path):
         gj.expert_from_sb3(edited)
 
 
+def test_the_lunarlander_ppo_expert_loads_and_acts_as_predict():
+    """gailjax/experts/zoo/LunarLander-v3.zip (benchmarks/train_lunarlander_sb3.py; its score
+    is in LunarLander-v3.sb3.json beside it) against PyTorch's logits and predict's actions."""
+    zoo = Path(gj.__file__).parent / "experts" / "zoo"
+    record = json.loads((zoo / "LunarLander-v3.sb3.json").read_text())
+    assert record["score"]["episodes"] == 100 and record["score"]["mean"] >= 200
+    expert = gj.expert_from_sb3(zoo / "LunarLander-v3.zip")
+    assert expert.kind == "logits" and expert.obs_dim == 8 and "SB3 PPO expert" in expert.name
+    ref = np.load(DATA / "ppo_lunarlander_zoo.npz")
+    values, actions = _values_and_actions(expert, ref["states"])
+    np.testing.assert_allclose(values, ref["values"], rtol=1e-5, atol=1e-5)
+    np.testing.assert_array_equal(actions, ref["actions"])
+    assert len(np.unique(ref["actions"])) == 4
+
+
 def test_pytorch_is_not_needed(monkeypatch):
     """Every fixture, discrete and Box, loads where ``import torch`` fails."""
     assert "torch" not in sys.modules

@@ -24,6 +24,10 @@ Q-network on ``(state, scale_action(action))``, ``[N, n_critics]``), ``q`` (what
 TD3/DDPG, ``critic.q1_forward`` as their actor loss takes it) and ``q_policy`` (the same Q at the
 predicted actions). It also writes ``ppo_pendulum_continuous.npz`` for the untrained PPO zip
 that the discrete run saved (the zip is read, not rewritten).
+
+``--lunarlander`` writes ``ppo_lunarlander_zoo.npz``, states and PyTorch's logits and actions,
+for the LunarLander-v3 expert that ``benchmarks/train_lunarlander_sb3.py`` trained (its zip in
+gailjax/experts/zoo is read, not rewritten; needs gymnasium[box2d]).
 """
 
 from __future__ import annotations
@@ -373,10 +377,29 @@ def box_fixtures() -> None:
     _write_box_reference("ppo_pendulum_continuous", model, "Pendulum-v1")
 
 
+def lunarlander_reference() -> None:
+    path = OUT.parents[2] / "gailjax" / "experts" / "zoo" / "LunarLander-v3.zip"
+    model = PPO("MlpPolicy", "LunarLander-v3", seed=0)
+    model.set_parameters(str(path), exact_match=False)  # its optimizer state was dropped
+    raw = _states(model, "LunarLander-v3", None, seed=7)
+    values = _values(model, raw)
+    actions = np.array([int(model.predict(o, deterministic=True)[0]) for o in raw])
+    assert np.array_equal(actions, values.argmax(axis=1))
+    np.savez(
+        OUT / "ppo_lunarlander_zoo.npz",
+        states=raw,
+        values=values.astype(np.float32),
+        actions=actions.astype(np.int64),
+    )
+    print(f"ppo_lunarlander_zoo: actions {np.bincount(actions)}")
+
+
 if __name__ == "__main__":
     if sys.argv[1:] == ["--box"]:
         box_fixtures()
+    elif sys.argv[1:] == ["--lunarlander"]:
+        lunarlander_reference()
     elif sys.argv[1:]:
-        sys.exit(f"usage: {sys.argv[0]} [--box]")
+        sys.exit(f"usage: {sys.argv[0]} [--box | --lunarlander]")
     else:
         main()
