@@ -102,11 +102,17 @@ TD3_ZOO_CONFIGS: dict[str, tuple[td3.TD3Config, int]] = {
 }
 
 
+# experts trained outside gailjax and shipped as Stable-Baselines3 zips, read by the SB3 reader
+# (no PyTorch): env -> the zip in ZOO_DIR; its record (how it was trained, its score in
+# gymnasium) is ``<env>.sb3.json`` beside it (``benchmarks/train_lunarlander_sb3.py``)
+SB3_ZOO: dict[str, str] = {"LunarLander-v3": "LunarLander-v3.zip"}
+
+
 def zoo_config(env_name: str) -> tuple[DQNConfig | td3.TD3Config, int]:
     if env_name in TD3_ZOO_CONFIGS:
         return TD3_ZOO_CONFIGS[env_name]
     if env_name not in ZOO_CONFIGS:
-        known = ", ".join([*ZOO_CONFIGS, *TD3_ZOO_CONFIGS])
+        known = ", ".join([*ZOO_CONFIGS, *TD3_ZOO_CONFIGS, *SB3_ZOO])
         raise GailjaxError(f"env: no zoo expert for {env_name!r}; the zoo has {known}")
     return ZOO_CONFIGS[env_name]
 
@@ -117,8 +123,18 @@ def zoo_path(env_name: str) -> Path:
 
 
 def zoo_expert(env_name: str) -> Expert:
-    """The shipped DQN expert for ``env_name``."""
+    """The shipped expert for ``env_name``: gailjax's own DQN or TD3, or (LunarLander-v3) an
+    SB3 PPO zip read without PyTorch (:data:`SB3_ZOO`)."""
+    if env_name in SB3_ZOO:
+        from gailjax.experts.sb3 import expert_from_sb3
+
+        return expert_from_sb3(ZOO_DIR / SB3_ZOO[env_name], name=f"SB3 PPO expert {env_name}")
     return load(zoo_path(env_name))
+
+
+def sb3_record(env_name: str) -> dict:
+    """The record of a shipped SB3 expert: training settings and its score in gymnasium."""
+    return read_json(ZOO_DIR / f"{env_name}.sb3.json", "expert")
 
 
 def metadata_path(path: str | Path) -> Path:
