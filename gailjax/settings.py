@@ -25,6 +25,8 @@ ALL_ENV_NAMES: tuple[str, ...] = ENV_NAMES + CONTINUOUS_ENV_NAMES
 # incomparable with stored ones (keys, fields, definitions); a sweep's store checks its rows
 PROTOCOL_VERSION = 2
 PAPER_CCP_ALPHA = 0.013  # the paper's cost-complexity pruning of every fit
+# ccp_alpha="auto": each fit's pruning chosen on selection episodes (gailjax.pruning)
+AUTO_PRUNING = "auto"
 SPLITS = ("axis", "oblique")  # "oblique": see "oblique splits" at the end of gailjax.trees
 PAIRINGS = ("state", "next_state")  # what a stored action is paired with (gailjax.rollout)
 COST_FORMULAS = ("viper", "paper_text", "paper_code")  # the action costs (gailjax.costs)
@@ -43,7 +45,32 @@ _CHECKS = {
     "seed": checks.check_seed,
     "positive_number": lambda value, name: _check_positive_number(value, name),
     "even": lambda value, name: _check_even(value, name),
+    "pruning": lambda value, name: check_ccp_alpha(value, name),
 }
+
+
+def check_ccp_alpha(value, name: str = "ccp_alpha"):
+    """``"auto"`` (the pruning chosen on selection episodes: :mod:`gailjax.pruning`) or a
+    finite float >= 0 (a string of one, as the command line gives it, included)."""
+    if isinstance(value, str):
+        if value.strip().lower() == AUTO_PRUNING:
+            return AUTO_PRUNING
+        try:
+            value = float(value)
+        except ValueError:
+            raise GailjaxError(
+                f"{name}: expected 'auto' or a finite number >= 0, got {value!r}"
+            ) from None
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not 0 <= value < float("inf")
+    ):
+        raise GailjaxError(
+            f"{name}: expected a finite value >= 0, got {value!r}; or 'auto' (chosen on "
+            "selection episodes)"
+        )
+    return float(value)
 
 
 def _check_positive_number(value, name: str) -> float:
@@ -138,10 +165,19 @@ class TreeConfig(Settings):
     """The settings every extractor has: the tree's depth and its pruning."""
 
     depth: int = setting(3, "maximum tree depth (>= 1)", check="depth")
-    ccp_alpha: float = setting(
-        PAPER_CCP_ALPHA,
-        "cost-complexity pruning of every fit (the paper's 0.013)",
-        check="nonnegative",
+    ccp_alpha: float | str = setting(
+        AUTO_PRUNING,
+        "cost-complexity pruning of every fit: 'auto' picks, for each fit, the pruned tree of "
+        "its pruning path with the best return on selection episodes (ties: fewer leaves), or "
+        "a fixed alpha (the paper's 0.013; a regression tree's is in squared action units)",
+        check="pruning",
+    )
+    pruning_episodes: int = setting(
+        50,
+        "with ccp_alpha 'auto': episodes (the selection stream's own sub-stream) that score "
+        "each pruned candidate of a fit, all candidates in one batched rollout",
+        check="positive",
+        maximum=EPISODES,
     )
 
 
@@ -315,6 +351,7 @@ SHARED_FIELDS = (
     "n_expert_episodes",
     "n_extra_episodes",
     "selection_episodes",
+    "pruning_episodes",  # a group's pruning candidates are scored in one rollout
     "cost",
     "pairing",
     "generator_chunk",

@@ -155,8 +155,8 @@ def fit(
             raise GailjaxError("sample_weight: weights must be finite and >= 0")
         if sample_weight.sum() <= 0:
             raise GailjaxError("sample_weight: all weights are zero; nothing to fit")
-    if not np.isfinite(ccp_alpha) or ccp_alpha < 0:
-        raise GailjaxError(f"ccp_alpha: expected a finite value >= 0, got {ccp_alpha}")
+    if isinstance(ccp_alpha, str) or not np.isfinite(ccp_alpha) or ccp_alpha < 0:
+        raise GailjaxError(f"ccp_alpha: expected a finite value >= 0, got {ccp_alpha!r}")
     split = check_split(split)
     if split == "oblique":
         k = max_features_per_split
@@ -170,10 +170,14 @@ def fit(
             max_depth=max_depth, ccp_alpha=float(ccp_alpha), random_state=random_state
         )
         projection = oblique_directions(states, actions, sample_weight, k, kind=kind)
-        return oblique.fit(states, actions, sample_weight=sample_weight, projection=projection)
-    estimator = DecisionTreeRegressor if kind == "regressor" else DecisionTreeClassifier
-    tree = estimator(max_depth=max_depth, ccp_alpha=float(ccp_alpha), random_state=random_state)
-    return tree.fit(states, actions, sample_weight=sample_weight)
+        tree = oblique.fit(states, actions, sample_weight=sample_weight, projection=projection)
+    else:
+        estimator = DecisionTreeRegressor if kind == "regressor" else DecisionTreeClassifier
+        tree = estimator(max_depth=max_depth, ccp_alpha=float(ccp_alpha), random_state=random_state)
+        tree = tree.fit(states, actions, sample_weight=sample_weight)
+    from gailjax.pruning import merge_same_leaves  # (it reads this module)
+
+    return merge_same_leaves(tree)  # no split that changes nothing: see gailjax.pruning
 
 
 def check_split(split) -> str:

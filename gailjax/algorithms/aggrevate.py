@@ -36,6 +36,7 @@ from gailjax.algorithms.base import (
 from gailjax.envs import EnvSpec
 from gailjax.metrics import label_states
 from gailjax.policies import Policy, mixture
+from gailjax.pruning import pruning_key
 from gailjax.rollout import Dataset, Start, rollout, rollout_batch
 from gailjax.settings import AggreVaTeConfig
 
@@ -118,10 +119,18 @@ def aggrevate(
         data = Dataset(np.concatenate(states), np.concatenate(labels).astype(np.int32))
         # all-equal outcomes everywhere carry no preference: then weigh states equally
         weight = all_w if all_w.sum() > 0 else None
-        tree, arrays = fit_round(data.states, data.actions, config, seed, sample_weight=weight)
+        tree, arrays, pruned = fit_round(
+            data.states,
+            data.actions,
+            config,
+            seed,
+            sample_weight=weight,
+            env=env,
+            key=pruning_key(keys.selection, i),
+        )
         tree_policy = trees.as_policy(arrays)
         candidate = scored(
-            env, f"iteration {i + 1}", tree, arrays, key_eval, config.selection_episodes
+            env, f"iteration {i + 1}", tree, arrays, key_eval, config.selection_episodes, pruned
         )
         candidates.append(candidate)
         history.append(
@@ -131,6 +140,7 @@ def aggrevate(
                 "n_pairs": len(data),
                 "mean_weight": float(all_w.mean()),
                 "reward": candidate.reward.mean,
+                "ccp_alpha": pruned.ccp_alpha,
             }
         )
     return extraction_from_candidates(

@@ -12,7 +12,7 @@ from typing import Any
 from sklearn.tree import DecisionTreeClassifier
 
 from gailjax import envs as envs_lib
-from gailjax import spaces, trees
+from gailjax import pruning, spaces, trees
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError
 from gailjax.metrics import ReturnStats, evaluate
@@ -38,6 +38,13 @@ class Candidate:
     tree: DecisionTreeClassifier
     arrays: TreeArrays
     reward: ReturnStats | None = None  # the algorithm's own evaluation, if it made one
+    # how it was pruned: the alpha it was fitted with (ccp_alpha "auto": the chosen one, with
+    # every candidate of its pruning path); None for a tree no config pruned
+    pruned: pruning.Pruned | None = None
+
+    @property
+    def ccp_alpha(self) -> float | None:
+        return None if self.pruned is None else self.pruned.ccp_alpha
 
 
 @dataclasses.dataclass(frozen=True)
@@ -109,27 +116,58 @@ def begin(config_class, config, settings: dict, env, expert: Policy):
 
 
 def fit_round(
-    states, actions, config: TreeConfig, seed: int, sample_weight=None, kind: str = "classifier"
-):
+    states,
+    actions,
+    config: TreeConfig,
+    seed: int,
+    sample_weight=None,
+    kind: str = "classifier",
+    *,
+    env: EnvSpec,
+    key,
+) -> tuple[Any, TreeArrays, pruning.Pruned]:
     """One round's tree (a classifier, or a regressor for continuous actions: see
-    :func:`tree_kind`): fitted with the config's depth and pruning, compiled for its depth."""
-    tree = trees.fit(
+    :func:`tree_kind`): fitted with the config's depth and pruning, compiled for its depth.
+    ``ccp_alpha="auto"`` chooses the pruning on ``config.pruning_episodes`` episodes of ``key``
+    (:func:`gailjax.pruning.pruning_key` of the run's selection stream and the round)."""
+    fit = pruning.Fit(
         states,
         actions,
+        key,
         max_depth=config.depth,
-        ccp_alpha=config.ccp_alpha,
-        sample_weight=sample_weight,
         random_state=seed,
+        sample_weight=sample_weight,
         split=getattr(config, "split", "axis"),
         kind=kind,
     )
-    return tree, trees.compile_tree(tree, config.depth)
+    pruned = pruning.fit_pruned(env, fit, config.ccp_alpha, config.pruning_episodes)
+    return pruned.tree, trees.compile_tree(pruned.tree, config.depth), pruned
 
 
-def scored(env: EnvSpec, label: str, tree, arrays: TreeArrays, key, n_episodes: int):
+def scored(
+    env: EnvSpec,
+    label: str,
+    tree,
+    arrays: TreeArrays,
+    key,
+    n_episodes: int,
+    pruned: pruning.Pruned | None = None,
+):
     """A round's tree as a :class:`Candidate`, scored on ``n_episodes`` selection episodes."""
     stats = evaluate(env, tree_policy(env, arrays), key, n_episodes)
-    return Candidate(label, tree, arrays, stats)
+    return Candidate(label, tree, arrays, stats, pruned)
+
+
+def pruning_config(chosen: Candidate) -> dict[str, Any]:
+    """What an extraction's config records of the returned tree's pruning: the alpha it was
+    fitted with (``ccp_alpha_chosen``) and, chosen by ``"auto"``, every candidate alpha with
+    its leaves and mean return on the pruning episodes."""
+    if chosen.pruned is None:
+        return {}
+    out: dict[str, Any] = {"ccp_alpha_chosen": chosen.pruned.ccp_alpha}
+    if chosen.pruned.candidates:
+        out["pruning_candidates"] = list(chosen.pruned.candidates)
+    return out
 
 
 def best_candidate(candidates) -> int:
@@ -161,7 +199,7 @@ def extraction_from_candidates(
         arrays=chosen.arrays,
         candidates=candidates,
         n_expert_pairs=len(expert_data),
-        config={**config, "selected": chosen.label},
+        config={**config, "selected": chosen.label, **pruning_config(chosen)},
         history=tuple(history),
         expert_data=expert_data,
         expert_data_returns=tuple(float(r) for r in expert_data_returns),

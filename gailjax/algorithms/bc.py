@@ -3,11 +3,12 @@ classifier on discrete actions, a regressor on continuous ones)."""
 
 from __future__ import annotations
 
-from gailjax import protocol, trees
+from gailjax import protocol, pruning, trees
 from gailjax.algorithms.base import (
     Candidate,
     Extraction,
     begin,
+    pruning_config,
     tree_kind,
 )
 from gailjax.envs import EnvSpec
@@ -36,28 +37,36 @@ def behavioural_cloning(
     random_state = seed if config.random_state is None else config.random_state
     traj = rollout(env, expert, keys.expert_data, config.n_expert_episodes)
     data = to_dataset(traj, pairing=config.pairing)
-    tree = trees.fit(
-        data.states,
-        data.actions,
-        max_depth=config.depth,
-        ccp_alpha=config.ccp_alpha,
-        random_state=random_state,
-        split=config.split,
-        kind=tree_kind(env),
+    pruned = pruning.fit_pruned(
+        env,
+        pruning.Fit(
+            data.states,
+            data.actions,
+            pruning.pruning_key(keys.selection, 0),
+            max_depth=config.depth,
+            random_state=random_state,
+            split=config.split,
+            kind=tree_kind(env),
+        ),
+        config.ccp_alpha,
+        config.pruning_episodes,
     )
+    tree = pruned.tree
     arrays = trees.compile_tree(tree)
+    candidate = Candidate(label="bc", tree=tree, arrays=arrays, pruned=pruned)
     return Extraction(
         algorithm="bc",
         env_name=env.name,
         tree=tree,
         arrays=arrays,
-        candidates=(Candidate(label="bc", tree=tree, arrays=arrays),),
+        candidates=(candidate,),
         n_expert_pairs=len(data),
         config={
             **config.to_dict(),
             "seed": seed,
             "random_state": random_state,
             "selected": "bc",
+            **pruning_config(candidate),
         },
         expert_data=data,
         expert_data_returns=tuple(float(r) for r in traj.returns),

@@ -35,6 +35,7 @@ from gailjax.algorithms.base import (
 from gailjax.envs import EnvSpec
 from gailjax.metrics import label_states
 from gailjax.policies import Policy, mixture
+from gailjax.pruning import pruning_key
 from gailjax.rollout import Dataset, rollout
 from gailjax.settings import DAggerConfig
 
@@ -69,10 +70,18 @@ def dagger(
         states.append(visited)
         labels.append(np.asarray(label_states(expert, traj.obs))[mask])
         data = Dataset(np.concatenate(states), np.concatenate(labels))
-        tree, arrays = fit_round(data.states, data.actions, config, seed, kind=tree_kind(env))
+        tree, arrays, pruned = fit_round(
+            data.states,
+            data.actions,
+            config,
+            seed,
+            kind=tree_kind(env),
+            env=env,
+            key=pruning_key(keys.selection, i),
+        )
         current = tree_policy(env, arrays)
         candidate = scored(
-            env, f"iteration {i + 1}", tree, arrays, key_eval, config.selection_episodes
+            env, f"iteration {i + 1}", tree, arrays, key_eval, config.selection_episodes, pruned
         )
         candidates.append(candidate)
         history.append(
@@ -81,6 +90,7 @@ def dagger(
                 "beta": beta_i,
                 "n_pairs": len(data),
                 "reward": candidate.reward.mean,
+                "ccp_alpha": pruned.ccp_alpha,
             }
         )
     return extraction_from_candidates(

@@ -49,7 +49,7 @@ from sklearn.tree import DecisionTreeClassifier
 from gailjax import costs as costs_lib
 from gailjax import discriminator as disc
 from gailjax import envs as envs_lib
-from gailjax import protocol, trees
+from gailjax import protocol, pruning, trees
 from gailjax.algorithms.base import (
     Candidate,
     Extraction,
@@ -62,6 +62,7 @@ from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.hashing import uniform_at
 from gailjax.metrics import ReturnStats, evaluate, policy_actions, return_stats
 from gailjax.policies import Policy, check_expert_for_env, nonfinite_message
+from gailjax.pruning import tree_returns  # one batched rollout of stacked trees
 from gailjax.rollout import (
     PairBuffer,
     append_pairs,
@@ -219,30 +220,37 @@ class Run:
     candidates: list = dataclasses.field(default_factory=list)
     history: list = dataclasses.field(default_factory=list)
     kind: str = "classifier"  # the tree refitted each epoch: see tree_kind
+    pruned: pruning.Pruned | None = None  # how T was pruned (ccp_alpha "auto": chosen)
 
     def score(self, returns, may_stop: bool) -> None:
         """T becomes a candidate with these selection returns; stop early if it matches the
         expert (mean return as high, std no larger)."""
         stats = return_stats(returns)
         arrays = trees.compile_tree(self.tree, self.config.depth)
-        self.candidates.append(Candidate(self.label, self.tree, arrays, stats))
+        self.candidates.append(Candidate(self.label, self.tree, arrays, stats, self.pruned))
         target = self.expert_stats
         if may_stop and self.config.early_stop:
             self.stopped = stats.mean >= target.mean and stats.std <= target.std
 
-    def refit(self, states, actions, keep, pad_depth: int) -> None:
-        """Step 5: T refitted from scratch on the kept pairs (if any)."""
-        if keep.any():
-            self.tree = trees.fit(
-                states[keep],
-                actions[keep],
-                max_depth=self.config.depth,
-                ccp_alpha=self.config.ccp_alpha,
-                random_state=self.seed,
-                split=self.config.split,
-                kind=self.kind,
-            )
-            self.padded = trees.compile_tree(self.tree, pad_depth)
+    def refit_job(self, states, actions, keep, epoch: int) -> pruning.Fit | None:
+        """Step 5's fit: T refitted from scratch on the kept pairs (None: none kept, T
+        stays); its pruning episodes are the member's own (:func:`pruning.pruning_key`)."""
+        if not keep.any():
+            return None
+        return pruning.Fit(
+            states[keep],
+            actions[keep],
+            pruning.pruning_key(self.keys.selection, epoch),
+            max_depth=self.config.depth,
+            random_state=self.seed,
+            split=self.config.split,
+            kind=self.kind,
+        )
+
+    def refitted(self, pruned: pruning.Pruned, pad_depth: int) -> None:
+        """T becomes the pruned refit."""
+        self.tree, self.pruned = pruned.tree, pruned
+        self.padded = trees.compile_tree(self.tree, pad_depth)
 
     def extraction(self, env: EnvSpec, data: PairBuffer, m: int) -> Extraction:
         buffer = PairBuffer(data.states[m], data.actions[m], data.count[m])
@@ -297,7 +305,20 @@ class Group:
             keys, stats, returns, _ = by_seed[seed]
             tree = _starting_tree(env, jax.random.fold_in(keys.algorithm, 0), config, seed)
             padded = trees.compile_tree(tree, self.pad_depth)
-            runs.append(Run(config, seed, keys, tree, padded, stats, returns, kind=tree_kind(env)))
+            pruned = pruning.Pruned(tree, _starting_alpha(config))
+            runs.append(
+                Run(
+                    config,
+                    seed,
+                    keys,
+                    tree,
+                    padded,
+                    stats,
+                    returns,
+                    kind=tree_kind(env),
+                    pruned=pruned,
+                )
+            )
         state = GroupState(
             disc=stack_members(
                 [
@@ -322,6 +343,21 @@ class Group:
             if not run.stopped:
                 run.score(run_returns, may_stop)
 
+    def refit(self, refits) -> None:
+        """Step 5 for the members that kept pairs (``refits``: ``(run, fit)``): a fixed
+        ``ccp_alpha`` prunes each fit as it is; the members with ``"auto"`` choose theirs
+        together, every candidate of every member scored in ONE batched rollout."""
+        auto = [(run, fit) for run, fit in refits if run.config.ccp_alpha == pruning.AUTO]
+        for run, fit in refits:
+            if run.config.ccp_alpha != pruning.AUTO:
+                alpha = run.config.ccp_alpha
+                run.refitted(pruning.Pruned(fit.tree(alpha), alpha), self.pad_depth)
+        if auto:
+            n_episodes = auto[0][0].config.pruning_episodes  # a shared field
+            chosen = pruning.choose(self.env, [f for _, f in auto], n_episodes, self.pad_depth)
+            for (run, _), pruned in zip(auto, chosen, strict=True):
+                run.refitted(pruned, self.pad_depth)
+
     def epoch(self, runs: list[Run], state: GroupState, keys: EpochKeys, epoch: int):
         """Steps 2-6 for the running members: select (one jitted call), refit (host),
         aggregate (one jitted call)."""
@@ -342,6 +378,7 @@ class Group:
         keep, pool_states, pool_actions = map(np.asarray, (keep, pool_states, pool_actions))
         info = {k: np.asarray(v) for k, v in info.items()}
         counts = np.asarray(state.data.count)
+        refits = []
         for m, run in enumerate(runs):
             if run.stopped:
                 continue
@@ -354,8 +391,13 @@ class Group:
                     **{k: v[m].item() for k, v in info.items()},
                 }
             )
-            run.refit(pool_states[m], pool_actions[m], keep[m], self.pad_depth)
+            job = run.refit_job(pool_states[m], pool_actions[m], keep[m], epoch)
+            if job is not None:
+                refits.append((run, job))
             run.label = f"epoch {epoch}"
+        self.refit(refits)
+        for run, _ in refits:
+            run.history[-1]["ccp_alpha"] = run.pruned.ccp_alpha
         data = state.data
         grow = self.flags.access_to_expert & active
         if bool(grow.any()):
@@ -422,23 +464,17 @@ def _starting_tree(env: EnvSpec, key, config: GAILConfig, seed: int):
         np.asarray(states, np.float32),
         env.action_space.corner_labels(),
         max_depth=config.depth,
-        ccp_alpha=config.ccp_alpha,
+        ccp_alpha=_starting_alpha(config),
         random_state=seed,
         split=config.split,
         kind=tree_kind(env),
     )
 
 
-def _tree_returns(env, arrays, keys, n_episodes: int):
-    """Episode returns ``[G, n_episodes]`` of G stacked trees: one batched rollout."""
-
-    def returns(tree_arrays, key):
-        return rollout_batch(env, tree_policy(env, tree_arrays), key, n_episodes).returns
-
-    return jax.vmap(returns)(arrays, keys)
-
-
-tree_returns = jax.jit(_tree_returns, static_argnames=("n_episodes",))
+def _starting_alpha(config: GAILConfig) -> float:
+    """T0's pruning: the config's alpha; with "auto", none (T0 is a near-random policy on two
+    states, not worth choosing among its prunings)."""
+    return 0.0 if config.ccp_alpha == pruning.AUTO else config.ccp_alpha
 
 
 def discriminator_inputs(

@@ -42,6 +42,7 @@ from gailjax.algorithms.base import (
 from gailjax.envs import EnvSpec
 from gailjax.metrics import evaluate, label_states
 from gailjax.policies import Policy
+from gailjax.pruning import pruning_key
 from gailjax.rollout import Dataset, rollout
 from gailjax.settings import VIPERConfig
 
@@ -113,22 +114,30 @@ def viper(
     states = [np.asarray(traj.obs)[mask]]
     labels = [np.asarray(traj.actions)[mask]]
     weights = [q_gap_weights(expert, states[0])]
-    arrays_list, fitted, history = [], [], []
+    arrays_list, fitted, prunings, history = [], [], [], []
     for i in range(iterations):
         key_draw = jax.random.fold_in(keys.algorithm, i)
         key_roll = jax.random.fold_in(keys.training, i)
         all_states, all_labels = np.concatenate(states), np.concatenate(labels)
         draws = resample(key_draw, np.concatenate(weights), config.sample_budget)
-        tree, arrays = fit_round(
-            all_states[draws], all_labels[draws], config, seed, kind=tree_kind(env)
+        tree, arrays, pruned = fit_round(
+            all_states[draws],
+            all_labels[draws],
+            config,
+            seed,
+            kind=tree_kind(env),
+            env=env,
+            key=pruning_key(keys.selection, i),
         )
         fitted.append(tree)
+        prunings.append(pruned)
         arrays_list.append(arrays)
         history.append(
             {
                 "iteration": i + 1,
                 "n_pairs": len(all_states),
                 "n_unique_drawn": int(np.unique(draws).size),
+                "ccp_alpha": pruned.ccp_alpha,
             }
         )
         own = rollout(env, tree_policy(env, arrays), key_roll, n_batch)
@@ -142,7 +151,7 @@ def viper(
         env, arrays_list, keys.selection, config.selection_episodes
     )
     candidates = tuple(
-        Candidate(f"iteration {i + 1}", fitted[i], arrays_list[i], evaluations[i])
+        Candidate(f"iteration {i + 1}", fitted[i], arrays_list[i], evaluations[i], prunings[i])
         for i in range(iterations)
     )
     data = Dataset(np.concatenate(states), np.concatenate(labels))
