@@ -637,9 +637,27 @@ def _print_result(result) -> None:
         "Wasserstein-1 distance, expert vs tree states; 0 = same)"
     )
     print(f"expert pairs (final)     {ex.n_expert_pairs}")
+    print(f"pruning                  {_pruning_line(ex.config)}")
     if ex.algorithm != "bc":
         trail = ", ".join(f"{c.label}: {c.reward.mean:.1f}" for c in ex.candidates)
         print(f"selected tree            {ex.config['selected']} (selection returns: {trail})")
+
+
+def _pruning_line(config: dict) -> str:
+    """``ccp_alpha auto -> 0.0042 (of 4 prunings scored ...)`` or ``ccp_alpha 0.013``."""
+    chosen = config.get("ccp_alpha_chosen")
+    if config.get("ccp_alpha") != "auto":
+        return f"ccp_alpha {config.get('ccp_alpha')}"
+    line = f"ccp_alpha auto -> {chosen:.4g}"
+    found = config.get("pruning_candidates") or []
+    if found:
+        line += (
+            f" (of {len(found)} prunings of its fit, scored on "
+            f"{config.get('pruning_episodes')} selection episodes: "
+            + ", ".join(f"{c['n_leaves']} leaves {c['reward']:.1f}" for c in found)
+            + ")"
+        )
+    return line
 
 
 def cmd_report(args) -> int:

@@ -240,6 +240,7 @@ def test_gail_takes_split_oblique_from_the_start_and_on_the_command_line(tmp_pat
         gail_group(ENV, None, [(gj.GAILConfig(), 0), (gj.GAILConfig(split="oblique"), 1)])
     out = tmp_path / "gail"
     argv = ["extract", "--algo", "gail", "--split", "oblique", "--depth", "1", "--epochs", "1"]
+    argv += ["--ccp-alpha", "0"]  # the split itself, whatever a pruning would choose
     tiny = ["--disc-steps", "10", "--selection-episodes", "2", "--n-eval-episodes", "2"]
     assert cli.main([*argv, *tiny, "--out", str(out)]) == 0
     text = capsys.readouterr().out

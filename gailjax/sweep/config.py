@@ -13,6 +13,8 @@ A grid file (TOML)::
     [gail]                             # any GAILConfig setting but depth and the four flags
     epochs = 10
     disc_steps = 500
+    ccp_alpha = 0.013                  # every algorithm's pruning (default: "auto"; the
+                                       # paper preset: the paper's 0.013)
 
 A grid has at most 100,000 runs (gailjax.sweep.grid.MAX_GRID_RUNS); the counts' maxima are
 explained in gailjax.checks and gailjax.sweep.grid.
@@ -27,6 +29,7 @@ from gailjax.algorithms import GAILConfig
 from gailjax.checks import MAX_DEPTH, MAX_EPISODES
 from gailjax.envs import ENV_NAMES
 from gailjax.errors import GailjaxError, GailjaxFileNotFoundError
+from gailjax.settings import PAPER_CCP_ALPHA
 from gailjax.sweep.grid import (
     MAX_REPLICATES,
     MAX_RUN,
@@ -41,7 +44,7 @@ from gailjax.sweep.grid import (
 PRESETS = {
     "paper": "the paper's grid: 3 envs x depth 1-3 x 16 option combinations x 2 runs (288 GAIL "
     "runs) + 3 BC trees per env, depth and run (54) + DAgger, VIPER and AggreVaTe per env, depth "
-    "and run (54)",
+    "and run (54), every fit pruned with the paper's ccp_alpha 0.013",
     "smoke": "MountainCar-v0, depth 1, no options / all options, 1 run, 1 BC tree, 1 DAgger, "
     "VIPER and AggreVaTe tree each, short GAIL",
 }
@@ -59,13 +62,16 @@ _KEYS = {
 
 def preset(name: str) -> tuple[list[RunSpec], dict]:
     """``(specs, settings)`` of a named preset."""
+    # the paper's reproduction keeps the paper's pruning, 0.013 for every fit of every
+    # algorithm (not the library's default "auto"): its numbers are the paper's protocol
     if name == "paper":
-        return paper_grid(), {"n_eval_episodes": 100, "gail": {}}
+        return paper_grid(), {"n_eval_episodes": 100, "gail": {"ccp_alpha": PAPER_CCP_ALPHA}}
     if name == "smoke":
         specs = paper_grid(envs=("MountainCar-v0",), depths=(1,), runs=(0,), bc_replicates=1)
         keep = ((False,) * 4, (True,) * 4)
         specs = [s for s in specs if s.algorithm == "bc" or s.options in keep]
-        return specs, {"n_eval_episodes": 10, "gail": {"epochs": 2, "disc_steps": 20}}
+        gail = {"epochs": 2, "disc_steps": 20, "ccp_alpha": PAPER_CCP_ALPHA}
+        return specs, {"n_eval_episodes": 10, "gail": gail}
     raise GailjaxError(f"preset: expected one of {', '.join(PRESETS)}, got {name!r}")
 
 

@@ -228,6 +228,8 @@ def extract_task(task: GroupTask, expert) -> list:
         return gail_group(
             task.env, expert, members, pad_depth=task.pad_depth, capacity=task.capacity or None
         )
+    # the grid's pruning ([gail] ccp_alpha; the paper preset: 0.013) prunes every algorithm
+    pruning = {"ccp_alpha": settings["ccp_alpha"]} if "ccp_alpha" in settings else {}
     if task.algorithm == "bc":
         # the paper's baselines: the very expert episode GAIL's run trains on (the same seed),
         # one tree per replicate, differing by scikit-learn's random_state
@@ -240,12 +242,13 @@ def extract_task(task: GroupTask, expert) -> list:
                 pairing=settings.get("pairing", GAILConfig.pairing),
                 seed=s.seed,
                 random_state=s.seed + s.replicate,
+                **pruning,
             )
             for s in task.specs
         ]
     # DAgger, VIPER, AggreVaTe with their defaults, one after another
     run = algorithm(task.algorithm).run
-    return [run(task.env, expert, depth=s.depth, seed=s.seed) for s in task.specs]
+    return [run(task.env, expert, depth=s.depth, seed=s.seed, **pruning) for s in task.specs]
 
 
 def run_task(task: GroupTask | dict) -> list[dict]:
