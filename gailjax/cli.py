@@ -588,6 +588,7 @@ def cmd_extract(args) -> int:
             result.expert,
             out / "report",
             result.evaluated,
+            unrefined=(unrefined.extraction.tree, extra["refinement"]) if unrefined else None,
         )
     return 0
 
@@ -701,13 +702,27 @@ def cmd_report(args) -> int:
         tolerance=evaluation.get("tolerance"),
     )
     out = prepare_output_folder(args.out or args.results_dir / "report")
-    _write_report(results, tree, expert, out, evaluated)
+    _write_report(results, tree, expert, out, evaluated, unrefined=_unrefined(args, results))
     return 0
 
 
-def _write_report(results: dict, tree, expert, out: Path, evaluated) -> None:
+def _unrefined(args, results: dict):
+    """A refined folder's tree before refinement and the refinement's record (``None`` for a
+    folder without unrefined_tree.json), read as data like tree.json."""
+    from gailjax import trees
+    from gailjax.files import read_json
+
+    path = args.results_dir / "unrefined_tree.json"
+    if not path.exists() or not isinstance(results.get("refinement"), dict):
+        return None
+    tree = trees.tree_from_json(read_json(path, "RESULTS_DIR"), source=str(path))
+    return tree, results["refinement"]
+
+
+def _write_report(results: dict, tree, expert, out: Path, evaluated, unrefined=None) -> None:
     """The one report path of `extract --report` and `report`: an evaluation made by the
-    protocol, written out (the report evaluates nothing itself)."""
+    protocol, written out (the report evaluates nothing itself); ``unrefined``: a refined
+    tree's tree before refinement and its refinement record, shown beside it."""
     from gailjax.report import write_report_for_tree
 
     page = write_report_for_tree(
@@ -722,6 +737,7 @@ def _write_report(results: dict, tree, expert, out: Path, evaluated) -> None:
         out,
         evaluated,
         algorithm=results["algorithm"],
+        unrefined=unrefined,
     )
     print(f"wrote the report to {out}/ (open {page})")
 

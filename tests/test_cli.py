@@ -270,8 +270,12 @@ def test_extract_refine_makes_the_refined_tree_the_folders_tree(tmp_path, monkey
     monkeypatch.setattr(refinement, "refine", stand_in)
     out = tmp_path / "run"
     assert cli.main(["extract", "--n-eval-episodes", "3", "--refine", "--out", str(out)]) == 0
-    assert "unrefined_tree.json" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "unrefined_tree.json" in printed
     results = json.loads((out / "results.json").read_text())
+    # the default pruning, chosen on selection episodes: recorded and printed (issue 33, item 1)
+    assert results["config"]["ccp_alpha"] == "auto"
+    assert f"ccp_alpha auto -> {results['config']['ccp_alpha_chosen']:.4g}" in printed
     assert results["metrics"]["fidelity_own_states"] == 0.123  # the refined tree's record
     assert results["refinement"]["before"]["fidelity_own_states"] != 0.123
     tree_json = json.loads((out / "tree.json").read_text())
@@ -284,3 +288,12 @@ def test_extract_refine_makes_the_refined_tree_the_folders_tree(tmp_path, monkey
     np.testing.assert_array_equal(
         [policy(s) for s in states], trees.predict(made["refined"], states)
     )
+    # the report shows both trees, before and after (issue 33, item 5)
+    assert cli.main(["report", str(out)]) == 0
+    report = (out / "report" / "report.md").read_text()
+    assert "## Before and after refinement" in report and "## Rules before refinement" in report
+    before_after = report.split("## Before and after refinement")[1].split("## Rules before")[0]
+    assert "| fidelity on the tree's own states (fraction) |" in before_after
+    assert "| 0.123 |" in before_after  # the stand-in's "after"
+    unrefined_rules = (out / "unrefined_rules.txt").read_text().strip().splitlines()[0]
+    assert unrefined_rules in report.split("## Rules before refinement")[1]

@@ -1,6 +1,5 @@
 """Merging same-action sibling leaves, and the pruning chosen on selection episodes."""
 
-import json
 
 import jax
 import numpy as np
@@ -80,7 +79,7 @@ def test_every_fit_is_merged():
     assert pruning.merge_same_leaves(plain) is plain
 
 
-def test_auto_pruning_is_chosen_on_its_own_episodes_deterministically(tmp_path, capsys):
+def test_auto_pruning_is_chosen_on_its_own_episodes_deterministically():
     expert = gj.zoo_expert("CartPole-v1")
     settings = dict(depth=3, n_expert_episodes=2, pruning_episodes=4)
     a = gj.behavioural_cloning("CartPole-v1", expert, seed=3, **settings)
@@ -118,18 +117,6 @@ def test_the_pruning_key_is_no_other_key_of_the_run():
     ]
     assert not any(np.array_equal(mine, jax.random.key_data(k)) for k in others)
     assert pruning.PRUNING_TAG > 10**8  # above any round, epoch or episode index
-
-
-def test_extract_records_and_prints_the_chosen_alpha(tmp_path, capsys):
-    out = tmp_path / "bc"
-    argv = ["extract", "--n-expert-episodes", "2", "--pruning-episodes", "3"]
-    assert cli.main([*argv, "--n-eval-episodes", "2", "--out", str(out)]) == 0
-    printed = capsys.readouterr().out
-    config = json.loads((out / "results.json").read_text())["config"]
-    assert config["ccp_alpha"] == "auto"
-    chosen = config["ccp_alpha_chosen"]
-    assert isinstance(chosen, float) and chosen >= 0
-    assert f"ccp_alpha auto -> {chosen:.4g}" in printed
 
 
 @pytest.mark.parametrize("value", ["foo", "-1", "nan", "inf"])

@@ -81,6 +81,7 @@ def write_report_for_tree(
     evaluated: protocol.Evaluated,
     *,
     algorithm: str = "tree",
+    unrefined: tuple | None = None,
 ) -> Path:
     """Write the insight report of a fitted scikit-learn ``tree`` explaining ``expert`` on
     ``env`` into ``out_dir`` (created if needed); returns the path of report.html.
@@ -93,9 +94,14 @@ def write_report_for_tree(
       evaluated: the tree's evaluation by :func:`gailjax.protocol.evaluate_tree` (or one entry
         of :func:`gailjax.protocol.evaluate_trees`).
       algorithm: the extraction algorithm's name.
+      unrefined: ``tree`` is a refined tree: ``(unrefined tree, refinement record)``, the
+        tree before refinement and the refinement's ``before`` / ``after`` records
+        (results.json's ``refinement``); the report shows both trees' rules and numbers.
     """
     env = envs_lib.make(env)
     _check_inputs(tree, env, evaluated)
+    if unrefined is not None:
+        _check_inputs(unrefined[0], env, evaluated)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     arrays = trees.compile_tree(tree)
@@ -115,6 +121,8 @@ def write_report_for_tree(
         **{str(k): v for k, v in config.items()},
     }
     sections = _sections(title, settings, rules_text, leaf_list, numbers, env)
+    if unrefined is not None:
+        sections[4:4] = _refinement_sections(tree, *unrefined, env)
     write_atomic(out_dir / "report.md", _render_markdown(sections).encode())
     html_path = out_dir / "report.html"
     write_atomic(html_path, _render_html(sections, out_dir).encode())
@@ -352,6 +360,38 @@ def _sections(title, settings, rules_text, leaf_list, numbers, env) -> list[tupl
             "states (0 when identical; in the feature's units), and its mean over features. "
             "Leaf statistics and the state-action map use the expert test set.",
         ),
+    ]
+
+
+# the measures the refinement compares, as the report names them: (label, read from a record)
+_BEFORE_AFTER = (
+    ("tree reward mean", lambda r: r["reward"]["mean"]),
+    ("tree reward std", lambda r: r["reward"]["std"]),
+    ("fidelity on expert states (fraction)", lambda r: r["fidelity_expert_states"]),
+    ("fidelity on the tree's own states (fraction)", lambda r: r["fidelity_own_states"]),
+    ("trajectory similarity: mean Wasserstein-1 distance", lambda r: r["trajectory_similarity"]),
+)
+
+
+def _refinement_sections(tree, unrefined_tree, refinement: Mapping[str, Any], env) -> list:
+    """The unrefined tree beside the refined one: the refinement's before/after numbers (one
+    evaluation of both, on the same episodes) and the rules before refinement."""
+    rows = []
+    for label, read in _BEFORE_AFTER:
+        try:
+            before, after = read(refinement["before"]), read(refinement["after"])
+        except (KeyError, TypeError):
+            continue  # a record without the measure: the row is left out
+        rows.append((label, show(before), show(after)))
+    leaves = [trees.compile_tree(t).n_leaves for t in (unrefined_tree, tree)]
+    rows.append(("number of leaves", show(leaves[0]), show(leaves[1])))
+    unrefined_rules = trees.rules(
+        trees.compile_tree(unrefined_tree), env.feature_names, env.action_names, numbered=True
+    )
+    header = ("measure", "before refinement (unrefined_tree.json)", "after (this report's tree)")
+    return [
+        ("table", "Before and after refinement", (header, rows)),
+        ("code", "Rules before refinement", unrefined_rules),
     ]
 
 
