@@ -329,6 +329,8 @@ def extraction_metrics(extraction) -> dict:
     chosen = extraction.selected.reward
     return {
         "n_expert_pairs": extraction.n_expert_pairs,
+        # leaves after merging same-action siblings (every fit's: gailjax.pruning), the
+        # tree's real decisions; rows of gailjax before that counted the raw fit's leaves
         "n_leaves": extraction.arrays.n_leaves,
         "training_expert_reward": {
             "mean": float(returns.mean()),
