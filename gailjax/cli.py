@@ -655,7 +655,10 @@ def _pruning_line(config: dict) -> str:
         line += (
             f" (of {len(found)} prunings of its fit, scored on "
             f"{config.get('pruning_episodes')} selection episodes: "
-            + ", ".join(f"{c['n_leaves']} leaves {c['reward']:.1f}" for c in found)
+            + ", ".join(
+                f"{c['n_leaves']} {'leaf' if c['n_leaves'] == 1 else 'leaves'} {c['reward']:.1f}"
+                for c in found
+            )
             + ")"
         )
     return line

@@ -281,7 +281,9 @@ class BCConfig(SplitConfig, TreeConfig):
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class GAILConfig(SplitConfig, TreeConfig):
-    """Settings of one GAIL run; the defaults are the paper's."""
+    """Settings of one GAIL run; the defaults are the paper's but the pruning (``ccp_alpha``
+    "auto", chosen at every refit; the paper's 0.013: ``ccp_alpha=PAPER_CCP_ALPHA``, as the
+    sweep's paper preset runs it)."""
 
     epochs: int = setting(10, "GAIL epochs", check="positive", maximum=ROUNDS)
     disc_steps: int = setting(500, "discriminator steps per epoch", check="positive", maximum=STEPS)

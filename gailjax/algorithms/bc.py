@@ -30,7 +30,9 @@ def behavioural_cloning(
     ``config`` is a :class:`BCConfig` (default: its defaults); ``settings`` replace any of its
     fields (``behavioural_cloning(env, expert, depth=2)``). The expert episodes come from
     ``seed``'s ``expert_data`` key (:mod:`gailjax.protocol`): the very episodes GAIL, DAgger
-    and VIPER with the same seed start from. The same seed gives the same tree.
+    and VIPER with the same seed start from. The same seed gives the same tree. With
+    ``ccp_alpha="auto"`` (the default) its pruning is chosen on the selection stream's pruning
+    episodes (:mod:`gailjax.pruning`); the chosen alpha is ``config["ccp_alpha_chosen"]``.
     """
     config, env = begin(BCConfig, config, settings, env, expert)
     keys = protocol.algorithm_keys(seed)

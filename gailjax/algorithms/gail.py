@@ -11,7 +11,9 @@ set held out from discriminator training):
    ``x = [s, a (, c(s) if discriminate_with_cost)]``, expert = 1, generator = 0;
 4. pool = tau_E ++ tau_G; with ``sample_with_cost``, draw 2N pairs from it with replacement,
    ``P(pair) = c(s) / sum c``; keep each pair independently with probability ``D(x)``;
-5. refit T from scratch on the kept pairs (if any);
+5. refit T from scratch on the kept pairs (if any), pruned by ``ccp_alpha``; with ``"auto"``
+   every refit's pruning is chosen on the member's own pruning episodes, all candidates of
+   all members of a group in ONE batched rollout (:meth:`Group.refit`; T0 is not pruned);
 6. with ``access_to_expert``, roll T out for ``n_extra_episodes`` and add every visited state
    to tau_E, labelled by the expert (the DAgger step).
 
