@@ -1,6 +1,5 @@
 """Merging same-action sibling leaves, and the pruning chosen on selection episodes."""
 
-
 import jax
 import numpy as np
 import pytest
