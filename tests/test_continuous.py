@@ -268,7 +268,11 @@ def test_discrete_only_extractors_refuse_continuous_actions_with_the_reason():
 
 # --- GAIL on continuous actions -------------------------------------------------------------------
 
-GAIL_TINY = dict(depth=2, epochs=1, disc_steps=10, selection_episodes=2, early_stop=False)
+# ccp_alpha 0: the refits' own splits (after 10 disc steps, "auto" may rightly choose a
+# constant torque, which would leave nothing of the regression tree to check)
+GAIL_TINY = dict(
+    depth=2, epochs=1, disc_steps=10, selection_episodes=2, early_stop=False, ccp_alpha=0.0
+)
 GAIL_ALL_ON = dict(
     own_generator_trajectories=True,
     access_to_expert=True,
