@@ -239,8 +239,10 @@ def test_gail_takes_split_oblique_from_the_start_and_on_the_command_line(tmp_pat
     with pytest.raises(GailjaxError, match="must share 'split'"):  # one projection per group
         gail_group(ENV, None, [(gj.GAILConfig(), 0), (gj.GAILConfig(split="oblique"), 1)])
     out = tmp_path / "gail"
-    argv = ["extract", "--algo", "gail", "--split", "oblique", "--depth", "1", "--epochs", "1"]
-    argv += ["--ccp-alpha", "0"]  # the split itself, whatever a pruning would choose
+    # depth 2, unpruned: the depth-1 refit split into two leaves of one action, which every
+    # fit now merges (a split that changes nothing), leaving no rule to print
+    argv = ["extract", "--algo", "gail", "--split", "oblique", "--depth", "2", "--epochs", "1"]
+    argv += ["--ccp-alpha", "0"]
     tiny = ["--disc-steps", "10", "--selection-episodes", "2", "--n-eval-episodes", "2"]
     assert cli.main([*argv, *tiny, "--out", str(out)]) == 0
     text = capsys.readouterr().out
