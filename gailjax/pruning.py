@@ -34,10 +34,11 @@ from sklearn.tree import DecisionTreeClassifier, DecisionTreeRegressor
 
 from gailjax import trees
 from gailjax.envs import EnvSpec
-from gailjax.errors import GailjaxTypeError
+from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.rollout import rollout_batch, stack_members
 from gailjax.settings import AUTO_PRUNING as AUTO
 from gailjax.settings import check_ccp_alpha as check_ccp_alpha
+from gailjax.trees.io import estimator_from_state, estimator_state
 
 # the selection stream's sub-stream of the pruning episodes: fold_in(selection, TAG), a
 # constant above any episode index or round number, so no other selection use shares it
@@ -88,8 +89,9 @@ def merge_same_leaves(tree):
 
 def _rebuild(tree, now_leaf: np.ndarray, owner_of: dict, regressor: bool):
     """``tree`` with the nodes in ``now_leaf`` as its leaves (their subtrees dropped), nodes
-    renumbered depth-first as scikit-learn numbers them, through the checked JSON form."""
-    data = trees.tree_to_json(tree)
+    renumbered depth-first as scikit-learn numbers them, through the estimator's checked JSON
+    state (the tree file's estimator part: no compiled arrays to keep in step)."""
+    data = estimator_state(tree)
     t = tree.tree_
     nodes = data["nodes"]
     values = np.asarray(data["values"], np.float64)
@@ -116,7 +118,11 @@ def _rebuild(tree, now_leaf: np.ndarray, owner_of: dict, regressor: bool):
     data["nodes"] = out_nodes
     data["values"] = out_values.tolist()
     data["max_depth"] = _depth(out_nodes["left_child"], out_nodes["right_child"])
-    return trees.tree_from_json(data, source="merge_same_leaves")
+    return estimator_from_state(data, _bad)
+
+
+def _bad(why: str) -> GailjaxError:
+    return GailjaxError(f"merge_same_leaves: the merged tree is not a valid tree ({why})")
 
 
 def _merged_value(values: np.ndarray, node: int, owner: int, regressor: bool) -> np.ndarray:

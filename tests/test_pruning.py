@@ -8,6 +8,7 @@ from sklearn.tree import DecisionTreeClassifier, DecisionTreeRegressor
 import gailjax as gj
 from gailjax import cli, protocol, pruning, trees
 from gailjax.errors import GailjaxError
+from gailjax.trees.io import estimator_from_state, estimator_state
 
 
 def _noisy(n=3000, seed=0):
@@ -52,14 +53,14 @@ def test_merge_of_a_regressor_with_equal_sibling_values():
     rng = np.random.default_rng(1)
     x = rng.normal(size=(500, 2)).astype(np.float32)
     raw = DecisionTreeRegressor(max_depth=3, random_state=0).fit(x, x[:, 0] + 0.5 * x[:, 1])
-    data = trees.tree_to_json(raw)
+    data = estimator_state(raw)  # the tree file's estimator part (no compiled arrays)
     left, right = data["nodes"]["left_child"], data["nodes"]["right_child"]
     # every pair of sibling leaves gets one value: the whole tree decides one thing per pair
     for node in range(len(left)):
         a, b = left[node], right[node]
         if a != -1 and left[a] == -1 and left[b] == -1:
             data["values"][b] = list(data["values"][a])
-    equal = trees.tree_from_json(data)
+    equal = estimator_from_state(data, ValueError)
     assert pruning.same_action_siblings(equal) > 0
     merged = pruning.merge_same_leaves(equal)
     assert pruning.same_action_siblings(merged) == 0
