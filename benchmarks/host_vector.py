@@ -11,19 +11,16 @@ vector env steps every copy until the longest episode ends.
 from __future__ import annotations
 
 import argparse
-import datetime as dt
-import json
 import statistics
-import sys
 import time
 from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
+import record  # benchmarks/record.py: results as data
 
 import gailjax as gj
 from gailjax import envs, host, rollout
-from gailjax.provenance import machine_info
 
 SCRIPT_NAME = Path(__file__).stem
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / f"{SCRIPT_NAME}.json"
@@ -76,23 +73,36 @@ def main(argv=None) -> int:
                 median = statistics.median(times)
                 rate = statistics.median(s / t for s, t in zip(steps, times, strict=True))
                 rows.append(
-                    {"env": env_id, "n": n, "vector": vector, "seconds": times, "steps": steps}
+                    {
+                        "env": env_id,
+                        "n": n,
+                        "vector": vector,
+                        "seconds": times,
+                        "steps": steps,
+                        "steps_per_s": rate,
+                    }
                 )
                 print(
                     f"{env_id:16} {n:>4} {vector:6} {median:9.2f} {steps[-1]:>7} {rate:9.0f}",
                     flush=True,
                 )
-    result = {
-        "benchmark": SCRIPT_NAME,
-        "timestamp_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-        "argv": sys.argv[1:] if argv is None else list(argv),
+    by = {(r["env"], r["n"], r["vector"]): r["steps_per_s"] for r in rows}
+    cells = []
+    for env_id, n in dict.fromkeys((r["env"], r["n"]) for r in rows):
+        sync, asynchronous = by.get((env_id, n, "sync")), by.get((env_id, n, "async"))
+        ratio = "-" if not (sync and asynchronous) else f"{sync / asynchronous:.1f}x"
+        cells.append([env_id, n, f"{sync or 0:,.0f}", f"{asynchronous or 0:,.0f}", ratio])
+    table = record.table(
+        "Host rollouts: valid steps per second with each vector environment (warm)",
+        ["env", "episodes (copies)", "SyncVectorEnv", "AsyncVectorEnv", "sync / async"],
+        cells,
+        note="The host backend uses the faster one (gailjax.host).",
+    )
+    payload = {
         "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
-        "machine": machine_info(),
         "rows": rows,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {args.out}")
+    record.save(args.out, SCRIPT_NAME, payload, [table], argv)
     return 0
 
 

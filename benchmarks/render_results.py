@@ -26,6 +26,8 @@ BEGIN, END = "<!-- results:begin (made by benchmarks/render_results.py) -->", "<
 ORDER = (
     "tree_predict",
     "rollout_throughput",
+    "host_backend",
+    "host_vector",
     "cold_start",
     "extractors",
     "quality",

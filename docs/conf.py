@@ -27,15 +27,18 @@ extensions = [
 ]
 
 # The notebooks live in notebooks/ (the tests run them from there); they are copied beside
-# these pages for each build. They are rendered, never executed here: their outputs are not
-# committed, so the pages show code and text only (running them takes minutes; CI's tests run
-# them at the small budget instead).
+# these pages for each build. Their outputs are not committed: .ci/run's build executes them at
+# the small budget (GAILJAX_DOCS_EXECUTE=force GAILJAX_NOTEBOOK_BUDGET=small), so the site shows
+# their figures; a plain build renders code and text only (execution takes minutes).
 _NOTEBOOKS = DOCS / "notebooks"
 shutil.rmtree(_NOTEBOOKS, ignore_errors=True)
 _NOTEBOOKS.mkdir()
 for notebook in sorted((ROOT / "notebooks").glob("*.ipynb")):
     shutil.copy2(notebook, _NOTEBOOKS / notebook.name)
-nb_execution_mode = "off"
+nb_execution_mode = os.environ.get("GAILJAX_DOCS_EXECUTE", "off")
+nb_execution_timeout = 900
+nb_execution_raise_on_error = True  # a notebook that fails fails the build
+nb_execution_show_tb = True
 
 myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence", "deflist"]
 myst_heading_anchors = 3
