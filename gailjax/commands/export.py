@@ -1,4 +1,4 @@
-"""The bodies of commands that :mod:`gailjax.cli` parses: what they do, over the library."""
+"""``gailjax export``: the tree of an extract's folder as Python, C or JSON."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from gailjax.files import write_atomic
 from gailjax.settings import EXPORT_FORMATS
 
 
-def export_tree(args) -> int:
+def run(args) -> int:
     """``gailjax export``: the tree of an extract's folder (or a tree file) as Python, C or
     JSON (the one tree file format, with the names), written atomically."""
     tree, env_name, feature_names, action_names = export.read_results_tree(args.results_dir)
