@@ -53,7 +53,8 @@ import numpy as np
 
 from gailjax.errors import GailjaxError, GailjaxFileNotFoundError
 from gailjax.experts import safe_pickle
-from gailjax.experts.safe_pickle import Inert, read_torch_state, read_vecnormalize
+from gailjax.experts.torch_state import read_torch_state
+from gailjax.experts.vecnormalize import Inert, read_vecnormalize
 from gailjax.policies import Expert, check_expert_for_env, expert_from_function
 
 ACTIVATIONS = {
