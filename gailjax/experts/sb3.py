@@ -63,10 +63,23 @@ from gailjax.experts.sb3_network import (
     SB3Network,
     _box_expert,
     _discrete_expert,
+    network_action,
+    network_q,
+    network_values,
 )
 from gailjax.experts.torch_state import read_torch_state
 from gailjax.experts.vecnormalize import Inert, read_vecnormalize
 from gailjax.policies import Expert, check_expert_for_env
+
+__all__ = [
+    "ACTIVATIONS",
+    "SB3Network",
+    "expert_from_sb3",
+    "network_action",
+    "network_q",
+    "network_values",
+    "read_sb3",
+]
 
 
 def expert_from_sb3(
