@@ -11,7 +11,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gailjax.policies import Expert, expert_from_function
+from gailjax.constructors import expert_from_function
+from gailjax.policies import Expert
 
 ACTIVATIONS = {
     "relu": jax.nn.relu,

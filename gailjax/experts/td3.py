@@ -31,12 +31,13 @@ import optax
 from flax import struct
 
 from gailjax import envs as envs_lib
+from gailjax.constructors import expert_from_flax
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError
 from gailjax.experts import offpolicy
 from gailjax.experts.offpolicy import Replay, TrainerConfig, TrainState, sample_batch
 from gailjax.host import require_jax
-from gailjax.policies import Expert, expert_from_flax
+from gailjax.policies import Expert
 
 
 def _normalised(obs, offset, scale) -> jax.Array:
