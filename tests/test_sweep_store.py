@@ -217,6 +217,51 @@ def test_grid_file_errors(tmp_path, capsys):
     assert "no finished runs" in capsys.readouterr().err
 
 
+def test_grid_tables_reach_each_algorithms_config(tmp_path):
+    """Issue 31, item 4: a grid's [dagger] (likewise [bc], [viper], [aggrevate]) table rides in
+    its runs' specs (and their rows) and reaches the algorithm's config; a field the config
+    does not have is one line naming the table and the fields it has."""
+    from gailjax.settings import BCConfig, DAggerConfig, VIPERConfig
+    from gailjax.sweep.config import grid_from_file
+    from gailjax.sweep.tasks import run_config
+
+    grid = tmp_path / "grid.toml"
+    grid.write_text(
+        'envs = ["MountainCar-v0"]\ndepths = [2]\nruns = [0]\noptions = []\nbc_replicates = 1\n'
+        'others = ["dagger", "viper"]\n[gail]\nccp_alpha = 0.01\n'
+        "[dagger]\niterations = 2\n[bc]\nn_expert_episodes = 4\n"
+    )
+    specs, settings = grid_from_file(grid)
+    by_algorithm = {s.algorithm: s for s in specs}
+    dagger, bc, viper = by_algorithm["dagger"], by_algorithm["bc"], by_algorithm["viper"]
+    assert dagger.settings == (("iterations", 2),)
+    assert RunSpec.from_dict(json.loads(dagger.to_json())) == dagger  # a row's config reads back
+    config = run_config(dagger, settings["gail"])
+    assert isinstance(config, DAggerConfig)
+    assert (config.iterations, config.depth, config.ccp_alpha) == (2, 2, 0.01)
+    assert run_config(bc, settings["gail"]) == BCConfig(
+        depth=2, ccp_alpha=0.01, n_expert_episodes=4, pairing="state", random_state=0
+    )
+    assert run_config(viper, settings["gail"]) == VIPERConfig(depth=2, ccp_alpha=0.01)
+    # a run with its table's settings is another run; one without keeps the key rows have
+    assert dagger.key != RunSpec("dagger", "MountainCar-v0", 2, 0).key
+    assert viper.key == "viper/MountainCar-v0/d2/o0000/run0/r0"
+    old_row = {k: v for k, v in viper.to_dict().items() if k != "settings"}
+    assert RunSpec.from_dict(old_row) == viper  # a row made before the tables
+    grid.write_text("[dagger]\niteration = 2\n")
+    with pytest.raises(
+        ValueError,
+        match=r"^grid: \[dagger\] in .*: unknown fields \['iteration'\]; known: .*iterations",
+    ):
+        grid_from_file(grid)
+    grid.write_text("[viper]\ndepth = 2\n")
+    with pytest.raises(ValueError, match=r"\[viper\] .*unknown fields \['depth'\]"):
+        grid_from_file(grid)
+    grid.write_text("[dagger]\niterations = 0\n")
+    with pytest.raises(ValueError, match=r"^grid: \[dagger\] in .*iterations"):
+        grid_from_file(grid)
+
+
 # --- issue 34, 6: a resume with other settings is refused, never mixed ----------------------------
 
 
@@ -276,9 +321,7 @@ def test_a_resume_with_other_settings_is_refused_naming_the_difference(
     assert "ran 1 runs" in err and "also hold 1 rows" in err and "not runs of this grid" in err
 
 
-def test_rows_of_an_earlier_version_or_mixed_settings_are_refused(
-    tmp_path, capsys, monkeypatch
-):
+def test_rows_of_an_earlier_version_or_mixed_settings_are_refused(tmp_path, capsys, monkeypatch):
     from gailjax import cli, protocol
     from gailjax.sweep import tasks as runner
     from gailjax.sweep.runner import run_grid

@@ -16,12 +16,17 @@ A grid file (TOML)::
     ccp_alpha = 0.013                  # every algorithm's pruning (default: "auto"; the
                                        # paper preset: the paper's 0.013)
 
+    [dagger]                           # likewise [bc], [viper], [aggrevate]: any field of
+    iterations = 5                     # the algorithm's config but depth (and BC's
+                                       # random_state): the grid's; over [gail]'s pruning
+
 A grid has at most 100,000 runs (gailjax.sweep.grid.MAX_GRID_RUNS); the counts' maxima are
 explained in gailjax.checks and gailjax.sweep.grid.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import tomllib
 from pathlib import Path
 
@@ -29,7 +34,7 @@ from gailjax.algorithms import GAILConfig
 from gailjax.checks import MAX_DEPTH, MAX_EPISODES
 from gailjax.envs import ENV_NAMES
 from gailjax.errors import GailjaxError, GailjaxFileNotFoundError
-from gailjax.settings import PAPER_CCP_ALPHA
+from gailjax.settings import ALGORITHM_INFO, PAPER_CCP_ALPHA
 from gailjax.sweep.grid import (
     MAX_REPLICATES,
     MAX_RUN,
@@ -57,7 +62,30 @@ _KEYS = {
     "others",
     "n_eval_episodes",
     "gail",
+    *OTHER_ALGORITHMS,
+    "bc",
 }
+# what a grid fixes in each run, so no algorithm's table may set it
+_GRID_FIELDS = {"depth": "the grid's depths", "random_state": "seed + replicate"}
+
+
+def algorithm_table(name: str, table, path) -> dict:
+    """A grid file's ``[bc]``, ``[dagger]``, ``[viper]`` or ``[aggrevate]`` table, checked
+    against the fields of the algorithm's config (one line naming the table and the known
+    fields) and their values, as the runs' specs carry it."""
+    where = f"grid: [{name}] in {path}"
+    config = ALGORITHM_INFO[name].config
+    if not isinstance(table, dict):
+        raise GailjaxError(f"{where}: expected a table of {config.__name__} fields, got {table!r}")
+    known = [f.name for f in dataclasses.fields(config) if f.name not in _GRID_FIELDS]
+    unknown = sorted(set(table) - set(known))
+    if unknown:
+        raise GailjaxError(f"{where}: unknown fields {unknown}; known: {', '.join(known)}")
+    try:
+        config.build(**table)
+    except (TypeError, GailjaxError) as err:
+        raise GailjaxError(f"{where}: {err}") from err
+    return dict(table)
 
 
 def preset(name: str) -> tuple[list[RunSpec], dict]:
@@ -166,5 +194,12 @@ def grid_from_file(path: str | Path) -> tuple[list[RunSpec], dict]:
     n_combos = 16 if combos is None else len(combos)
     n_runs = len(envs) * len(depths) * len(runs) * (n_combos + replicates + len(others))
     check_grid_size(n_runs, f"grid: {path}")
-    specs = paper_grid(envs, depths, runs, bc_replicates=replicates, others=others, options=combos)
+    tables = {
+        name: algorithm_table(name, spec[name], path)
+        for name in ("bc", *OTHER_ALGORITHMS)
+        if name in spec
+    }
+    specs = paper_grid(
+        envs, depths, runs, bc_replicates=replicates, others=others, options=combos, tables=tables
+    )
     return specs, {"n_eval_episodes": n_eval_episodes, "gail": dict(gail)}

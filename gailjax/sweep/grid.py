@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import itertools
 import json
 import numbers
@@ -45,6 +46,9 @@ class RunSpec:
     run: int  # the paper's "run": a fresh one-episode expert trajectory each
     options: Options = Options()  # GAIL's four options
     replicate: int = 0  # BC baselines: several trees per (env, depth, run)
+    # the algorithm's own config fields from the grid's table ([bc], [dagger], [viper],
+    # [aggrevate]), sorted by name; () for the defaults (and for every row made before them)
+    settings: tuple[tuple[str, object], ...] = ()
 
     @property
     def seed(self) -> int:
@@ -56,6 +60,7 @@ class RunSpec:
 
     def __post_init__(self):
         object.__setattr__(self, "options", Options(*(bool(o) for o in self.options)))
+        object.__setattr__(self, "settings", tuple(sorted(dict(self.settings).items())))
         bounds = (("run", self.run, MAX_RUN), ("replicate", self.replicate, MAX_REPLICATES - 1))
         for name, value, high in bounds:
             integer = isinstance(value, numbers.Integral) and not isinstance(value, bool)
@@ -68,11 +73,16 @@ class RunSpec:
     @property
     def key(self) -> str:
         code = self.options.code
-        return f"{self.algorithm}/{self.env}/d{self.depth}/o{code}/run{self.run}/r{self.replicate}"
+        key = f"{self.algorithm}/{self.env}/d{self.depth}/o{code}/run{self.run}/r{self.replicate}"
+        if self.settings:  # a run with other settings is another run (the defaults' key as before)
+            text = json.dumps(dict(self.settings), sort_keys=True, default=str)
+            key += f"/s{hashlib.sha256(text.encode()).hexdigest()[:12]}"
+        return key
 
     def to_dict(self) -> dict:
         out = dataclasses.asdict(self)
         out["options"] = self.options._asdict()
+        out["settings"] = dict(self.settings)
         out["seed"] = self.seed
         out["key"] = self.key
         return out
@@ -88,6 +98,7 @@ class RunSpec:
             run=int(d["run"]),
             options=options,
             replicate=int(d.get("replicate", 0)),
+            settings=d.get("settings") or {},  # rows made before grid tables have none
         )
 
     def to_json(self) -> str:
@@ -149,12 +160,15 @@ def paper_grid(
     bc_replicates: int = 3,
     others=OTHER_ALGORITHMS,
     options=None,
+    tables=None,
 ) -> list[RunSpec]:
     """The paper's grid: every env x depth {1,2,3} x all 16 option combinations x 2 runs
     (288 GAIL runs), plus the BC baselines (3 trees per env, depth and run: 54), plus, for the
     comparison on the same expert, DAgger, VIPER and AggreVaTe (``others``) once per env, depth
     and run (54). ``options``: the GAIL option combinations to run (4 booleans each; default
-    all 16)."""
+    all 16). ``tables``: ``{algorithm: settings}`` of BC, DAgger, VIPER and AggreVaTe (a grid
+    file's ``[bc]``, ``[dagger]``, ... tables), carried in each of its runs' specs."""
+    tables = tables or {}
     for algorithm in others:
         if algorithm not in OTHER_ALGORITHMS:
             raise GailjaxError(f"others: expected some of {OTHER_ALGORITHMS}, got {algorithm!r}")
@@ -179,12 +193,12 @@ def paper_grid(
         for combo in combos
     ]
     specs += [
-        RunSpec("bc", env, depth, run, replicate=r)
+        RunSpec("bc", env, depth, run, replicate=r, settings=tables.get("bc", ()))
         for env, depth, run in itertools.product(envs, depths, runs)
         for r in range(bc_replicates)
     ]
     specs += [
-        RunSpec(algorithm, env, depth, run)
+        RunSpec(algorithm, env, depth, run, settings=tables.get(algorithm, ()))
         for algorithm in others
         for env, depth, run in itertools.product(envs, depths, runs)
     ]

@@ -34,7 +34,7 @@ from collections import defaultdict
 import numpy as np
 
 from gailjax import discriminator, protocol
-from gailjax.algorithms import GAILConfig, algorithm, behavioural_cloning
+from gailjax.algorithms import GAILConfig, algorithm
 from gailjax.algorithms.gail import disc_input_dim, gail_group
 from gailjax.checks import check_episodes
 from gailjax.envs import make
@@ -228,27 +228,45 @@ def extract_task(task: GroupTask, expert) -> list:
         return gail_group(
             task.env, expert, members, pad_depth=task.pad_depth, capacity=task.capacity or None
         )
-    # the grid's pruning ([gail] ccp_alpha; the paper preset: 0.013) prunes every algorithm
-    pruning = {"ccp_alpha": settings["ccp_alpha"]} if "ccp_alpha" in settings else {}
-    if task.algorithm == "bc":
-        # the paper's baselines: the very expert episode GAIL's run trains on (the same seed),
-        # one tree per replicate, differing by scikit-learn's random_state
-        return [
-            behavioural_cloning(
-                task.env,
-                expert,
-                depth=s.depth,
-                n_expert_episodes=settings.get("n_expert_episodes", GAILConfig.n_expert_episodes),
-                pairing=settings.get("pairing", GAILConfig.pairing),
-                seed=s.seed,
-                random_state=s.seed + s.replicate,
-                **pruning,
-            )
-            for s in task.specs
-        ]
-    # DAgger, VIPER, AggreVaTe with their defaults, one after another
     run = algorithm(task.algorithm).run
-    return [run(task.env, expert, depth=s.depth, seed=s.seed, **pruning) for s in task.specs]
+    return [run(task.env, expert, run_config(s, settings), seed=s.seed) for s in task.specs]
+
+
+def _bc_from_grid(spec: RunSpec, settings: dict) -> dict:
+    """The paper's baselines: the very expert episodes GAIL's run trains on (the same seed and
+    [gail]'s n_expert_episodes and pairing), one tree per replicate, differing by
+    scikit-learn's random_state."""
+    return {
+        "n_expert_episodes": settings.get("n_expert_episodes", GAILConfig.n_expert_episodes),
+        "pairing": settings.get("pairing", GAILConfig.pairing),
+        "random_state": spec.seed + spec.replicate,
+    }
+
+
+def _defaults_from_grid(spec: RunSpec, settings: dict) -> dict:
+    """DAgger, VIPER, AggreVaTe: their own defaults."""
+    return {}
+
+
+# algorithm -> what the grid's settings give its config besides its own table (the config
+# class and the function that runs it: gailjax.algorithms.algorithm(name))
+_FROM_GRID = {
+    "bc": _bc_from_grid,
+    "dagger": _defaults_from_grid,
+    "viper": _defaults_from_grid,
+    "aggrevate": _defaults_from_grid,
+}
+
+
+def run_config(spec: RunSpec, settings: dict):
+    """The config one non-GAIL run of a sweep runs with: the grid's pruning ([gail]'s
+    ccp_alpha; the paper preset: 0.013, every algorithm's), what :data:`_FROM_GRID` gives
+    the algorithm, then the algorithm's own table (``spec.settings``) over them, and the
+    spec's depth."""
+    pruning = {"ccp_alpha": settings["ccp_alpha"]} if "ccp_alpha" in settings else {}
+    config = algorithm(spec.algorithm).config
+    given = {**pruning, **_FROM_GRID[spec.algorithm](spec, settings), **dict(spec.settings)}
+    return config.build(**given, depth=spec.depth)
 
 
 def run_task(task: GroupTask | dict) -> list[dict]:
