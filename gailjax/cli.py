@@ -64,6 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _add_extract(sub, compiling) -> None:
+    """``gailjax extract``'s flags: one ``add_argument`` a flag with its help (and the configs'
+    flags, :func:`add_config_flags`); long because the main command has the most flags, each
+    read once, in the order ``--help`` lists them."""
 
     ex = sub.add_parser(
         "extract",

@@ -12,17 +12,7 @@ import numpy as np
 
 from gailjax.errors import GailjaxError
 from gailjax.experts import safe_pickle
-from gailjax.experts.safe_pickle import (
-    MAX_NDIM,
-    _Callable,
-    _Damaged,
-    _Frozen,
-    _load,
-    _Refused,
-    _short,
-    _walk,
-    _whole_numbers,
-)
+from gailjax.experts.safe_pickle import MAX_NDIM, _Callable, _Damaged, _Frozen, _Refused
 
 _PLAIN_DTYPES = frozenset(["f2", "f4", "f8", "i1", "i2", "i4", "i8", "u1", "u2", "u4", "u8", "b1"])
 
@@ -93,7 +83,9 @@ class _Dtype(_Frozen):
 def _dtype(code, align=False, copy=True):
     del align, copy
     if not (isinstance(code, str) and code in _PLAIN_DTYPES):
-        raise _Refused(f"numpy.dtype({_short.repr(code)}) (only plain number and bool dtypes)")
+        raise _Refused(
+            f"numpy.dtype({safe_pickle._short.repr(code)}) (only plain number and bool dtypes)"
+        )
     return _Dtype(code)
 
 
@@ -130,11 +122,13 @@ class _Array(_Frozen):
         else:
             raise _Damaged("an array state that is not (version, shape, dtype, order, bytes)")
         if not isinstance(dtype, _Dtype):
-            raise _Refused(f"an array of dtype {_short.repr(dtype)} (not a plain numpy.dtype)")
-        if version != 1 or not _whole_numbers(shape) or type(fortran) is not bool:
+            raise _Refused(
+                f"an array of dtype {safe_pickle._short.repr(dtype)} (not a plain numpy.dtype)"
+            )
+        if version != 1 or not safe_pickle._whole_numbers(shape) or type(fortran) is not bool:
             raise _Damaged("an array state that is not (1, shape, dtype, order, bytes)")
         if len(shape) > MAX_NDIM or any(n < 0 for n in shape):
-            raise _Damaged(f"an array of shape {_short.repr(shape)}")
+            raise _Damaged(f"an array of shape {safe_pickle._short.repr(shape)}")
         if not isinstance(raw, (bytes, bytearray)):
             raise _Refused(f"an array whose data is {type(raw).__name__}, not bytes")
         numpy_dtype = dtype.numpy()
@@ -183,7 +177,7 @@ class _VecNormalizeUnpickler(pickle.Unpickler):
         raise _Refused(module, name)
 
     def persistent_load(self, pid):
-        raise _Refused(f"a persistent id {_short.repr(pid)}")
+        raise _Refused(f"a persistent id {safe_pickle._short.repr(pid)}")
 
 
 def _finish_vecnormalize(x, visit, depth):
@@ -211,9 +205,9 @@ def read_vecnormalize(data: bytes, source: str) -> Inert:
             "gailjax reads of a VecNormalize file (safe_pickle.MAX_PICKLE_BYTES)"
         )
     what, unreadable = "SB3's VecNormalize statistics", "not a readable VecNormalize file"
-    obj = _load(data, _VecNormalizeUnpickler, source, what, unreadable)
+    obj = safe_pickle._load(data, _VecNormalizeUnpickler, source, what, unreadable)
     try:
-        obj = _walk(obj, _finish_vecnormalize, source)
+        obj = safe_pickle._walk(obj, _finish_vecnormalize, source)
     except _Damaged as err:
         raise GailjaxError(f"{source}: damaged or crafted file: {err}") from None
     if not isinstance(obj, Inert):
