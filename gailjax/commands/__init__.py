@@ -16,3 +16,11 @@ def indent(text: str) -> str:
 
 def say(message: str) -> None:
     print(message, file=sys.stderr, flush=True)
+
+
+def __getattr__(name: str):
+    if name == "export_tree":  # its name before the package: `gailjax export`'s body
+        from gailjax.commands import export
+
+        return export.run
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
