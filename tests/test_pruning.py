@@ -1,5 +1,7 @@
 """Merging same-action sibling leaves, and the pruning chosen on selection episodes."""
 
+from types import SimpleNamespace
+
 import jax
 import numpy as np
 import pytest
@@ -147,15 +149,14 @@ def test_the_paper_preset_keeps_the_papers_pruning(monkeypatch):
     assert "0.013" in PRESETS["paper"]
     # and the grid's pruning reaches every algorithm of the sweep, not GAIL's alone
     seen = []
+    real = tasks.algorithm
 
-    def record(*args, **kwargs):
-        seen.append(kwargs.get("ccp_alpha"))
+    def record(env, expert, config, seed):  # every non-GAIL run, with its built config
+        seen.append(config.ccp_alpha)
 
-    class Found:
-        run = staticmethod(record)
-
-    monkeypatch.setattr(tasks, "behavioural_cloning", record)
-    monkeypatch.setattr(tasks, "algorithm", lambda name: Found)
+    monkeypatch.setattr(
+        tasks, "algorithm", lambda name: SimpleNamespace(config=real(name).config, run=record)
+    )
     for task in tasks.plan([s for s in specs if s.algorithm != "gail"], **settings["gail"]):
         tasks.extract_task(task, None)
     assert len(seen) == len([s for s in specs if s.algorithm != "gail"])
