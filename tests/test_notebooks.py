@@ -25,6 +25,9 @@ def test_there_are_the_three_notebooks_and_none_carries_outputs():
         assert all(not c.get("outputs") for c in cells if c["cell_type"] == "code"), path.name
 
 
+# slow: two minutes for the three; .ci/run's docs build executes every notebook at the same
+# small budget (failing on any error) and then runs this test after the README's command
+@pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
 def test_notebook_runs(path, tmp_path, monkeypatch):
     monkeypatch.setenv("GAILJAX_NOTEBOOK_BUDGET", "small")

@@ -4,6 +4,8 @@ docs' promises table ("Errors and guarantees") names only tests that exist."""
 import re
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 ERRORS = ROOT / "docs" / "errors.md"  # the promises table, moved from the README
@@ -39,5 +41,12 @@ def test_python_examples_run(tmp_path, monkeypatch):
     (example,) = _blocks("python")
     assert len(example.strip().splitlines()) <= 12  # the README's is a short one
     exec(compile(example, str(README), "exec"), {})
+
+
+# slow: the docs' whole Python tour (GAIL with all options compiled, ~30 s); the default run
+# keeps the README's example above, and .ci/run runs this after the README's command
+@pytest.mark.slow
+def test_the_python_tour_runs(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
     (tour,) = _blocks("python", PYTHON_TOUR)
     exec(compile(tour, str(PYTHON_TOUR), "exec"), {})
