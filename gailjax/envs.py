@@ -235,7 +235,9 @@ def _flattened(env, params):
     return Flattened(env)
 
 
-def _host_spec(host_env, obs_dim, space, name, feature_names, action_names, known) -> EnvSpec:
+def _names(obs_dim, space, name, feature_names, action_names, known) -> tuple[tuple, tuple]:
+    """The feature and action names of either backend's env: given, else the table's (``known``),
+    else generic; checked against its widths."""
     known_features, known_actions = known
     features = tuple(feature_names or known_features or (f"x{i}" for i in range(obs_dim)))
     actions = tuple(action_names or known_actions or space.default_names())
@@ -245,6 +247,11 @@ def _host_spec(host_env, obs_dim, space, name, feature_names, action_names, know
             f"{obs_dim} features"
         )
     space.check_width(len(actions), name)
+    return features, actions
+
+
+def _host_spec(host_env, obs_dim, space, name, feature_names, action_names, known) -> EnvSpec:
+    features, actions = _names(obs_dim, space, name, feature_names, action_names, known)
     return EnvSpec(
         params=None,
         env=host_env,
@@ -372,14 +379,9 @@ def make(
 
     obs_dim = _observation_size(gym_env, params)
     space = _action_space(gym_env, params)
-    features = tuple(feature_names or known_features or (f"x{i}" for i in range(obs_dim)))
-    actions = tuple(action_names or known_actions or space.default_names())
-    if len(features) != obs_dim:
-        raise GailjaxError(
-            f"feature_names: {len(features)} names given but {name} observations have "
-            f"{obs_dim} features"
-        )
-    space.check_width(len(actions), name)
+    features, actions = _names(
+        obs_dim, space, name, feature_names, action_names, (known_features, known_actions)
+    )
     max_steps = int(params.max_steps_in_episode)
     if max_steps < 1:
         raise GailjaxError(f"params.max_steps_in_episode must be >= 1, got {max_steps}")

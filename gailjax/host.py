@@ -324,7 +324,7 @@ EXTRACT_ON_HOST = "extract with bc, dagger or viper, or use a JAX-native (gymnax
 
 def require_jax(env, what: str, reason: str, fix: str = EXTRACT_ON_HOST) -> None:
     """Refuse a host (gymnasium) environment for ``what``, saying why and what works."""
-    if getattr(env, "backend", "jax") == "host":
+    if env.on_host:
         raise GailjaxError(
             f"{what}: {env.name} is a gymnasium environment stepped on the host, and {reason}; "
             f"{fix}"

@@ -60,7 +60,7 @@ from gailjax.checks import check_episodes, check_seed
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.policies import Policy, check_expert_for_env, nonfinite_message
-from gailjax.rollout import Trajectories, rollout, rollout_batch, stack_members
+from gailjax.rollout import Trajectories, rollout, rollout_batch, stack_members, unstack_members
 from gailjax.settings import PROTOCOL_VERSION as PROTOCOL_VERSION  # the stores read it too
 
 STREAMS = ("training", "algorithm", "selection", "evaluation", "test_set")
@@ -252,8 +252,7 @@ def _measure_stack_on_host(env, expert, arrays, keys, test_set, n_episodes: int,
     from gailjax import host
 
     owns = []
-    for m, key in enumerate(keys):
-        tree_arrays = jax.tree.map(lambda x, m=m: x[m], arrays)
+    for tree_arrays, key in zip(unstack_members(arrays), keys, strict=True):
         policy = trees.as_policy(tree_arrays, space=env.action_space)
         owns.append(host.rollout(env, policy, key, n_episodes))
     owns = stack_members(owns)

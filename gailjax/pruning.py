@@ -35,7 +35,7 @@ from sklearn.tree import DecisionTreeClassifier, DecisionTreeRegressor
 from gailjax import trees
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError, GailjaxTypeError
-from gailjax.rollout import rollout_batch, stack_members
+from gailjax.rollout import rollout_batch, stack_members, unstack_members
 from gailjax.settings import AUTO_PRUNING as AUTO
 from gailjax.settings import check_ccp_alpha as check_ccp_alpha
 from gailjax.trees.io import estimator_from_state, estimator_state
@@ -194,19 +194,13 @@ def tree_returns(env: EnvSpec, arrays, keys, n_episodes: int):
     return np.stack(
         [
             np.asarray(host.rollout(env, _policy(env, a), k, n_episodes).returns)
-            for a, k in zip(members(arrays), keys, strict=True)
+            for a, k in zip(unstack_members(arrays), keys, strict=True)
         ]
     )
 
 
 def _policy(env: EnvSpec, tree_arrays):
     return trees.as_policy(tree_arrays, space=env.action_space)
-
-
-def members(stacked) -> list:
-    """The members of a ``[G, ...]`` stack, one by one."""
-    n = jax.tree.leaves(stacked)[0].shape[0]
-    return [jax.tree.map(lambda x, m=m: x[m], stacked) for m in range(n)]
 
 
 class Fit(NamedTuple):

@@ -313,6 +313,12 @@ def stack_members(items):
     return jax.tree.map(stack, *items)
 
 
+def unstack_members(stacked) -> list:
+    """The members of a ``[G, ...]`` stack (:func:`stack_members`'s inverse), one by one."""
+    n = jax.tree.leaves(stacked)[0].shape[0]
+    return [jax.tree.map(lambda x, m=m: x[m], stacked) for m in range(n)]
+
+
 def as_key(key: jax.Array | int) -> jax.Array:
     """Accept a PRNG key or an integer seed."""
     if isinstance(key, (int, np.integer)):

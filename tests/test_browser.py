@@ -55,8 +55,7 @@ def _screenshot_dir(tmp_path) -> Path:
 
 def look_at(browser, page: Path, shot: Path) -> dict:
     """Open ``page``; its console errors, broken images, visible text and overflow."""
-    browser.get(page.resolve().as_uri())
-    browser.execute_script("return document.readyState")
+    browser.get(page.resolve().as_uri())  # returns once the page has loaded
     found = browser.execute_script(
         """
         const imgs = Array.from(document.images);

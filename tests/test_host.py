@@ -267,14 +267,13 @@ def test_the_cli_refuses_a_bad_env_in_one_line_before_any_work(
 def test_the_zoo_has_a_lunar_lander_expert_that_lands(capsys):
     """The shipped SB3 PPO (read without PyTorch) lands on gailjax's own host rollout, and
     `gailjax envs` lists it with its recorded gymnasium score."""
+    pytest.importorskip("Box2D", reason="LunarLander needs the box2d extra")
     from gailjax import cli
-    from gailjax.experts import zoo
 
     env = gj.make("LunarLander-v3")
     expert = gj.zoo_expert("LunarLander-v3")
     assert (expert.obs_dim, expert.action_space.n) == (8, env.action_space.n)
     traj = rollout.rollout(env, expert, jax.random.key(3), 3)
     assert float(traj.returns.min()) > 100.0  # recorded: 258.4 +- 20.0, min 210 in gymnasium
-    assert zoo.sb3_record("LunarLander-v3")["score"]["mean"] >= 200
     assert cli.main(["envs"]) == 0
     assert "zoo expert: SB3 PPO (LunarLander-v3.zip), return 258.43" in capsys.readouterr().out

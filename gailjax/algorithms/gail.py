@@ -74,13 +74,13 @@ from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.metrics import ReturnStats, evaluate, return_stats
 from gailjax.policies import Policy, check_expert_for_env, nonfinite_message
-from gailjax.pruning import members as _members
 from gailjax.pruning import tree_returns  # one batched rollout of stacked trees
 from gailjax.rollout import (
     PairBuffer,
     initial_buffer,
     rollout,
     stack_members,
+    unstack_members,
 )
 from gailjax.settings import SHARED_FIELDS, GAILConfig
 from gailjax.trees import TreeArrays
@@ -357,7 +357,7 @@ class Group:
                 [
                     collect_on_host(self.env, r.padded, d, k, bool(o), self.spec)
                     for r, d, k, o in zip(
-                        runs, _members(state.data), keys.generator, own, strict=True
+                        runs, unstack_members(state.data), keys.generator, own, strict=True
                     )
                 ]
             )

@@ -169,7 +169,6 @@ def _refine(args, result):
     refinement's record and the result with the refined tree in place of the extracted one
     (its tree, arrays and evaluation: what ``tree.json``, ``report``, ``export`` and
     ``to_gymnasium_policy`` then use)."""
-    import dataclasses
     import time
 
     from gailjax import refinement, trees

@@ -60,7 +60,6 @@ MAX_ZIP_DIRECTORY_BYTES = 4 << 20  # the zip's central directory, read before an
 MAX_NESTING = 32  # containers in containers: a state dict nests 1 deep, a VecNormalize 10
 MAX_NDIM = 32  # numpy 1.x's own limit; a Linear layer's weight has 2
 
-# torch's typed storages and dtypes -> numpy dtypes (byte order applied per file)
 _ATOMS = (str, bytes, int, float, bool, type(None))
 
 _short = reprlib.Repr()  # attacker-chosen values in messages: bounded, never a full repr

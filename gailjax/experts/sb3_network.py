@@ -203,7 +203,7 @@ def network_q(
 
 def _box_expert(network: SB3Network, name: str) -> Expert:
     action = functools.partial(
-        _action_with_params,
+        network_action,
         network.params(),
         activation=network.activation,
         squash=network.squash,
@@ -212,7 +212,7 @@ def _box_expert(network: SB3Network, name: str) -> Expert:
     critic = None
     if network.critics:
         critic = functools.partial(
-            _q_with_params,
+            network_q,
             network.critic_params(),
             activation=network.activation,
             clip_obs=network.clip_obs,
@@ -229,7 +229,7 @@ def _box_expert(network: SB3Network, name: str) -> Expert:
 
 def _discrete_expert(network: SB3Network, name: str) -> Expert:
     values = functools.partial(
-        _values_with_params,
+        network_values,
         network.params(),
         activation=network.activation,
         family=network.family,
@@ -244,15 +244,3 @@ def _discrete_expert(network: SB3Network, name: str) -> Expert:
         kind=network.kind,
         name=name,
     )
-
-
-def _values_with_params(params, obs, **config):
-    return network_values(params, obs, **config)
-
-
-def _action_with_params(params, obs, **config):
-    return network_action(params, obs, **config)
-
-
-def _q_with_params(params, obs, action, **config):
-    return network_q(params, obs, action, **config)

@@ -19,8 +19,6 @@ from gailjax.experts import safe_pickle
 from gailjax.experts.safe_pickle import (
     LEGACY_MAGIC,
     LEGACY_PROTOCOL,
-    MAX_NDIM,
-    STORAGE_SLACK_BYTES,
     _Callable,
     _Damaged,
     _Frozen,
@@ -62,7 +60,6 @@ _TORCH_DTYPES = {
     "uint8": "u1",
     "bool": "b1",
 }
-# the only numpy dtypes a VecNormalize pickle may name: numbers and bools, no objects, no fields
 
 
 class _StorageType(_Frozen):
@@ -107,8 +104,9 @@ class _PendingTensor(_Frozen):
             raise _Refused("torch._utils", "_rebuild_tensor with a non-storage argument")
         if type(offset) is not int or not _whole_numbers(size) or not _whole_numbers(stride):
             raise _Damaged("a tensor whose offset, size or stride is not whole numbers")
-        if len(size) > MAX_NDIM or len(stride) > MAX_NDIM:
-            raise _Damaged(f"a tensor of {len(size)} dimensions (more than {MAX_NDIM})")
+        limit = safe_pickle.MAX_NDIM  # read when it runs: the limits live in safe_pickle
+        if len(size) > limit or len(stride) > limit:
+            raise _Damaged(f"a tensor of {len(size)} dimensions (more than {limit})")
         self.storage = storage
         self.offset = offset
         self.size = tuple(size)
@@ -230,7 +228,7 @@ def _check_tensors(tensors, sizes: dict[str, int], source: str) -> None:
         )
     for key in sorted(used):
         needed = reach.get(key, 0)
-        if sizes[key] > 2 * needed + STORAGE_SLACK_BYTES:
+        if sizes[key] > 2 * needed + safe_pickle.STORAGE_SLACK_BYTES:
             raise GailjaxError(
                 f"{source}: storage {key!r} holds {sizes[key]} bytes but its tensors need "
                 f"{needed}; not a genuine state dict"

@@ -12,8 +12,9 @@ import numpy as np
 
 from gailjax.errors import GailjaxError
 from gailjax.experts import safe_pickle
-from gailjax.experts.safe_pickle import MAX_NDIM, _Callable, _Damaged, _Frozen, _Refused
+from gailjax.experts.safe_pickle import _Callable, _Damaged, _Frozen, _Refused
 
+# the only numpy dtypes a VecNormalize pickle may name: numbers and bools, no objects, no fields
 _PLAIN_DTYPES = frozenset(["f2", "f4", "f8", "i1", "i2", "i4", "i8", "u1", "u2", "u4", "u8", "b1"])
 
 
@@ -127,7 +128,7 @@ class _Array(_Frozen):
             )
         if version != 1 or not safe_pickle._whole_numbers(shape) or type(fortran) is not bool:
             raise _Damaged("an array state that is not (1, shape, dtype, order, bytes)")
-        if len(shape) > MAX_NDIM or any(n < 0 for n in shape):
+        if len(shape) > safe_pickle.MAX_NDIM or any(n < 0 for n in shape):
             raise _Damaged(f"an array of shape {safe_pickle._short.repr(shape)}")
         if not isinstance(raw, (bytes, bytearray)):
             raise _Refused(f"an array whose data is {type(raw).__name__}, not bytes")

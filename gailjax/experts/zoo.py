@@ -111,6 +111,11 @@ SB3_ZOO: dict[str, str] = {"LunarLander-v3": "LunarLander-v3.zip"}
 def zoo_config(env_name: str) -> tuple[DQNConfig | td3.TD3Config, int]:
     if env_name in TD3_ZOO_CONFIGS:
         return TD3_ZOO_CONFIGS[env_name]
+    if env_name in SB3_ZOO:
+        raise GailjaxError(
+            f"env: {env_name}'s zoo expert is an SB3 zip ({SB3_ZOO[env_name]}, made by "
+            "benchmarks/train_lunarlander_sb3.py), not trained by gailjax: no training config"
+        )
     if env_name not in ZOO_CONFIGS:
         known = ", ".join([*ZOO_CONFIGS, *TD3_ZOO_CONFIGS, *SB3_ZOO])
         raise GailjaxError(f"env: no zoo expert for {env_name!r}; the zoo has {known}")
