@@ -23,6 +23,7 @@ squared action units for a regression tree, where it prunes almost everything).
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import zlib
@@ -30,7 +31,8 @@ from typing import Any, NamedTuple
 
 import jax
 import numpy as np
-from sklearn.tree import DecisionTreeClassifier, DecisionTreeRegressor
+from sklearn.tree import DecisionTreeRegressor
+from sklearn.tree._tree import ccp_pruning_path
 
 from gailjax import trees
 from gailjax.envs import EnvSpec
@@ -38,6 +40,7 @@ from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.rollout import rollout_batch, stack_members, unstack_members
 from gailjax.settings import AUTO_PRUNING as AUTO
 from gailjax.settings import check_ccp_alpha as check_ccp_alpha
+from gailjax.trees.fit import fit_unmerged
 from gailjax.trees.io import estimator_from_state, estimator_state
 
 # the selection stream's sub-stream of the pruning episodes: fold_in(selection, TAG), a
@@ -217,9 +220,16 @@ class Fit(NamedTuple):
     kind: str = "classifier"
 
     def tree(self, ccp_alpha: float):
-        return trees.fit(
-            self.states,
-            self.actions,
+        return trees.fit(**self._settings(ccp_alpha))
+
+    def unmerged(self):
+        """The unpruned fit as scikit-learn made it (before the same-leaf merge)."""
+        return fit_unmerged(**self._settings(0.0))
+
+    def _settings(self, ccp_alpha: float) -> dict:
+        return dict(
+            states=self.states,
+            actions=self.actions,
             max_depth=self.max_depth,
             ccp_alpha=ccp_alpha,
             sample_weight=self.sample_weight,
@@ -228,17 +238,30 @@ class Fit(NamedTuple):
             kind=self.kind,
         )
 
-    def path(self, unpruned) -> np.ndarray:
-        """The distinct alphas of the unpruned tree's cost-complexity pruning path (on the
-        projected features for an oblique tree: the features its splits test)."""
-        plain = DecisionTreeRegressor if self.kind == "regressor" else DecisionTreeClassifier
-        x = trees.project_states(unpruned, self.states)
-        estimator = plain(max_depth=self.max_depth, random_state=self.random_state)
-        path = estimator.cost_complexity_pruning_path(
-            x, np.asarray(self.actions), sample_weight=self.sample_weight
-        )
-        alphas = np.maximum(np.asarray(path.ccp_alphas, np.float64), 0.0)  # -0.0, 1e-17 noise
-        return np.unique(alphas)
+
+def pruning_path(unmerged) -> np.ndarray:
+    """The distinct alphas of an unpruned fitted tree's cost-complexity pruning path
+    (scikit-learn's ``cost_complexity_pruning_path`` without its refit: the path of the tree
+    itself, on the projected features for an oblique tree, the features its splits test)."""
+    path = ccp_pruning_path(unmerged.tree_)
+    alphas = np.maximum(np.asarray(path["ccp_alphas"], np.float64), 0.0)  # -0.0, 1e-17 noise
+    return np.unique(alphas)
+
+
+def prune_fitted(unmerged, ccp_alpha: float):
+    """``unmerged`` (an unpruned fit, before the merge) pruned by ``ccp_alpha`` and merged:
+    the tree ``trees.fit(..., ccp_alpha=ccp_alpha)`` gives on the same data, without refitting.
+    scikit-learn's fit grows the unpruned tree and prunes it afterwards (``_prune_tree``);
+    this runs that same pruning on a copy, so one fit serves every alpha of the path (a test
+    holds it to the refit, node for node)."""
+    tree = copy.deepcopy(unmerged)
+    if ccp_alpha > 0.0:
+        tree.ccp_alpha = float(ccp_alpha)
+        features_in = tree.n_features_in_  # an oblique tree's raw width; its tree_ has its own
+        tree.n_features_in_ = tree.tree_.n_features
+        tree._prune_tree()
+        tree.n_features_in_ = features_in
+    return merge_same_leaves(tree)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -265,10 +288,10 @@ def choose(env: EnvSpec, fits, n_episodes: int, pad_depth: int | None = None) ->
     pad_depth = max(f.max_depth for f in fits) if pad_depth is None else int(pad_depth)
     per_fit = []  # [(alpha, tree, arrays)] of each fit, duplicates removed
     for f in fits:
-        unpruned = f.tree(0.0)
+        unmerged = f.unmerged()
         seen, kept = set(), []
-        for alpha in f.path(unpruned):
-            tree = unpruned if alpha == 0.0 else f.tree(float(alpha))
+        for alpha in pruning_path(unmerged):
+            tree = prune_fitted(unmerged, float(alpha))
             arrays = trees.compile_tree(tree, pad_depth)
             identity = _identity(arrays)
             if identity not in seen:

@@ -81,6 +81,38 @@ def test_every_fit_is_merged():
     assert pruning.merge_same_leaves(plain) is plain
 
 
+@pytest.mark.parametrize(
+    "kind,split,weighted",
+    [
+        ("classifier", "axis", False),
+        ("classifier", "oblique", True),
+        ("regressor", "axis", True),
+        ("regressor", "oblique", False),
+    ],
+)
+def test_pruning_a_fitted_tree_is_the_refit_with_that_alpha(kind, split, weighted):
+    """The auto pruning prunes ONE fit by every alpha of its path (no refit per alpha): each
+    pruned tree is, node for node, the tree ``trees.fit(..., ccp_alpha=alpha)`` fits."""
+    rng = np.random.default_rng(7)
+    x = rng.normal(size=(1500, 4)).astype(np.float32)
+    if kind == "classifier":
+        y = ((x[:, 0] + 0.5 * x[:, 1] + rng.normal(scale=0.6, size=1500)) > 0).astype(np.int64)
+        y += x[:, 2] > 1
+    else:
+        y = np.sin(x[:, 0]) + 0.3 * x[:, 1] + rng.normal(scale=0.2, size=1500)
+    weight = rng.uniform(0.1, 2.0, size=1500) if weighted else None
+    fit = pruning.Fit(
+        x, y, None, max_depth=5, random_state=3, sample_weight=weight, split=split, kind=kind
+    )
+    unmerged = fit.unmerged()
+    alphas = pruning.pruning_path(unmerged)
+    assert len(alphas) >= 4
+    for alpha in alphas:
+        pruned, refit = pruning.prune_fitted(unmerged, float(alpha)), fit.tree(float(alpha))
+        assert trees.tree_to_json(pruned) == trees.tree_to_json(refit), alpha
+    assert unmerged.get_n_leaves() > 1  # pruning worked on copies
+
+
 def test_auto_pruning_is_chosen_on_its_own_episodes_deterministically():
     expert = gj.zoo_expert("CartPole-v1")
     settings = dict(depth=3, n_expert_episodes=2, pruning_episodes=4)

@@ -18,7 +18,6 @@ from gailjax.settings import SPLITS
 from gailjax.trees.arrays import KINDS, is_oblique, projection
 
 MAX_FEATURES_PER_SPLIT = 2
-MAX_FEATURES_PER_SPLIT = 2
 OBLIQUE_DIGITS = 2  # significant digits of an oblique split's weights
 
 
@@ -52,6 +51,36 @@ def fit(
         regressor an :class:`ObliqueTreeRegressor`).
       kind: ``"classifier"`` (discrete actions) or ``"regressor"`` (continuous actions).
     """
+    tree = fit_unmerged(
+        states,
+        actions,
+        max_depth=max_depth,
+        ccp_alpha=ccp_alpha,
+        sample_weight=sample_weight,
+        random_state=random_state,
+        split=split,
+        max_features_per_split=max_features_per_split,
+        kind=kind,
+    )
+    from gailjax.pruning import merge_same_leaves  # (it reads the trees package)
+
+    return merge_same_leaves(tree)  # no split that changes nothing: see gailjax.pruning
+
+
+def fit_unmerged(
+    states,
+    actions,
+    *,
+    max_depth: int,
+    ccp_alpha: float = PAPER_CCP_ALPHA,
+    sample_weight=None,
+    random_state: int = 0,
+    split: str = "axis",
+    max_features_per_split: int = MAX_FEATURES_PER_SPLIT,
+    kind: str = "classifier",
+):
+    """:func:`fit` before its same-leaf merge: scikit-learn's tree as it fitted it (the auto
+    pruning prunes it by each alpha of its path, :func:`gailjax.pruning.prune_fitted`)."""
     if kind not in KINDS:
         raise GailjaxError(f"kind: expected one of {KINDS}, got {kind!r}")
     max_depth = check_depth(max_depth)
@@ -104,9 +133,7 @@ def fit(
         estimator = DecisionTreeRegressor if kind == "regressor" else DecisionTreeClassifier
         tree = estimator(max_depth=max_depth, ccp_alpha=float(ccp_alpha), random_state=random_state)
         tree = tree.fit(states, actions, sample_weight=sample_weight)
-    from gailjax.pruning import merge_same_leaves  # (it reads the trees package)
-
-    return merge_same_leaves(tree)  # no split that changes nothing: see gailjax.pruning
+    return tree
 
 
 def check_split(split) -> str:
