@@ -42,6 +42,7 @@ PUBLISHED_VIPER = {  # the sibling study's VIPER row (depth <= 3): return, fidel
 }
 CONTINUOUS_ALGORITHMS = ("bc", "dagger", "viper", "gail")  # AggreVaTe refuses them
 PRUNING: dict = {}  # --ccp-alpha: the pruning of every fit (default: each config's own)
+# and --split: every tree's (AggreVaTe's too)
 ALGORITHMS = {
     "bc": lambda env, e, d, s: behavioural_cloning(
         env, e, depth=d, n_expert_episodes=10, seed=s, **PRUNING
@@ -73,7 +74,7 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--envs",
         default="all",
-        help="comma-separated, 'all' (the discrete ones) or 'continuous' (Pendulum-v1, "
+        help="comma-separated names, 'all' (the discrete ones) and 'continuous' (Pendulum-v1, "
         "MountainCarContinuous-v0)",
     )
     parser.add_argument("--algorithms", default=",".join(ALGORITHMS))
@@ -93,13 +94,20 @@ def main(argv=None) -> int:
         default=None,
         help="cost-complexity pruning of every fit (default: each config's own)",
     )
+    parser.add_argument(
+        "--split",
+        default="axis",
+        choices=("axis", "oblique"),
+        help="every tree's splits (oblique: weighted sums of two features)",
+    )
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
     args = parser.parse_args(argv)
     if args.ccp_alpha is not None:
         PRUNING["ccp_alpha"] = args.ccp_alpha
-    names = {"all": list(envs.ENV_NAMES), "continuous": list(envs.CONTINUOUS_ENV_NAMES)}.get(
-        args.envs, args.envs.split(",")
-    )
+    if args.split != "axis":
+        PRUNING["split"] = args.split
+    groups = {"all": list(envs.ENV_NAMES), "continuous": list(envs.CONTINUOUS_ENV_NAMES)}
+    names = [n for token in args.envs.split(",") for n in groups.get(token, [token])]
     algos = args.algorithms.split(",")
     depths = [int(d) for d in args.depths.split(",")]
     seed_values = seeds.seed_list(args.seeds)
@@ -153,7 +161,10 @@ def main(argv=None) -> int:
                 )
 
     rows, comparisons = summarise(runs, args.baseline)
-    tables = [summary_table(rows, args.episodes), comparison_table(comparisons, args.baseline)]
+    tables = [
+        summary_table(rows, args.episodes, args.split),
+        comparison_table(comparisons, args.baseline),
+    ]
     for t in tables:
         print()
         print(render_results.markdown_table(t))
@@ -217,7 +228,7 @@ def summarise(runs: list[dict], baseline: str) -> tuple[list[dict], list[dict]]:
     return rows, comparisons
 
 
-def summary_table(rows: list[dict], episodes: int) -> dict:
+def summary_table(rows: list[dict], episodes: int, split: str = "axis") -> dict:
     def definition(r):
         if r["fidelity_definition"] == "exact":
             return "exact match"
@@ -229,7 +240,8 @@ def summary_table(rows: list[dict], episodes: int) -> dict:
 
     n = sorted({r["return"]["n_seeds"] for r in rows}) or [0]
     return record.table(
-        f"Every extractor on the same zoo expert: median over {'/'.join(map(str, n))} seeds "
+        f"Every extractor on the same zoo expert{', oblique trees' if split != 'axis' else ''}: "
+        f"median over {'/'.join(map(str, n))} seeds "
         f"(mean ± 95% t-interval across seeds); each seed's return is over {episodes} "
         "evaluation episodes of its own evaluation stream",
         [

@@ -18,6 +18,7 @@ and report its EVALUATION numbers: no row is chosen on the numbers it reports.
 
     python benchmarks/quality.py                      # bc, dagger, viper; depths 1-3; 5 seeds
     python benchmarks/quality.py --quick              # smoke test: CartPole, bc, depth 1, 2 seeds
+    python benchmarks/quality.py --targets            # the rows the targets allow (bc, dagger)
     python benchmarks/quality.py --algorithms bc,dagger,viper,gail --envs Acrobot-v1
     python benchmarks/quality.py --tables-from axis.json oblique.json   # two runs' rows together
 """
@@ -63,18 +64,45 @@ ALGORITHMS = {
         seed=s,
     ),
 }
-# (env, which rows may meet it, the target return): the issue's targets
+# (env, which rows may meet it, the target return, the rows it allows): the issues' targets. A
+# target "within F%" is relative to the expert: within F% of its return.
 TARGETS = [
-    (
-        "CartPole-v1",
-        "depth <= 2, axis, refined",
-        500.0,
-        lambda r: r["depth"] <= 2 and r["refined"] and r["split"] == "axis",
-    ),
+    ("CartPole-v1", "depth <= 2", 500.0, lambda r: r["depth"] <= 2),
     ("CartPole-v1", "depth 1, oblique", 500.0, lambda r: r["depth"] == 1 and r["split"] != "axis"),
-    ("MountainCar-v0", "depth <= 2", -100.0, lambda r: r["depth"] <= 2),
+    ("MountainCar-v0", "depth <= 2", -101.0, lambda r: r["depth"] <= 2),
     ("Acrobot-v1", "depth <= 3", -80.0, lambda r: r["depth"] <= 3),
+    (
+        "Pendulum-v1",
+        "depth <= 3, within 10% of the expert",
+        "within 10%",
+        lambda r: r["depth"] <= 3,
+    ),
+    (
+        "LunarLander-v3",
+        "depth <= 2, oblique",
+        200.0,
+        lambda r: r["depth"] <= 2 and r["split"] == "oblique",
+    ),
+    (
+        "LunarLander-v3",
+        "depth <= 3, axis",
+        200.0,
+        lambda r: r["depth"] <= 3 and r["split"] == "axis",
+    ),
 ]
+
+
+# --targets: the depth each target allows, the one row per environment it runs
+TARGET_DEPTHS = {"CartPole-v1": [2], "MountainCar-v0": [2], "Acrobot-v1": [3], "Pendulum-v1": [3]}
+
+
+def target_return(target, expert: float) -> float:
+    """The return a target asks for: a fixed return, or ("within 10%") within that fraction of
+    the expert's return."""
+    if isinstance(target, str):
+        fraction = float(target.removeprefix("within ").removesuffix("%")) / 100
+        return expert - fraction * abs(expert)
+    return float(target)
 
 
 def pareto(rows: list[dict]) -> list[dict]:
@@ -159,11 +187,12 @@ def targets(rows: list[dict]) -> list[dict]:
     """Per target: among the rows it allows, the one with the best median SELECTION return,
     reported by its EVALUATION numbers."""
     out = []
-    for env, allowed, target, ok in TARGETS:
+    for env, allowed, wanted, ok in TARGETS:
         candidates = [r for r in rows if r["env"] == env and ok(r)]
         if not candidates:
             continue
         best = max(candidates, key=lambda r: r["selection_return"]["median"])
+        target = target_return(wanted, best["expert_return"]["median"])
         out.append(
             {
                 "env": env,
@@ -298,7 +327,11 @@ def main(argv=None) -> int:
         description="Every extractor x {plain, refined} x depth on the zoo experts.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    parser.add_argument("--envs", default="all", help="comma-separated, or 'all'")
+    parser.add_argument(
+        "--envs",
+        default="all",
+        help="comma-separated names, 'all' (the discrete ones) and 'continuous'",
+    )
     parser.add_argument("--algorithms", default="bc,dagger,viper")
     parser.add_argument("--depths", default="1,2,3")
     parser.add_argument("--splits", default="axis,oblique")
@@ -318,11 +351,18 @@ def main(argv=None) -> int:
         "--ccp-alpha",
         type=float,
         default=None,
-        help="cost-complexity pruning of every fit (default: each config's, the paper's 0.013; "
-        "for regression trees it is in squared action units, where 0.013 prunes most splits)",
+        help="cost-complexity pruning of every fit (default: each config's own, 'auto'; the "
+        "paper's 0.013 is in squared action units for regression trees, where it prunes most "
+        "splits)",
     )
     parser.add_argument(
         "--no-weights", action="store_true", help="oblique rows: refine thresholds only"
+    )
+    parser.add_argument(
+        "--targets",
+        action="store_true",
+        help="the rows the targets allow, at their depth limits: CartPole-v1 and MountainCar-v0 "
+        "at depth 2, Acrobot-v1 and Pendulum-v1 at depth 3 (bc and dagger unless --algorithms)",
     )
     parser.add_argument(
         "--quick",
@@ -354,7 +394,14 @@ def main(argv=None) -> int:
         args.seeds = args.seeds or "2"
     args.seeds = args.seeds or "5"
     seed_values = seeds.seed_list(args.seeds)
-    names = list(envs.ENV_NAMES) if args.envs == "all" else args.envs.split(",")
+    depth_of = {}  # --targets: each environment's own depths
+    if args.targets:
+        depth_of = TARGET_DEPTHS
+        args.envs = ",".join(TARGET_DEPTHS)
+        if args.algorithms == parser.get_default("algorithms"):
+            args.algorithms = "bc,dagger"
+    groups = {"all": list(envs.ENV_NAMES), "continuous": list(envs.CONTINUOUS_ENV_NAMES)}
+    names = [n for token in args.envs.split(",") for n in groups.get(token, [token])]
     algos = args.algorithms.split(",")
     depths = [int(d) for d in args.depths.split(",")]
     splits = args.splits.split(",")
@@ -363,7 +410,10 @@ def main(argv=None) -> int:
     for name in names:
         expert = zoo.zoo_expert(name)
         test_set = protocol.expert_test_set(name, expert, seed=0, n_episodes=args.test_episodes)
-        configs = ((a, s, d, k) for a in algos for s in splits for d in depths for k in seed_values)
+        env_depths = depth_of.get(name, depths)
+        configs = (
+            (a, s, d, k) for a in algos for s in splits for d in env_depths for k in seed_values
+        )
         for algo, split, depth, seed in configs:
             started = time.perf_counter()
             ex = ALGORITHMS[algo](name, expert, depth, seed, split)

@@ -16,7 +16,7 @@ from pathlib import Path
 from gailjax import __version__
 from gailjax.commands import INTERRUPTED, say
 from gailjax.errors import GailjaxError
-from gailjax.settings import ALGORITHM_INFO, ALL_ENV_NAMES, EXPORT_FORMATS
+from gailjax.settings import ALGORITHM_INFO, ALL_ENV_NAMES, DEFAULT_ALGORITHM, EXPORT_FORMATS
 
 EPILOG = """examples:
   gailjax extract                                   # CartPole-v1 zoo DQN, BC, depth 3, seed 0
@@ -25,7 +25,7 @@ EPILOG = """examples:
   gailjax extract --algo viper --env Acrobot-v1     # VIPER on the same zoo expert
   gailjax extract --expert my_expert.msgpack        # an expert from `gailjax train-expert`
   gailjax extract --env MountainCar-v0 --report     # also write the insight report (HTML)
-  gailjax report runs/CartPole-v1-bc-depth3-seed0   # the report of an earlier extract
+  gailjax report runs/CartPole-v1-dagger-depth3-seed0   # the report of an earlier extract
   gailjax train-expert --env Acrobot-v1 --seed 0 --out acrobot.msgpack
   gailjax sweep --preset paper --out runs/paper      # the paper's grid, resumable
   gailjax tables runs/paper                         # rebuild its tables
@@ -112,7 +112,7 @@ def _add_extract(sub, compiling) -> None:
     )
     ex.add_argument(
         "--algo",
-        default="bc",
+        default=DEFAULT_ALGORITHM,
         choices=list(ALGORITHM_INFO),
         help="extraction algorithm: "
         + ", ".join(f"{a.name} ({a.label}, {a.title})" for a in ALGORITHM_INFO.values()),

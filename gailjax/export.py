@@ -491,7 +491,7 @@ class TreePolicy:
 def to_gymnasium_policy(tree_or_results_dir) -> TreePolicy:
     """A callable ``policy(obs) -> int`` to drop into a gymnasium loop::
 
-        policy = gailjax.to_gymnasium_policy("runs/CartPole-v1-bc-depth3-seed0")
+        policy = gailjax.to_gymnasium_policy("runs/CartPole-v1-dagger-depth3-seed0")
         obs, _ = env.reset(seed=0)
         while True:
             obs, reward, terminated, truncated, _ = env.step(policy(obs))

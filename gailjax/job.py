@@ -34,6 +34,7 @@ from gailjax.files import prepare_output_folder, read_json, write_atomic
 from gailjax.policies import Policy
 from gailjax.protocol import Evaluated, Evaluation
 from gailjax.provenance import versions
+from gailjax.settings import DEFAULT_ALGORITHM
 
 RESULTS_FIELDS = ("env", "algorithm", "expert", "config", "evaluation")
 
@@ -107,9 +108,9 @@ class Result:
 def resolve(name: str | None, config: TreeConfig | None, settings: dict):
     """``(Algorithm, config)`` from an algorithm name and/or a config, with ``settings``
     replacing fields: a config names its algorithm; a name alone takes that algorithm's
-    defaults (``"bc"`` when neither is given)."""
+    defaults (:data:`~gailjax.settings.DEFAULT_ALGORITHM`, DAgger, when neither is given)."""
     if config is None:
-        found = algorithm(name or "bc")
+        found = algorithm(name or DEFAULT_ALGORITHM)
     else:
         found = algorithm_of(config)
         if name is not None and name != found.name:

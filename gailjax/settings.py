@@ -437,6 +437,11 @@ class AlgorithmInfo(NamedTuple):
     title: str
 
 
+# the algorithm `gailjax extract` and `gj.extract` run when none is named: chosen by measurement
+# (benchmarks/extractors.py over seeds 0-9 at depth 3 on every shipped environment: the best
+# median return, then fidelity, then time; the table is on the docs' extractors page)
+DEFAULT_ALGORITHM = "dagger"
+
 ALGORITHM_INFO: dict[str, AlgorithmInfo] = {
     a.name: a
     for a in (

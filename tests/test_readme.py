@@ -36,11 +36,28 @@ def test_every_test_the_promises_table_names_exists():
     assert not sorted(n for n in named if f"def {n}(" not in sources)
 
 
-def test_python_examples_run(tmp_path, monkeypatch):
+def test_python_examples_run_and_the_readme_shows_what_the_main_job_prints(tmp_path, monkeypatch):
+    """The example runs; its first call is the main job (``gailjax extract``'s defaults), so
+    the rules and numbers the README shows for the default run are what a clone prints."""
     monkeypatch.chdir(tmp_path)  # the examples save into runs/
     (example,) = _blocks("python")
     assert len(example.strip().splitlines()) <= 12  # the README's is a short one
-    exec(compile(example, str(README), "exec"), {})
+    scope = {}
+    exec(compile(example, str(README), "exec"), scope)
+    result = scope["result"]
+    from gailjax import cli
+    from gailjax.settings import ALGORITHM_INFO
+
+    default = cli.build_parser().parse_args(["extract"]).algo
+    assert result.algorithm == default  # the example's config is the CLI's default one
+    assert result.extraction.config["depth"] == ALGORITHM_INFO[default].config().depth
+    (shown,) = _blocks("text")
+    assert shown.strip() == result.rules.strip()
+    text = README.read_text()
+    record = result.record
+    assert f"({record.reward.mean:.1f} of 500 over 100 evaluation episodes)" in text
+    assert f"{record.fidelity_expert_states:.1%} of the expert's states" in text
+    assert f"on {record.fidelity_own_states:.1%} of its own" in text
 
 
 # slow: the docs' whole Python tour (GAIL with all options compiled, ~30 s); the default run
