@@ -66,6 +66,24 @@ def _arrays(tree) -> trees.TreeArrays:
     )
 
 
+def _of_result(tree, feature_names=None, action_names=None, env_name=None):
+    """``(tree, feature names, action names, env name)``: a :class:`~gailjax.job.Result` of
+    :func:`gailjax.extract` gives its tree and, where not given, its environment's names;
+    anything else comes back as it is."""
+    from gailjax.job import unpack_result
+
+    extraction, result = unpack_result(tree)
+    if result is None:
+        return tree, feature_names, action_names, env_name
+    env = result.env
+    return (
+        extraction.tree,
+        list(env.feature_names) if feature_names is None else feature_names,
+        list(env.action_names) if action_names is None else action_names,
+        env.name if env_name is None else env_name,
+    )
+
+
 def _name_list(names, what: str) -> list[str] | None:
     """``names`` as a list of strings (None stays None): a string is one name, not a list of
     its letters, and anything else is refused (``what`` names the argument or file)."""
@@ -128,12 +146,16 @@ def _short(t32) -> str:
     return f"{float(t32):.6g}"
 
 
-def _prepared(tree, feature_names, action_names, function_name: str, language: str):
-    """What every code writer starts from: the arrays, the names and the nested tree."""
+def _prepared(tree, feature_names, action_names, env_name, function_name: str, language: str):
+    """What every code writer starts from: the arrays, the names, the nested tree and the
+    environment's name (a Result's where not given)."""
+    tree, feature_names, action_names, env_name = _of_result(
+        tree, feature_names, action_names, env_name
+    )
     arrays = _arrays(tree)
     features, actions = _names(arrays, feature_names, action_names)
     _check_identifier(function_name, language)
-    return arrays, features, actions, trees.walk(arrays)
+    return arrays, features, actions, trees.walk(arrays), env_name
 
 
 # Generated code holds names from a results folder, which may be anyone's. A name reaches a
@@ -200,9 +222,11 @@ def to_python(
     env_name: str | None = None,
     function_name: str = "policy",
 ) -> str:
-    """A dependency-free Python module defining ``function_name(obs) -> int``."""
-    arrays, features, actions, root = _prepared(
-        tree, feature_names, action_names, function_name, "python"
+    """A dependency-free Python module defining ``function_name(obs) -> int``. ``tree``: a
+    TreeArrays, a fitted DecisionTreeClassifier, or a :class:`~gailjax.job.Result` (its tree,
+    and its environment's names where not given)."""
+    arrays, features, actions, root, env_name = _prepared(
+        tree, feature_names, action_names, env_name, function_name, "python"
     )
     used = sorted(_used_features(root))
     body: list[str] = []
@@ -294,9 +318,10 @@ def to_c(
     env_name: str | None = None,
     function_name: str = "policy",
 ) -> str:
-    """A C99 source file defining ``int function_name(const float *obs)``."""
-    arrays, features, actions, root = _prepared(
-        tree, feature_names, action_names, function_name, "c"
+    """A C99 source file defining ``int function_name(const float *obs)``; ``tree`` as for
+    :func:`to_python`."""
+    arrays, features, actions, root, env_name = _prepared(
+        tree, feature_names, action_names, env_name, function_name, "c"
     )
     body: list[str] = []
 
@@ -368,6 +393,9 @@ def to_json(
 ) -> dict:
     """The tree file (:func:`gailjax.trees.to_json`, the one format) of a classifier, with its
     names (checked against the tree; defaults where not given) and environment."""
+    tree, feature_names, action_names, env_name = _of_result(
+        tree, feature_names, action_names, env_name
+    )
     features, actions = _names(_arrays(tree), feature_names, action_names)
     return trees.to_json(tree, features, actions, env_name=env_name)
 
@@ -497,10 +525,13 @@ def to_gymnasium_policy(tree_or_results_dir) -> TreePolicy:
             obs, reward, terminated, truncated, _ = env.step(policy(obs))
             ...
 
-    ``tree_or_results_dir``: a TreeArrays, a fitted DecisionTreeClassifier, an extract's output
-    folder, its tree.json, or a JSON file written by ``gailjax export --format json``.
+    ``tree_or_results_dir``: a TreeArrays, a fitted DecisionTreeClassifier, a
+    :class:`~gailjax.job.Result` of :func:`gailjax.extract` (with its environment's names), an
+    extract's output folder, its tree.json, or a JSON file written by
+    ``gailjax export --format json``.
     """
     if isinstance(tree_or_results_dir, (str, Path)):
         tree, _, feature_names, action_names = read_results_tree(tree_or_results_dir)
         return TreePolicy(_arrays(tree), feature_names, action_names)
-    return TreePolicy(_arrays(tree_or_results_dir))
+    tree, feature_names, action_names, _ = _of_result(tree_or_results_dir)
+    return TreePolicy(_arrays(tree), feature_names, action_names)

@@ -104,6 +104,15 @@ class Result:
         }
 
 
+def unpack_result(obj):
+    """``(obj.extraction, obj)`` for a :class:`Result`, else ``(obj, None)``: the one place
+    where :func:`~gailjax.refinement.refine`, the report and the exporters tell a Result of
+    :func:`extract` from the extraction or tree they take otherwise."""
+    if isinstance(obj, Result):
+        return obj.extraction, obj
+    return obj, None
+
+
 def resolve(name: str | None, config: TreeConfig | None, settings: dict):
     """``(Algorithm, config)`` from an algorithm name and/or a config, with ``settings``
     replacing fields: a config names its algorithm; a name alone takes that algorithm's

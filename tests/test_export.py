@@ -554,3 +554,18 @@ def test_names_in_a_results_json_are_lists_of_strings(tmp_path, capsys, field, v
     if field != "env":
         with pytest.raises(GailjaxError, match=f"^{field}: expected a list of names"):
             export.to_python(SMALL_TREE, **{field: value})
+
+
+def test_a_result_exports_as_its_tree_with_its_envs_names():
+    result = gj.extract("CartPole-v1", "controller", gj.BCConfig(depth=2), n_eval_episodes=5)
+    env, tree = result.env, result.extraction.tree
+    names = (list(env.feature_names), list(env.action_names))
+    assert export.to_python(result) == export.to_python(tree, *names, env_name=env.name)
+    assert export.to_c(result, function_name="act") == export.to_c(
+        tree, *names, env_name=env.name, function_name="act"
+    )
+    assert export.to_json(result) == export.to_json(tree, *names, env_name=env.name)
+    policy, plain = gj.to_gymnasium_policy(result), gj.to_gymnasium_policy(tree)
+    assert policy.feature_names == env.feature_names
+    states = np.asarray(result.evaluated.test_set.obs[0, :50])
+    assert [policy(s) for s in states] == [plain(s) for s in states]

@@ -210,3 +210,28 @@ def test_cli_extract_refine_prints_and_writes_before_and_after(tmp_path, capsys)
         == refined["rules"]
     )
     assert (out / "unrefined_tree.json").exists() and (out / "unrefined_rules.txt").exists()
+
+
+def test_a_result_refines_as_its_parts_do():
+    result = gj.extract(ENV, "zoo", gj.BCConfig(depth=1, n_expert_episodes=2), n_eval_episodes=20)
+    small = {**SMALL, "generations": 2}
+    del small["n_eval_episodes"]
+    alone = gj.refine(result, **small)
+    parts = gj.refine(
+        result.env,
+        result.extraction,
+        result.expert,
+        seed=result.seed,
+        n_eval_episodes=result.n_eval_episodes,
+        test_set=result.evaluated.test_set,
+        tolerance=result.tolerance,
+        **small,
+    )
+    assert alone.before.to_dict() == parts.before.to_dict()
+    assert alone.after.to_dict() == parts.after.to_dict()
+    # the result's own episodes and test set
+    assert alone.before.to_dict() == result.record.to_dict()
+    assert alone.selected == parts.selected
+    assert trees.rules(alone.arrays) == trees.rules(parts.arrays)
+    with pytest.raises(GailjaxError, match="extraction_or_tree"):
+        gj.refine(result, result.extraction)

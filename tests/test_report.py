@@ -314,3 +314,15 @@ def test_the_report_leads_with_the_headline_numbers(report_dir):
     assert f"{numbers['reward']['mean']:.1f} ± {numbers['reward']['std']:.1f}" in glance
     assert f"{extraction.arrays.n_leaves} leaves, depth <= 2" in glance
     assert page.read_text().count('<div class="card">') == 4
+
+
+def test_a_result_writes_the_report_its_parts_write(tmp_path):
+    result = gj.extract("CartPole-v1", "controller", gj.BCConfig(depth=2), n_eval_episodes=5)
+    ex = result.extraction
+    write_report(ex, result.env, result.expert, tmp_path / "parts", evaluated=result.evaluated)
+    write_report(result, tmp_path / "result")
+    write_report_for_tree(result, tmp_path / "for_tree")
+    for name in ("metrics.json", "rules.md", "report.md"):
+        expected = (tmp_path / "parts" / name).read_text()
+        assert (tmp_path / "result" / name).read_text() == expected
+        assert (tmp_path / "for_tree" / name).read_text() == expected

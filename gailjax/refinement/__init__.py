@@ -55,6 +55,7 @@ from gailjax.checks import MAX_EPISODES, MAX_ROUNDS, check_episodes, check_seed
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError, GailjaxSettingError, GailjaxTypeError
 from gailjax.host import JAX_ONLY, require_jax
+from gailjax.job import unpack_result
 from gailjax.policies import Policy, check_expert_for_env
 from gailjax.refinement.parameters import HeapLayout as HeapLayout
 from gailjax.refinement.parameters import heap_layout, with_parameters
@@ -303,13 +304,13 @@ class RefineConfig(Settings):
 
 
 def refine(
-    env: str | EnvSpec,
-    extraction_or_tree,
+    env,
+    extraction_or_tree=None,
     expert: Policy | None = None,
     config: RefineConfig | None = None,
     *,
-    seed: int,
-    n_eval_episodes: int = 100,
+    seed: int | None = None,
+    n_eval_episodes: int | None = None,
     test_set=None,
     n_test_episodes: int = 100,
     tolerance: float | None = None,
@@ -317,14 +318,19 @@ def refine(
 ) -> Refined:
     """Search the thresholds (and with ``leaves=True`` the leaf actions) of a tree for return.
 
+    ``refine(result, ...)`` refines a :class:`~gailjax.job.Result` of :func:`gailjax.extract`:
+    its environment, extraction and expert, and by default its seed, evaluation episodes,
+    test set and tolerance (so ``before`` repeats the result's record), as
+    ``gailjax extract --refine`` does.
+
     Args:
-      env: environment name or spec.
+      env: environment name or spec (or a Result, given alone).
       extraction_or_tree: an :class:`~gailjax.algorithms.Extraction` or a fitted scikit-learn
         tree; its structure (features, splits) is kept.
       expert: the policy the tree explains (feature scales, fidelity); default the zoo expert.
-      seed: the run's seed: its training stream gives the search episodes, its selection stream
-        the choice, its evaluation and test-set streams the before/after records. Pass the
-        seed the tree was extracted with.
+      seed: the run's seed (required unless a Result gives it): its training stream gives the
+        search episodes, its selection stream the choice, its evaluation and test-set streams
+        the before/after records. Pass the seed the tree was extracted with.
       population: trees per generation (even: antithetic pairs); the centre is evaluated too.
       generations: ES steps.
       episodes: training episodes per tree per generation.
@@ -342,13 +348,29 @@ def refine(
         for every candidate).
       min_z: a candidate replaces the original only if its mean paired improvement on the
         selection episodes exceeds ``min_z`` standard errors (0: the best mean wins).
-      n_eval_episodes: evaluation episodes for the before/after records.
+      n_eval_episodes: evaluation episodes for the before/after records (default 100).
       test_set: the fidelity test set (default: ``n_test_episodes`` expert episodes of the
         seed's test-set stream).
       tolerance: continuous actions: the fidelity tolerance, a fraction of the action range
         (default :data:`gailjax.metrics.DEFAULT_TOLERANCE`).
     """
     config = RefineConfig.build(config, **settings)
+    extraction, result = unpack_result(env)
+    if result is not None:
+        if extraction_or_tree is not None:
+            raise GailjaxTypeError(
+                "extraction_or_tree: refine(result) takes the Result's extraction; give a "
+                "Result alone, or an environment and a tree"
+            )
+        env, extraction_or_tree = result.env, extraction
+        expert = result.expert if expert is None else expert
+        seed = result.seed if seed is None else seed
+        n_eval_episodes = result.n_eval_episodes if n_eval_episodes is None else n_eval_episodes
+        test_set = result.evaluated.test_set if test_set is None else test_set
+        tolerance = result.tolerance if tolerance is None else tolerance
+    elif seed is None:
+        raise GailjaxTypeError("seed: refine() needs the seed the tree was extracted with")
+    n_eval_episodes = 100 if n_eval_episodes is None else n_eval_episodes
     env, expert, tree = _inputs(env, extraction_or_tree, expert)
     seed = check_seed(seed)
     n_eval_episodes = check_episodes(n_eval_episodes, "n_eval_episodes")

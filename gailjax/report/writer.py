@@ -19,12 +19,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from sklearn.tree import DecisionTreeClassifier
 
 from gailjax import envs as envs_lib
 from gailjax import protocol, trees
 from gailjax.errors import GailjaxError, GailjaxTypeError
 from gailjax.files import write_atomic
+from gailjax.job import unpack_result
 from gailjax.policies import Policy
 from gailjax.report import leaf_stats as leaves_lib
 from gailjax.report import plots
@@ -49,14 +49,24 @@ def show(value) -> str:
 
 
 def write_report(
-    extraction, env, expert: Policy, out_dir, *, evaluated=None, n_episodes: int = 100
+    extraction,
+    env=None,
+    expert: Policy | None = None,
+    out_dir=None,
+    *,
+    evaluated=None,
+    n_episodes: int = 100,
 ) -> Path:
     """Write the insight report of ``extraction`` (an :class:`~gailjax.algorithms.Extraction`)
     into ``out_dir``; returns the path of report.html.
 
     ``evaluated`` defaults to :func:`gailjax.protocol.evaluate_tree` with the extraction's seed
-    and ``n_episodes``.
+    and ``n_episodes``. ``write_report(result, out_dir)``: a :class:`~gailjax.job.Result` of
+    :func:`gailjax.extract` carries its environment, expert and evaluation (``n_episodes``
+    is not used).
     """
+    if unpack_result(extraction)[1] is not None:
+        return write_report_for_tree(extraction, env, expert, out_dir=out_dir, evaluated=evaluated)
     if evaluated is None:
         evaluated = protocol.evaluate_tree(
             env, expert, extraction, seed=extraction.config["seed"], n_episodes=n_episodes
@@ -73,31 +83,51 @@ def write_report(
 
 
 def write_report_for_tree(
-    tree: DecisionTreeClassifier,
-    env,
-    expert: Policy,
-    config: Mapping[str, Any],
-    out_dir,
-    evaluated: protocol.Evaluated,
+    tree,
+    env=None,
+    expert: Policy | None = None,
+    config: Mapping[str, Any] | None = None,
+    out_dir=None,
+    evaluated: protocol.Evaluated | None = None,
     *,
-    algorithm: str = "tree",
+    algorithm: str | None = None,
     unrefined: tuple | None = None,
 ) -> Path:
     """Write the insight report of a fitted scikit-learn ``tree`` explaining ``expert`` on
     ``env`` into ``out_dir`` (created if needed); returns the path of report.html.
 
     Args:
-      tree: a fitted ``DecisionTreeClassifier`` (e.g. ``Extraction.tree`` or a ``tree.pkl``).
+      tree: a fitted ``DecisionTreeClassifier`` (e.g. ``Extraction.tree`` or a ``tree.pkl``),
+        or a :class:`~gailjax.job.Result` of :func:`gailjax.extract`, which carries the tree,
+        env, expert, config, evaluation and algorithm: ``write_report_for_tree(result,
+        out_dir)``.
       env: an environment name or :class:`~gailjax.envs.EnvSpec`.
       expert: the policy the tree explains.
       config: how the tree was made (shown in the report as given).
       evaluated: the tree's evaluation by :func:`gailjax.protocol.evaluate_tree` (or one entry
         of :func:`gailjax.protocol.evaluate_trees`).
-      algorithm: the extraction algorithm's name.
+      algorithm: the extraction algorithm's name (default ``"tree"``).
       unrefined: ``tree`` is a refined tree: ``(unrefined tree, refinement record)``, the
         tree before refinement and the refinement's ``before`` / ``after`` records
         (results.json's ``refinement``); the report shows both trees' rules and numbers.
     """
+    extraction, result = unpack_result(tree)
+    if result is not None:  # write_report_for_tree(result, out_dir): out_dir in env's place
+        if out_dir is None:
+            out_dir, env = env, None
+        if env is not None or expert is not None or config is not None:
+            raise GailjaxTypeError(
+                "write_report_for_tree(result, out_dir): a Result carries its env, expert and "
+                "config; give only the folder"
+            )
+        tree, env, expert, config = extraction.tree, result.env, result.expert, extraction.config
+        evaluated = result.evaluated if evaluated is None else evaluated
+        algorithm = extraction.algorithm if algorithm is None else algorithm
+    given = {"env": env, "expert": expert, "config": config, "out_dir": out_dir}
+    missing = [name for name, value in given.items() if value is None]
+    if missing:
+        raise GailjaxTypeError(f"write_report_for_tree: {', '.join(missing)} not given")
+    algorithm = "tree" if algorithm is None else algorithm
     env = envs_lib.make(env)
     _check_inputs(tree, env, evaluated)
     if unrefined is not None:
