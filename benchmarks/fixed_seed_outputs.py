@@ -116,9 +116,11 @@ def _sweep_rows():
     from gailjax.sweep import tasks as runner
     from gailjax.sweep.config import preset
 
-    specs, settings = preset("smoke")
+    grid_runs, settings = preset("smoke")
     rows = []
-    for task in runner.plan(specs, n_eval_episodes=settings["n_eval_episodes"], **settings["gail"]):
+    for task in runner.plan(
+        grid_runs, n_eval_episodes=settings["n_eval_episodes"], **settings["gail"]
+    ):
         for row in runner.run_task(task):
             rows.append({k: v for k, v in row.items() if k not in ("seconds", "timing", "time")})
     return rows

@@ -104,12 +104,12 @@ def timed_task(task_dict: dict, lockstep: bool) -> dict:
         started = time.perf_counter()
         run_task(task)
     else:
-        singles = [dataclasses.replace(task, specs=(s,)) for s in task.specs]
+        singles = [dataclasses.replace(task, runs=(s,)) for s in task.runs]
         run_task(singles[0])  # warm-up
         started = time.perf_counter()
         for single in singles:
             run_task(single)
-    return {"seconds": time.perf_counter() - started, "runs": len(task.specs)}
+    return {"seconds": time.perf_counter() - started, "runs": len(task.runs)}
 
 
 def profile_compilation(task_dicts: list[dict]) -> list[dict]:
@@ -150,7 +150,7 @@ def profile_compilation(task_dicts: list[dict]) -> list[dict]:
     return out
 
 
-def grid_pass(specs, settings, args, store_dir: Path, engine: str = "local") -> dict:
+def grid_pass(grid_runs, settings, args, store_dir: Path, engine: str = "local") -> dict:
     """One pass of the grid into a fresh store on ``engine``, in this process (the driver of
     its workers)."""
     from gailjax import cache
@@ -163,7 +163,7 @@ def grid_pass(specs, settings, args, store_dir: Path, engine: str = "local") -> 
         raise SystemExit(f"error: {store.path} is not empty; the benchmark needs a fresh store")
     started = time.perf_counter()
     ran = run_grid(
-        specs,
+        grid_runs,
         store,
         n_eval_episodes=settings["n_eval_episodes"],
         workers=args.workers,
@@ -332,26 +332,26 @@ def measure_table(passes, ceiling, workers, profiles, comparisons) -> dict:
     return record.table("The grid, measured", ["measure", "value"], rows)
 
 
-def select_specs(args):
-    """The grid's specs and settings, narrowed by --envs / --depths / --runs / --algorithms."""
+def select_runs(args):
+    """The grid's grid_runs and settings, narrowed by --envs / --depths / --runs / --algorithms."""
     from gailjax.sweep.config import preset
     from gailjax.sweep.grid import paper_grid
 
-    specs, settings = preset(args.preset)
+    grid_runs, settings = preset(args.preset)
     if args.preset == "paper" and (args.envs or args.depths or args.runs):
         from gailjax.envs import ENV_NAMES
 
-        specs = paper_grid(
+        grid_runs = paper_grid(
             envs=tuple(args.envs.split(",")) if args.envs else ENV_NAMES,
             depths=tuple(int(d) for d in args.depths.split(",")) if args.depths else (1, 2, 3),
             runs=tuple(range(args.runs)) if args.runs else (0, 1),
         )
     if args.algorithms != "all":
         wanted = set(args.algorithms.split(","))
-        specs = [s for s in specs if s.algorithm in wanted]
+        grid_runs = [s for s in grid_runs if s.algorithm in wanted]
     if args.disc_steps:  # the same grid, its discriminators trained for fewer steps
         settings = {**settings, "gail": {**settings["gail"], "disc_steps": args.disc_steps}}
-    return specs, settings
+    return grid_runs, settings
 
 
 def _child(mode: str, payload: dict, env: dict) -> dict:
@@ -431,8 +431,8 @@ def main(argv=None) -> int:
         args.envs, args.depths, args.runs = args.envs or "MountainCar-v0", args.depths or "1", 1
     if args.child_pass is not None:
         payload = json.loads(args.child_pass)
-        specs, settings = select_specs(args)
-        grid = grid_pass(specs, settings, args, Path(payload["store"]), payload["engine"])
+        grid_runs, settings = select_runs(args)
+        grid = grid_pass(grid_runs, settings, args, Path(payload["store"]), payload["engine"])
         print(json.dumps(grid))
         return 0
     if args.child_profile is not None:
@@ -442,9 +442,9 @@ def main(argv=None) -> int:
     from gailjax.sweep.local import WORKER_XLA_FLAGS, _on_one_cpu, _worker_init
     from gailjax.sweep.tasks import plan
 
-    specs, settings = select_specs(args)
+    grid_runs, settings = select_runs(args)
     context = multiprocessing.get_context("spawn")
-    print(f"grid: {len(specs)} runs ({sum(s.algorithm == 'gail' for s in specs)} GAIL)")
+    print(f"grid: {len(grid_runs)} runs ({sum(s.algorithm == 'gail' for s in grid_runs)} GAIL)")
 
     # 1. the 32-wide matmul ceiling, every worker at once, each on its own CPU as the grid's
     pools, measuring = [], []
@@ -463,7 +463,7 @@ def main(argv=None) -> int:
     print(f"32-wide matmul ceiling: {ceiling:.1f} GFLOP/s ({args.workers} workers)", flush=True)
 
     tasks_all = plan(
-        specs,
+        grid_runs,
         n_eval_episodes=settings["n_eval_episodes"],
         group_size=args.group_size,
         **settings["gail"],
@@ -514,7 +514,7 @@ def main(argv=None) -> int:
     if args.profile:
         one_each = {}
         for t in tasks_all:
-            one_each.setdefault(t.program, dataclasses.replace(t, specs=t.specs[:1]))
+            one_each.setdefault(t.program, dataclasses.replace(t, runs=t.runs[:1]))
         env = {**os.environ, "GAILJAX_NO_CACHE": "1", "XLA_FLAGS": WORKER_XLA_FLAGS}
         env.pop("GAILJAX_CACHE_DIR", None)
         with _on_one_cpu(0):  # the child starts on one CPU, as a sweep worker

@@ -41,7 +41,7 @@ def main(argv=None) -> int:
         started = time.perf_counter()
         result = dqn.train(name, config, seed, progress=True)
         seconds = time.perf_counter() - started
-        stats = metrics.evaluate(name, result.expert, zoo.EVAL_SEED, zoo.EVAL_EPISODES)
+        stats = metrics.episode_returns(name, result.expert, zoo.EVAL_SEED, zoo.EVAL_EPISODES)
         rows.append(
             {
                 "env": name,

@@ -46,7 +46,8 @@ _WHERE = {  # each public name and the module it lives in: imported on first use
     "ActionAgreement": "gailjax.metrics",
     "ReturnStats": "gailjax.metrics",
     "action_agreement": "gailjax.metrics",
-    "evaluate": "gailjax.metrics",
+    "episode_returns": "gailjax.metrics",
+    "evaluate": "gailjax.metrics",  # the old name of episode_returns (kept for one release)
     "fidelity": "gailjax.metrics",
     "fidelity_batch": "gailjax.metrics",
     "fidelity_on_trajectories": "gailjax.metrics",

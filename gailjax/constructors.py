@@ -243,20 +243,20 @@ class _NumpyValues:
 
     fn: Callable[[np.ndarray], np.ndarray]
     obs_dim: int
-    n_actions: int  # the output's width: action values, or a box's dimensions
+    width: int  # the output's width: action values, or a box's dimensions
     name: str
 
     def host(self, obs: np.ndarray) -> np.ndarray:
         batch = np.asarray(obs, np.float32).reshape(-1, self.obs_dim)
         values = np.asarray(self.fn(batch), dtype=np.float32)
-        if values.shape != (batch.shape[0], self.n_actions):
+        if values.shape != (batch.shape[0], self.width):
             raise GailjaxError(
                 f"expert {self.name!r}: for observations of shape {batch.shape} it returned "
-                f"shape {values.shape}; expected ({batch.shape[0]}, {self.n_actions})"
+                f"shape {values.shape}; expected ({batch.shape[0]}, {self.width})"
             )
         if not np.all(np.isfinite(values)):
             raise GailjaxError(f"expert {self.name!r}: returned non-finite action values")
-        return values.reshape(*obs.shape[:-1], self.n_actions)
+        return values.reshape(*obs.shape[:-1], self.width)
 
     def from_callback(self, obs: np.ndarray) -> np.ndarray:
         """:meth:`host` as the callback calls it: an exception cannot cross the callback
@@ -266,11 +266,11 @@ class _NumpyValues:
             return self.host(obs)
         except Exception as err:  # the user's function: anything can go wrong in it
             _HOST_ERRORS[self.name] = f"{type(err).__name__}: {err}"
-            return np.full((*np.shape(obs)[:-1], self.n_actions), np.nan, np.float32)
+            return np.full((*np.shape(obs)[:-1], self.width), np.nan, np.float32)
 
     def __call__(self, params, obs):
         del params
-        out = jax.ShapeDtypeStruct((self.n_actions,), jnp.float32)
+        out = jax.ShapeDtypeStruct((self.width,), jnp.float32)
         return jax.pure_callback(self.from_callback, out, obs, vmap_method="expand_dims")
 
 

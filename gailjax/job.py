@@ -32,7 +32,7 @@ from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError, GailjaxFileNotFoundError
 from gailjax.files import prepare_output_folder, read_json, write_atomic
 from gailjax.policies import Policy
-from gailjax.protocol import Evaluated, Evaluation
+from gailjax.protocol import Evaluation, EvaluationWithEpisodes
 from gailjax.provenance import versions
 
 RESULTS_FIELDS = ("env", "algorithm", "expert", "config", "evaluation")
@@ -45,10 +45,11 @@ class Result:
 
     env: EnvSpec
     expert: Policy
-    expert_spec: str | None  # "zoo", "controller", a file, "sb3:FILE"; None for a Policy
+    # where the expert came from: "zoo", "controller", a file, "sb3:FILE"; None for a Policy
+    expert_source: str | None
     vecnormalize: str | None  # an SB3 expert's VecNormalize statistics file, if any
     extraction: Extraction
-    evaluated: Evaluated
+    evaluated: EvaluationWithEpisodes
     seed: int
     n_eval_episodes: int
     seconds: float
@@ -57,6 +58,11 @@ class Result:
     # {"path": absolute, "sha256": ...}, so a report finds them from any folder and refuses
     # an expert that changed since
     expert_files: dict | None = None
+
+    @property
+    def expert_spec(self) -> str | None:
+        """The old name of :attr:`expert_source` (kept for one release)."""
+        return self.expert_source
 
     @property
     def algorithm(self) -> str:
@@ -77,7 +83,7 @@ class Result:
             "env": self.env.name,
             "algorithm": ex.algorithm,
             "expert": {
-                "spec": self.expert_spec,
+                "spec": self.expert_source,  # the results.json key stays "spec"
                 "name": self.expert.name,
                 "vecnormalize": self.vecnormalize,
                 **({} if not self.expert_files else {"files": self.expert_files}),
@@ -118,14 +124,14 @@ def resolve(name: str | None, config: TreeConfig | None, settings: dict):
     replacing fields: a config names its algorithm; a name alone takes that algorithm's
     defaults (``"bc"`` when neither is given)."""
     if config is None:
-        found = algorithm(name or "bc")
+        algo = algorithm(name or "bc")
     else:
-        found = algorithm_of(config)
-        if name is not None and name != found.name:
+        algo = algorithm_of(config)
+        if name is not None and name != algo.name:
             raise GailjaxError(
                 f"algorithm: {name!r} does not match the config, a {type(config).__name__}"
             )
-    return found, found.config.build(config, **settings)
+    return algo, algo.config.build(config, **settings)
 
 
 def extract(
@@ -142,9 +148,10 @@ def extract(
 ) -> Result:
     """Extract a tree from ``expert`` on ``env`` and evaluate it by :mod:`gailjax.protocol`.
 
-    ``expert`` is a :class:`~gailjax.policies.Policy` or a spec: ``"zoo"`` (the shipped DQN),
-    ``"controller"``, a ``.msgpack`` file from ``gailjax train-expert``, or ``"sb3:FILE.zip"``
-    (a Stable-Baselines3 model, with its ``vecnormalize`` statistics if it has them).
+    ``expert`` is a :class:`~gailjax.policies.Policy` or an expert source: ``"zoo"`` (the
+    shipped DQN), ``"controller"``, a ``.msgpack`` file from ``gailjax train-expert``, or
+    ``"sb3:FILE.zip"`` (a Stable-Baselines3 model, with its ``vecnormalize`` statistics if it
+    has them).
     ``config`` is an algorithm's config (:class:`~gailjax.algorithms.BCConfig`,
     ``GAILConfig``, ...), or give ``algorithm="gail"`` and its ``settings`` as keywords.
     The evaluation uses ``seed``'s evaluation and test-set streams over ``n_eval_episodes``
@@ -155,24 +162,24 @@ def extract(
     from gailjax.checks import check_episodes
     from gailjax.experts.zoo import resolve_expert
 
-    found, config = resolve(algorithm, config, settings)
+    algo, config = resolve(algorithm, config, settings)
     n_eval_episodes = check_episodes(n_eval_episodes, "n_eval_episodes")
     env = envs_lib.make(env)
     tolerance = env.action_space.fidelity_tolerance(tolerance, env.name)
-    spec = expert if isinstance(expert, str) else None
-    if spec is not None:
-        expert = resolve_expert(spec, env, vecnormalize=vecnormalize)
+    source = expert if isinstance(expert, str) else None
+    if source is not None:
+        expert = resolve_expert(source, env, vecnormalize=vecnormalize)
     elif vecnormalize is not None:
         raise GailjaxError("vecnormalize: only an expert given as 'sb3:FILE.zip' takes it")
     started = time.perf_counter()
-    extraction = run_algorithm(found, env, expert, config, seed)
+    extraction = run_algorithm(algo, env, expert, config, seed)
     evaluated = protocol.evaluate_tree(
         env, expert, extraction, seed=seed, n_episodes=n_eval_episodes, tolerance=tolerance
     )
     return Result(
         env=env,
         expert=expert,
-        expert_spec=spec,
+        expert_source=source,
         vecnormalize=None if vecnormalize is None else str(vecnormalize),
         extraction=extraction,
         evaluated=evaluated,
@@ -180,7 +187,7 @@ def extract(
         n_eval_episodes=n_eval_episodes,
         seconds=time.perf_counter() - started,
         tolerance=tolerance,
-        expert_files=_expert_files(spec, vecnormalize),
+        expert_files=_expert_files(source, vecnormalize),
     )
 
 
@@ -188,17 +195,17 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def _spec_path(spec: str) -> Path | None:
-    """The file an expert spec names, if it names one."""
+def _source_path(source: str) -> Path | None:
+    """The file an expert source names, if it names one."""
     from gailjax.experts.zoo import SB3_PREFIX
 
-    if spec.startswith(SB3_PREFIX):
-        return Path(spec[len(SB3_PREFIX) :])
-    return Path(spec) if spec.endswith(".msgpack") else None
+    if source.startswith(SB3_PREFIX):
+        return Path(source[len(SB3_PREFIX) :])
+    return Path(source) if source.endswith(".msgpack") else None
 
 
-def _expert_files(spec: str | None, vecnormalize) -> dict | None:
-    named = {"expert": None if spec is None else _spec_path(spec)}
+def _expert_files(source: str | None, vecnormalize) -> dict | None:
+    named = {"expert": None if source is None else _source_path(source)}
     if vecnormalize is not None:
         named["vecnormalize"] = Path(vecnormalize)
     files = {
@@ -217,14 +224,14 @@ def expert_of(results: dict, env):
     from gailjax.experts.zoo import SB3_PREFIX, resolve_expert
 
     recorded = results["expert"]
-    spec, vecnormalize = recorded["spec"], recorded.get("vecnormalize")
-    if spec is None:
+    source, vecnormalize = recorded["spec"], recorded.get("vecnormalize")
+    if source is None:
         raise GailjaxError(
             "RESULTS_DIR: this run's expert was a Python object, not a spec gailjax can load "
             "again ('zoo', 'controller', a .msgpack file or sb3:FILE.zip)"
         )
     files = recorded.get("files") or {}
-    given = {"expert": _spec_path(spec), "vecnormalize": vecnormalize and Path(vecnormalize)}
+    given = {"expert": _source_path(source), "vecnormalize": vecnormalize and Path(vecnormalize)}
     found = {}
     for role, path in given.items():
         if path is None:
@@ -241,17 +248,17 @@ def expert_of(results: dict, env):
             )
         found[role] = path
     if "expert" in found:
-        spec = (SB3_PREFIX if spec.startswith(SB3_PREFIX) else "") + str(found["expert"])
-    return resolve_expert(spec, env, vecnormalize=found.get("vecnormalize"))
+        source = (SB3_PREFIX if source.startswith(SB3_PREFIX) else "") + str(found["expert"])
+    return resolve_expert(source, env, vecnormalize=found.get("vecnormalize"))
 
 
-def run_algorithm(found: Algorithm, env: EnvSpec, expert: Policy, config, seed: int):
+def run_algorithm(algo: Algorithm, env: EnvSpec, expert: Policy, config, seed: int):
     """The extraction alone (no evaluation): the algorithm's own function with its config."""
-    return found.run(env, expert, config, seed=seed)
+    return algo.run(env, expert, config, seed=seed)
 
 
-def default_folder(env: str, found: Algorithm | str, depth: int, seed: int) -> Path:
-    name = found if isinstance(found, str) else found.name
+def default_folder(env: str, algo: Algorithm | str, depth: int, seed: int) -> Path:
+    name = algo if isinstance(algo, str) else algo.name
     return Path("runs") / f"{env}-{name}-depth{depth}-seed{seed}"
 
 

@@ -79,9 +79,13 @@ def return_stats(returns) -> ReturnStats:
     )
 
 
-def evaluate(env: str | EnvSpec, policy: Policy, key, n_episodes: int = 100) -> ReturnStats:
-    """Mean, std, min and max episode return of ``policy`` over ``n_episodes`` episodes."""
+def episode_returns(env: str | EnvSpec, policy: Policy, key, n_episodes: int = 100) -> ReturnStats:
+    """Mean, std, min and max episode return of ``policy`` over ``n_episodes`` episodes of
+    ``key`` (any policy; :func:`gailjax.protocol.evaluate_tree` is the whole protocol)."""
     return return_stats(rollout(env, policy, key, n_episodes).returns)
+
+
+evaluate = episode_returns  # the old name of episode_returns (kept for one release)
 
 
 # --- fidelity -------------------------------------------------------------------------------------

@@ -226,7 +226,7 @@ def check_expert_for_env(expert: Policy, env) -> None:
 
 # --- Built-in closed-form controllers -------------------------------------------------------------
 # Simple, well-understood experts, so that every part of gailjax can be used and tested before
-# any network is trained. Returns measured by `gailjax.metrics.evaluate` (see tests).
+# any network is trained. Returns measured by `gailjax.metrics.episode_returns` (see tests).
 
 
 def cartpole_controller(obs: jax.Array) -> jax.Array:

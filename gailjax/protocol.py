@@ -184,7 +184,7 @@ class Evaluation:
         }
 
 
-class Evaluated(NamedTuple):
+class EvaluationWithEpisodes(NamedTuple):
     """An :class:`Evaluation` with the episodes it was measured on (for plots and leaf
     statistics: the report draws these instead of rolling out again)."""
 
@@ -192,6 +192,9 @@ class Evaluated(NamedTuple):
     test_set: Trajectories  # expert episodes (the fidelity test set)
     expert_episodes: Trajectories  # expert, from the evaluation start states
     tree_episodes: Trajectories  # the tree, from the same start states
+
+
+Evaluated = EvaluationWithEpisodes  # the old name (kept for one release)
 
 
 # --- evaluating -----------------------------------------------------------------------------------
@@ -280,8 +283,9 @@ def evaluate_trees(
     pairing: str = "state",
     pad_depth: int | None = None,
     tolerance: float = metrics.DEFAULT_TOLERANCE,
-) -> list[Evaluated]:
-    """Evaluate several trees by the protocol in one batched call; one :class:`Evaluated` each.
+) -> list[EvaluationWithEpisodes]:
+    """Evaluate several trees by the protocol in one batched call; one
+    :class:`EvaluationWithEpisodes` each.
 
     Args:
       env: environment name or spec.
@@ -338,7 +342,7 @@ def evaluate_trees(
             fidelity_tolerance=env.action_space.recorded_tolerance(tolerance),
             **{name: float(values[m]) for name, values in extras.items()},
         )
-        out.append(Evaluated(record, test_set, expert_episodes, tree_episodes))
+        out.append(EvaluationWithEpisodes(record, test_set, expert_episodes, tree_episodes))
     return out
 
 
@@ -397,7 +401,7 @@ def evaluate_tree(
     pairing: str | None = None,
     replicate: int = 0,
     tolerance: float | None = None,
-) -> Evaluated:
+) -> EvaluationWithEpisodes:
     """Evaluate one tree (or :class:`~gailjax.algorithms.Extraction`) by the protocol.
 
     ``seed`` names the run: its evaluation stream gives the ``n_episodes`` evaluation episodes

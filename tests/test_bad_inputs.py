@@ -772,7 +772,7 @@ def test_api_readers_refuse_a_tree_whose_classes_are_not_the_envs_actions(monkey
             gj.evaluate_tree("CartPole-v1", expert, fitted, n_episodes=2)
         with pytest.raises(GailjaxError, match="classes .* not all actions of CartPole-v1"):
             gj.refine("CartPole-v1", fitted, expert, seed=0)
-        evaluated = protocol.Evaluated(None, None, None, None)
+        evaluated = protocol.EvaluationWithEpisodes(None, None, None, None)
         with pytest.raises(GailjaxError, match="classes .* not all actions of CartPole-v1"):
             write_report_for_tree(fitted, "CartPole-v1", expert, {}, tmp_path, evaluated)
     # a regression tree's values: one per action dimension, finite

@@ -15,8 +15,8 @@ def pole_velocity(obs):
 def test_bc_of_an_axis_aligned_controller_reaches_its_return():
     expert = policies.from_function(pole_velocity, name="pole velocity")
     extraction = algorithms.behavioural_cloning("CartPole-v1", expert, depth=2, n_expert_episodes=3)
-    tree_stats = metrics.evaluate("CartPole-v1", extraction.policy, 11, 200)
-    expert_stats = metrics.evaluate("CartPole-v1", expert, 11, 200)
+    tree_stats = metrics.episode_returns("CartPole-v1", extraction.policy, 11, 200)
+    expert_stats = metrics.episode_returns("CartPole-v1", expert, 11, 200)
     se = np.sqrt((tree_stats.std**2 + expert_stats.std**2) / 200)
     assert abs(tree_stats.mean - expert_stats.mean) <= 4 * se
     assert extraction.arrays.n_leaves == 2  # it found the one split

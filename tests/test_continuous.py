@@ -399,7 +399,7 @@ def test_zoo_td3_experts_meet_their_targets(name):
 @pytest.mark.parametrize("name", envs.CONTINUOUS_ENV_NAMES)
 def test_zoo_td3_experts_repeat_their_recorded_return(name):
     meta = zoo.read_metadata(zoo.zoo_path(name))
-    again = metrics.evaluate(name, gj.zoo_expert(name), zoo.EVAL_SEED, 100)  # the same episodes
+    again = metrics.episode_returns(name, gj.zoo_expert(name), zoo.EVAL_SEED, 100)  # the same episodes
     assert again.mean == pytest.approx(meta["evaluation"]["mean"], rel=1e-5)
 
 

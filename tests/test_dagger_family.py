@@ -67,8 +67,8 @@ def test_beats_its_starting_tree_and_is_deterministic(name):
     assert [c.reward.mean for c in a.candidates] == [c.reward.mean for c in b.candidates]
     assert a.algorithm == name and len(a.candidates) == 4
     # on the same fresh episodes, the selected tree beats the first iteration's
-    first = metrics.evaluate("CartPole-v1", trees.as_policy(a.candidates[0].arrays), 77, 100)
-    chosen = metrics.evaluate("CartPole-v1", a.policy, 77, 100)
+    first = metrics.episode_returns("CartPole-v1", trees.as_policy(a.candidates[0].arrays), 77, 100)
+    chosen = metrics.episode_returns("CartPole-v1", a.policy, 77, 100)
     assert chosen.mean > first.mean + 50
 
 

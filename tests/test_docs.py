@@ -3,6 +3,7 @@ every public name has an API entry, and the version a user cites is the package'
 
 import re
 import tomllib
+import types
 from pathlib import Path
 
 import gailjax
@@ -32,3 +33,13 @@ def test_citation_version_is_the_package_version_and_the_changelog_has_it():
     assert "Using Decision Trees produced by Generative Adversarial Imitation" in citation
     sections = re.findall(r"^## \[?([^\]\s]+)", (ROOT / "CHANGELOG.md").read_text(), flags=re.M)
     assert cited in sections or "Unreleased" in sections
+
+
+def test_the_old_names_still_work_for_one_release():
+    from gailjax import job, protocol, sweep
+
+    assert gailjax.evaluate is gailjax.episode_returns
+    assert sweep.RunSpec is sweep.GridRun
+    assert protocol.Evaluated is protocol.EvaluationWithEpisodes
+    result = types.SimpleNamespace(expert_source="zoo")  # the property reads only this field
+    assert job.Result.expert_spec.fget(result) == "zoo"

@@ -150,7 +150,7 @@ def test_episode_returns_agree_statistically(name, n_ref):
             done = terminated or truncated
         ref_returns.append(total)
     ref_returns = np.array(ref_returns)
-    ours = metrics.evaluate(name, policies.controller(name), 0, 400).returns
+    ours = metrics.episode_returns(name, policies.controller(name), 0, 400).returns
     se = np.sqrt(ours.var() / ours.size + ref_returns.var() / ref_returns.size)
     assert abs(ours.mean() - ref_returns.mean()) <= 4 * se + 1e-9, (ours.mean(), ref_returns.mean())
     # the step limits agree too

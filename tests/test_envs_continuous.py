@@ -118,7 +118,7 @@ def test_episode_returns_agree_statistically(name, n_ref):
             done = terminated or truncated
         ref_returns.append(total)
     ref_returns = np.array(ref_returns)
-    ours = metrics.evaluate(name, policies.controller(name), 0, 200).returns
+    ours = metrics.episode_returns(name, policies.controller(name), 0, 200).returns
     se = np.sqrt(ours.var() / ours.size + ref_returns.var() / ref_returns.size)
     assert abs(ours.mean() - ref_returns.mean()) <= 4 * se + 0.05, (ours.mean(), ref_returns.mean())
 

@@ -41,7 +41,7 @@ def test_jax_function_expert():
         )
         == 1.0
     )
-    assert metrics.evaluate("CartPole-v1", expert, 0, 10).mean == 500.0
+    assert metrics.episode_returns("CartPole-v1", expert, 0, 10).mean == 500.0
 
 
 def test_flax_expert_and_probabilities():
@@ -196,7 +196,7 @@ def test_zoo_expert_reaches_its_recorded_return(name):
     assert meta["env"] == name and recorded["n_episodes"] == 100
     assert recorded["mean"] >= TARGETS[name]
     expert = zoo.zoo_expert(name)
-    again = metrics.evaluate(name, expert, recorded["seed"] + 1, 100)  # fresh episodes
+    again = metrics.episode_returns(name, expert, recorded["seed"] + 1, 100)  # fresh episodes
     noise = 4 * np.sqrt(2) * max(recorded["std"], again.std) / np.sqrt(100)
     assert abs(again.mean - recorded["mean"]) <= noise + 1e-9, (again.mean, recorded["mean"])
     assert expert.kind == "q_values" and expert.n_actions == envs.make(name).n_actions
@@ -224,7 +224,7 @@ def test_save_and_load_round_trip(tmp_path):
     )
     assert (
         meta["evaluation"]["mean"]
-        == metrics.evaluate("CartPole-v1", loaded, zoo.EVAL_SEED, 100).mean
+        == metrics.episode_returns("CartPole-v1", loaded, zoo.EVAL_SEED, 100).mean
     )
 
 

@@ -85,7 +85,7 @@ def test_early_stop_exactly_when_a_tree_matches_the_expert():
 def test_access_to_expert_adds_exactly_the_visited_states_labelled_by_the_expert(cartpole_expert):
     env = envs.make("CartPole-v1")
     config = GAILConfig(**SMALL, access_to_expert=True, n_extra_episodes=2)
-    spec = gail_module.GroupSpec.of([config], 3000)
+    statics = gail_module.GroupStatics.of([config], 3000)
     start = rollout.rollout(env, cartpole_expert, 0, 1)
     data = rollout.append_pairs(rollout.empty_buffer(3000, 4), start.obs, start.actions, start.mask)
     weak = trees.compile_tree(
@@ -98,7 +98,7 @@ def test_access_to_expert_adds_exactly_the_visited_states_labelled_by_the_expert
     key = jax.random.key(5)
     one = gail_module.stack_members  # a group of one member
     grown, unlabelled = gail_module.aggregate_group(
-        env, cartpole_expert, one([weak]), one([data]), key[None], jnp.array([True]), spec
+        env, cartpole_expert, one([weak]), one([data]), key[None], jnp.array([True]), statics
     )
     grown = jax.tree.map(lambda x: x[0], grown)
     assert int(unlabelled) == 0
@@ -139,7 +139,7 @@ def test_sample_with_cost_pool_is_a_weighted_resample(cartpole_expert):
     )
     config = GAILConfig(**SMALL, sample_with_cost=True)
     one = gail_module.stack_members  # a group of one member
-    _, pool_states, _, keep, _ = gail_module.select_group(
+    _, pool_states, _, keep, _ = gail_module.train_and_accept_group(
         env,
         cartpole_expert,
         one([tree]),
@@ -149,7 +149,7 @@ def test_sample_with_cost_pool_is_a_weighted_resample(cartpole_expert):
         jax.random.key(2)[None],
         gail_module.Flags.of([config]),
         jnp.array([True]),
-        gail_module.GroupSpec.of([GAILConfig(**SMALL, **ALL_ON)], 2000),
+        gail_module.GroupStatics.of([GAILConfig(**SMALL, **ALL_ON)], 2000),
     )
     pool_states, keep = np.asarray(pool_states)[0, :1000], np.asarray(keep)[0]  # the 2N draws
     unique = np.unique(pool_states, axis=0)
@@ -163,19 +163,22 @@ def test_sample_with_cost_pool_is_a_weighted_resample(cartpole_expert):
 def test_discriminate_with_cost_adds_the_cost_for_expert_and_generator_states(cartpole_expert):
     states = jnp.asarray(np.random.default_rng(0).normal(size=(50, 4)) * 0.1, jnp.float32)
     actions = jnp.arange(50, dtype=jnp.int32) % 2
-    spec = gail_module.GroupSpec.of([GAILConfig(discriminate_with_cost=True, cost="viper")], 500)
-    x = gail_module.discriminator_inputs(cartpole_expert, states, actions, True, spec)
+    statics = gail_module.GroupStatics.of(
+        [GAILConfig(discriminate_with_cost=True, cost="viper")], 500
+    )
+    x = gail_module.discriminator_inputs(cartpole_expert, states, actions, True, statics)
     assert x.shape == (50, 6)
     np.testing.assert_array_equal(x[:, :4], states)
     np.testing.assert_array_equal(x[:, 4], actions)
     np.testing.assert_allclose(x[:, 5], costs.action_costs(cartpole_expert, states, "viper"))
     # without the option (in a group where others use it), the cost column is exactly zero
-    off = gail_module.discriminator_inputs(cartpole_expert, states, actions, False, spec)
+    off = gail_module.discriminator_inputs(cartpole_expert, states, actions, False, statics)
     np.testing.assert_array_equal(off[:, :5], x[:, :5])
     assert not np.asarray(off[:, 5]).any()
-    spec_no_cost = gail_module.GroupSpec.of([GAILConfig()], 500)
+    statics_no_cost = gail_module.GroupStatics.of([GAILConfig()], 500)
     np.testing.assert_array_equal(
-        gail_module.discriminator_inputs(cartpole_expert, states, actions, False, spec_no_cost), off
+        gail_module.discriminator_inputs(cartpole_expert, states, actions, False, statics_no_cost),
+        off,
     )
     # the same function builds both sides in generate, so generator rows carry c(s) as well
     q = jax.vmap(cartpole_expert.values)(states)
@@ -280,17 +283,17 @@ def _one_member(env, expert, config, capacity):
         rollout.empty_buffer(capacity, env.obs_dim), traj.obs, traj.actions, traj.mask
     )
     flags = jax.tree.map(lambda x: x[0], gail_module.Flags.of([config]))
-    return data, flags, gail_module.GroupSpec.of([config], capacity)
+    return data, flags, gail_module.GroupStatics.of([config], capacity)
 
 
 def test_acceptance_follows_the_discriminator(cartpole_expert):
     env = envs.make("CartPole-v1")
     config = GAILConfig(**SMALL)
-    data, flags, spec = _one_member(env, cartpole_expert, config, 1000)
+    data, flags, statics = _one_member(env, cartpole_expert, config, 1000)
     tree = trees.compile_tree(
         trees.fit(np.asarray(data.states[:500]), np.asarray(data.actions[:500]), max_depth=2), 2
     )
-    gen = gail_module.generate(env, cartpole_expert, tree, data, jax.random.key(1), flags, spec)
+    gen = gail_module.generate(env, cartpole_expert, tree, data, jax.random.key(1), flags, statics)
     params = discriminator.init(jax.random.key(0), gail_module.disc_input_dim(4)).params
     n = int(data.count)
 
@@ -302,14 +305,14 @@ def test_acceptance_follows_the_discriminator(cartpole_expert):
             "bias": jnp.full_like(last["bias"], bias),
         }
         _, _, keep, info = gail_module.accept(
-            forced, data, gen, jax.random.key(2), flags.sample_with_cost, spec
+            forced, data, gen, jax.random.key(2), flags.sample_with_cost, statics
         )
         return int(keep.sum()), float(info["mean_p_expert"])
 
     # the info's training accuracy is D's on the rows the discriminator trains on (past the
-    # held-out 20%): select_group takes it from here instead of computing D again
+    # held-out 20%): train_and_accept_group takes it from here instead of computing D again
     _, _, _, info = gail_module.accept(
-        params, data, gen, jax.random.key(2), flags.sample_with_cost, spec
+        params, data, gen, jax.random.key(2), flags.sample_with_cost, statics
     )
     p_e, p_g = (np.asarray(discriminator.prob_expert(params, x)) for x in (gen.expert_x, gen.gen_x))
     rows = np.asarray(gen.train_rows)
@@ -325,11 +328,11 @@ def test_acceptance_follows_the_discriminator(cartpole_expert):
 def test_own_generator_trajectories_come_from_the_trees_own_rollouts(cartpole_expert):
     env = envs.make("CartPole-v1")
     config = GAILConfig(**SMALL, own_generator_trajectories=True)
-    data, flags, spec = _one_member(env, cartpole_expert, config, 1000)
+    data, flags, statics = _one_member(env, cartpole_expert, config, 1000)
     X = np.zeros((2, 4), np.float32)
     push_left = trees.compile_tree(trees.fit(X, [0, 0], max_depth=2), 2)  # always action 0
     states, actions = gail_module.generator_pairs(
-        env, push_left, data, jax.random.key(3), flags.own_generator_trajectories, spec
+        env, push_left, data, jax.random.key(3), flags.own_generator_trajectories, statics
     )
     n = int(data.count)
     states, actions = np.asarray(states)[:n], np.asarray(actions)[:n]
@@ -344,7 +347,7 @@ def test_own_generator_trajectories_come_from_the_trees_own_rollouts(cartpole_ex
     # without the option: (s, T(s)) on the expert's own states
     off = jax.tree.map(lambda x: x, flags)._replace(own_generator_trajectories=jnp.asarray(False))
     states_off, actions_off = gail_module.generator_pairs(
-        env, push_left, data, jax.random.key(3), off.own_generator_trajectories, spec
+        env, push_left, data, jax.random.key(3), off.own_generator_trajectories, statics
     )
     np.testing.assert_array_equal(np.asarray(states_off)[:n], expert_states)
     assert not np.asarray(actions_off).any()

@@ -59,7 +59,7 @@ def test_fidelity_on_trajectories_expert_and_own_states():
 
 def test_evaluate_summarises_the_rollout():
     expert = policies.controller("MountainCar-v0")
-    stats = metrics.evaluate("MountainCar-v0", expert, 3, 50)
+    stats = metrics.episode_returns("MountainCar-v0", expert, 3, 50)
     returns = np.asarray(rollout.rollout("MountainCar-v0", expert, 3, 50).returns)
     assert stats.n_episodes == 50
     assert stats.mean == pytest.approx(returns.mean()) and stats.std == pytest.approx(returns.std())

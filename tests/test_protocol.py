@@ -11,7 +11,7 @@ import pytest
 import gailjax as gj
 from gailjax import cli, host, job, metrics, protocol, rollout, trees
 from gailjax.algorithms import GAILConfig, behavioural_cloning, dagger, gail, viper
-from gailjax.sweep import RunSpec
+from gailjax.sweep import GridRun
 from gailjax.sweep.tasks import GroupTask, plan, run_task
 
 TINY_GAIL = ["--epochs", "2", "--disc-steps", "5", "--selection-episodes", "3"]
@@ -189,21 +189,21 @@ def test_sweep_task_through_json_pairs_bc_with_gail_and_measures_no_training_epi
 
     # GAIL's shapes are the CLI test's above (depth 2, all options, TINY_GAIL, 20 evaluation
     # episodes): its compiled programs serve this test too
-    specs = [
-        RunSpec("gail", "MountainCar-v0", 2, 1, (True, True, True, True)),
-        *[RunSpec("bc", "MountainCar-v0", 1, 1, replicate=r) for r in range(3)],
+    grid_runs = [
+        GridRun("gail", "MountainCar-v0", 2, 1, (True, True, True, True)),
+        *[GridRun("bc", "MountainCar-v0", 1, 1, replicate=r) for r in range(3)],
     ]
     spy = StartSpy(monkeypatch, runner, "extract_task")
     rows = []
-    for task in plan(specs, n_eval_episodes=20, epochs=2, disc_steps=5, selection_episodes=3):
+    for task in plan(grid_runs, n_eval_episodes=20, epochs=2, disc_steps=5, selection_episodes=3):
         wire = json.loads(json.dumps(task.to_dict()))  # what a distributed engine would carry
         assert GroupTask.from_dict(wire) == task
         spy.phase = "training"
         runner._TEST_SETS.clear()  # made once per process: make it again under the spy
         task_rows = run_task(wire)
         spy.check_disjoint()
-        assert [r["key"] for r in task_rows] == [s.key for s in task.specs]
-        assert all(r["group"]["size"] == len(task.specs) for r in task_rows)
+        assert [r["key"] for r in task_rows] == [s.key for s in task.runs]
+        assert all(r["group"]["size"] == len(task.runs) for r in task_rows)
         rows += task_rows
     (g,), bcs = spy.returned[0], spy.returned[1]
     # the paper's BC baselines train on the very episode GAIL's run starts from

@@ -176,7 +176,7 @@ def test_the_paper_preset_keeps_the_papers_pruning(monkeypatch):
     from gailjax.sweep import tasks
     from gailjax.sweep.config import PRESETS, preset
 
-    specs, settings = preset("paper")
+    grid_runs, settings = preset("paper")
     assert settings["gail"]["ccp_alpha"] == 0.013 == gj.trees.PAPER_CCP_ALPHA
     assert "0.013" in PRESETS["paper"]
     # and the grid's pruning reaches every algorithm of the sweep, not GAIL's alone
@@ -189,7 +189,7 @@ def test_the_paper_preset_keeps_the_papers_pruning(monkeypatch):
     monkeypatch.setattr(
         tasks, "algorithm", lambda name: SimpleNamespace(config=real(name).config, run=record)
     )
-    for task in tasks.plan([s for s in specs if s.algorithm != "gail"], **settings["gail"]):
+    for task in tasks.plan([s for s in grid_runs if s.algorithm != "gail"], **settings["gail"]):
         tasks.extract_task(task, None)
-    assert len(seen) == len([s for s in specs if s.algorithm != "gail"])
+    assert len(seen) == len([s for s in grid_runs if s.algorithm != "gail"])
     assert set(seen) == {0.013}

@@ -34,9 +34,9 @@ TASK_TITLE = b"ray::gailjax_task"  # the process title Ray gives a worker runnin
 def _tiny_grid(gail: bool = False):
     """MountainCar-v0, depth 1, run 0: three BC trees (one task each with group_size=1); with
     ``gail``, two GAIL runs with access to the expert too (one lockstep group of 2)."""
-    specs = paper_grid(envs=("MountainCar-v0",), depths=(1,), runs=(0,), bc_replicates=3)
-    access = [s for s in specs if s.algorithm == "gail" and s.options[1]][:2] if gail else []
-    return access + [s for s in specs if s.algorithm == "bc"]
+    grid_runs = paper_grid(envs=("MountainCar-v0",), depths=(1,), runs=(0,), bc_replicates=3)
+    access = [s for s in grid_runs if s.algorithm == "gail" and s.options[1]][:2] if gail else []
+    return access + [s for s in grid_runs if s.algorithm == "bc"]
 
 
 SWEEP = dict(n_eval_episodes=5, progress=False, **FAST)
@@ -90,7 +90,7 @@ def test_a_task_that_raises_is_logged_and_the_others_finish(tmp_path, monkeypatc
     extract = runner_module.extract_task
 
     def broken(task, expert):
-        if task.specs[0].replicate == 1:
+        if task.runs[0].replicate == 1:
             raise RuntimeError("a broken group")
         return extract(task, expert)
 
@@ -117,13 +117,13 @@ def test_a_task_that_raises_is_logged_and_the_others_finish(tmp_path, monkeypatc
     assert len(store.errors()) == 1  # the log keeps the history
 
 
-def _kill_a_worker_mid_sweep(specs, store, group_size: int) -> tuple[list[int], int]:
-    """Sweep ``specs`` on the module's Ray in a thread and SIGKILL the first worker seen
+def _kill_a_worker_mid_sweep(grid_runs, store, group_size: int) -> tuple[list[int], int]:
+    """Sweep ``grid_runs`` on the module's Ray in a thread and SIGKILL the first worker seen
     running a task: (the pids killed, the rows the sweep says it wrote)."""
     killed, result = [], {}
     sweep = threading.Thread(
         target=lambda: result.update(
-            ran=run_grid(specs, store, engine="ray", group_size=group_size, **SWEEP)
+            ran=run_grid(grid_runs, store, engine="ray", group_size=group_size, **SWEEP)
         )
     )
     sweep.start()
@@ -138,16 +138,16 @@ def _kill_a_worker_mid_sweep(specs, store, group_size: int) -> tuple[list[int], 
     return killed, result.get("ran")
 
 
-def _check_ray_rows(specs, tmp_path, group_size: int) -> None:
+def _check_ray_rows(grid_runs, tmp_path, group_size: int) -> None:
     local = Store(tmp_path / "local")
-    assert run_grid(specs, local, workers=1, group_size=group_size, **SWEEP) == len(specs)
+    assert run_grid(grid_runs, local, workers=1, group_size=group_size, **SWEEP) == len(grid_runs)
     store = Store(tmp_path / "ray")
-    killed, ran = _kill_a_worker_mid_sweep(specs, store, group_size)
+    killed, ran = _kill_a_worker_mid_sweep(grid_runs, store, group_size)
     assert killed, "no Ray worker was seen running a task"
-    assert ran == len(specs)
+    assert ran == len(grid_runs)
     lines = store.path.read_bytes().split(b"\n")
     keys = [json.loads(line)["key"] for line in lines[:-1]]
-    assert sorted(keys) == sorted(s.key for s in specs)  # every run exactly once
+    assert sorted(keys) == sorted(s.key for s in grid_runs)  # every run exactly once
     assert not store.errors() and not store.failed()
     by_key = {r["key"]: r for r in local.rows()}
     for row in store.rows():  # the retried task too
@@ -226,10 +226,10 @@ cache.enable()
 cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 1, "include_dashboard": False})
 cluster.add_node(num_cpus=1)
 cluster.wait_for_nodes()
-specs = paper_grid(envs=("MountainCar-v0",), depths=(1,), runs=(0,), bc_replicates=4)
-specs = [s for s in specs if s.algorithm == "bc"]
+grid_runs = paper_grid(envs=("MountainCar-v0",), depths=(1,), runs=(0,), bc_replicates=4)
+grid_runs = [s for s in grid_runs if s.algorithm == "bc"]
 try:
-    ran = run_grid(specs, Store(sys.argv[1]), engine="ray", address=cluster.address,
+    ran = run_grid(grid_runs, Store(sys.argv[1]), engine="ray", address=cluster.address,
                    n_eval_episodes=5, group_size=1, progress=False)
     import ray
     ray.init(address=cluster.address)

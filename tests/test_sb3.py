@@ -159,7 +159,7 @@ def test_an_sb3_sac_rolls_out_and_its_critic_weighs_states():
     expert = resolve_expert(f"sb3:{DATA / 'sac_pendulum.zip'}", "Pendulum-v1")  # as the CLI does
     jaxpr = str(jax.make_jaxpr(lambda o: expert.act(o, jax.random.key(0)))(jnp.zeros(3)))
     assert "callback" not in jaxpr
-    stats = gj.evaluate("Pendulum-v1", expert, 0, 2)
+    stats = gj.episode_returns("Pendulum-v1", expert, 0, 2)
     assert np.isfinite(stats.mean) and stats.mean < 0  # Pendulum's rewards are all <= 0
     # VIPER's weights: max_a Q - min_a Q over a grid of the box, from SAC's min-of-twins critic
     states = jnp.asarray(np.load(DATA / "sac_pendulum.npz")["states"][:8])
@@ -343,7 +343,7 @@ def test_rollout_is_jitted_without_a_host_callback():
     expert = gj.expert_from_sb3(DATA / "dqn_cartpole.zip", env="CartPole-v1")
     jaxpr = str(jax.make_jaxpr(lambda o: expert.act(o, jax.random.key(0)))(jnp.zeros(4)))
     assert "callback" not in jaxpr
-    stats = gj.evaluate("CartPole-v1", expert, 0, 8)
+    stats = gj.episode_returns("CartPole-v1", expert, 0, 8)
     assert stats.mean > 50  # it balances: the network, not noise, is acting
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from gailjax.sweep import RunSpec, Store, paper_grid, paper_table
+from gailjax.sweep import GridRun, Store, paper_grid, paper_table
 from gailjax.sweep.runner import run_grid
 from gailjax.sweep.tasks import plan
 
@@ -58,24 +58,24 @@ def _same_run(a, b):
 def test_plan_groups_by_env_depth_and_access_largest_first():
     tasks = plan(paper_grid(), n_eval_episodes=100)
     gail = [t for t in tasks if t.algorithm == "gail"]
-    assert len(gail) == 3 * 3 * 2 and all(len(t.specs) == 16 for t in gail)
+    assert len(gail) == 3 * 3 * 2 and all(len(t.runs) == 16 for t in gail)
     for t in gail:
-        assert len({(s.env, s.depth, s.options[1]) for s in t.specs}) == 1
+        assert len({(s.env, s.depth, s.options[1]) for s in t.runs}) == 1
     # one program set per environment: every GAIL task of an env has the buffer of the
     # largest (access to the expert: 1 + 10 epochs x 1 episode of max_steps rows)
     assert len({t.program for t in gail}) == 3
     assert {t.env: t.capacity for t in gail}["CartPole-v1"] == 11 * 500
     bc = [t for t in tasks if t.algorithm == "bc"]
-    assert sum(len(t.specs) for t in bc) == 54 and all(len(t.specs) <= 16 for t in bc)
+    assert sum(len(t.runs) for t in bc) == 54 and all(len(t.runs) <= 16 for t in bc)
     others = [t for t in tasks if t.algorithm in ("dagger", "viper", "aggrevate")]
-    assert len(others) == 9 and all(len({s.env for s in t.specs}) == 1 for t in others)
-    assert sorted(s.key for t in tasks for s in t.specs) == sorted(s.key for s in paper_grid())
+    assert len(others) == 9 and all(len({s.env for s in t.runs}) == 1 for t in others)
+    assert sorted(s.key for t in tasks for s in t.runs) == sorted(s.key for s in paper_grid())
     costs = [t.cost_estimate() for t in tasks]
     assert costs == sorted(costs, reverse=True)
-    assert gail[0].env == "CartPole-v1" and gail[0].specs[0].options[1]  # access: the heaviest
+    assert gail[0].env == "CartPole-v1" and gail[0].runs[0].options[1]  # access: the heaviest
     # sequential: one run per task, the same runs
     singles = plan(paper_grid(), lockstep=False)
-    assert len(singles) == 288 + 54 + 54 and all(len(t.specs) == 1 for t in singles)
+    assert len(singles) == 288 + 54 + 54 and all(len(t.runs) == 1 for t in singles)
     with pytest.raises(TypeError):
         plan(paper_grid(), depht=2)  # a misspelt GAIL setting fails before any work
 
@@ -99,24 +99,26 @@ def test_an_idle_worker_takes_the_smallest_task_of_the_busiest_list():
 
 
 def test_lockstep_rows_equal_one_by_one_rows(tmp_path):
-    specs = [s for s in paper_grid(envs=("MountainCar-v0",), depths=(1,), runs=(0,))]
-    access = [s for s in specs if s.algorithm == "gail" and s.options[1]]
+    grid_runs = [s for s in paper_grid(envs=("MountainCar-v0",), depths=(1,), runs=(0,))]
+    access = [s for s in grid_runs if s.algorithm == "gail" and s.options[1]]
     # a group of 3 (the first run alone first, to resume) + BC; access[0] has no cost option:
     # alone it compiles without the cost code, in the group with it switched off
-    specs = [access[1], access[0], access[2]] + [s for s in specs if s.algorithm == "bc"][:1]
+    grid_runs = [access[1], access[0], access[2]] + [s for s in grid_runs if s.algorithm == "bc"][
+        :1
+    ]
     lockstep, single = Store(tmp_path / "lockstep"), Store(tmp_path / "single")
-    assert run_grid(specs[:1], lockstep, n_eval_episodes=5, progress=False, **FAST) == 1
+    assert run_grid(grid_runs[:1], lockstep, n_eval_episodes=5, progress=False, **FAST) == 1
     # resumes: only the rest runs, then nothing
-    assert run_grid(specs, lockstep, n_eval_episodes=5, progress=False, **FAST) == 3
-    assert run_grid(specs, lockstep, n_eval_episodes=5, progress=False, **FAST) == 0
-    run_grid(specs, single, n_eval_episodes=5, progress=False, lockstep=False, **FAST)
+    assert run_grid(grid_runs, lockstep, n_eval_episodes=5, progress=False, **FAST) == 3
+    assert run_grid(grid_runs, lockstep, n_eval_episodes=5, progress=False, **FAST) == 0
+    run_grid(grid_runs, single, n_eval_episodes=5, progress=False, lockstep=False, **FAST)
     by_key = {r["key"]: r for r in single.rows()}
     rows = lockstep.rows()
-    assert len(rows) == len(specs) and max(r["group"]["size"] for r in rows) > 1
+    assert len(rows) == len(grid_runs) and max(r["group"]["size"] for r in rows) > 1
     for row in rows:
         _same_run(row, by_key[row["key"]])
         assert row["versions"]["jax"] and row["versions"]["scikit-learn"]
-        assert row["versions"]["gailjax"] and row["seed"] == RunSpec.from_dict(row["config"]).seed
+        assert row["versions"]["gailjax"] and row["seed"] == GridRun.from_dict(row["config"]).seed
         assert 0.0 <= row["metrics"]["fidelity_expert_states"] <= 1.0
         assert row["metrics"]["trajectory_similarity"] >= 0.0
     table = paper_table(rows, "MountainCar-v0")
@@ -154,8 +156,8 @@ def test_kill_9_a_real_sweep_then_resume(tmp_path):
     assert [r["key"] for r in rows[: len(partial)]] == [r["key"] for r in partial]
     # the resumed sweep equals an uninterrupted one, row for row
     fresh = Store(tmp_path / "fresh")
-    specs = [RunSpec.from_dict(r["config"]) for r in rows]
-    run_grid(specs, fresh, n_eval_episodes=5, progress=False, lockstep=False, **FAST)
+    grid_runs = [GridRun.from_dict(r["config"]) for r in rows]
+    run_grid(grid_runs, fresh, n_eval_episodes=5, progress=False, lockstep=False, **FAST)
     by_key = {r["key"]: r for r in fresh.rows()}
     for row in rows:
         _same_run(row, by_key[row["key"]])

@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from gailjax.sweep import RunSpec, Store, comparison_table, mean_ci95, paper_grid, paper_table
+from gailjax.sweep import GridRun, Store, comparison_table, mean_ci95, paper_grid, paper_table
 from gailjax.sweep.tables import to_csv, to_markdown
 
 
@@ -24,8 +24,8 @@ def test_paper_grid_has_288_gail_runs_and_the_bc_baselines():
     assert len(bc) == 3 * 3 * 2 * 3
     assert len({s.key for s in grid}) == len(grid)  # keys are unique
     assert len({s.options for s in gail}) == 16
-    spec = gail[5]
-    assert RunSpec.from_dict(json.loads(spec.to_json())) == spec
+    grid_run = gail[5]
+    assert GridRun.from_dict(json.loads(grid_run.to_json())) == grid_run
 
 
 def test_store_round_trip_dedup_and_torn_line(tmp_path):
@@ -98,7 +98,7 @@ def test_ci95_against_a_hand_computation():
 
 
 def _row(algorithm, depth, run, options, reward, fidelity, replicate=0, selection=None):
-    spec = RunSpec(algorithm, "CartPole-v1", depth, run, options, replicate)
+    grid_run = GridRun(algorithm, "CartPole-v1", depth, run, options, replicate)
     metrics = {
         "reward": {"mean": reward, "std": 1.0},
         "fidelity_expert_states": fidelity,
@@ -107,7 +107,7 @@ def _row(algorithm, depth, run, options, reward, fidelity, replicate=0, selectio
         "training_expert_reward": {"mean": 480.0 + run, "std": 0.0, "n_episodes": 1},
         "selection_reward": reward if selection is None else selection,
     }
-    return {"key": spec.key, "config": spec.to_dict(), "metrics": metrics}
+    return {"key": grid_run.key, "config": grid_run.to_dict(), "metrics": metrics}
 
 
 def test_paper_table_sorts_by_gail_reward_then_fidelity_and_averages_bc():
@@ -219,7 +219,7 @@ def test_grid_file_errors(tmp_path, capsys):
 
 def test_grid_tables_reach_each_algorithms_config(tmp_path):
     """Issue 31, item 4: a grid's [dagger] (likewise [bc], [viper], [aggrevate]) table rides in
-    its runs' specs (and their rows) and reaches the algorithm's config; a field the config
+    its runs' grid_runs (and their rows) and reaches the algorithm's config; a field the config
     does not have is one line naming the table and the fields it has."""
     from gailjax.settings import BCConfig, DAggerConfig, VIPERConfig
     from gailjax.sweep.config import grid_from_file
@@ -231,11 +231,11 @@ def test_grid_tables_reach_each_algorithms_config(tmp_path):
         'others = ["dagger", "viper"]\n[gail]\nccp_alpha = 0.01\n'
         "[dagger]\niterations = 2\n[bc]\nn_expert_episodes = 4\n"
     )
-    specs, settings = grid_from_file(grid)
-    by_algorithm = {s.algorithm: s for s in specs}
+    grid_runs, settings = grid_from_file(grid)
+    by_algorithm = {s.algorithm: s for s in grid_runs}
     dagger, bc, viper = by_algorithm["dagger"], by_algorithm["bc"], by_algorithm["viper"]
     assert dagger.settings == (("iterations", 2),)
-    assert RunSpec.from_dict(json.loads(dagger.to_json())) == dagger  # a row's config reads back
+    assert GridRun.from_dict(json.loads(dagger.to_json())) == dagger  # a row's config reads back
     config = run_config(dagger, settings["gail"])
     assert isinstance(config, DAggerConfig)
     assert (config.iterations, config.depth, config.ccp_alpha) == (2, 2, 0.01)
@@ -244,10 +244,10 @@ def test_grid_tables_reach_each_algorithms_config(tmp_path):
     )
     assert run_config(viper, settings["gail"]) == VIPERConfig(depth=2, ccp_alpha=0.01)
     # a run with its table's settings is another run; one without keeps the key rows have
-    assert dagger.key != RunSpec("dagger", "MountainCar-v0", 2, 0).key
+    assert dagger.key != GridRun("dagger", "MountainCar-v0", 2, 0).key
     assert viper.key == "viper/MountainCar-v0/d2/o0000/run0/r0"
     old_row = {k: v for k, v in viper.to_dict().items() if k != "settings"}
-    assert RunSpec.from_dict(old_row) == viper  # a row made before the tables
+    assert GridRun.from_dict(old_row) == viper  # a row made before the tables
     grid.write_text("[dagger]\niteration = 2\n")
     with pytest.raises(
         ValueError,
@@ -276,7 +276,7 @@ def _fake_run_task(task):
             "n_eval_episodes": task.n_eval_episodes,
             "sweep_settings": getattr(task, "settings", None),
         }
-        for s in task.specs
+        for s in task.runs
     ]
 
 
@@ -328,11 +328,11 @@ def test_rows_of_an_earlier_version_or_mixed_settings_are_refused(tmp_path, caps
 
     monkeypatch.setattr(runner, "run_task", _fake_run_task)
     old = Store(tmp_path / "old")
-    spec = RunSpec("dagger", "CartPole-v1", 1, 0)
+    grid_run = GridRun("dagger", "CartPole-v1", 1, 0)
     row = _row("dagger", 1, 0, (False,) * 4, 1.0, 0.5)
     old.append({**row, "protocol": protocol.PROTOCOL_VERSION})
     with pytest.raises(ValueError, match="do not record the settings they were made with"):
-        run_grid([spec], old, n_eval_episodes=3, progress=False)
+        run_grid([grid_run], old, n_eval_episodes=3, progress=False)
     assert cli.main(["tables", str(old.folder)]) == 0  # an old folder's tables still read
     capsys.readouterr()
     mixed = Store(tmp_path / "mixed")

@@ -15,7 +15,7 @@ from gailjax import envs as envs_lib
 from gailjax import pruning, spaces, trees
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError
-from gailjax.metrics import ReturnStats, evaluate
+from gailjax.metrics import ReturnStats, episode_returns
 from gailjax.policies import Policy, check_expert_for_env
 from gailjax.rollout import Dataset
 from gailjax.settings import BETA_SCHEDULES as BETA_SCHEDULES
@@ -161,7 +161,7 @@ def scored(
     pruned: pruning.Pruned | None = None,
 ):
     """A round's tree as a :class:`Candidate`, scored on ``n_episodes`` selection episodes."""
-    stats = evaluate(env, tree_policy(env, arrays), key, n_episodes)
+    stats = episode_returns(env, tree_policy(env, arrays), key, n_episodes)
     return Candidate(label, tree, arrays, stats, pruned)
 
 

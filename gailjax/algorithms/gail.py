@@ -29,7 +29,7 @@ shares its split, so its trees stack with one projection shape.
 
 Lockstep: :func:`gail_group` runs several configurations together (one run is a group of
 one). Per epoch, everything but the scikit-learn fits runs in three jitted calls for the whole
-group: a batched evaluation rollout, :func:`_select_group` (steps 2-4, with the G
+group: a batched evaluation rollout, :func:`_train_and_accept_group` (steps 2-4, with the G
 discriminators trained side by side) and :func:`_aggregate_group` (step 6). The options are
 traced booleans and the buffers have fixed capacity, so after the first epoch nothing
 recompiles, in this run or any later one of the same shapes. Random draws that index rows are
@@ -61,18 +61,18 @@ from gailjax.algorithms.base import (
 from gailjax.algorithms.gail_steps import (  # the epoch's steps; their names stay names here
     Flags,
     Generated,
-    GroupSpec,
+    GroupStatics,
     accept,
     aggregate_group,
     collect_on_host,
     discriminator_inputs,
     generate,
     generator_pairs,
-    select_group,
+    train_and_accept_group,
 )
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError, GailjaxTypeError
-from gailjax.metrics import ReturnStats, evaluate, return_stats
+from gailjax.metrics import ReturnStats, episode_returns, return_stats
 from gailjax.policies import Policy, check_expert_for_env, nonfinite_message
 from gailjax.pruning import tree_returns  # one batched rollout of stacked trees
 from gailjax.rollout import (
@@ -88,7 +88,7 @@ from gailjax.trees import TreeArrays
 __all__ = [
     "Flags",
     "Generated",
-    "GroupSpec",
+    "GroupStatics",
     "Group",
     "Run",
     "accept",
@@ -100,7 +100,7 @@ __all__ = [
     "gail_group",
     "generate",
     "generator_pairs",
-    "select_group",
+    "train_and_accept_group",
 ]
 
 
@@ -168,7 +168,7 @@ def gail_group(
     capacity = needed if capacity is None else int(capacity)
     if capacity < needed:
         raise GailjaxError(f"capacity: {capacity} rows is below the {needed} the members need")
-    group = Group(env, expert, GroupSpec.of(configs, capacity), Flags.of(configs), pad_depth)
+    group = Group(env, expert, GroupStatics.of(configs, capacity), Flags.of(configs), pad_depth)
     runs, state = group.start(members, capacity)
     epochs = configs[0].epochs
     for epoch in range(1, epochs + 1):
@@ -264,7 +264,7 @@ class Group:
 
     env: EnvSpec
     expert: Policy
-    spec: GroupSpec
+    statics: GroupStatics
     flags: Flags
     pad_depth: int
 
@@ -278,13 +278,13 @@ class Group:
             if seed in by_seed:
                 continue
             keys = protocol.algorithm_keys(seed)
-            stats = evaluate(
+            stats = episode_returns(
                 env, expert, jax.random.fold_in(keys.selection, 0), first.selection_episodes
             )
             traj = rollout(env, expert, keys.expert_data, first.n_expert_episodes)
             initial = initial_buffer(capacity, traj, first.pairing)
             by_seed[seed] = (keys, stats, np.asarray(traj.returns), initial)
-        if first.cost == "paper_code" and self.spec.any_cost:
+        if first.cost == "paper_code" and self.statics.any_cost:
             _warn_about_paper_code_costs(expert, by_seed[members[0][1]][3], env)
         runs = []
         for config, seed in members:
@@ -346,22 +346,23 @@ class Group:
                 run.refitted(pruned, self.pad_depth)
 
     def epoch(self, runs: list[Run], state: GroupState, keys: EpochKeys, epoch: int):
-        """Steps 2-6 for the running members: select (one jitted call), refit (host),
-        aggregate (one jitted call)."""
+        """Steps 2-6 for the running members: train and accept (one jitted call), refit
+        (host), aggregate (one jitted call). Long because the three calls hand each other the
+        group's stacked state in order, with the host work (collecting, fitting) between."""
         active = jnp.array([not r.stopped for r in runs])
         arrays = stack_members([r.padded for r in runs])
         collected = None
-        if self.env.on_host and self.spec.any_own_generator:
+        if self.env.on_host and self.statics.any_own_generator:
             own = np.asarray(self.flags.own_generator_trajectories) & np.asarray(active)
             collected = stack_members(
                 [
-                    collect_on_host(self.env, r.padded, d, k, bool(o), self.spec)
+                    collect_on_host(self.env, r.padded, d, k, bool(o), self.statics)
                     for r, d, k, o in zip(
                         runs, unstack_members(state.data), keys.generator, own, strict=True
                     )
                 ]
             )
-        disc_state, pool_states, pool_actions, keep, info = select_group(
+        disc_state, pool_states, pool_actions, keep, info = train_and_accept_group(
             self.env,
             self.expert,
             arrays,
@@ -371,7 +372,7 @@ class Group:
             keys.internal,
             self.flags,
             active,
-            self.spec,
+            self.statics,
             collected,
         )
         keep, pool_states, pool_actions = map(np.asarray, (keep, pool_states, pool_actions))
@@ -403,7 +404,7 @@ class Group:
             padded = stack_members([r.padded for r in runs])
             trajs = None
             if self.env.on_host:  # each member's episodes stepped there (a stopped one's unused)
-                n = self.spec.n_extra_episodes
+                n = self.statics.n_extra_episodes
                 trajs = stack_members(
                     [
                         host.rollout(self.env, tree_policy(self.env, r.padded), k, n)
@@ -411,7 +412,7 @@ class Group:
                     ]
                 )
             data, unlabelled = aggregate_group(
-                self.env, self.expert, padded, data, keys.aggregate, grow, self.spec, trajs
+                self.env, self.expert, padded, data, keys.aggregate, grow, self.statics, trajs
             )
             if int(unlabelled):
                 raise GailjaxError(nonfinite_message(self.expert, int(unlabelled)))

@@ -1,5 +1,5 @@
 """GAIL's epoch, step by step, for a lockstep group (G configurations in one compiled
-program): the static :class:`GroupSpec`, the discriminator's inputs, the generator pairs, the
+program): the static :class:`GroupStatics`, the discriminator's inputs, the generator pairs, the
 acceptance (``sample_with_cost``), the selection and the aggregation. :mod:`gailjax.algorithms.gail`
 runs them, epoch after epoch (``Run`` and ``Group``)."""
 
@@ -44,7 +44,7 @@ class Flags(GAILOptions):
 
 
 @dataclasses.dataclass(frozen=True)
-class GroupSpec:
+class GroupStatics:
     """Static part of a lockstep GAIL epoch: what the compiled programs depend on."""
 
     disc_steps: int
@@ -57,7 +57,7 @@ class GroupSpec:
     chunk_rows: int  # discriminator gradient chunk
 
     @classmethod
-    def of(cls, configs, capacity: int) -> GroupSpec:
+    def of(cls, configs, capacity: int) -> GroupStatics:
         first = configs[0]
         return cls(
             disc_steps=first.disc_steps,
@@ -72,15 +72,15 @@ class GroupSpec:
 
 
 def discriminator_inputs(
-    expert, states, actions, with_cost, spec: GroupSpec, space=None, costs=None
+    expert, states, actions, with_cost, statics: GroupStatics, space=None, costs=None
 ):
     """Discriminator inputs ``[s, a, c]``: ``a`` as the action space encodes it
     (:meth:`~gailjax.spaces.Discrete.encode`: an index as a float, a box's dimensions each
     scaled to [-1, 1]; ``space`` None: an index), ``c = c(s)`` where ``with_cost`` (a traced
     bool), else 0. ``costs``: c(s) of the rows if already computed (:func:`generate` computes
     them once, for the rows in use)."""
-    if spec.any_cost:
-        c = costs_lib.action_costs(expert, states, spec.cost) if costs is None else costs
+    if statics.any_cost:
+        c = costs_lib.action_costs(expert, states, statics.cost) if costs is None else costs
         cost = jnp.where(with_cost, c, 0.0)
     else:
         cost = jnp.zeros(states.shape[0], jnp.float32)
@@ -90,14 +90,14 @@ def discriminator_inputs(
 
 
 def generator_pairs(
-    env, arrays, data: PairBuffer, key, own_generator, spec: GroupSpec, collected=None
+    env, arrays, data: PairBuffer, key, own_generator, statics: GroupStatics, collected=None
 ):
     """tau_G: T's own rollouts until N pairs (episode after episode) where ``own_generator``,
     else ``(s, T(s))`` on the states of tau_E. ``collected``: T's own pairs, already collected
     (on the host, :func:`collect_on_host`), instead of the rollouts here."""
     on_expert_states = trees.predict_batch(arrays, data.states)
     on_expert_states = env.action_space.clip(on_expert_states)  # as its policy takes it
-    if not spec.any_own_generator:
+    if not statics.any_own_generator:
         return data.states, on_expert_states
     if collected is not None:
         states = jnp.where(own_generator, collected.states, data.states)
@@ -111,8 +111,8 @@ def generator_pairs(
     def collect(carry):
         buffer, key_loop = carry
         key_loop, key_roll = jax.random.split(key_loop)
-        traj = rollout_batch(env, acting, key_roll, spec.generator_chunk)
-        states = paired_states(traj, spec.pairing)
+        traj = rollout_batch(env, acting, key_roll, statics.generator_chunk)
+        states = paired_states(traj, statics.pairing)
         return append_pairs(buffer, states, traj.actions, traj.mask), key_loop
 
     buffer, _ = jax.lax.while_loop(
@@ -129,7 +129,7 @@ def generator_pairs(
     return states, jnp.where(own_generator, buffer.actions, on_expert_states)
 
 
-def collect_on_host(env, arrays, data: PairBuffer, key, own_generator: bool, spec: GroupSpec):
+def collect_on_host(env, arrays, data: PairBuffer, key, own_generator: bool, statics: GroupStatics):
     """:func:`generator_pairs`' loop for a host env, one member: chunks of the tree's own
     episodes, stepped on the host, drawn with the same keys, until N pairs."""
     buffer = empty_buffer(
@@ -138,8 +138,8 @@ def collect_on_host(env, arrays, data: PairBuffer, key, own_generator: bool, spe
     acting = tree_policy(env, arrays)
     while own_generator and int(buffer.count) < int(data.count):
         key, key_roll = jax.random.split(key)
-        traj = host.rollout(env, acting, key_roll, spec.generator_chunk)
-        buffer = _append_jit(buffer, paired_states(traj, spec.pairing), traj.actions, traj.mask)
+        traj = host.rollout(env, acting, key_roll, statics.generator_chunk)
+        buffer = _append_jit(buffer, paired_states(traj, statics.pairing), traj.actions, traj.mask)
     return buffer
 
 
@@ -160,7 +160,7 @@ class Generated(NamedTuple):
 
 
 def generate(
-    env, expert, arrays, data: PairBuffer, key, flags: Flags, spec: GroupSpec, collected=None
+    env, expert, arrays, data: PairBuffer, key, flags: Flags, statics: GroupStatics, collected=None
 ):
     """Step 2 for one member: generator pairs and both sides' discriminator inputs
     (``collected``: see :func:`generator_pairs`)."""
@@ -169,21 +169,23 @@ def generate(
     rows = jnp.arange(data.capacity)
     valid = rows < n
     gen_states, gen_actions = generator_pairs(
-        env, arrays, data, key, flags.own_generator_trajectories, spec, collected
+        env, arrays, data, key, flags.own_generator_trajectories, statics, collected
     )
     with_cost = flags.discriminate_with_cost
     space = env.action_space
     expert_c = gen_c = None
-    if spec.any_cost:  # once per epoch, for the valid rows only (both sides have n)
-        expert_c = costs_lib.action_costs_of_rows(expert, data.states, n, spec.cost)
-        gen_c = costs_lib.action_costs_of_rows(expert, gen_states, n, spec.cost)
+    if statics.any_cost:  # once per epoch, for the valid rows only (both sides have n)
+        expert_c = costs_lib.action_costs_of_rows(expert, data.states, n, statics.cost)
+        gen_c = costs_lib.action_costs_of_rows(expert, gen_states, n, statics.cost)
     return Generated(
         states=gen_states,
         actions=gen_actions,
         expert_x=discriminator_inputs(
-            expert, data.states, data.actions, with_cost, spec, space, expert_c
+            expert, data.states, data.actions, with_cost, statics, space, expert_c
         ),
-        gen_x=discriminator_inputs(expert, gen_states, gen_actions, with_cost, spec, space, gen_c),
+        gen_x=discriminator_inputs(
+            expert, gen_states, gen_actions, with_cost, statics, space, gen_c
+        ),
         train_rows=valid & (rows >= n_val),
         val_rows=valid & (rows < n_val),
         expert_costs=expert_c,
@@ -191,7 +193,7 @@ def generate(
     )
 
 
-def accept(params, data, gen: Generated, key, sample_with_cost, spec: GroupSpec):
+def accept(params, data, gen: Generated, key, sample_with_cost, statics: GroupStatics):
     """Step 4 for one member: the pool, cost sampling, and acceptance with probability D(x).
 
     D and c(s) are computed once, on the valid rows of tau_E and tau_G; a drawn pool row
@@ -209,7 +211,7 @@ def accept(params, data, gen: Generated, key, sample_with_cost, spec: GroupSpec)
     pool_actions = jnp.concatenate([data.actions, gen.actions])
     p_expert = jnp.concatenate([p_e, p_g])
     pool_valid = jnp.concatenate([valid, valid])
-    if spec.any_cost:
+    if statics.any_cost:
         pool_costs = jnp.concatenate([gen.expert_costs, gen.gen_costs])  # valid rows' c(s)
         weights = costs_lib.sampling_weights(pool_costs, pool_valid)
         draws = costs_lib.draw_with_replacement(key_draw, weights, pool_states.shape[0])
@@ -232,7 +234,7 @@ def accept(params, data, gen: Generated, key, sample_with_cost, spec: GroupSpec)
     return pool_states, pool_actions, keep, info
 
 
-def _select_group(
+def _train_and_accept_group(
     env,
     expert,
     arrays,
@@ -242,7 +244,7 @@ def _select_group(
     key_internal,
     flags,
     active,
-    spec: GroupSpec,
+    statics: GroupStatics,
     collected=None,
 ):
     """Steps 2-4 for a whole group: generator pairs, G discriminators trained side by side,
@@ -254,7 +256,7 @@ def _select_group(
     )
     split = jax.vmap(lambda k: jax.random.split(k, 2))(key_internal)
     key_train, key_accept = split[:, 0], split[:, 1]
-    gen = jax.vmap(lambda a, d, k, f, c: generate(env, expert, a, d, k, f, spec, c))(
+    gen = jax.vmap(lambda a, d, k, f, c: generate(env, expert, a, d, k, f, statics, c))(
         arrays, data, key_gen, flags, collected
     )
     train_rows = gen.train_rows & active[:, None]
@@ -265,13 +267,13 @@ def _select_group(
         gen.gen_x,
         train_rows,
         key_train,
-        spec.disc_steps,
-        spec.chunk_rows,
+        statics.disc_steps,
+        statics.chunk_rows,
         with_accuracy=False,  # accept's D gives it: D once on the rows in use
     )
     disc_state = _where_member(active, trained, disc_state)
     pool_states, pool_actions, keep, info = jax.vmap(
-        lambda p, d, g, k, s: accept(p, d, g, k, s, spec)
+        lambda p, d, g, k, s: accept(p, d, g, k, s, statics)
     )(disc_state.params, data, gen, key_accept, flags.sample_with_cost)
     info = {
         "disc_loss_first": disc_metrics.loss_first,
@@ -293,7 +295,7 @@ def _where_member(which, new, old):
 
 
 def _aggregate(
-    env, expert, arrays, data: PairBuffer, key, spec: GroupSpec, traj=None
+    env, expert, arrays, data: PairBuffer, key, statics: GroupStatics, traj=None
 ) -> PairBuffer:
     """Step 6: every state the tree visits in ``n_extra_episodes``, labelled by the expert.
 
@@ -301,24 +303,24 @@ def _aggregate(
     ``pairing="next_state"`` ``(s_{t+1}, E(s_{t+1}))`` as the original code relabels its
     (shifted) stored states. ``traj``: those episodes, already stepped (a host env)."""
     if traj is None:
-        traj = rollout_batch(env, tree_policy(env, arrays), key, spec.n_extra_episodes)
-    states = paired_states(traj, spec.pairing)
+        traj = rollout_batch(env, tree_policy(env, arrays), key, statics.n_extra_episodes)
+    states = paired_states(traj, statics.pairing)
     labels = policy_actions(expert, states.reshape(-1, env.obs_dim), key, env.action_space)
     labels = labels.reshape(traj.actions.shape)
     unlabelled = jnp.sum(env.action_space.missing(labels) & traj.mask)  # NaN or inf
     return append_pairs(data, states, labels, traj.mask), unlabelled
 
 
-def _aggregate_group(env, expert, arrays, data, keys, grow, spec: GroupSpec, trajs=None):
+def _aggregate_group(env, expert, arrays, data, keys, grow, statics: GroupStatics, trajs=None):
     """Step 6 for the members where ``grow`` (access to the expert, still running);
     ``trajs`` (a host env): each member's episodes, ``[G, ...]``."""
-    grown, unlabelled = jax.vmap(lambda a, d, k, t: _aggregate(env, expert, a, d, k, spec, t))(
+    grown, unlabelled = jax.vmap(lambda a, d, k, t: _aggregate(env, expert, a, d, k, statics, t))(
         arrays, data, keys, trajs
     )
     return _where_member(grow, grown, data), jnp.sum(jnp.where(grow, unlabelled, 0))
 
 
-select_group = jax.jit(_select_group, static_argnames=("spec",))
-select_group.__doc__ = _select_group.__doc__
-aggregate_group = jax.jit(_aggregate_group, static_argnames=("spec",))
+train_and_accept_group = jax.jit(_train_and_accept_group, static_argnames=("statics",))
+train_and_accept_group.__doc__ = _train_and_accept_group.__doc__
+aggregate_group = jax.jit(_aggregate_group, static_argnames=("statics",))
 aggregate_group.__doc__ = _aggregate_group.__doc__

@@ -19,8 +19,8 @@ def config_from_args(args):
     from gailjax.cli import config_fields
     from gailjax.job import resolve
 
-    found = ALGORITHM_INFO[args.algo]
-    own = {f.name for f in dataclasses.fields(found.config)}
+    algo = ALGORITHM_INFO[args.algo]
+    own = {f.name for f in dataclasses.fields(algo.config)}
     given = {name for name in config_fields() if name in vars(args)}
     foreign = sorted(given - own)
     if args.all_options and args.algo != "gail":
@@ -32,7 +32,7 @@ def config_from_args(args):
     if args.all_options:
         settings.update(dict.fromkeys(FLAG_FIELDS, True))
     try:
-        return resolve(found.name, None, settings)
+        return resolve(algo.name, None, settings)
     except GailjaxSettingError as err:
         raise GailjaxError(f"--{err.name.replace('_', '-')}: {err.reason}") from None
 
@@ -55,9 +55,9 @@ def run(args) -> int:
 
     check_seed(args.seed, "--seed")
     check_episodes(args.n_eval_episodes, "--n-eval-episodes")
-    found, config = config_from_args(args)
+    algo, config = config_from_args(args)
     env = _extract_env(args)
-    out = args.out or job.default_folder(args.env, found, config.depth, args.seed)
+    out = args.out or job.default_folder(args.env, algo, config.depth, args.seed)
     prepare_output_folder(out)  # before the work, not after it
     say(f"extracting a depth-{config.depth} tree with {args.algo} (expert: {args.expert}) ...")
     result = job.extract(
@@ -150,14 +150,14 @@ def _pruning_line(config: dict) -> str:
     if config.get("ccp_alpha") != "auto":
         return f"ccp_alpha {config.get('ccp_alpha')}"
     line = f"ccp_alpha auto -> {chosen:.4g}"
-    found = config.get("pruning_candidates") or []
-    if found:
+    candidates = config.get("pruning_candidates") or []
+    if candidates:
         line += (
-            f" (of {len(found)} prunings of its fit, scored on "
+            f" (of {len(candidates)} prunings of its fit, scored on "
             f"{config.get('pruning_episodes')} selection episodes: "
             + ", ".join(
                 f"{c['n_leaves']} {'leaf' if c['n_leaves'] == 1 else 'leaves'} {c['reward']:.1f}"
-                for c in found
+                for c in candidates
             )
             + ")"
         )

@@ -16,15 +16,15 @@ def run(args) -> int:
     from gailjax.sweep.store import check_settings
     from gailjax.sweep.tasks import sweep_settings
 
-    specs, settings = preset(args.preset) if args.preset else grid_from_file(args.grid)
+    grid_runs, settings = preset(args.preset) if args.preset else grid_from_file(args.grid)
     prepare_output_folder(args.out)
     store = Store(args.out)
     # rows made with other settings are refused, not counted as finished (run_grid checks
     # again, under the folder's lock)
     check_settings(store, sweep_settings(settings["n_eval_episodes"], settings["gail"]))
-    keys = {s.key for s in specs}
+    keys = {s.key for s in grid_runs}
     done = len(store.finished_keys() & keys)
-    say(f"sweep: {len(specs)} runs, {done} already finished in {store.path}")
+    say(f"sweep: {len(grid_runs)} runs, {done} already finished in {store.path}")
     if args.workers < 1:
         raise GailjaxError(f"--workers: expected >= 1, got {args.workers}")
     if args.group_size < 1:
@@ -33,7 +33,7 @@ def run(args) -> int:
         raise GailjaxError("--address: only with --engine ray")
     try:
         ran = run_grid(
-            specs,
+            grid_runs,
             store,
             n_eval_episodes=settings["n_eval_episodes"],
             workers=args.workers,
@@ -46,7 +46,7 @@ def run(args) -> int:
     except KeyboardInterrupt:  # Ctrl-C: every finished run is in the store, durably
         stored = len(store.finished_keys() & keys)
         say(
-            f"gailjax sweep: interrupted; {stored} of {len(specs)} runs stored in "
+            f"gailjax sweep: interrupted; {stored} of {len(grid_runs)} runs stored in "
             f"{store.path}, run the same command to resume"
         )
         return INTERRUPTED

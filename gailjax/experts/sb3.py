@@ -125,7 +125,10 @@ def expert_from_sb3(
 def read_sb3(
     path: str | Path, *, vecnormalize: str | Path | None = None, activation: str | None = None
 ) -> SB3Network:
-    """Read an SB3 model zip (and optionally its VecNormalize file) into an :class:`SB3Network`."""
+    """Read an SB3 model zip (and optionally its VecNormalize file) into an :class:`SB3Network`.
+
+    Long because it reads the file's parts in the order they depend on each other (spaces,
+    layers, the action box, the family's output, VecNormalize), each check naming the file."""
     path = Path(path)
     data, state = _read_model_zip(path)
     source = str(path)
@@ -186,7 +189,7 @@ def read_sb3(
         algorithm=algorithm,
         layers=tuple(layers),
         activation=_activation(data, family, activation, source),
-        n_actions=int(n_actions),
+        action_width=int(n_actions),
         n_quantiles=n_quantiles,
     )
     if vecnormalize is not None:
@@ -369,7 +372,7 @@ def _box_network(data, state, family, algorithm, layers, box, source, activation
         algorithm=algorithm,
         layers=tuple(layers),
         activation=_activation(data, family, activation, source),
-        n_actions=action_dim,
+        action_width=action_dim,
         action_low=low,
         action_high=high,
         squash=squash,

@@ -65,12 +65,12 @@ class SB3Network:
     algorithm: str  # "DQN", "QR-DQN", "PPO", "A2C", "SAC", "TD3", "DDPG" (or the family's name)
     layers: tuple[tuple[np.ndarray, np.ndarray], ...]  # (weight [out, in], bias [out]) in order
     activation: str
-    n_actions: int  # a Box: the action's dimension
+    action_width: int  # Discrete: the number of actions; a Box: the action's dimensions
     n_quantiles: int = 1
     obs_mean: np.ndarray | None = None  # VecNormalize: float32 [obs_dim]
     obs_std: np.ndarray | None = None  # sqrt(var + eps), float32 [obs_dim]
     clip_obs: float | None = None
-    # a Box action space: its bounds (float32 [n_actions]); None for Discrete actions
+    # a Box action space: its bounds (float32 [action_width]); None for Discrete actions
     action_low: np.ndarray | None = None
     action_high: np.ndarray | None = None
     squash: bool = False  # the action is unscale(tanh(output)), else the output clipped
@@ -233,14 +233,14 @@ def _discrete_expert(network: SB3Network, name: str) -> Expert:
         network.params(),
         activation=network.activation,
         family=network.family,
-        n_actions=network.n_actions,
+        n_actions=network.action_width,
         n_quantiles=network.n_quantiles,
         clip_obs=network.clip_obs,
     )
     return expert_from_function(
         values,
         obs_dim=network.obs_dim,
-        n_actions=network.n_actions,
+        n_actions=network.action_width,
         kind=network.kind,
         name=name,
     )

@@ -24,7 +24,7 @@ from gailjax.errors import GailjaxError, GailjaxFileNotFoundError
 from gailjax.experts import td3
 from gailjax.experts.dqn import DQNConfig, DQNResult, QNetwork, network_expert, train
 from gailjax.files import read_json, write_atomic
-from gailjax.metrics import evaluate
+from gailjax.metrics import episode_returns
 from gailjax.policies import Expert, check_expert_for_env, controller
 from gailjax.provenance import versions
 
@@ -157,8 +157,8 @@ def save(
     path = Path(path)
     if path.suffix != ".msgpack":
         raise GailjaxError(f"out: expert files end in .msgpack, got {path.name!r}")
-    stats = evaluate(env, result.expert, EVAL_SEED, EVAL_EPISODES)
-    precise = evaluate(env, result.expert, EVAL_SEED + 1, PRECISE_EVAL_EPISODES)
+    stats = episode_returns(env, result.expert, EVAL_SEED, EVAL_EPISODES)
+    precise = episode_returns(env, result.expert, EVAL_SEED + 1, PRECISE_EVAL_EPISODES)
     if isinstance(result, td3.TD3Result):
         actor = result.actor
         fmt, algorithm = TD3_FORMAT, "TD3"
@@ -329,33 +329,33 @@ def _restore(path: Path, init):
 SB3_PREFIX = "sb3:"
 
 
-def resolve_expert(spec: str, env: str | EnvSpec, vecnormalize: str | Path | None = None):
+def resolve_expert(source: str, env: str | EnvSpec, vecnormalize: str | Path | None = None):
     """``"zoo"`` (the shipped DQN or TD3 expert), ``"controller"`` (closed-form), a ``.msgpack``
     path, or ``"sb3:PATH.zip"`` (a Stable-Baselines3 model, with its ``vecnormalize``
     statistics if the model was trained under VecNormalize)."""
     env = envs_lib.make(env)
-    if spec.startswith(SB3_PREFIX):
+    if source.startswith(SB3_PREFIX):
         from gailjax.experts.sb3 import expert_from_sb3
 
-        path = spec[len(SB3_PREFIX) :]
+        path = source[len(SB3_PREFIX) :]
         if not path:
             raise GailjaxError("expert: 'sb3:' needs a path, e.g. sb3:my_model.zip")
         return expert_from_sb3(path, vecnormalize=vecnormalize, env=env)
     if vecnormalize is not None:
         raise GailjaxError(
             f"--vecnormalize: only an SB3 expert (--expert sb3:PATH.zip) takes VecNormalize "
-            f"statistics, not {spec!r}"
+            f"statistics, not {source!r}"
         )
     name = envs_lib.bare_id(env.name)  # gymnasium:CartPole-v1 has CartPole-v1's experts
-    if spec == "zoo":
+    if source == "zoo":
         return zoo_expert(name)
-    if spec == "controller":
+    if source == "controller":
         return controller(name)
-    path = Path(spec)
+    path = Path(source)
     if path.suffix != ".msgpack":
         raise GailjaxError(
             f"expert: expected 'zoo', 'controller' or a .msgpack file written by "
-            f"`gailjax train-expert` (or sb3:PATH.zip, a Stable-Baselines3 model), got {spec!r}"
+            f"`gailjax train-expert` (or sb3:PATH.zip, a Stable-Baselines3 model), got {source!r}"
         )
     meta = read_metadata(path) if path.exists() else None
     if meta is not None and envs_lib.bare_id(meta["env"]) != name:

@@ -83,7 +83,7 @@ class Refined(NamedTuple):
     selection_returns: dict[str, float]  # each candidate's mean return on selection episodes
     history: tuple[dict[str, Any], ...]  # per generation: centre and population returns
     config: dict[str, Any]
-    evaluated: protocol.Evaluated  # the refined tree's evaluation with its episodes
+    evaluated: protocol.EvaluationWithEpisodes  # the refined tree's evaluation with its episodes
     # the action space the tree acts in (a box clips a regression tree's actions to its bounds)
     action_space: Any = None
 

@@ -1,8 +1,9 @@
 """The report folder: write every file (rules.md, tree.png, state_action.png, trajectories.png,
 metrics.json, report.md, report.html) from ONE evaluation by :mod:`gailjax.protocol`.
 
-The report evaluates nothing itself: it is handed a :class:`~gailjax.protocol.Evaluated` (the
-record and the episodes it was measured on). metrics.json is the record's
+The report evaluates nothing itself: it is handed a
+:class:`~gailjax.protocol.EvaluationWithEpisodes` (the record and the episodes it was measured
+on). metrics.json is the record's
 :meth:`~gailjax.protocol.Evaluation.to_dict` (numbers rounded for display) plus the tree's
 leaf statistics on the expert test set; the plots draw the test set's expert states and the
 expert's and the tree's evaluation episodes, which start from the same states.
@@ -88,7 +89,7 @@ def write_report_for_tree(
     expert: Policy | None = None,
     config: Mapping[str, Any] | None = None,
     out_dir=None,
-    evaluated: protocol.Evaluated | None = None,
+    evaluated: protocol.EvaluationWithEpisodes | None = None,
     *,
     algorithm: str | None = None,
     unrefined: tuple | None = None,
@@ -165,9 +166,10 @@ def _check_inputs(tree, env, evaluated) -> None:
             f"tree: expected a fitted DecisionTreeClassifier or DecisionTreeRegressor, got "
             f"{type(tree)}"
         )
-    if not isinstance(evaluated, protocol.Evaluated):
+    if not isinstance(evaluated, protocol.EvaluationWithEpisodes):
         raise GailjaxTypeError(
-            f"evaluated: expected a gailjax.protocol.Evaluated, got {type(evaluated).__name__}"
+            "evaluated: expected a gailjax.protocol.EvaluationWithEpisodes, got "
+            f"{type(evaluated).__name__}"
         )
     if tree.n_features_in_ != env.obs_dim:
         raise GailjaxError(

@@ -6,12 +6,13 @@ The rooms: :mod:`~gailjax.sweep.grid` (the runs a grid names), :mod:`~gailjax.sw
 :mod:`~gailjax.sweep.store` (the rows and their checks) and :mod:`~gailjax.sweep.tables`.
 """
 
-from gailjax.sweep.grid import RunSpec, paper_grid
+from gailjax.sweep.grid import GridRun, RunSpec, paper_grid
 from gailjax.sweep.store import Store
 from gailjax.sweep.tables import comparison_table, mean_ci95, paper_table
 
 __all__ = [
-    "RunSpec",
+    "GridRun",
+    "RunSpec",  # the old name of GridRun (kept for one release)
     "Store",
     "comparison_table",
     "mean_ci95",

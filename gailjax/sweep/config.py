@@ -40,7 +40,7 @@ from gailjax.sweep.grid import (
     MAX_RUN,
     OPTION_NAMES,
     OTHER_ALGORITHMS,
-    RunSpec,
+    GridRun,
     check_grid_size,
     check_sweep_env,
     paper_grid,
@@ -72,7 +72,7 @@ _GRID_FIELDS = {"depth": "the grid's depths", "random_state": "seed + replicate"
 def algorithm_table(name: str, table, path) -> dict:
     """A grid file's ``[bc]``, ``[dagger]``, ``[viper]`` or ``[aggrevate]`` table, checked
     against the fields of the algorithm's config (one line naming the table and the known
-    fields) and their values, as the runs' specs carry it."""
+    fields) and their values, as the grid's runs carry it."""
     where = f"grid: [{name}] in {path}"
     config = ALGORITHM_INFO[name].config
     if not isinstance(table, dict):
@@ -88,35 +88,36 @@ def algorithm_table(name: str, table, path) -> dict:
     return dict(table)
 
 
-def preset(name: str) -> tuple[list[RunSpec], dict]:
-    """``(specs, settings)`` of a named preset."""
+def preset(name: str) -> tuple[list[GridRun], dict]:
+    """``(grid_runs, settings)`` of a named preset."""
     # the paper's reproduction keeps the paper's pruning, 0.013 for every fit of every
     # algorithm (not the library's default "auto"): its numbers are the paper's protocol
     if name == "paper":
         return paper_grid(), {"n_eval_episodes": 100, "gail": {"ccp_alpha": PAPER_CCP_ALPHA}}
     if name == "smoke":
-        specs = paper_grid(envs=("MountainCar-v0",), depths=(1,), runs=(0,), bc_replicates=1)
+        grid_runs = paper_grid(envs=("MountainCar-v0",), depths=(1,), runs=(0,), bc_replicates=1)
         keep = ((False,) * 4, (True,) * 4)
-        specs = [s for s in specs if s.algorithm == "bc" or s.options in keep]
+        grid_runs = [s for s in grid_runs if s.algorithm == "bc" or s.options in keep]
         gail = {"epochs": 2, "disc_steps": 20, "ccp_alpha": PAPER_CCP_ALPHA}
-        return specs, {"n_eval_episodes": 10, "gail": gail}
+        return grid_runs, {"n_eval_episodes": 10, "gail": gail}
     raise GailjaxError(f"preset: expected one of {', '.join(PRESETS)}, got {name!r}")
 
 
-def grid_from_file(path: str | Path) -> tuple[list[RunSpec], dict]:
-    """``(specs, settings)`` from a TOML grid file (see the module docstring).
+def grid_from_file(path: str | Path) -> tuple[list[GridRun], dict]:
+    """``(grid_runs, settings)`` from a TOML grid file (see the module docstring).
 
     The whole file is checked before any work starts: every key's type and range, with the
-    key's name and the file in the message.
+    key's name and the file in the message. Long because every key is checked here, in the
+    order the module docstring lists them, by local helpers that share the file's path.
     """
     path = Path(path)
     if not path.is_file():
         raise GailjaxFileNotFoundError(f"grid: no such file {path}")
     try:
-        spec = tomllib.loads(path.read_text())
+        document = tomllib.loads(path.read_text())
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise GailjaxError(f"grid: {path} is not valid TOML: {err}") from err
-    unknown = set(spec) - _KEYS
+    unknown = set(document) - _KEYS
     if unknown:
         raise GailjaxError(
             f"grid: unknown keys {sorted(unknown)} in {path}; known: {sorted(_KEYS)}"
@@ -133,7 +134,7 @@ def grid_from_file(path: str | Path) -> tuple[list[RunSpec], dict]:
         return value
 
     def listing(key, default):
-        value = spec.get(key, default)
+        value = document.get(key, default)
         if not isinstance(value, (list, tuple)):
             raise bad(key, "a list", value)
         return tuple(value)
@@ -150,7 +151,7 @@ def grid_from_file(path: str | Path) -> tuple[list[RunSpec], dict]:
         integer("runs", r, 0, MAX_RUN, " (a run's seed is 1000 * run, below 2**32)")
         for r in listing("runs", (0, 1))
     )
-    options = spec.get("options", "all")
+    options = document.get("options", "all")
     if options == "all":
         combos = None
     else:
@@ -162,7 +163,7 @@ def grid_from_file(path: str | Path) -> tuple[list[RunSpec], dict]:
         combos = {tuple(o) for o in options}
     replicates = integer(
         "bc_replicates",
-        spec.get("bc_replicates", 3),
+        document.get("bc_replicates", 3),
         0,
         MAX_REPLICATES,
         " (a replicate's random_state is seed + replicate, and runs' seeds are 1000 apart)",
@@ -176,12 +177,12 @@ def grid_from_file(path: str | Path) -> tuple[list[RunSpec], dict]:
             )
     n_eval_episodes = integer(
         "n_eval_episodes",
-        spec.get("n_eval_episodes", 100),
+        document.get("n_eval_episodes", 100),
         1,
         MAX_EPISODES,
         " (the evaluation episodes are held in memory at once)",
     )
-    gail = spec.get("gail", {})
+    gail = document.get("gail", {})
     if not isinstance(gail, dict):
         raise bad("[gail]", "a table of GAILConfig settings", gail)
     fixed = {"depth", *OPTION_NAMES}
@@ -195,11 +196,11 @@ def grid_from_file(path: str | Path) -> tuple[list[RunSpec], dict]:
     n_runs = len(envs) * len(depths) * len(runs) * (n_combos + replicates + len(others))
     check_grid_size(n_runs, f"grid: {path}")
     tables = {
-        name: algorithm_table(name, spec[name], path)
+        name: algorithm_table(name, document[name], path)
         for name in ("bc", *OTHER_ALGORITHMS)
-        if name in spec
+        if name in document
     }
-    specs = paper_grid(
+    grid_runs = paper_grid(
         envs, depths, runs, bc_replicates=replicates, others=others, options=combos, tables=tables
     )
-    return specs, {"n_eval_episodes": n_eval_episodes, "gail": dict(gail)}
+    return grid_runs, {"n_eval_episodes": n_eval_episodes, "gail": dict(gail)}

@@ -37,7 +37,7 @@ assert Options._fields == OPTION_NAMES  # one order for the key, the tables and 
 
 
 @dataclasses.dataclass(frozen=True)
-class RunSpec:
+class GridRun:
     """One run of a sweep: serialisable, hashable, and named by a stable key."""
 
     algorithm: str  # "gail", "bc", ...
@@ -88,7 +88,7 @@ class RunSpec:
         return out
 
     @classmethod
-    def from_dict(cls, d: dict) -> RunSpec:
+    def from_dict(cls, d: dict) -> GridRun:
         options = d["options"]
         options = Options(**options) if isinstance(options, dict) else Options(*options)
         return cls(
@@ -153,6 +153,9 @@ def check_grid_size(n_runs: int, where: str = "grid") -> int:
     return n_runs
 
 
+RunSpec = GridRun  # the old name (kept for one release)
+
+
 def paper_grid(
     envs=ENV_NAMES,
     depths=(1, 2, 3),
@@ -161,13 +164,13 @@ def paper_grid(
     others=OTHER_ALGORITHMS,
     options=None,
     tables=None,
-) -> list[RunSpec]:
+) -> list[GridRun]:
     """The paper's grid: every env x depth {1,2,3} x all 16 option combinations x 2 runs
     (288 GAIL runs), plus the BC baselines (3 trees per env, depth and run: 54), plus, for the
     comparison on the same expert, DAgger, VIPER and AggreVaTe (``others``) once per env, depth
     and run (54). ``options``: the GAIL option combinations to run (4 booleans each; default
     all 16). ``tables``: ``{algorithm: settings}`` of BC, DAgger, VIPER and AggreVaTe (a grid
-    file's ``[bc]``, ``[dagger]``, ... tables), carried in each of its runs' specs."""
+    file's ``[bc]``, ``[dagger]``, ... tables), carried in each of its runs."""
     tables = tables or {}
     for algorithm in others:
         if algorithm not in OTHER_ALGORITHMS:
@@ -187,19 +190,19 @@ def paper_grid(
         combos = [o for o in combos if o in chosen]
     per_run = len(combos) + bc_replicates + len(others)
     check_grid_size(len(envs) * len(depths) * len(runs) * per_run)
-    specs = [
-        RunSpec("gail", env, depth, run, Options(*combo))
+    grid_runs = [
+        GridRun("gail", env, depth, run, Options(*combo))
         for env, depth, run in itertools.product(envs, depths, runs)
         for combo in combos
     ]
-    specs += [
-        RunSpec("bc", env, depth, run, replicate=r, settings=tables.get("bc", ()))
+    grid_runs += [
+        GridRun("bc", env, depth, run, replicate=r, settings=tables.get("bc", ()))
         for env, depth, run in itertools.product(envs, depths, runs)
         for r in range(bc_replicates)
     ]
-    specs += [
-        RunSpec(algorithm, env, depth, run, settings=tables.get(algorithm, ()))
+    grid_runs += [
+        GridRun(algorithm, env, depth, run, settings=tables.get(algorithm, ()))
         for algorithm in others
         for env, depth, run in itertools.product(envs, depths, runs)
     ]
-    return specs
+    return grid_runs

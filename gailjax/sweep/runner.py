@@ -36,7 +36,7 @@ ENGINES = {
 
 
 def run_grid(
-    specs,
+    grid_runs,
     store: Store,
     *,
     n_eval_episodes: int = 100,
@@ -48,7 +48,7 @@ def run_grid(
     address: str | None = None,
     **gail_settings,
 ) -> int:
-    """Run every spec not yet in ``store``; returns how many rows it wrote. Safe to kill and
+    """Run every grid run not yet in ``store``; returns how many rows it wrote. Safe to kill and
     rerun.
 
     Each finished task's rows are appended (fsync'd) as soon as it returns, by this process
@@ -78,12 +78,12 @@ def run_grid(
             n_eval_episodes=n_eval_episodes, group_size=group_size, lockstep=lockstep
         )
         return _run_grid(
-            specs, store, workers, progress, {**plan_options, **gail_settings}, engine, address
+            grid_runs, store, workers, progress, {**plan_options, **gail_settings}, engine, address
         )
 
 
 def _run_grid(
-    specs,
+    grid_runs,
     store: Store,
     workers: int,
     progress: bool,
@@ -92,11 +92,11 @@ def _run_grid(
     address: str | None = None,
 ) -> int:
     finished = store.finished_keys()
-    todo = [s for s in specs if s.key not in finished]
+    todo = [s for s in grid_runs if s.key not in finished]
     tasks = plan(todo, **plan_options)
     bar = tqdm(
-        total=len(specs),
-        initial=len(specs) - len(todo),
+        total=len(grid_runs),
+        initial=len(grid_runs) - len(todo),
         unit="run",
         disable=not progress,
         smoothing=0.0,
@@ -108,7 +108,7 @@ def _run_grid(
         nonlocal failed
         if "error" in outcome:  # the one path for a failed task, whatever the engine
             store.append_error(outcome["error"])
-            failed += len(task.specs)
+            failed += len(task.runs)
             bar.set_postfix(failed=failed)
         else:
             # rows are written here only, after their task returned: a task retried after its
@@ -117,7 +117,7 @@ def _run_grid(
                 if row["key"] not in written:
                     store.append(row)
                     written.add(row["key"])
-        bar.update(len(task.specs))
+        bar.update(len(task.runs))
 
     outcomes = ENGINES[engine](tasks, workers, address)
     try:

@@ -41,7 +41,7 @@ from gailjax.envs import make
 from gailjax.errors import GailjaxError
 from gailjax.experts.zoo import zoo_expert
 from gailjax.provenance import versions
-from gailjax.sweep.grid import ALGORITHMS, OPTION_NAMES, RunSpec
+from gailjax.sweep.grid import ALGORITHMS, OPTION_NAMES, GridRun
 
 TEST_SEED = 0  # the sweep's shared expert test set: protocol.expert_test_set(env, expert, 0)
 
@@ -58,7 +58,7 @@ class GroupTask:
 
     algorithm: str  # "gail" or "bc"
     env: str
-    specs: tuple[RunSpec, ...]
+    runs: tuple[GridRun, ...]
     n_eval_episodes: int = 100
     gail_settings: tuple[tuple[str, object], ...] = ()  # GAILConfig fields, sorted by name
     pad_depth: int = 3  # trees are compiled padded to this depth (shared compiled code)
@@ -68,13 +68,13 @@ class GroupTask:
 
     @property
     def key(self) -> str:
-        return f"{self.specs[0].key}+{len(self.specs) - 1}"
+        return f"{self.runs[0].key}+{len(self.runs) - 1}"
 
     def to_dict(self) -> dict:
         return {
             "algorithm": self.algorithm,
             "env": self.env,
-            "specs": [s.to_dict() for s in self.specs],
+            "specs": [s.to_dict() for s in self.runs],
             "n_eval_episodes": self.n_eval_episodes,
             "gail_settings": dict(self.gail_settings),
             "pad_depth": self.pad_depth,
@@ -88,7 +88,7 @@ class GroupTask:
         return cls(
             algorithm=d["algorithm"],
             env=d["env"],
-            specs=tuple(RunSpec.from_dict(s) for s in d["specs"]),
+            runs=tuple(GridRun.from_dict(s) for s in d["specs"]),
             n_eval_episodes=int(d["n_eval_episodes"]),
             gail_settings=tuple(sorted(d["gail_settings"].items())),
             pad_depth=int(d["pad_depth"]),
@@ -99,7 +99,7 @@ class GroupTask:
 
     @property
     def settings(self) -> dict:
-        """What besides its spec makes each row of this task (:func:`sweep_settings`)."""
+        """What besides its runs makes each row of this task (:func:`sweep_settings`)."""
         return sweep_settings(
             self.n_eval_episodes, dict(self.gail_settings), self.test_seed, self.n_test_episodes
         )
@@ -114,12 +114,12 @@ class GroupTask:
         """Relative work, for scheduling: expert-data size (GAIL with access to the expert
         grows it ~6-fold on average) plus a fixed part per run."""
         if self.algorithm == "bc":
-            return 100.0 * len(self.specs)
+            return 100.0 * len(self.runs)
         if self.algorithm != "gail":  # run one after another inside the task
-            return 3000.0 * len(self.specs)
+            return 3000.0 * len(self.runs)
         steps = make(self.env).max_steps
-        access = self.specs[0].options.access_to_expert
-        return len(self.specs) * (steps * (6.0 if access else 1.0) + 1500.0)
+        access = self.runs[0].options.access_to_expert
+        return len(self.runs) * (steps * (6.0 if access else 1.0) + 1500.0)
 
 
 def schedule(tasks, workers: int) -> list[list[GroupTask]]:
@@ -149,40 +149,44 @@ def schedule(tasks, workers: int) -> list[list[GroupTask]]:
 
 
 def plan(
-    specs,
+    grid_runs,
     *,
     n_eval_episodes: int = 100,
     group_size: int = GROUP_SIZE,
     lockstep: bool = True,
     **gail_settings,
 ) -> list[GroupTask]:
-    """Cut ``specs`` into tasks, largest first. ``lockstep=False``: one run per task."""
+    """Cut ``grid_runs`` into tasks, largest first. ``lockstep=False``: one run per task."""
     if group_size < 1:
         raise GailjaxError(f"group_size: expected >= 1, got {group_size}")
     check_episodes(n_eval_episodes, "n_eval_episodes")
     GAILConfig(**gail_settings)  # unknown or invalid settings fail here, not in a worker
     size = group_size if lockstep else 1
     settings = tuple(sorted(gail_settings.items()))
-    pad_depth = max((s.depth for s in specs), default=1)
+    pad_depth = max((s.depth for s in grid_runs), default=1)
     capacity: dict[str, int] = defaultdict(int)  # per env: the largest any GAIL run needs
-    for spec in specs:
-        if spec.algorithm == "gail":
-            config = GAILConfig(**{**gail_settings, **spec.options._asdict()})
-            need = config.expert_capacity(make(spec.env).max_steps)
-            capacity[spec.env] = max(capacity[spec.env], need)
-    buckets: dict[tuple, list[RunSpec]] = defaultdict(list)
-    for spec in specs:
-        if spec.algorithm == "gail":
-            buckets[("gail", spec.env, spec.depth, spec.options.access_to_expert)].append(spec)
-        elif spec.algorithm in ALGORITHMS:
-            buckets[(spec.algorithm, spec.env)].append(spec)
+    for grid_run in grid_runs:
+        if grid_run.algorithm == "gail":
+            config = GAILConfig(**{**gail_settings, **grid_run.options._asdict()})
+            need = config.expert_capacity(make(grid_run.env).max_steps)
+            capacity[grid_run.env] = max(capacity[grid_run.env], need)
+    buckets: dict[tuple, list[GridRun]] = defaultdict(list)
+    for grid_run in grid_runs:
+        if grid_run.algorithm == "gail":
+            buckets[
+                ("gail", grid_run.env, grid_run.depth, grid_run.options.access_to_expert)
+            ].append(grid_run)
+        elif grid_run.algorithm in ALGORITHMS:
+            buckets[(grid_run.algorithm, grid_run.env)].append(grid_run)
         else:
-            raise GailjaxError(f"algorithm: expected one of {ALGORITHMS}, got {spec.algorithm!r}")
+            raise GailjaxError(
+                f"algorithm: expected one of {ALGORITHMS}, got {grid_run.algorithm!r}"
+            )
     tasks = [
         GroupTask(
             algorithm=key[0],
             env=key[1],
-            specs=tuple(members[i : i + size]),
+            runs=tuple(members[i : i + size]),
             n_eval_episodes=n_eval_episodes,
             gail_settings=settings,
             pad_depth=pad_depth,
@@ -218,32 +222,32 @@ def _test_set(task: GroupTask, expert):
 
 
 def extract_task(task: GroupTask, expert) -> list:
-    """The task's extractions, in the order of its specs."""
+    """The task's extractions, in the order of its runs."""
     settings = dict(task.gail_settings)
     if task.algorithm == "gail":
         members = [
             (GAILConfig(depth=s.depth, **s.options._asdict(), **settings), s.seed)
-            for s in task.specs
+            for s in task.runs
         ]
         return gail_group(
             task.env, expert, members, pad_depth=task.pad_depth, capacity=task.capacity or None
         )
     run = algorithm(task.algorithm).run
-    return [run(task.env, expert, run_config(s, settings), seed=s.seed) for s in task.specs]
+    return [run(task.env, expert, run_config(s, settings), seed=s.seed) for s in task.runs]
 
 
-def _bc_from_grid(spec: RunSpec, settings: dict) -> dict:
+def _bc_from_grid(grid_run: GridRun, settings: dict) -> dict:
     """The paper's baselines: the very expert episodes GAIL's run trains on (the same seed and
     [gail]'s n_expert_episodes and pairing), one tree per replicate, differing by
     scikit-learn's random_state."""
     return {
         "n_expert_episodes": settings.get("n_expert_episodes", GAILConfig.n_expert_episodes),
         "pairing": settings.get("pairing", GAILConfig.pairing),
-        "random_state": spec.seed + spec.replicate,
+        "random_state": grid_run.seed + grid_run.replicate,
     }
 
 
-def _defaults_from_grid(spec: RunSpec, settings: dict) -> dict:
+def _defaults_from_grid(grid_run: GridRun, settings: dict) -> dict:
     """DAgger, VIPER, AggreVaTe: their own defaults."""
     return {}
 
@@ -258,15 +262,19 @@ _FROM_GRID = {
 }
 
 
-def run_config(spec: RunSpec, settings: dict):
+def run_config(grid_run: GridRun, settings: dict):
     """The config one non-GAIL run of a sweep runs with: the grid's pruning ([gail]'s
     ccp_alpha; the paper preset: 0.013, every algorithm's), what :data:`_FROM_GRID` gives
-    the algorithm, then the algorithm's own table (``spec.settings``) over them, and the
-    spec's depth."""
+    the algorithm, then the algorithm's own table (``grid_run.settings``) over them, and the
+    run's depth."""
     pruning = {"ccp_alpha": settings["ccp_alpha"]} if "ccp_alpha" in settings else {}
-    config = algorithm(spec.algorithm).config
-    given = {**pruning, **_FROM_GRID[spec.algorithm](spec, settings), **dict(spec.settings)}
-    return config.build(**given, depth=spec.depth)
+    config = algorithm(grid_run.algorithm).config
+    given = {
+        **pruning,
+        **_FROM_GRID[grid_run.algorithm](grid_run, settings),
+        **dict(grid_run.settings),
+    }
+    return config.build(**given, depth=grid_run.depth)
 
 
 def run_task(task: GroupTask | dict) -> list[dict]:
@@ -280,22 +288,22 @@ def run_task(task: GroupTask | dict) -> list[dict]:
         task.env,
         expert,
         extractions,
-        [protocol.evaluation_key(s.seed, s.replicate) for s in task.specs],
+        [protocol.evaluation_key(s.seed, s.replicate) for s in task.runs],
         _test_set(task, expert),
         n_episodes=task.n_eval_episodes,
         pairing=extractions[0].config.get("pairing", "state"),
         pad_depth=task.pad_depth,
     )
-    seconds = (time.perf_counter() - started) / len(task.specs)
+    seconds = (time.perf_counter() - started) / len(task.runs)
     run_versions = versions()
     rows = []
-    for spec, ex, ev in zip(task.specs, extractions, evaluations, strict=True):
+    for grid_run, ex, ev in zip(task.runs, extractions, evaluations, strict=True):
         rows.append(
             {
-                "key": spec.key,
+                "key": grid_run.key,
                 "protocol": protocol.PROTOCOL_VERSION,
-                "config": spec.to_dict(),
-                "seed": spec.seed,
+                "config": grid_run.to_dict(),
+                "seed": grid_run.seed,
                 "metrics": {**ev.record.to_dict(), **extraction_metrics(ex)},
                 # every setting the algorithm ran with (defaults included), and what it chose
                 "algorithm_config": json.loads(json.dumps(ex.config, default=str)),
@@ -304,7 +312,7 @@ def run_task(task: GroupTask | dict) -> list[dict]:
                 "sweep_settings": task.settings,
                 "disc_flops": _disc_flops(ex, make(task.env).obs_dim),
                 "seconds": seconds,  # the run's share of its task's wall time
-                "group": {"key": task.key, "size": len(task.specs)},
+                "group": {"key": task.key, "size": len(task.runs)},
                 "versions": run_versions,
             }
         )
@@ -328,7 +336,7 @@ def error_record(task: GroupTask | dict, err: BaseException) -> dict:
         task = GroupTask.from_dict(task)
     return {
         "key": task.key,
-        "keys": [s.key for s in task.specs],
+        "keys": [s.key for s in task.runs],
         "config": task.to_dict(),
         "error": f"{type(err).__name__}: {err}",
         "traceback": "".join(traceback.format_exception(err)),
@@ -374,7 +382,7 @@ def sweep_settings(
     test_seed: int = TEST_SEED,
     n_test_episodes: int = N_TEST_EPISODES,
 ) -> dict:
-    """Everything besides a run's spec (its key) that changes the run's row: its evaluation
+    """Everything besides a run's grid_run (its key) that changes the run's row: its evaluation
     episodes, the fidelity test set, and every GAIL setting a grid may give in ``[gail]``,
     defaults included (so a grid that spells out a default has the settings of one that does
     not; BC runs read ``n_expert_episodes`` and ``pairing`` from them). Plain JSON, as each row
