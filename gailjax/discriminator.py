@@ -226,7 +226,8 @@ def train_group(
     The metrics' accuracy (:func:`accuracy` on the training rows, after the last step) needs D
     on every row in use; ``with_accuracy=False`` leaves it out (``None``) for a caller that
     computes D on those rows anyway (GAIL's acceptance step), which saves computing D twice
-    and compiling it twice.
+    and compiling it twice. Long because the scanned Adam step is a closure over the group's
+    arrays, kept beside the code that shapes them.
     """
     # the shapes this docstring promises, checked once at trace time (free at run time)
     chex.assert_rank([expert_x, gen_x, expert_mask, gen_mask, key], [3, 3, 2, 2, 1])

@@ -89,6 +89,8 @@ def rollout_batch(
     copied mid-episode state); the time limit still counts from the state's own ``time``.
     ``record_states`` also returns the environment state in which each action was taken.
     A host (gymnasium) environment cannot be stepped here: :func:`rollout` steps it.
+    Long because the scanned step is a closure over the env, the policy and the start, kept
+    beside the code that sets them up, so one jitted program reads in one place.
     """
     if env.on_host:
         raise GailjaxError(

@@ -83,6 +83,10 @@ def aggrevate(
 
     ``config`` is an :class:`AggreVaTeConfig` (default: its defaults); ``settings`` replace any
     of its fields.
+
+    Long because one round is one sequence (roll in, branch, label, fit, score) whose keys
+    are all folded from the round's index and whose data grows across rounds; cut into
+    helpers, the key bookkeeping would be spread over them.
     """
     config, env = begin(AggreVaTeConfig, config, settings, env, expert)
     require_jax(env, "aggrevate", JAX_ONLY["aggrevate"])

@@ -40,7 +40,7 @@ from gailjax.algorithms.base import (
     tree_policy,
 )
 from gailjax.envs import EnvSpec
-from gailjax.metrics import evaluate, label_states
+from gailjax.metrics import episode_returns, label_states
 from gailjax.policies import Policy
 from gailjax.pruning import pruning_key
 from gailjax.rollout import Dataset, rollout
@@ -77,7 +77,7 @@ def successive_halving(env: EnvSpec, candidates, key, n_episodes: int):
     while True:
         key_round = jax.random.fold_in(key, round_)
         for i in alive:
-            latest[i] = evaluate(
+            latest[i] = episode_returns(
                 env, tree_policy(env, candidates[i]), jax.random.fold_in(key_round, i), n_episodes
             )
         if len(alive) == 1:
@@ -99,6 +99,9 @@ def viper(
 
     ``config`` is a :class:`VIPERConfig` (default: its defaults); ``settings`` replace any of
     its fields.
+
+    Long for the reason :func:`~gailjax.algorithms.aggrevate.aggrevate` is: one loop of rounds
+    that share the key streams and the growing dataset, read top to bottom as the paper's.
     """
     config, env = begin(VIPERConfig, config, settings, env, expert)
     costs_lib.check_expert_for_costs(

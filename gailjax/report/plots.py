@@ -192,7 +192,8 @@ def plot_state_action(
 ) -> Path:
     """Expert-visited states coloured by the expert's and by the tree's action, disagreements
     as black crosses; for 2-D observations also the tree's decision regions over the whole
-    observation box with expert trajectories on top."""
+    observation box with expert trajectories on top. Long because the panels share one
+    figure's axes, colours and limits, drawn in order."""
     mask = np.asarray(expert_traj.mask)
     states = np.asarray(expert_traj.obs, np.float32)[mask]
     expert_actions = np.asarray(expert_traj.actions)[mask]

@@ -118,7 +118,8 @@ def outcomes(tasks, workers: int) -> Iterator[tuple[GroupTask, dict]]:
     turn, if there are more workers than CPUs). Stealing is there because the cost estimates
     are rough: a worker whose list was overestimated would otherwise sit idle while another
     still has work (``benchmarks/sweep.py`` compares a pass with the best packing of its
-    tasks' measured times)."""
+    tasks' measured times). Long because the pools, the lists, the stealing and the clean-up
+    share the workers' state for the life of the generator."""
     if workers == 1:
         for task in tasks:
             yield task, attempt_task(task)

@@ -194,7 +194,8 @@ def _float32s(value, ndim: int, what: str, bad) -> np.ndarray:
 
 def arrays_from_json(data: dict, bad, prefix: str = "") -> TreeArrays:
     """The :class:`~gailjax.trees.TreeArrays` of a file's arrays (``prefix`` names where they
-    are), bit for bit, checked; ``bad(why)`` makes the error."""
+    are), bit for bit, checked; ``bad(why)`` makes the error. Long because each field is
+    checked in turn, each check naming its field."""
     fields = ("max_depth", "n_features", "feature", "is_split", "threshold", "leaf_action")
     missing = [prefix + name for name in fields if name not in data]
     if missing:
@@ -362,7 +363,8 @@ def estimator_state(tree: DecisionTreeClassifier | DecisionTreeRegressor) -> dic
 
 def estimator_from_state(data: dict, bad) -> DecisionTreeClassifier | DecisionTreeRegressor:
     """The estimator whose :func:`estimator_state` ``data`` holds, checked field by field;
-    ``bad(why)`` makes the error (never a half-built tree)."""
+    ``bad(why)`` makes the error (never a half-built tree). Long because each of scikit-learn's
+    fields is checked in turn against the others before the estimator is built."""
     from sklearn.tree._tree import NODE_DTYPE, Tree
 
     regressor = data.get("kind", "classifier") == "regressor"
