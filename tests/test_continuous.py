@@ -334,11 +334,11 @@ def test_gail_discriminator_sees_box_scaled_actions_and_costs_need_a_critic():
     gail_module = sys.modules["gailjax.algorithms.gail"]
     expert = _gail_expert()
     config = gj.GAILConfig(discriminate_with_cost=True)
-    spec = gail_module.GroupSpec.of([config], 200)
+    statics = gail_module.GroupStatics.of([config], 200)
     states = jnp.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.8], [0.0, 1.0, 0.0]])
     actions = jnp.array([[-2.0], [0.0], [1.0]])
     x = gail_module.discriminator_inputs(
-        expert, states, actions, True, spec, spaces.Box((-2.0,), (2.0,))
+        expert, states, actions, True, statics, spaces.Box((-2.0,), (2.0,))
     )
     assert x.shape == (3, gail_module.disc_input_dim(3, 1)) == (3, 5)
     np.testing.assert_array_equal(x[:, :3], states)

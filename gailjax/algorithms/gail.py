@@ -85,9 +85,13 @@ from gailjax.rollout import (
 from gailjax.settings import SHARED_FIELDS, GAILConfig
 from gailjax.trees import TreeArrays
 
+GroupSpec = GroupStatics  # the old names (kept for one release)
+select_group = train_and_accept_group
+
 __all__ = [
     "Flags",
     "Generated",
+    "GroupSpec",
     "GroupStatics",
     "Group",
     "Run",
@@ -100,6 +104,7 @@ __all__ = [
     "gail_group",
     "generate",
     "generator_pairs",
+    "select_group",
     "train_and_accept_group",
 ]
 
