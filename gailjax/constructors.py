@@ -43,6 +43,14 @@ def action_space_of(n_actions=None, action_low=None, action_high=None, action_sp
     return spaces.Box(action_low, action_high)
 
 
+def _check_callables(fn, what: str, critic) -> None:
+    """``fn`` is a callable (``what`` it maps), and ``critic`` one too if given."""
+    if not callable(fn):
+        raise GailjaxTypeError(f"fn: expected a callable {what}, got {type(fn).__name__}")
+    if critic is not None and not callable(critic):
+        raise GailjaxTypeError(f"critic: expected a callable (obs, action) -> Q, got {critic!r}")
+
+
 def _make_expert(fn, params, *, name, kind, obs_dim, space, critic_fn=None, check=True) -> Expert:
     """The one Expert builder: ``fn(params, obs)`` gives what ``space`` says an expert's
     function gives (action values of a discrete space, the action of a box)."""
@@ -140,12 +148,7 @@ def expert_from_function(
     box. ``action_space`` (a :class:`~gailjax.spaces.Discrete` or :class:`~gailjax.spaces.Box`)
     may stand for either. ``critic(obs, action) -> Q(s, a)`` is optional.
     """
-    if not callable(fn):
-        raise GailjaxTypeError(
-            f"fn: expected a callable obs -> action values, got {type(fn).__name__}"
-        )
-    if critic is not None and not callable(critic):
-        raise GailjaxTypeError(f"critic: expected a callable (obs, action) -> Q, got {critic!r}")
+    _check_callables(fn, "obs -> action values", critic)
     space = action_space_of(n_actions, action_low, action_high, action_space)
     return _make_expert(
         _PlainValues(fn),
@@ -323,12 +326,7 @@ def expert_from_numpy(
     array-like out, e.g. a PyTorch model wrapped in ``torch.no_grad``; and optionally
     ``critic(obs[B, obs_dim], action[B, action_dim]) -> Q[B]``. Called through
     ``pure_callback``, once per step for all episodes."""
-    if not callable(fn):
-        raise GailjaxTypeError(
-            f"fn: expected a callable obs batch -> values, got {type(fn).__name__}"
-        )
-    if critic is not None and not callable(critic):
-        raise GailjaxTypeError(f"critic: expected a callable (obs, action) -> Q, got {critic!r}")
+    _check_callables(fn, "obs batch -> values", critic)
     space = action_space_of(n_actions, action_low, action_high, action_space)
     name = name or getattr(fn, "__name__", "numpy expert")
     values_fn = _NumpyValues(fn, int(obs_dim), space.expert_output_width(), name)

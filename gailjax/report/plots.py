@@ -84,33 +84,14 @@ def plot_tree_diagram(tree: DecisionTreeClassifier, env: EnvSpec, title: str, pa
         )
     # a box is as wide as its value list: one share per action (a classifier's), so a leaf's
     # room grows with the actions, and neighbouring leaves' boxes do not overlap
-    values = len(tree.classes_) if isinstance(tree, DecisionTreeClassifier) else 1
+    classifier = isinstance(tree, DecisionTreeClassifier)  # else a regressor: value = action
+    values = len(tree.classes_) if classifier else 1
     per_leaf = 2.0 + 0.7 * max(values, 2)
     fig, ax = plt.subplots(figsize=(max(7.0, per_leaf * width), 1.9 * (depth + 1) + 0.8))
-    if not isinstance(tree, DecisionTreeClassifier):  # a regressor: value = the action
-        drawn, names = trees.drawable(tree, env.feature_names)  # oblique: the sums, named
-        plot_tree(
-            drawn,
-            max_depth=cut,
-            feature_names=names,
-            filled=True,
-            rounded=True,
-            impurity=False,
-            proportion=True,
-            precision=4,
-            fontsize=11,
-            ax=ax,
-        )
-        ax.set_title(
-            f"{title}\nsamples: share of the training pairs reaching a node; value: its "
-            f"{', '.join(env.action_names)}; left branch: condition True",
-            fontsize=12,
-        )
-        return _save(fig, path)
-    class_names = [env.action_names[int(c)] for c in tree.classes_]
-    tree, names = trees.drawable(tree, env.feature_names)  # oblique: the sums, named
+    class_names = [env.action_names[int(c)] for c in tree.classes_] if classifier else None
+    drawn, names = trees.drawable(tree, env.feature_names)  # oblique: the sums, named
     plot_tree(
-        tree,
+        drawn,
         max_depth=cut,
         feature_names=names,
         class_names=class_names,
@@ -122,6 +103,14 @@ def plot_tree_diagram(tree: DecisionTreeClassifier, env: EnvSpec, title: str, pa
         fontsize=11,
         ax=ax,
     )
+    if not classifier:
+        ax.set_title(
+            f"{title}\nsamples: share of the training pairs reaching a node; value: its "
+            f"{', '.join(env.action_names)}; left branch: condition True",
+            fontsize=12,
+        )
+        return _save(fig, path)
+    tree = drawn
     _recolour_boxes(ax, class_names, [action_colours(env.n_actions)[int(c)] for c in tree.classes_])
     ax.set_title(
         f"{title}\nsamples: share of the training pairs reaching a node; value: their share of "
