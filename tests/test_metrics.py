@@ -91,6 +91,9 @@ def test_fidelity_batch_is_jittable_and_compiles_once_per_shape():
         trees.as_policy(trees.fit(X, (X[:, i] > 0).astype(int), max_depth=2)) for i in range(4)
     ]
     f = jax.jit(metrics.fidelity_batch)
+    # the walk form of this shape class is measured once per machine at first use (its own
+    # compilations, cached in walks.json): settle it before counting fidelity_batch's
+    jax.eval_shape(metrics.fidelity_batch, policies_[0], states, labels)  # traces, no compile
     with count_compilations() as compiled:
         values = [float(f(p, states, labels)) for p in policies_]
     assert compiled[0] == 1
