@@ -311,7 +311,7 @@ def compare_walks(spec: str, repeats: int, seed: int) -> list[dict]:
         for form in ("select", "gather"):
             fn = jax.jit(
                 jax.vmap(
-                    lambda t, o, f=form: t.leaf_action[PREDICT.walk_form(f, t, o)],
+                    lambda t, o, f=form: PREDICT.leaf_action_form(f, t, PREDICT.walk_form(f, t, o)),
                     in_axes=(None, 0),
                 )
             )

@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from sklearn.tree import DecisionTreeClassifier
-from test_trees import _edge_states, _expert_data, _trees_for
+from test_trees import _edge_states, _expert_data, _sklearn_predict, _trees_for
 
 from gailjax import trees
 
@@ -30,6 +30,27 @@ def test_both_forms_of_the_walk_reach_the_same_leaf(monkeypatch):
             by_form.append(np.asarray(walk(arrays, states)))
         np.testing.assert_array_equal(*by_form)
         np.testing.assert_array_equal(by_form[0], trees.leaf_indices(tree, states))
+
+
+@pytest.mark.parametrize("kind", ["classifier", "regressor"])
+def test_both_forms_give_sklearns_actions(monkeypatch, kind):
+    # the leaf's action too: read by a gather, or picked by selection on the leaf's bits (the
+    # select form); a classifier's index and a two-output regressor's values, edge states
+    # included, each form on a new trace
+    rng = np.random.default_rng(12)
+    for depth in (1, 2, 3, 5):
+        X = rng.normal(size=(3000, 4)).astype(np.float32)
+        y = rng.integers(0, 3, 3000) if kind == "classifier" else np.sin(X[:, :2] * 2)
+        tree = trees.fit(X, y, max_depth=depth, ccp_alpha=0.0, kind=kind)
+        arrays = trees.compile_tree(tree)
+        states = np.concatenate([_edge_states(tree, 4, rng), X[:500]])
+        expected = _sklearn_predict(tree, states)
+        if kind == "regressor":
+            expected = expected.astype(np.float32).reshape(len(states), -1)
+        for form in ("select", "gather"):
+            monkeypatch.setenv("GAILJAX_TREE_WALK", form)
+            got = jax.jit(trees.predict_batch)(arrays, jnp.asarray(states))
+            np.testing.assert_array_equal(np.asarray(got), expected, err_msg=f"{form} {depth}")
 
 
 def test_the_walk_is_chosen_by_measurement_and_kept_beside_the_cache(monkeypatch, tmp_path):

@@ -34,9 +34,15 @@ def leaf_index(tree: TreeArrays, obs: jax.Array) -> jax.Array:
     It takes one of two forms (:func:`walk_form`), the one :func:`gailjax.trees.walks.form`
     measured faster on this machine for the tree's shape class; both compare the same float32
     ``x > t``, so both reach the same leaf for every state, NaN and +-inf included."""
+    return _walk(tree, obs)[1]
+
+
+def _walk(tree: TreeArrays, obs: jax.Array) -> tuple[str, jax.Array]:
+    """The form :func:`leaf_index` takes for ``tree`` and the leaf it reaches."""
     chex.assert_shape(obs, (tree.n_features,))  # one state (trace time); vmap for batches
     obs = _project_one(tree, obs)  # oblique trees: the projection in front of the walk
-    return walk_form(walks.form(tree.max_depth, obs.shape[-1]), tree, obs)
+    name = walks.form(tree.max_depth, obs.shape[-1])
+    return name, walk_form(name, tree, obs)
 
 
 def walk_form(name: str, tree: TreeArrays, obs: jax.Array) -> jax.Array:
@@ -46,7 +52,8 @@ def walk_form(name: str, tree: TreeArrays, obs: jax.Array) -> jax.Array:
     ``"select"``: each step takes the feature a split reads from the state's features by
     ``where`` on its index, and the step by ``where`` on the node, so under ``vmap`` the whole
     walk is element-wise over columns and XLA fuses it into one loop over the states instead of
-    a gather per step; its program grows with (splits x columns)."""
+    a gather per step; its program grows with (splits x columns). Each form has its lookup of
+    the leaf's action (:func:`leaf_action_form`)."""
     n_splits, n_columns = tree.feature.shape[-1], obs.shape[-1]
     node = jnp.int32(0)
     if name == "gather":
@@ -66,10 +73,27 @@ def walk_form(name: str, tree: TreeArrays, obs: jax.Array) -> jax.Array:
     return node - n_splits
 
 
+def leaf_action_form(name: str, tree: TreeArrays, leaf: jax.Array) -> jax.Array:
+    """``tree.leaf_action[leaf]`` in form ``name`` (the walk's, :func:`walk_form`).
+
+    ``"gather"`` reads the row. ``"select"`` picks it with ``where`` on the leaf's bits, one
+    level at a time (``2**d - 1`` selections), so under ``vmap`` the walk and the lookup stay
+    one element-wise loop: XLA's CPU gather is a scalar loop, and one gather after the select
+    walk made the whole batch about 7x slower (``benchmarks/tree_predict.py``)."""
+    if name == "gather":
+        return tree.leaf_action[leaf]
+    values = [tree.leaf_action[i] for i in range(tree.leaf_action.shape[0])]
+    for level in range(tree.max_depth):  # the leaf's bits, least significant first
+        right = (leaf >> level) & 1 == 1
+        values = [jnp.where(right, values[i + 1], values[i]) for i in range(0, len(values), 2)]
+    return values[0]
+
+
 def predict_one(tree: TreeArrays, obs: jax.Array) -> jax.Array:
     """The tree's action for ONE observation ``[n_features]``: an int32 index (classifier) or
     float32 values ``[action_dim]`` (regressor); jittable, vmap it for batches."""
-    return tree.leaf_action[leaf_index(tree, obs)]
+    name, leaf = _walk(tree, obs)
+    return leaf_action_form(name, tree, leaf)
 
 
 predict_batch = jax.vmap(predict_one, in_axes=(None, 0))

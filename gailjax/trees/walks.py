@@ -3,17 +3,21 @@
 The walk (:func:`gailjax.trees.predict.leaf_index`) has two forms that reach the same leaf for
 every state: the *gather* form reads ``obs[feature[node]]`` and ``threshold[node]`` at each
 step; the *select* form picks the feature and the step with ``where`` over all splits and
-columns, so under ``vmap`` it is element-wise and XLA fuses it into one loop. Which is faster
-depends on the CPU (on a 2-core AMD EPYC with AVX2 the gathers won at every shape measured; on
-a machine of an earlier session the selection won for small trees), so neither is hard-coded:
+columns, and the leaf's action with ``where`` on the leaf's bits
+(:func:`gailjax.trees.predict.leaf_action_form`), so under ``vmap`` it is element-wise and XLA
+fuses it into one loop. Which is faster depends on the CPU (on a 2-core AMD EPYC with AVX2 the
+gathers won at every shape while the select form still read the leaf's action by a gather, and
+the select form wins, 2-4x, at every shape up to the limit since it selects that too; on a
+machine of an earlier session the selection won for small trees), so neither is hard-coded:
 
 - a tree whose (splits x columns) exceed :data:`SELECT_WALK_LIMIT` always gathers (the select
   form's program grows with that product, and so does its compile time);
 - otherwise the first tree of a shape class (depth, columns) in a process times both forms on
   :data:`PROBE_ROWS` random states (a fraction of a second, compilation included) and keeps the
   faster; the choice is remembered for the process and, when the compilation cache is on
-  (:mod:`gailjax.cache`, as the CLI has it), in ``walks.json`` beside it, keyed by the CPU and
-  the JAX version (the cache's folder is already one per JAX version);
+  (:mod:`gailjax.cache`, as the CLI has it), in ``walks.json`` beside it, keyed by the CPU,
+  the JAX version (the cache's folder is already one per JAX version) and the forms'
+  :data:`VERSION`;
 - ``GAILJAX_TREE_WALK=select`` or ``=gather`` forces a form (for benchmarks and tests), and
   ``=measure`` is the default.
 
@@ -39,6 +43,9 @@ SELECT_WALK_LIMIT = 192
 PROBE_ROWS = 1 << 16
 PROBE_REPEATS = 5
 FILE = "walks.json"
+# the forms' generation: part of a stored choice's key, so a choice measured on forms since
+# changed is measured again (2: the select form looks its leaf's action up by selection too)
+VERSION = 2
 
 _chosen: dict[tuple[int, int], str] = {}
 _lock = threading.Lock()
@@ -72,10 +79,11 @@ def form(depth: int, n_columns: int) -> str:
 
 
 def machine_key() -> str:
-    """The CPU (model and vector extensions) a choice was measured on, with the JAX version."""
+    """The CPU (model and vector extensions) a choice was measured on, with the JAX version
+    and the forms' :data:`VERSION`."""
     from gailjax.provenance import cpu_flags, cpu_model
 
-    return f"{cpu_model()} [{' '.join(cpu_flags())}] jax {jax.__version__}"
+    return f"{cpu_model()} [{' '.join(cpu_flags())}] jax {jax.__version__} walks {VERSION}"
 
 
 def _file():
@@ -133,15 +141,17 @@ def probe_tree(depth: int, n_columns: int, seed: int = 0):
 def time_forms(depth: int, n_columns: int, rows: int = PROBE_ROWS, repeats: int = PROBE_REPEATS):
     """Seconds per call of each form on ``rows`` random states (the best of ``repeats``), and
     whether they reached the same leaves."""
-    from gailjax.trees.predict import walk_form
+    from gailjax.trees.predict import leaf_action_form, walk_form
 
     tree = probe_tree(depth, n_columns)
     states = jnp.asarray(np.random.default_rng(1).normal(size=(rows, n_columns)), jnp.float32)
     seconds, leaves = {}, []
     for name in FORMS:
-        # as predict uses it: the walk, then the leaf's action
+        # as predict uses it: the walk, then the leaf's action, both in the form
         fn = jax.jit(
-            jax.vmap(lambda t, o, n=name: t.leaf_action[walk_form(n, t, o)], in_axes=(None, 0))
+            jax.vmap(
+                lambda t, o, n=name: leaf_action_form(n, t, walk_form(n, t, o)), in_axes=(None, 0)
+            )
         )
         leaves.append(np.asarray(jax.block_until_ready(fn(tree, states))))  # compiles
         best = float("inf")
