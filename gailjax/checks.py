@@ -109,9 +109,18 @@ def check_depth(max_depth, name: str = "max_depth") -> int:
 
 
 def check_states(
-    states, *, name: str, allow_inf: bool = False, n_features: int | None = None
+    states,
+    *,
+    name: str,
+    allow_inf: bool = False,
+    n_features: int | None = None,
+    nan: bool = True,
 ) -> np.ndarray:
-    """float32 ``[N, d]`` (or ``[d]``) states; NaN is always an error, +-inf unless allowed."""
+    """float32 ``[N, d]`` (or ``[d]``) states; NaN is always an error, +-inf unless allowed.
+
+    ``nan=False`` leaves the NaN scan to a caller that finds NaN on its own way through the
+    states and then calls this again to raise (the compiled trees' checked predictors); the
+    other checks stay."""
     arr = np.asarray(states)
     if arr.dtype == object or not (
         np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)
@@ -128,7 +137,7 @@ def check_states(
     with np.errstate(over="ignore"):
         arr = arr.astype(np.float32, copy=False)
     # fast check first (a max propagates NaN: one pass, no temporary), locate only on failure
-    if arr.size and np.isnan(arr.max()):
+    if nan and arr.size and np.isnan(arr.max()):
         nan_rows = np.isnan(arr.reshape(-1, arr.shape[-1])).any(axis=-1)
         first = int(np.argmax(nan_rows))
         raise GailjaxError(

@@ -110,6 +110,43 @@ def test_nan_state_is_an_error():
         trees.fit(bad, y[:10], max_depth=2)
 
 
+@pytest.mark.parametrize("kind", ["classifier", "regressor", "leaves"])
+def test_nan_is_found_anywhere_in_a_large_batch(kind):
+    # the checked path finds NaN in its walk (a mark in the output, then the full check for the
+    # message): in the copied head, the in-place body and the copied tail of a large batch
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(3000, 4)).astype(np.float32)
+    y = X[:, 0] if kind == "regressor" else (X[:, 1] > 0).astype(int)
+    tree = trees.fit(
+        X, y, max_depth=3, ccp_alpha=0.0, kind="regressor" if kind == "regressor" else "classifier"
+    )
+    run = trees.leaf_indices if kind == "leaves" else trees.predict
+    states = rng.normal(size=(3 * PREDICT.PIECE_ROWS + 77, 4)).astype(np.float32)
+    states[-5:, 0] = np.inf  # allowed
+    clean = run(tree, states)
+    for rows in ([0], [100_000], [len(states) - 1], [7, 150_000, 150_001]):
+        bad = states.copy()
+        bad[rows, 3] = np.nan
+        message = rf"states: contains NaN \({len(rows)} state\(s\), first at row {rows[0]}\)"
+        with pytest.raises(ValueError, match=message):
+            run(tree, bad)
+    np.testing.assert_array_equal(run(tree, states), clean)  # the clean batch still predicts
+
+
+def test_an_action_equal_to_the_nan_mark_is_an_action():
+    # a class label equal to the mark the checked program gives NaN states: told apart by the
+    # full check, which finds no NaN, so the output stands
+    X = np.linspace(-1, 1, 200, dtype=np.float32)[:, None] * np.ones((1, 2), np.float32)
+    y = np.where(X[:, 0] > 0, PREDICT.INT_MARK, 5)
+    tree = trees.fit(X, y, max_depth=1, ccp_alpha=0.0)
+    np.testing.assert_array_equal(trees.predict(tree, X), tree.predict(X))
+    assert (trees.predict(tree, X) == PREDICT.INT_MARK).sum() == 100
+    bad = X.copy()
+    bad[150, 1] = np.nan
+    with pytest.raises(ValueError, match=r"contains NaN \(1 state\(s\), first at row 150\)"):
+        trees.predict(tree, bad)
+
+
 class TestTheWalkWithAndWithoutJit(chex.TestCase):
     """The one walk gives scikit-learn's answer traced or eager (chex variants)."""
 

@@ -102,8 +102,45 @@ predict_batch = jax.vmap(predict_one, in_axes=(None, 0))
 _predict_batch_jit = jax.jit(predict_batch)
 _leaf_index_batch_jit = jax.jit(jax.vmap(leaf_index, in_axes=(None, 0)))
 
+INT_MARK = np.iinfo(np.int32).min  # what a state holding NaN gets from the checked programs
+
+
+def _marking_nan(fn):
+    """``fn(tree, obs)`` (one observation) as a jitted batch program whose output marks each
+    state that holds a NaN: :data:`INT_MARK` for an integer output, NaN for a float one.
+
+    The NaN test rides in the walk's one loop over the states (XLA fuses it into the same
+    element-wise loop), so the public path does not read the states a second time for it, as a
+    separate scan would (numpy's ``max``, or a reduction in the program: a second loop)."""
+
+    def one(tree: TreeArrays, obs: jax.Array) -> jax.Array:
+        out = fn(tree, obs)
+        nan = obs[0] != obs[0]
+        for j in range(1, obs.shape[-1]):
+            nan = nan | (obs[j] != obs[j])
+        mark = jnp.nan if jnp.issubdtype(out.dtype, jnp.floating) else INT_MARK
+        return jnp.where(nan, jnp.asarray(mark, out.dtype), out)
+
+    return jax.jit(jax.vmap(one, in_axes=(None, 0)))
+
+
+_predict_marked_jit = _marking_nan(predict_one)
+_leaf_index_marked_jit = _marking_nan(leaf_index)
+
+
+def _may_hold_nan(out: np.ndarray) -> bool:
+    """Whether a marked output holds a mark: a NaN state, or (for an integer output) an action
+    that happens to equal :data:`INT_MARK`, which the caller tells apart by checking the states."""
+    if not out.size:
+        return False
+    if np.issubdtype(out.dtype, np.floating):
+        return bool(np.isnan(out.max()))  # a max propagates NaN
+    return bool(out.min() == INT_MARK)
+
 
 def _checked(tree, states) -> tuple[TreeArrays, np.ndarray, bool]:
+    """The compiled tree and the states as float32 ``[N, n_features]``, all but the NaN check,
+    which the marked programs do (:func:`_marked`)."""
     if isinstance(tree, SKLEARN_TREES):
         tree = compile_tree(tree)
     if not isinstance(tree, TreeArrays):
@@ -111,9 +148,21 @@ def _checked(tree, states) -> tuple[TreeArrays, np.ndarray, bool]:
             f"tree: expected TreeArrays or a fitted DecisionTreeClassifier or "
             f"DecisionTreeRegressor, got {type(tree).__name__}"
         )
-    states = check_states(states, name="states", allow_inf=True, n_features=tree.n_features)
+    states = check_states(
+        states, name="states", allow_inf=True, n_features=tree.n_features, nan=False
+    )
     single = states.ndim == 1
     return tree, states[None] if single else states, single
+
+
+def _marked(jitted, tree: TreeArrays, batch: np.ndarray, states) -> np.ndarray:
+    """``jitted`` (a :func:`_marking_nan` program) on the checked ``batch``; where its output
+    holds a mark, the full check of ``states`` raises the NaN error (or, when no state holds a
+    NaN, finds the marks to be actions: the output stands)."""
+    out = _batch_on_device(jitted, tree, batch)
+    if _may_hold_nan(out):
+        check_states(states, name="states", allow_inf=True, n_features=tree.n_features)
+    return out
 
 
 ALIGN = 64  # bytes: the CPU backend uses a host array's memory as is from this alignment
@@ -188,7 +237,7 @@ def predict(tree: TreeArrays | DecisionTreeClassifier | DecisionTreeRegressor, s
     (it goes past every threshold), NaN is an error.
     """
     tree, batch, single = _checked(tree, states)
-    out = _batch_on_device(_predict_batch_jit, tree, batch)
+    out = _marked(_predict_marked_jit, tree, batch, states)
     if tree.is_regressor and out.shape[-1] == 1:
         out = out[:, 0]
     return out[0] if single else out
@@ -199,7 +248,7 @@ def leaf_indices(tree: TreeArrays | DecisionTreeClassifier | DecisionTreeRegress
     ``tree.leaf_action[leaf_indices(tree, s)] == predict(tree, s)``, and each index is the
     ``heap_leaf`` of one of :func:`leaves`' entries."""
     tree, batch, single = _checked(tree, states)
-    out = _batch_on_device(_leaf_index_batch_jit, tree, batch)
+    out = _marked(_leaf_index_marked_jit, tree, batch, states)
     return out[0] if single else out
 
 
