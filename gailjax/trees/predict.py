@@ -169,14 +169,6 @@ ALIGN = 64  # bytes: the CPU backend uses a host array's memory as is from this 
 PIECE_ROWS = 1 << 16  # the smallest piece of a large batch used in place
 
 
-def _on_device(batch: np.ndarray) -> jax.Array:
-    """Checked numpy states as a device array. On the CPU backend ``jax.device_put`` of a
-    C-contiguous float32 array aligned to 64 bytes uses its memory without a copy of the bulk;
-    others are copied once, as passing numpy to a jitted
-    function would. The caller reads the result before returning, so the alias ends there."""
-    return jax.device_put(np.ascontiguousarray(batch))
-
-
 def _batch_on_device(jitted, tree: TreeArrays, batch: np.ndarray) -> np.ndarray:
     """``jitted(tree, batch)`` as numpy, from numpy states, without a host->device copy of
     the bulk and with few compiled shapes.
@@ -198,13 +190,17 @@ def _batch_on_device(jitted, tree: TreeArrays, batch: np.ndarray) -> np.ndarray:
     body = (n - skip) // PIECE_ROWS * PIECE_ROWS if n - skip >= PIECE_ROWS else 0
     skip = skip if body else 0  # a small batch is copied whole into the padded array
     end = skip + body
-    body_out = jitted(tree, _on_device(batch[skip:end])) if body else None
+    # numpy straight into the jitted program: on the CPU backend its C++ dispatch uses a
+    # C-contiguous float32 array aligned to 64 bytes in place, and costs ~0.1-0.25 ms less per
+    # call than jax.device_put first (measured); the result is read before returning, so the
+    # alias ends there
+    body_out = jitted(tree, np.ascontiguousarray(batch[skip:end])) if body else None
     rest_rows = n - body
     if body and not rest_rows:
         return np.array(body_out)
     padded = np.zeros((max(64, 1 << (rest_rows - 1).bit_length()),) + batch.shape[1:], batch.dtype)
     padded[:skip], padded[skip:rest_rows] = batch[:skip], batch[end:]
-    rest = np.asarray(jitted(tree, jax.device_put(padded)))
+    rest = np.asarray(jitted(tree, padded))
     if not body:
         return rest[:n].copy()
     return np.concatenate([rest[:skip], np.asarray(body_out), rest[skip:rest_rows]])
