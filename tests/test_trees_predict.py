@@ -16,26 +16,29 @@ from gailjax import trees
 PREDICT = importlib.import_module("gailjax.trees.predict")  # trees.predict is the function
 
 
-def test_both_forms_of_the_walk_reach_the_same_leaf(monkeypatch):
-    # the gather walk and the select walk (forced by GAILJAX_TREE_WALK) on the same trees and
-    # edge states: the same leaf for every state
+def test_every_form_of_the_walk_reaches_the_same_leaf(monkeypatch):
+    # every form of the walk (gather, select, path; forced by GAILJAX_TREE_WALK) on the same
+    # trees and edge states: the same leaf for every state
+    walks = importlib.import_module("gailjax.trees.walks")
+    assert set(walks.FORMS) == {"select", "gather", "path"}
     rng = np.random.default_rng(11)
     for tree in _trees_for(4, rng)[:8]:
         arrays = trees.compile_tree(tree)
         states = _edge_states(tree, 4, rng)
         by_form = []
-        for form in ("select", "gather"):
+        for form in walks.FORMS:
             monkeypatch.setenv("GAILJAX_TREE_WALK", form)
             walk = jax.jit(jax.vmap(trees.leaf_index, in_axes=(None, 0)))  # a new trace
             by_form.append(np.asarray(walk(arrays, states)))
-        np.testing.assert_array_equal(*by_form)
+        for other in by_form[1:]:
+            np.testing.assert_array_equal(by_form[0], other)
         np.testing.assert_array_equal(by_form[0], trees.leaf_indices(tree, states))
 
 
 @pytest.mark.parametrize("kind", ["classifier", "regressor"])
-def test_both_forms_give_sklearns_actions(monkeypatch, kind):
+def test_every_form_gives_sklearns_actions(monkeypatch, kind):
     # the leaf's action too: read by a gather, or picked by selection on the leaf's bits (the
-    # select form); a classifier's index and a two-output regressor's values, edge states
+    # select and path forms); a classifier's index and a two-output regressor's values, edge states
     # included, each form on a new trace
     rng = np.random.default_rng(12)
     for depth in (1, 2, 3, 5):
@@ -47,7 +50,7 @@ def test_both_forms_give_sklearns_actions(monkeypatch, kind):
         expected = _sklearn_predict(tree, states)
         if kind == "regressor":
             expected = expected.astype(np.float32).reshape(len(states), -1)
-        for form in ("select", "gather"):
+        for form in ("select", "gather", "path"):
             monkeypatch.setenv("GAILJAX_TREE_WALK", form)
             got = jax.jit(trees.predict_batch)(arrays, jnp.asarray(states))
             np.testing.assert_array_equal(np.asarray(got), expected, err_msg=f"{form} {depth}")

@@ -31,9 +31,9 @@ def leaf_index(tree: TreeArrays, obs: jax.Array) -> jax.Array:
     """THE walk: the heap leaf (``0 .. 2**d - 1``) ONE observation ``[n_features]`` reaches,
     ``node = 2 node + 1 + (x[f] > t)`` for ``d`` steps; jittable, vmap it for batches.
 
-    It takes one of two forms (:func:`walk_form`), the one :func:`gailjax.trees.walks.form`
-    measured faster on this machine for the tree's shape class; both compare the same float32
-    ``x > t``, so both reach the same leaf for every state, NaN and +-inf included."""
+    It takes one of three forms (:func:`walk_form`), the one :func:`gailjax.trees.walks.form`
+    measured fastest on this machine for the tree's shape class; all compare the same float32
+    ``x > t``, so all reach the same leaf for every state, NaN and +-inf included."""
     return _walk(tree, obs)[1]
 
 
@@ -52,8 +52,13 @@ def walk_form(name: str, tree: TreeArrays, obs: jax.Array) -> jax.Array:
     ``"select"``: each step takes the feature a split reads from the state's features by
     ``where`` on its index, and the step by ``where`` on the node, so under ``vmap`` the whole
     walk is element-wise over columns and XLA fuses it into one loop over the states instead of
-    a gather per step; its program grows with (splits x columns). Each form has its lookup of
-    the leaf's action (:func:`leaf_action_form`)."""
+    a gather per step; its program grows with (splits x columns).
+    ``"path"``: element-wise too, but each level first picks the feature index and threshold of
+    the split the state has reached, by ``where`` on its go-right bits so far (``2**level - 1``
+    selections each), then that one column and makes one comparison; its program grows with
+    (splits + depth x columns), so it does less per state than ``"select"`` on deeper trees.
+    Each form has its lookup of the leaf's action (:func:`leaf_action_form`); all three compare
+    the same float32 ``x > t`` and reach the same leaf."""
     n_splits, n_columns = tree.feature.shape[-1], obs.shape[-1]
     node = jnp.int32(0)
     if name == "gather":
@@ -62,6 +67,19 @@ def walk_form(name: str, tree: TreeArrays, obs: jax.Array) -> jax.Array:
             node = 2 * node + 1 + go_right.astype(jnp.int32)
         return node - n_splits
     columns = [obs[j] for j in range(n_columns)]
+    if name == "path":
+        path: list[jax.Array] = []  # the go-right bits so far, the root's first
+        leaf = jnp.int32(0)
+        for level in range(tree.max_depth):
+            splits = range(2**level - 1, 2 ** (level + 1) - 1)  # the splits of this level
+            f = _by_path(path, [tree.feature[k] for k in splits])
+            t = _by_path(path, [tree.threshold[k] for k in splits])
+            x = columns[0]
+            for j in range(1, n_columns):
+                x = jnp.where(f == j, columns[j], x)
+            path.append(x > t)
+            leaf = 2 * leaf + path[-1].astype(jnp.int32)
+        return leaf
     for level in range(tree.max_depth):
         go_right = jnp.bool_(False)
         for k in range(2**level - 1, 2 ** (level + 1) - 1):  # the splits of this level
@@ -73,20 +91,26 @@ def walk_form(name: str, tree: TreeArrays, obs: jax.Array) -> jax.Array:
     return node - n_splits
 
 
+def _by_path(path: list[jax.Array], values: list) -> jax.Array:
+    """``values[i]`` where ``i`` is the number the bits ``path`` (most significant first) spell:
+    ``len(values) - 1`` selections, the last bit's first."""
+    for right in reversed(path):
+        values = [jnp.where(right, values[i + 1], values[i]) for i in range(0, len(values), 2)]
+    return values[0]
+
+
 def leaf_action_form(name: str, tree: TreeArrays, leaf: jax.Array) -> jax.Array:
     """``tree.leaf_action[leaf]`` in form ``name`` (the walk's, :func:`walk_form`).
 
-    ``"gather"`` reads the row. ``"select"`` picks it with ``where`` on the leaf's bits, one
-    level at a time (``2**d - 1`` selections), so under ``vmap`` the walk and the lookup stay
-    one element-wise loop: XLA's CPU gather is a scalar loop, and one gather after the select
-    walk made the whole batch about 7x slower (``benchmarks/tree_predict.py``)."""
+    ``"gather"`` reads the row. ``"select"`` and ``"path"`` pick it with ``where`` on the leaf's
+    bits (``2**d - 1`` selections), so under ``vmap`` the walk and the lookup stay one
+    element-wise loop: XLA's CPU gather is a scalar loop, and one gather after the select walk
+    made the whole batch about 7x slower (``benchmarks/tree_predict.py``)."""
     if name == "gather":
         return tree.leaf_action[leaf]
-    values = [tree.leaf_action[i] for i in range(tree.leaf_action.shape[0])]
-    for level in range(tree.max_depth):  # the leaf's bits, least significant first
-        right = (leaf >> level) & 1 == 1
-        values = [jnp.where(right, values[i + 1], values[i]) for i in range(0, len(values), 2)]
-    return values[0]
+    d = tree.max_depth
+    bits = [(leaf >> (d - 1 - level)) & 1 == 1 for level in range(d)]
+    return _by_path(bits, [tree.leaf_action[i] for i in range(tree.leaf_action.shape[0])])
 
 
 def predict_one(tree: TreeArrays, obs: jax.Array) -> jax.Array:

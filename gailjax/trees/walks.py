@@ -1,25 +1,28 @@
-"""Which form of THE walk a compiled tree takes, chosen by measuring both on this machine.
+"""Which form of THE walk a compiled tree takes, chosen by measuring them on this machine.
 
-The walk (:func:`gailjax.trees.predict.leaf_index`) has two forms that reach the same leaf for
-every state: the *gather* form reads ``obs[feature[node]]`` and ``threshold[node]`` at each
+The walk (:func:`gailjax.trees.predict.leaf_index`) has three forms that reach the same leaf
+for every state: the *gather* form reads ``obs[feature[node]]`` and ``threshold[node]`` at each
 step; the *select* form picks the feature and the step with ``where`` over all splits and
-columns, and the leaf's action with ``where`` on the leaf's bits
-(:func:`gailjax.trees.predict.leaf_action_form`), so under ``vmap`` it is element-wise and XLA
-fuses it into one loop. Which is faster depends on the CPU (on a 2-core AMD EPYC with AVX2 the
-gathers won at every shape while the select form still read the leaf's action by a gather, and
-the select form wins, 2-4x, at every shape up to the limit since it selects that too; on a
-machine of an earlier session the selection won for small trees), so neither is hard-coded:
+columns; the *path* form picks, at each level, the reached split's feature index and threshold
+with ``where`` on the go-right bits so far, then one column. The select and path forms look the
+leaf's action up with ``where`` on the leaf's bits too
+(:func:`gailjax.trees.predict.leaf_action_form`), so under ``vmap`` they are element-wise and
+XLA fuses each into one loop. Which is fastest depends on the CPU and the shape (on a 2-core AMD
+EPYC with AVX2 the gathers won at every shape while the select form read the leaf's action by a
+gather; since it selects that too, select and path win at depth 3 by about 4x, and path beats
+select by 2x and more from depth 5; on a machine of an earlier session the selection won for
+small trees), so none is hard-coded:
 
 - a tree whose (splits x columns) exceed :data:`SELECT_WALK_LIMIT` always gathers (the select
   form's program grows with that product, and so does its compile time);
-- otherwise the first tree of a shape class (depth, columns) in a process times both forms on
-  :data:`PROBE_ROWS` random states (a fraction of a second, compilation included) and keeps the
-  faster; the choice is remembered for the process and, when the compilation cache is on
+- otherwise the first tree of a shape class (depth, columns) in a process times the forms on
+  :data:`PROBE_ROWS` random states (a fraction of a second each, compilation included) and keeps
+  the fastest; the choice is remembered for the process and, when the compilation cache is on
   (:mod:`gailjax.cache`, as the CLI has it), in ``walks.json`` beside it, keyed by the CPU,
   the JAX version (the cache's folder is already one per JAX version) and the forms'
   :data:`VERSION`;
-- ``GAILJAX_TREE_WALK=select`` or ``=gather`` forces a form (for benchmarks and tests), and
-  ``=measure`` is the default.
+- ``GAILJAX_TREE_WALK=select``, ``=gather`` or ``=path`` forces a form (for benchmarks and
+  tests), and ``=measure`` is the default.
 
 The measurement runs in a thread of its own, so it executes even when the walk is being traced
 inside another ``jit`` (JAX's trace state is per thread).
@@ -37,14 +40,15 @@ import jax.numpy as jnp
 import numpy as np
 
 ENV = "GAILJAX_TREE_WALK"
-FORMS = ("select", "gather")
+FORMS = ("select", "gather", "path")
 # (splits x columns) above which only the gather form is considered
 SELECT_WALK_LIMIT = 192
 PROBE_ROWS = 1 << 16
 PROBE_REPEATS = 5
 FILE = "walks.json"
 # the forms' generation: part of a stored choice's key, so a choice measured on forms since
-# changed is measured again (2: the select form looks its leaf's action up by selection too)
+# changed is measured again (2: the select form looks its leaf's action up by selection too,
+# and the path form)
 VERSION = 2
 
 _chosen: dict[tuple[int, int], str] = {}
@@ -59,7 +63,7 @@ def forced() -> str | None:
     if value not in FORMS:
         from gailjax.errors import GailjaxError
 
-        raise GailjaxError(f"{ENV}={value!r}: expected select, gather or measure")
+        raise GailjaxError(f"{ENV}={value!r}: expected {', '.join(FORMS)} or measure")
     return value
 
 
@@ -140,27 +144,27 @@ def probe_tree(depth: int, n_columns: int, seed: int = 0):
 
 def time_forms(depth: int, n_columns: int, rows: int = PROBE_ROWS, repeats: int = PROBE_REPEATS):
     """Seconds per call of each form on ``rows`` random states (the best of ``repeats``), and
-    whether they reached the same leaves."""
+    whether they all reached the same leaves."""
     from gailjax.trees.predict import leaf_action_form, walk_form
 
     tree = probe_tree(depth, n_columns)
     states = jnp.asarray(np.random.default_rng(1).normal(size=(rows, n_columns)), jnp.float32)
-    seconds, leaves = {}, []
+    fns, leaves = {}, []
     for name in FORMS:
         # as predict uses it: the walk, then the leaf's action, both in the form
-        fn = jax.jit(
+        fns[name] = jax.jit(
             jax.vmap(
                 lambda t, o, n=name: leaf_action_form(n, t, walk_form(n, t, o)), in_axes=(None, 0)
             )
         )
-        leaves.append(np.asarray(jax.block_until_ready(fn(tree, states))))  # compiles
-        best = float("inf")
-        for _ in range(repeats):
+        leaves.append(np.asarray(jax.block_until_ready(fns[name](tree, states))))  # compiles
+    seconds = dict.fromkeys(FORMS, float("inf"))
+    for _ in range(repeats):  # the forms in turn, so a busy moment of the machine hits all
+        for name, fn in fns.items():
             start = time.perf_counter()
             jax.block_until_ready(fn(tree, states))
-            best = min(best, time.perf_counter() - start)
-        seconds[name] = best
-    return seconds, bool(np.array_equal(*leaves))
+            seconds[name] = min(seconds[name], time.perf_counter() - start)
+    return seconds, all(np.array_equal(leaves[0], other) for other in leaves[1:])
 
 
 def _measured(key) -> str:
