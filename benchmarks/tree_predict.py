@@ -6,15 +6,17 @@ states (default 1M) are classified three ways:
 
 (a) ``sklearn_tree.predict(states)`` on the float32 numpy array;
 (b) ``gailjax.trees.predict(tree_arrays, states)``: the checked public API, including its NaN
-    check and the host->device copy, returning a numpy array;
+    check (in the walk's own pass) and the host->device copy, returning a numpy array;
 (b64) the same on a copy of the states at a 64-byte aligned address, which the CPU backend
     uses without a host->device copy (numpy's large arrays usually sit 16 bytes past a page);
 (c) ``gailjax.trees._predict_batch_jit(tree_arrays, device_states)`` on a device-resident jax
     array (the path used inside fidelity computations), with ``block_until_ready``.
 
 All three must give identical actions (checked before timing; the script exits with status 1 if
-they differ). Each timing is the median of ``--repeats`` calls after one warm-up call. This is a
-measurement script: the speed-ups are printed and recorded, not asserted.
+they differ). Each timing is the median of ``--repeats`` calls after one warm-up call, the
+methods timed in turn (a, b, b64, c, a, b, ...), so a busy moment of a shared machine hits all
+of them alike. This is a measurement script: the speed-ups are printed and recorded, not
+asserted.
 
     python benchmarks/tree_predict.py              # defaults (1M states)
     python benchmarks/tree_predict.py --n 100000   # quick
@@ -39,6 +41,7 @@ from gailjax.provenance import machine_info
 
 PREDICT = importlib.import_module("gailjax.trees.predict")  # walk_form: both forms
 WALKS = importlib.import_module("gailjax.trees.walks")  # the form chosen on this machine
+WALK_NAMES = {"select": "selection walk", "gather": "gather walk", "path": "path walk"}
 SCRIPT_NAME = Path(__file__).stem
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / f"{SCRIPT_NAME}.json"
 N_FEATURES = 4
@@ -86,12 +89,18 @@ def parse_args(argv=None) -> argparse.Namespace:
         "--target",
         type=float,
         default=5.0,
-        help="speed-up over sklearn that is reported as the target",
+        help="speed-up over sklearn that is reported as the target of the public API (numpy)",
+    )
+    p.add_argument(
+        "--device-target",
+        type=float,
+        default=10.0,
+        help="speed-up over sklearn that is reported as the target of the device path",
     )
     p.add_argument(
         "--walks",
         default="3x4,3x6,5x6,8x2",
-        help="DEPTHxFEATURES trees on which the two forms of the walk (selection, gathers) are "
+        help="DEPTHxFEATURES trees on which the forms of the walk (selection, gathers, path) are "
         "timed on 2**20 device-resident states, each with its compile time; '' skips them",
     )
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="where to write the JSON results")
@@ -117,19 +126,29 @@ def make_data(kind: str, n: int, rng: np.random.Generator):
 
 def time_calls(fn, repeats: int) -> dict:
     """One warm-up call, then ``repeats`` timed calls."""
-    t0 = time.perf_counter()
-    fn()
-    warmup = time.perf_counter() - t0
-    seconds = []
-    for _ in range(repeats):
+    return time_in_turn({"": fn}, repeats)[""]
+
+
+def time_in_turn(fns: dict, repeats: int) -> dict:
+    """One warm-up call of each, then ``repeats`` rounds of one timed call of each in turn."""
+    warmup, seconds = {}, {name: [] for name in fns}
+    for name, fn in fns.items():
         t0 = time.perf_counter()
         fn()
-        seconds.append(time.perf_counter() - t0)
+        warmup[name] = time.perf_counter() - t0
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            seconds[name].append(time.perf_counter() - t0)
     return {
-        "warmup_seconds": warmup,
-        "seconds": seconds,
-        "median_seconds": statistics.median(seconds),
-        "min_seconds": min(seconds),
+        name: {
+            "warmup_seconds": warmup[name],
+            "seconds": seconds[name],
+            "median_seconds": statistics.median(seconds[name]),
+            "min_seconds": min(seconds[name]),
+        }
+        for name in fns
     }
 
 
@@ -185,12 +204,19 @@ def main(argv=None) -> int:
 
     # --- timings ---
     print("timing ...", flush=True)
-    t_sklearn = time_calls(lambda: sk_tree.predict(states), args.repeats)
-    t_public = time_calls(lambda: trees.predict(tree_arrays, states), args.repeats)
-    t_public_64 = time_calls(lambda: trees.predict(tree_arrays, states_64), args.repeats)
-    t_device = time_calls(
-        lambda: jax.block_until_ready(trees._predict_batch_jit(tree_arrays, device_states)),
+    timed = time_in_turn(
+        {
+            "sklearn": lambda: sk_tree.predict(states),
+            "public": lambda: trees.predict(tree_arrays, states),
+            "public_64": lambda: trees.predict(tree_arrays, states_64),
+            "device": lambda: jax.block_until_ready(
+                trees._predict_batch_jit(tree_arrays, device_states)
+            ),
+        },
         args.repeats,
+    )
+    t_sklearn, t_public, t_public_64, t_device = (
+        timed[k] for k in ("sklearn", "public", "public_64", "device")
     )
 
     speedup_public = t_sklearn["median_seconds"] / t_public["median_seconds"]
@@ -213,13 +239,13 @@ def main(argv=None) -> int:
             f"{rate:>11.1f} {sp}"
         )
     print("-" * 94)
-    for label, sp in (
-        ("(b) public API", speedup_public),
-        ("(b64) public API, aligned", speedup_public_64),
-        ("(c) device path", speedup_device),
+    for label, sp, target in (
+        ("(b) public API", speedup_public, args.target),
+        ("(b64) public API, aligned", speedup_public_64, args.target),
+        ("(c) device path", speedup_device, args.device_target),
     ):
-        met = "MET" if sp >= args.target else "NOT MET"
-        print(f"speed-up {label} over sklearn: {sp:.1f}x  (target >= {args.target:g}x: {met})")
+        met = "MET" if sp >= target else "NOT MET"
+        print(f"speed-up {label} over sklearn: {sp:.1f}x  (target >= {target:g}x: {met})")
 
     walks = compare_walks(args.walks, args.repeats, args.seed)
 
@@ -243,8 +269,9 @@ def main(argv=None) -> int:
         "speedup_public_vs_sklearn": speedup_public,
         "speedup_device_vs_sklearn": speedup_device,
         "target_speedup": args.target,
+        "target_speedup_device": args.device_target,
         "target_met_public": speedup_public >= args.target,
-        "target_met_device": speedup_device >= args.target,
+        "target_met_device": speedup_device >= args.device_target,
     }
     tables = [
         record.table(
@@ -261,23 +288,23 @@ def main(argv=None) -> int:
                 ]
                 for name, t, speedup in rows
             ],
-            note=f"Target: >= {args.target:g}x sklearn for the public API and the device path.",
+            note=f"Targets: >= {args.target:g}x sklearn for the public API (numpy in and out), "
+            f">= {args.device_target:g}x for the device path.",
         )
     ]
     shapes = [w for w in walks if "depth" in w]
     if shapes:
         tables.append(
             record.table(
-                "The two walks on 2**20 device-resident states (same leaves in every row)",
-                ["tree", "selection walk ms", "gather walk ms", "faster", "chosen", "same leaves"],
+                "The forms of the walk on 2**20 device-resident states (same leaves in every row)",
+                ["tree"]
+                + [f"{WALK_NAMES[f]} ms" for f in WALKS.FORMS]
+                + ["fastest", "chosen", "same leaves"],
                 [
-                    [
-                        f"depth {w['depth']} x {w['n_features']} features",
-                        f"{1e3 * w['select_median_seconds']:.1f}",
-                        f"{1e3 * w['gather_median_seconds']:.1f}",
-                        "selection"
-                        if w["select_median_seconds"] < w["gather_median_seconds"]
-                        else "gathers",
+                    [f"depth {w['depth']} x {w['n_features']} features"]
+                    + [f"{1e3 * w[f'{f}_median_seconds']:.1f}" for f in WALKS.FORMS]
+                    + [
+                        min(WALKS.FORMS, key=lambda f, w=w: w[f"{f}_median_seconds"]),
                         w["chosen"],
                         str(w["identical"]),
                     ]
@@ -293,12 +320,13 @@ def main(argv=None) -> int:
 
 
 def compare_walks(spec: str, repeats: int, seed: int) -> list[dict]:
-    """Both forms of ``trees.leaf_index`` on random trees, fresh ``jit`` each (the limit is
-    read at trace time), and one tree's walk on 2**20 rows against 2**20 - 3 rows."""
+    """Every form of ``trees.leaf_index`` (with its lookup of the leaf's action) on random
+    trees, fresh ``jit`` each (the limit is read at trace time), timed in turn, and one tree's
+    walk on 2**20 rows against 2**20 - 3 rows."""
     rows, first = [], None
     rng = np.random.default_rng(seed)
     if spec:
-        print("\nthe walk by selection against the walk by gathers, 2**20 device-resident states:")
+        print(f"\nthe forms of the walk ({', '.join(WALKS.FORMS)}), 2**20 device-resident states:")
     for item in filter(None, spec.split(",")):
         depth, n_features = (int(v) for v in item.split("x"))
         X = rng.normal(size=(5000, n_features)).astype(np.float32)
@@ -307,8 +335,8 @@ def compare_walks(spec: str, repeats: int, seed: int) -> list[dict]:
         )
         states = jax.device_put(rng.normal(size=(1 << 20, n_features)).astype(np.float32))
         row = {"depth": depth, "n_features": n_features}
-        outputs = []
-        for form in ("select", "gather"):
+        outputs, compiled = [], {}
+        for form in WALKS.FORMS:
             fn = jax.jit(
                 jax.vmap(
                     lambda t, o, f=form: PREDICT.leaf_action_form(f, t, PREDICT.walk_form(f, t, o)),
@@ -316,24 +344,29 @@ def compare_walks(spec: str, repeats: int, seed: int) -> list[dict]:
                 )
             )
             start = time.perf_counter()
-            compiled = fn.lower(tree, states).compile()
+            compiled[form] = fn.lower(tree, states).compile()
             row[f"{form}_compile_seconds"] = time.perf_counter() - start
-            outputs.append(np.asarray(compiled(tree, states)))
-            t = time_calls(
-                lambda c=compiled, a=tree, b=states: jax.block_until_ready(c(a, b)), repeats
-            )
-            row[f"{form}_median_seconds"] = t["median_seconds"]
+            outputs.append(np.asarray(compiled[form](tree, states)))
+        seconds = {form: [] for form in WALKS.FORMS}
+        for _ in range(repeats):  # in turn, so a busy moment of a shared machine hits every form
+            for form, c in compiled.items():
+                start = time.perf_counter()
+                jax.block_until_ready(c(tree, states))
+                seconds[form].append(time.perf_counter() - start)
+        for form in WALKS.FORMS:
+            row[f"{form}_median_seconds"] = statistics.median(seconds[form])
         row["chosen"] = WALKS.form(depth, n_features)  # what predict takes on this machine
-        row["identical"] = bool(np.array_equal(*outputs))
+        row["identical"] = all(np.array_equal(outputs[0], o) for o in outputs[1:])
         rows.append(row)
         first = first or (tree, states)
-        select_ms = 1e3 * row["select_median_seconds"]
-        select_compile = row["select_compile_seconds"]
         print(
-            f"  depth {depth} x {n_features} features: select "
-            f"{select_ms:.1f} ms (compile {select_compile:.2f} s), "
-            f"gather {1e3 * row['gather_median_seconds']:.1f} ms "
-            f"(compile {row['gather_compile_seconds']:.2f} s), same leaves: {row['identical']}"
+            f"  depth {depth} x {n_features} features: "
+            + ", ".join(
+                f"{form} {1e3 * row[f'{form}_median_seconds']:.1f} ms "
+                f"(compile {row[f'{form}_compile_seconds']:.2f} s)"
+                for form in WALKS.FORMS
+            )
+            + f"; chosen {row['chosen']}, same leaves: {row['identical']}"
         )
     if first:  # the row count: why predict uses a body of a multiple of 65536 rows
         tree, states = first
