@@ -310,6 +310,9 @@ def main(argv=None) -> int:
                     ]
                     for w in shapes
                 ],
+                note="chosen: the form predict takes on this machine, timed on 65,536 rows at "
+                "its first tree of the shape; above SELECT_WALK_LIMIT (splits x features) it "
+                "always gathers.",
             )
         )
     record.save(args.out, SCRIPT_NAME, payload, tables, argv)
