@@ -371,7 +371,7 @@ def compare_walks(spec: str, repeats: int, seed: int) -> list[dict]:
             )
             + f"; chosen {row['chosen']}, same leaves: {row['identical']}"
         )
-    if first:  # the row count: why predict uses a body of a multiple of 65536 rows
+    if first:  # the row count: an odd one walks as an even one and one row apart
         tree, states = first
         jitted = trees._predict_batch_jit
         for name, batch in (("2**20 rows", states), ("2**20 - 3 rows", states[: (1 << 20) - 3])):

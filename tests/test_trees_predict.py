@@ -56,6 +56,23 @@ def test_every_form_gives_sklearns_actions(monkeypatch, kind):
             np.testing.assert_array_equal(np.asarray(got), expected, err_msg=f"{form} {depth}")
 
 
+def test_the_device_path_at_odd_and_even_counts():
+    # an odd count walks as an even one and the last state on its own (XLA vectorises an odd
+    # count poorly): the same actions and leaves at every count
+    rng = np.random.default_rng(4)
+    X = rng.normal(size=(3000, 4)).astype(np.float32)
+    tree = trees.fit(X, rng.integers(0, 3, 3000), max_depth=3, ccp_alpha=0.0)
+    arrays = trees.compile_tree(tree)
+    for n in (1, 2, 3, 1000, 1001):
+        states = jnp.asarray(X[:n])
+        np.testing.assert_array_equal(trees._predict_batch_jit(arrays, states), tree.predict(X[:n]))
+        np.testing.assert_array_equal(
+            PREDICT._leaf_index_batch_jit(arrays, states), trees.leaf_indices(tree, X[:n])
+        )
+    assert trees._predict_batch_jit(arrays, jnp.zeros((0, 4), jnp.float32)).shape == (0,)
+    np.testing.assert_array_equal(trees.predict_batch(arrays, X[:3]), tree.predict(X[:3]))  # eager
+
+
 def test_the_walk_is_chosen_by_measurement_and_kept_beside_the_cache(monkeypatch, tmp_path):
     walks = importlib.import_module("gailjax.trees.walks")
     cache = importlib.import_module("gailjax.cache")

@@ -10,6 +10,7 @@ Prediction is ``depth`` steps of index arithmetic on the heap, ``node = 2 node +
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import partial
 from typing import Any, NamedTuple
 
 import chex
@@ -120,11 +121,27 @@ def predict_one(tree: TreeArrays, obs: jax.Array) -> jax.Array:
     return leaf_action_form(name, tree, leaf)
 
 
-predict_batch = jax.vmap(predict_one, in_axes=(None, 0))
-"""The tree's actions for ``[N, n_features]`` observations; jittable."""
+_predict_rows = jax.vmap(predict_one, in_axes=(None, 0))
+_leaf_index_rows = jax.vmap(leaf_index, in_axes=(None, 0))
+
+
+def _in_even_rows(rows, tree: TreeArrays, states: jax.Array) -> jax.Array:
+    """``rows(tree, states)``, an odd number of states as an even one and the last on its own:
+    XLA's CPU loop over an odd count of states is not vectorised (2**20 - 1 states: 10.3 ms
+    against 2.3 ms split so, one interleaved run; every even count measured vectorises)."""
+    n = states.shape[0]
+    if n % 2 == 0 or n == 1:
+        return rows(tree, states)
+    return jnp.concatenate([rows(tree, states[: n - 1]), rows(tree, states[n - 1 :])])
+
+
+def predict_batch(tree: TreeArrays, states: jax.Array) -> jax.Array:
+    """The tree's actions for ``[N, n_features]`` observations; jittable."""
+    return _in_even_rows(_predict_rows, tree, states)
+
 
 _predict_batch_jit = jax.jit(predict_batch)
-_leaf_index_batch_jit = jax.jit(jax.vmap(leaf_index, in_axes=(None, 0)))
+_leaf_index_batch_jit = jax.jit(partial(_in_even_rows, _leaf_index_rows))
 
 INT_MARK = np.iinfo(np.int32).min  # what a state holding NaN gets from the checked programs
 
@@ -199,8 +216,8 @@ def _batch_on_device(jitted, tree: TreeArrays, batch: np.ndarray) -> np.ndarray:
 
     The body of a large batch, from its first row on a 64-byte boundary (numpy's large arrays
     usually start 16 bytes past a page), is used in place: a multiple of :data:`PIECE_ROWS`
-    rows, a row count XLA vectorises well (an odd count vectorises poorly:
-    ``benchmarks/tree_predict.py`` shows both), and few compiled shapes. The rows before and
+    rows, a row count XLA vectorises well (an odd count does not: :func:`_in_even_rows`), and
+    few compiled shapes. The rows before and
     after it are copied into one zero-padded array of a power-of-two size (at least 64 rows),
     so any N runs at most two programs. An array that cannot be aligned (a row stride that is
     no multiple of 4 bytes) is copied first. The result is a new, writable array, as
