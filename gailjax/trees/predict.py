@@ -127,8 +127,8 @@ _leaf_index_rows = jax.vmap(leaf_index, in_axes=(None, 0))
 
 def _in_even_rows(rows, tree: TreeArrays, states: jax.Array) -> jax.Array:
     """``rows(tree, states)``, an odd number of states as an even one and the last on its own:
-    XLA's CPU loop over an odd count of states is not vectorised (2**20 - 1 states: 10.3 ms
-    against 2.3 ms split so, one interleaved run; every even count measured vectorises)."""
+    XLA's CPU loop over an odd count of states is not vectorised (2**20 - 3 states: 12.9 ms
+    against 2.2 ms split so, one interleaved run; every even count measured vectorises)."""
     n = states.shape[0]
     if n % 2 == 0 or n == 1:
         return rows(tree, states)
@@ -217,11 +217,10 @@ def _batch_on_device(jitted, tree: TreeArrays, batch: np.ndarray) -> np.ndarray:
     The body of a large batch, from its first row on a 64-byte boundary (numpy's large arrays
     usually start 16 bytes past a page), is used in place: a multiple of :data:`PIECE_ROWS`
     rows, a row count XLA vectorises well (an odd count does not: :func:`_in_even_rows`), and
-    few compiled shapes. The rows before and
-    after it are copied into one zero-padded array of a power-of-two size (at least 64 rows),
-    so any N runs at most two programs. An array that cannot be aligned (a row stride that is
-    no multiple of 4 bytes) is copied first. The result is a new, writable array, as
-    scikit-learn's is.
+    few compiled shapes. The rows before and after it are copied into one zero-padded array of
+    a power-of-two size (at least 64 rows), so any N runs at most two programs. An array that
+    cannot be aligned (a row stride that is no multiple of 4 bytes) is copied first. The result
+    is a new, writable array, as scikit-learn's is.
     """
     batch = np.ascontiguousarray(batch)
     n = batch.shape[0]
