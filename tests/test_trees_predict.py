@@ -9,27 +9,68 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from sklearn.tree import DecisionTreeClassifier
-from test_trees import _edge_states, _expert_data, _trees_for
+from test_trees import _edge_states, _expert_data, _sklearn_predict, _trees_for
 
 from gailjax import trees
 
 PREDICT = importlib.import_module("gailjax.trees.predict")  # trees.predict is the function
 
 
-def test_both_forms_of_the_walk_reach_the_same_leaf(monkeypatch):
-    # the gather walk and the select walk (forced by GAILJAX_TREE_WALK) on the same trees and
-    # edge states: the same leaf for every state
+def test_every_form_of_the_walk_reaches_the_same_leaf(monkeypatch):
+    # every form of the walk (gather, select, path; forced by GAILJAX_TREE_WALK) on the same
+    # trees and edge states: the same leaf for every state
+    walks = importlib.import_module("gailjax.trees.walks")
+    assert set(walks.FORMS) == {"select", "gather", "path"}
     rng = np.random.default_rng(11)
     for tree in _trees_for(4, rng)[:8]:
         arrays = trees.compile_tree(tree)
         states = _edge_states(tree, 4, rng)
         by_form = []
-        for form in ("select", "gather"):
+        for form in walks.FORMS:
             monkeypatch.setenv("GAILJAX_TREE_WALK", form)
             walk = jax.jit(jax.vmap(trees.leaf_index, in_axes=(None, 0)))  # a new trace
             by_form.append(np.asarray(walk(arrays, states)))
-        np.testing.assert_array_equal(*by_form)
+        for other in by_form[1:]:
+            np.testing.assert_array_equal(by_form[0], other)
         np.testing.assert_array_equal(by_form[0], trees.leaf_indices(tree, states))
+
+
+@pytest.mark.parametrize("kind", ["classifier", "regressor"])
+def test_every_form_gives_sklearns_actions(monkeypatch, kind):
+    # the leaf's action too: read by a gather, or picked by selection on the leaf's bits (the
+    # select and path forms); a classifier's index and a two-output regressor's values, edge states
+    # included, each form on a new trace
+    rng = np.random.default_rng(12)
+    for depth in (1, 2, 3, 5):
+        X = rng.normal(size=(3000, 4)).astype(np.float32)
+        y = rng.integers(0, 3, 3000) if kind == "classifier" else np.sin(X[:, :2] * 2)
+        tree = trees.fit(X, y, max_depth=depth, ccp_alpha=0.0, kind=kind)
+        arrays = trees.compile_tree(tree)
+        states = np.concatenate([_edge_states(tree, 4, rng), X[:500]])
+        expected = _sklearn_predict(tree, states)
+        if kind == "regressor":
+            expected = expected.astype(np.float32).reshape(len(states), -1)
+        for form in ("select", "gather", "path"):
+            monkeypatch.setenv("GAILJAX_TREE_WALK", form)
+            got = jax.jit(trees.predict_batch)(arrays, jnp.asarray(states))
+            np.testing.assert_array_equal(np.asarray(got), expected, err_msg=f"{form} {depth}")
+
+
+def test_the_device_path_at_odd_and_even_counts():
+    # an odd count walks as an even one and the last state on its own (XLA vectorises an odd
+    # count poorly): the same actions and leaves at every count
+    rng = np.random.default_rng(4)
+    X = rng.normal(size=(3000, 4)).astype(np.float32)
+    tree = trees.fit(X, rng.integers(0, 3, 3000), max_depth=3, ccp_alpha=0.0)
+    arrays = trees.compile_tree(tree)
+    for n in (1, 2, 3, 1000, 1001):
+        states = jnp.asarray(X[:n])
+        np.testing.assert_array_equal(trees._predict_batch_jit(arrays, states), tree.predict(X[:n]))
+        np.testing.assert_array_equal(
+            PREDICT._leaf_index_batch_jit(arrays, states), trees.leaf_indices(tree, X[:n])
+        )
+    assert trees._predict_batch_jit(arrays, jnp.zeros((0, 4), jnp.float32)).shape == (0,)
+    np.testing.assert_array_equal(trees.predict_batch(arrays, X[:3]), tree.predict(X[:3]))  # eager
 
 
 def test_the_walk_is_chosen_by_measurement_and_kept_beside_the_cache(monkeypatch, tmp_path):
@@ -87,6 +128,43 @@ def test_nan_state_is_an_error():
         trees.predict(arrays, bad)
     with pytest.raises(ValueError, match="states: contains NaN"):
         trees.fit(bad, y[:10], max_depth=2)
+
+
+@pytest.mark.parametrize("kind", ["classifier", "regressor", "leaves"])
+def test_nan_is_found_anywhere_in_a_large_batch(kind):
+    # the checked path finds NaN in its walk (a mark in the output, then the full check for the
+    # message): in the copied head, the in-place body and the copied tail of a large batch
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(3000, 4)).astype(np.float32)
+    y = X[:, 0] if kind == "regressor" else (X[:, 1] > 0).astype(int)
+    tree = trees.fit(
+        X, y, max_depth=3, ccp_alpha=0.0, kind="regressor" if kind == "regressor" else "classifier"
+    )
+    run = trees.leaf_indices if kind == "leaves" else trees.predict
+    states = rng.normal(size=(3 * PREDICT.PIECE_ROWS + 77, 4)).astype(np.float32)
+    states[-5:, 0] = np.inf  # allowed
+    clean = run(tree, states)
+    for rows in ([0], [100_000], [len(states) - 1], [7, 150_000, 150_001]):
+        bad = states.copy()
+        bad[rows, 3] = np.nan
+        message = rf"states: contains NaN \({len(rows)} state\(s\), first at row {rows[0]}\)"
+        with pytest.raises(ValueError, match=message):
+            run(tree, bad)
+    np.testing.assert_array_equal(run(tree, states), clean)  # the clean batch still predicts
+
+
+def test_an_action_equal_to_the_nan_mark_is_an_action():
+    # a class label equal to the mark the checked program gives NaN states: told apart by the
+    # full check, which finds no NaN, so the output stands
+    X = np.linspace(-1, 1, 200, dtype=np.float32)[:, None] * np.ones((1, 2), np.float32)
+    y = np.where(X[:, 0] > 0, PREDICT.INT_MARK, 5)
+    tree = trees.fit(X, y, max_depth=1, ccp_alpha=0.0)
+    np.testing.assert_array_equal(trees.predict(tree, X), tree.predict(X))
+    assert (trees.predict(tree, X) == PREDICT.INT_MARK).sum() == 100
+    bad = X.copy()
+    bad[150, 1] = np.nan
+    with pytest.raises(ValueError, match=r"contains NaN \(1 state\(s\), first at row 150\)"):
+        trees.predict(tree, bad)
 
 
 class TestTheWalkWithAndWithoutJit(chex.TestCase):
