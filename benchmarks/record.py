@@ -40,19 +40,42 @@ def _git(*args: str) -> str | None:
     return run.stdout.strip() if run.returncode == 0 else None
 
 
-def provenance(script: str, argv: list[str] | None) -> dict:
-    """What made a result: the command as one would type it, the commit (``-dirty`` when the
-    working tree had changes), the UTC date and the machine."""
-    args = sys.argv[1:] if argv is None else list(argv)
+def _commit() -> str | None:
     commit = _git("rev-parse", "--short", "HEAD")
     if commit and _git("status", "--porcelain", "--untracked-files=no"):
         commit += "-dirty"
+    return commit
+
+
+# the commit the benchmark's code came from: read when the script starts (it imports this),
+# not when it saves, so a long run is not credited to commits made while it ran
+STARTED_AT = _commit()
+
+
+def provenance(script: str, argv: list[str] | None) -> dict:
+    """What made a result: the command as one would type it (without an ``--out`` elsewhere:
+    the result is where it was written), the commit the run started from (``-dirty`` when the
+    working tree had changes), the UTC date and the machine."""
+    args = sys.argv[1:] if argv is None else list(argv)
+    args = _without_out(args)
     return {
         "command": shlex.join(["python", f"benchmarks/{script}.py", *args]),
-        "commit": commit,
+        "commit": STARTED_AT,
         "date_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
         "machine": machine_info(),
     }
+
+
+def _without_out(args: list[str]) -> list[str]:
+    out, skip = [], False
+    for a in args:
+        if skip:
+            skip = False
+        elif a == "--out":
+            skip = True
+        elif not a.startswith("--out="):
+            out.append(a)
+    return out
 
 
 def table(title: str, columns: list[str], rows: list[list], note: str | None = None) -> dict:
