@@ -232,12 +232,30 @@ def tables(results: list[dict]) -> list[dict]:
     ]
 
 
+def _expanded(commands: str, parser):
+    """``(name, argv-of-env)`` per command; ``envs`` stands for ``gailjax extract --env E``
+    (no other flag) on every JAX-native shipped environment."""
+    from gailjax import envs
+
+    out = []
+    for name in commands.split(","):
+        if name == "envs":
+            for env in (*envs.ENV_NAMES, *envs.CONTINUOUS_ENV_NAMES):
+                out.append((f"extract --env {env}", lambda _, e=env: ["extract", "--env", e]))
+        elif name in COMMANDS:
+            out.append((name, COMMANDS[name]))
+        else:
+            parser.error(f"--commands: expected names from {(*COMMANDS, 'envs')}, got {name!r}")
+    return out
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument(
         "--commands",
         default="default,gail",
-        help="comma-separated: default (the README's extract), gail (--algo gail --all-options)",
+        help="comma-separated: default (the README's extract), gail (--algo gail "
+        "--all-options), envs (`gailjax extract --env E` on every JAX-native shipped env)",
     )
     parser.add_argument("--env", default="MountainCar-v0", help="the GAIL command's environment")
     parser.add_argument("--repeats", type=int, default=3, help="warm runs per command")
@@ -252,10 +270,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
 
     results = []
-    for name in args.commands.split(","):
-        if name not in COMMANDS:
-            parser.error(f"--commands: expected names from {tuple(COMMANDS)}, got {name!r}")
-        results.append(measure(name, COMMANDS[name](args.env), args.repeats, args.baseline))
+    for name, argv_of in _expanded(args.commands, parser):
+        results.append(measure(name, argv_of(args.env), args.repeats, args.baseline))
         report(results[-1])
     record.save(args.out, "cold_start", {"results": results}, tables(results), argv)
     return 0
