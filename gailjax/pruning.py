@@ -46,6 +46,10 @@ from gailjax.trees.io import estimator_from_state, estimator_state
 # the selection stream's sub-stream of the pruning episodes: fold_in(selection, TAG), a
 # constant above any episode index or round number, so no other selection use shares it
 PRUNING_TAG = zlib.crc32(b"gailjax pruning: selection")
+# the smallest stack of trees one batched rollout scores (:func:`padded_tree_returns`): the
+# auto pruning's candidates (2-8 for a depth-3 fit) and GAIL's group scores share its program;
+# the padding costs ~2 ms a call (50 episodes, 2 cores), a program's tracing ~0.3 s a process
+MIN_STACK = 8
 
 
 # --- merging sibling leaves that decide the same ----------------------------------------------
@@ -202,6 +206,25 @@ def tree_returns(env: EnvSpec, arrays, keys, n_episodes: int):
     )
 
 
+def stack_size(count: int) -> int:
+    """The stack :func:`padded_tree_returns` scores ``count`` trees in: at least
+    :data:`MIN_STACK`, else the next power of two, so few shapes (programs) are traced."""
+    return max(MIN_STACK, 1 << max(0, math.ceil(math.log2(count))))
+
+
+def padded_tree_returns(env: EnvSpec, arrays: list, keys: list, n_episodes: int) -> np.ndarray:
+    """:func:`tree_returns` of a list of compiled trees (``keys``: one each), stacked padded
+    to :func:`stack_size` with copies of the last one, which are dropped from the result: the
+    members of a vmapped rollout are independent, so each tree's returns are the same in any
+    stack, and every small stack shares one program (one trace and lowering per process)."""
+    count = len(arrays)
+    size = stack_size(count) if not env.on_host else count  # the host steps each one anyway
+    arrays = list(arrays) + [arrays[-1]] * (size - count)
+    keys = list(keys) + [keys[-1]] * (size - count)
+    returns = tree_returns(env, stack_members(arrays), stack_members(keys), n_episodes)
+    return np.asarray(returns)[:count]
+
+
 def _policy(env: EnvSpec, tree_arrays):
     return trees.as_policy(tree_arrays, space=env.action_space)
 
@@ -281,7 +304,7 @@ def choose(env: EnvSpec, fits, n_episodes: int, pad_depth: int | None = None) ->
     """For each of ``fits``, the pruning of its path with the best mean return on its pruning
     episodes (ties: fewer leaves, then the larger alpha). Every candidate of every fit is
     compiled padded to ``pad_depth`` (default: the deepest fit) and ALL are scored in one
-    batched rollout, the stack padded to a power of two so few shapes compile."""
+    batched rollout, the stack padded (:func:`padded_tree_returns`) so few shapes compile."""
     fits = list(fits)
     if not fits:
         return []
@@ -300,12 +323,7 @@ def choose(env: EnvSpec, fits, n_episodes: int, pad_depth: int | None = None) ->
         per_fit.append(kept)
     stacked = [arrays for kept in per_fit for _, _, arrays in kept]
     keys = [f.key for f, kept in zip(fits, per_fit, strict=True) for _ in kept]
-    size = 1 << max(0, math.ceil(math.log2(len(stacked))))
-    stacked += [stacked[-1]] * (size - len(stacked))
-    keys += [keys[-1]] * (size - len(keys))
-    returns = np.asarray(
-        tree_returns(env, stack_members(stacked), stack_members(keys), n_episodes), np.float64
-    )
+    returns = padded_tree_returns(env, stacked, keys, n_episodes).astype(np.float64)
     means = returns.mean(axis=1)
     out, at = [], 0
     for kept in per_fit:

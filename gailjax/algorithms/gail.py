@@ -327,10 +327,14 @@ class Group:
     def score(self, runs: list[Run], keys, may_stop: bool = False) -> None:
         """Step 1 for every running member: its tree's selection returns, in one batched
         rollout of the whole group."""
-        arrays = stack_members([r.padded for r in runs])
+        members = [r.padded for r in runs]
+        if self.env.on_host:  # tree_returns steps each member's episodes on the host
+            keys = keys[: len(runs)]
+        else:  # the keys come padded (epoch_keys): the auto pruning's program, shared
+            members += [members[-1]] * (keys.shape[0] - len(runs))
         n_episodes = runs[0].config.selection_episodes
-        returns = np.asarray(tree_returns(self.env, arrays, keys, n_episodes))
-        # (a host env: tree_returns steps each member's episodes on the host)
+        returns = tree_returns(self.env, stack_members(members), keys, n_episodes)
+        returns = np.asarray(returns)[: len(runs)]
         for run, run_returns in zip(runs, returns, strict=True):
             if not run.stopped:
                 run.score(run_returns, may_stop)
@@ -427,7 +431,9 @@ class Group:
 class EpochKeys(NamedTuple):
     """One epoch's keys, ``[G]`` stacked over members, each from the member's own streams."""
 
-    selection: jax.Array  # the candidate's evaluation episodes (Follow-The-Leader, early stop)
+    # the candidate's evaluation episodes (Follow-The-Leader, early stop), padded to
+    # pruning.stack_size(G) with copies of the last member's (Group.score drops the copies)
+    selection: jax.Array
     generator: jax.Array  # the tree's own rollouts for tau_G (training stream)
     aggregate: jax.Array  # the DAgger step's rollouts (training stream)
     internal: jax.Array  # dropout, cost draws, acceptance coins (algorithm stream)
@@ -445,8 +451,11 @@ def epoch_keys(keys, epoch: int) -> EpochKeys:
 @jax.jit
 def _epoch_keys(selection, training, algorithm, epoch) -> EpochKeys:
     fold = jax.vmap(jax.random.fold_in, in_axes=(0, None))
+    selection = fold(selection, epoch)
+    count = selection.shape[0]
+    padding = jnp.repeat(selection[-1:], pruning.stack_size(count) - count, axis=0)
     return EpochKeys(
-        selection=fold(selection, epoch),
+        selection=jnp.concatenate([selection, padding]),
         generator=fold(fold(training, 0), epoch),
         aggregate=fold(fold(training, 1), epoch),
         internal=fold(fold(algorithm, 2), epoch),
