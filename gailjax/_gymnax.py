@@ -14,33 +14,12 @@ is read (a gymnax ``render`` call) and forwards every read to it. Everyone else'
 
 from __future__ import annotations
 
-import contextlib
 import importlib
-import sys
-import types
+
+from gailjax._lazy import _Deferred as _Deferred
+from gailjax._lazy import _deferred
 
 RENDERER_MODULES = ("matplotlib.pyplot", "seaborn")
-
-
-class _Deferred(types.ModuleType):
-    """A module that imports ``name`` on its first attribute read and forwards reads to it."""
-
-    def __getattr__(self, attr: str):
-        if sys.modules.get(self.__name__) is self:  # read while gymnax is still importing
-            del sys.modules[self.__name__]
-        return getattr(importlib.import_module(self.__name__), attr)
-
-
-@contextlib.contextmanager
-def _deferred(names):
-    stand_ins = {name: _Deferred(name) for name in names if name not in sys.modules}
-    sys.modules.update(stand_ins)
-    try:
-        yield
-    finally:
-        for name, module in stand_ins.items():
-            if sys.modules.get(name) is module:
-                del sys.modules[name]
 
 
 with _deferred(RENDERER_MODULES):

@@ -12,6 +12,10 @@ from gailjax.errors import GailjaxError, GailjaxSettingError
 from gailjax.files import prepare_output_folder
 from gailjax.settings import ALGORITHM_INFO, FLAG_FIELDS
 
+# what scikit-learn imports and an extraction never uses: pandas (its DataFrame support;
+# gailjax hands it numpy arrays), imported on first use if anyone reads it (gailjax._lazy)
+SKLEARN_UNUSED = ("pandas",)
+
 
 def config_from_args(args):
     """``(Algorithm, config)`` for ``--algo`` from the config flags given. A bad value is an
@@ -51,6 +55,10 @@ def _extract_env(args):
 
 
 def run(args) -> int:
+    from gailjax._lazy import _deferred
+
+    with _deferred(SKLEARN_UNUSED):  # ~0.3 s of every extract's start (-X importtime)
+        import sklearn.tree  # noqa: F401
     from gailjax import job
 
     check_seed(args.seed, "--seed")
