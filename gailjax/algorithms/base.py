@@ -15,7 +15,7 @@ from gailjax import envs as envs_lib
 from gailjax import pruning, spaces, trees
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError
-from gailjax.metrics import ReturnStats, episode_returns
+from gailjax.metrics import ReturnStats, episode_returns, return_stats
 from gailjax.policies import Policy, check_expert_for_env
 from gailjax.rollout import Dataset
 from gailjax.settings import BETA_SCHEDULES as BETA_SCHEDULES
@@ -160,8 +160,13 @@ def scored(
     n_episodes: int,
     pruned: pruning.Pruned | None = None,
 ):
-    """A round's tree as a :class:`Candidate`, scored on ``n_episodes`` selection episodes."""
-    stats = episode_returns(env, tree_policy(env, arrays), key, n_episodes)
+    """A round's tree as a :class:`Candidate`, scored on ``n_episodes`` selection episodes
+    (on a jax env through the auto pruning's padded stack: the same episodes and returns as a
+    rollout of the tree alone, and the same program as the pruning's, traced once a process)."""
+    if env.on_host:
+        stats = episode_returns(env, tree_policy(env, arrays), key, n_episodes)
+    else:
+        stats = return_stats(pruning.padded_tree_returns(env, [arrays], [key], n_episodes)[0])
     return Candidate(label, tree, arrays, stats, pruned)
 
 
