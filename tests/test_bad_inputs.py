@@ -38,7 +38,8 @@ POLICY = trees.as_policy(TREE)
 @pytest.fixture(scope="module")
 def extract_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("extract") / "run"
-    argv = ["extract", "--env", "CartPole-v1", "--depth", "1", "--n-eval-episodes", "2"]
+    argv = ["extract", "--algo", "bc", "--env", "CartPole-v1", "--depth", "1"]
+    argv += ["--n-eval-episodes", "2"]
     assert cli.main([*argv, "--n-expert-episodes", "1", "--out", str(out)]) == 0
     return out
 
@@ -430,7 +431,7 @@ def test_every_count_setting_has_a_maximum():
         (["--algo", "gail", "--selection-episodes", str(BILLION)], "--selection-episodes: "),
         (["--algo", "viper", "--sample-budget", str(10**12)], "--sample-budget: "),
         (["--algo", "aggrevate", "--n-rollins", str(BILLION)], "--n-rollins: "),
-        (["--n-expert-episodes", str(BILLION)], "--n-expert-episodes: "),
+        (["--algo", "bc", "--n-expert-episodes", str(BILLION)], "--n-expert-episodes: "),
     ],
 )  # fmt: skip
 def test_cli_sizes_that_cannot_be_meant_are_refused_before_any_work(

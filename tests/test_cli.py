@@ -145,7 +145,8 @@ def test_train_expert_then_extract_from_it(tmp_path, capsys):
     assert meta["training"]["seed"] == 1 and meta["training"]["config"]["total_steps"] == 4096
     assert "trained in" in capsys.readouterr().out
     out = tmp_path / "run"
-    argv = ["extract", "--expert", str(path), "--n-eval-episodes", "3", "--out", str(out)]
+    argv = ["extract", "--algo", "bc", "--expert", str(path), "--n-eval-episodes", "3"]
+    argv += ["--out", str(out)]
     assert cli.main(argv) == 0
     results = json.loads((out / "results.json").read_text())
     assert results["expert"]["spec"] == str(path)
@@ -167,7 +168,9 @@ def test_a_report_finds_a_relative_expert_from_any_folder_and_refuses_a_changed_
     shutil.copy(shipped, tmp_path / "experts" / "mine.msgpack")
     shutil.copy(shipped.with_suffix(".json"), tmp_path / "experts" / "mine.json")
     monkeypatch.chdir(tmp_path)
-    result = job.extract("CartPole-v1", "experts/mine.msgpack", depth=1, n_eval_episodes=2)
+    result = job.extract(
+        "CartPole-v1", "experts/mine.msgpack", algorithm="bc", depth=1, n_eval_episodes=2
+    )
     results = json.loads(json.dumps(result.to_dict()))
     assert results["expert"]["spec"] == "experts/mine.msgpack"
     assert results["expert"]["files"]["expert"]["path"] == str(
@@ -269,7 +272,8 @@ def test_extract_refine_makes_the_refined_tree_the_folders_tree(tmp_path, monkey
     monkeypatch.setattr(job, "extract", remember)
     monkeypatch.setattr(refinement, "refine", stand_in)
     out = tmp_path / "run"
-    assert cli.main(["extract", "--n-eval-episodes", "3", "--refine", "--out", str(out)]) == 0
+    argv = ["extract", "--algo", "bc", "--n-eval-episodes", "3", "--refine"]
+    assert cli.main([*argv, "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "unrefined_tree.json" in printed
     results = json.loads((out / "results.json").read_text())

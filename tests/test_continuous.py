@@ -416,7 +416,8 @@ def test_train_expert_reproduces_the_td3_zoo_bit_for_bit(tmp_path, name):
 
 def test_extract_pendulum_prints_rules_reward_and_both_fidelities(tmp_path, capsys):
     out = tmp_path / "run"
-    argv = ["extract", "--env", "Pendulum-v1", "--depth", "2", "--n-eval-episodes", "2"]
+    argv = ["extract", "--algo", "bc", "--env", "Pendulum-v1", "--depth", "2"]
+    argv += ["--n-eval-episodes", "2"]
     assert cli.main([*argv, "--tolerance", "0.2", "--report", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "torque = " in text and "reward (tree)" in text and "reward (expert)" in text

@@ -227,7 +227,8 @@ def test_tree_replayed_in_gymnasium_returns_what_gailjax_measures(n):
 def test_extract_an_sb3_model_then_export_it(tmp_path, capsys):
     """The SB3 page's two commands (docs/guide/sb3.md): extract from an SB3 zip, then export the tree three ways."""
     out = tmp_path / "run"
-    argv = ["extract", "--expert", f"sb3:{SB3_DQN}", "--env", "CartPole-v1", "--depth", "2"]
+    argv = ["extract", "--algo", "bc", "--expert", f"sb3:{SB3_DQN}", "--env", "CartPole-v1"]
+    argv += ["--depth", "2"]
     argv += ["--n-expert-episodes", "2", "--n-eval-episodes", "4", "--out", str(out)]
     assert cli.main(argv) == 0
     results = json.loads((out / "results.json").read_text())

@@ -194,7 +194,7 @@ def test_cli_extract_refine_prints_and_writes_before_and_after(tmp_path, capsys)
     from gailjax import cli
 
     out = tmp_path / "run"
-    argv = ["extract", "--env", ENV, "--depth", "1", "--n-expert-episodes", "2"]
+    argv = ["extract", "--algo", "bc", "--env", ENV, "--depth", "1", "--n-expert-episodes", "2"]
     assert cli.main([*argv, "--n-eval-episodes", "20", "--refine", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     results = json.loads((out / "results.json").read_text())

@@ -180,7 +180,8 @@ def test_trajectory_similarity_zero_then_growing_with_shift():
 
 def test_cli_extract_report_and_report(tmp_path, capsys):
     out = tmp_path / "run"
-    argv = ["extract", "--env", "CartPole-v1", "--depth", "2", "--n-expert-episodes", "2"]
+    argv = ["extract", "--algo", "bc", "--env", "CartPole-v1", "--depth", "2"]
+    argv += ["--n-expert-episodes", "2"]
     assert cli.main([*argv, "--n-eval-episodes", "3", "--out", str(out), "--report"]) == 0
     printed = capsys.readouterr().out
     assert "trajectory similarity" in printed

@@ -503,7 +503,8 @@ def test_cli_extract_with_vecnormalize_records_it(tmp_path):
 
     name = "ppo_mountaincar_vecnormalize"
     out = tmp_path / "run"
-    argv = ["extract", "--expert", f"sb3:{DATA / f'{name}.zip'}", "--env", "MountainCar-v0"]
+    argv = ["extract", "--algo", "bc", "--expert", f"sb3:{DATA / f'{name}.zip'}"]
+    argv += ["--env", "MountainCar-v0"]
     argv += ["--vecnormalize", str(DATA / f"{name}.vecnormalize.pkl"), "--depth", "1"]
     argv += ["--n-expert-episodes", "1", "--n-eval-episodes", "2", "--out", str(out)]
     assert cli.main(argv) == 0
@@ -522,7 +523,8 @@ def test_cli_extract_with_an_sb3_sac_on_pendulum(tmp_path):
     from gailjax import cli
 
     out = tmp_path / "run"
-    argv = ["extract", "--expert", f"sb3:{DATA / 'sac_pendulum.zip'}", "--env", "Pendulum-v1"]
+    argv = ["extract", "--algo", "bc", "--expert", f"sb3:{DATA / 'sac_pendulum.zip'}"]
+    argv += ["--env", "Pendulum-v1"]
     argv += ["--depth", "1", "--n-expert-episodes", "1", "--n-eval-episodes", "2"]
     assert cli.main([*argv, "--out", str(out)]) == 0
     results = json.loads((out / "results.json").read_text())
