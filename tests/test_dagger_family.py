@@ -66,6 +66,7 @@ def test_beats_its_starting_tree_and_is_deterministic(name):
         np.testing.assert_array_equal(x, y)
     assert [c.reward.mean for c in a.candidates] == [c.reward.mean for c in b.candidates]
     assert a.algorithm == name and len(a.candidates) == 4
+    assert a.action_space == envs.make("CartPole-v1").action_space  # every extractor records it
     # on the same fresh episodes, the selected tree beats the first iteration's
     first = metrics.episode_returns("CartPole-v1", trees.as_policy(a.candidates[0].arrays), 77, 100)
     chosen = metrics.episode_returns("CartPole-v1", a.policy, 77, 100)

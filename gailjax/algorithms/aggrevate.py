@@ -158,4 +158,5 @@ def aggrevate(
         expert_data=data,
         history=history,
         expert_data_returns=expert_returns,
+        action_space=env.action_space,
     )
