@@ -15,7 +15,7 @@ from gailjax import envs as envs_lib
 from gailjax import pruning, spaces, trees
 from gailjax.envs import EnvSpec
 from gailjax.errors import GailjaxError
-from gailjax.metrics import ReturnStats, episode_returns, return_stats
+from gailjax.metrics import ReturnStats, return_stats
 from gailjax.policies import Policy, check_expert_for_env
 from gailjax.rollout import Dataset
 from gailjax.settings import BETA_SCHEDULES as BETA_SCHEDULES
@@ -161,12 +161,10 @@ def scored(
     pruned: pruning.Pruned | None = None,
 ):
     """A round's tree as a :class:`Candidate`, scored on ``n_episodes`` selection episodes
-    (on a jax env through the auto pruning's padded stack: the same episodes and returns as a
-    rollout of the tree alone, and the same program as the pruning's, traced once a process)."""
-    if env.on_host:
-        stats = episode_returns(env, tree_policy(env, arrays), key, n_episodes)
-    else:
-        stats = return_stats(pruning.padded_tree_returns(env, [arrays], [key], n_episodes)[0])
+    through the auto pruning's :func:`~gailjax.pruning.padded_tree_returns` (the same episodes
+    and returns as a rollout of the tree alone; on a jax env the same program as the
+    pruning's, traced once a process; on a host env its episodes stepped there)."""
+    stats = return_stats(pruning.padded_tree_returns(env, [arrays], [key], n_episodes)[0])
     return Candidate(label, tree, arrays, stats, pruned)
 
 
