@@ -55,9 +55,20 @@ def test_python_examples_run_and_the_readme_shows_what_the_main_job_prints(tmp_p
     assert shown.strip() == result.rules.strip()
     text = README.read_text()
     record = result.record
-    assert f"({record.reward.mean:.1f} of 500 over 100 evaluation episodes)" in text
-    assert f"{record.fidelity_expert_states:.1%} of the expert's states" in text
-    assert f"on {record.fidelity_own_states:.1%} of its own" in text
+    # the numbers as printed; another CPU than the README's (it says which) may round the
+    # expert network's matrix products differently (their kernels dispatch on the CPU), and
+    # a tie broken the other way changes an episode: an AMD EPYC with AVX-512 printed 86.7%
+    # where the README's AVX2 one printed 86.8%, with the same rules and reward
+    shown_numbers = re.search(
+        r"\(([\d.]+) of 500 over 100 evaluation episodes\), picks\s+the expert's action on "
+        r"([\d.]+)% of the expert's states and on ([\d.]+)% of its own",
+        text,
+    )
+    assert shown_numbers, "the README's sentence with the main job's numbers"
+    reward, on_expert, on_own = (float(x) for x in shown_numbers.groups())
+    assert abs(record.reward.mean - reward) <= 0.5
+    assert abs(100 * record.fidelity_expert_states - on_expert) <= 0.3
+    assert abs(100 * record.fidelity_own_states - on_own) <= 0.3
 
 
 # slow: the docs' whole Python tour (GAIL with all options compiled, ~30 s); the default run
