@@ -132,12 +132,15 @@ def test_report_numbers_follow_the_evaluation_protocol(report_dir):
 
 
 def test_leaf_index_matches_predict_and_counts_sum():
+    # a depth-2 tree fitted on Acrobot's expert states (6 features), without an extraction's
+    # evaluation (its many Acrobot episodes cost ~30 s and are not what this test checks)
     env, expert = gj.make("Acrobot-v1"), gj.zoo_expert("Acrobot-v1")
-    extraction = gj.behavioural_cloning(env, expert, depth=2, n_expert_episodes=2)
     traj = rollout(env, expert, 3, 4)
     mask = np.asarray(traj.mask)
     states = np.asarray(traj.obs)[mask]
-    arrays = extraction.arrays
+    tree = trees.fit(states, np.asarray(traj.actions)[mask], max_depth=2, ccp_alpha=0.0)
+    arrays = trees.compile_tree(tree)
+    assert arrays.n_leaves > 2  # a tree with leaves to count
     heap = trees.leaf_indices(arrays, states)
     np.testing.assert_array_equal(
         np.asarray(arrays.leaf_action)[heap], trees.predict(arrays, states)
