@@ -277,3 +277,30 @@ def test_the_zoo_has_a_lunar_lander_expert_that_lands(capsys):
     assert float(traj.returns.min()) > 100.0  # recorded: 258.4 +- 20.0, min 210 in gymnasium
     assert cli.main(["envs"]) == 0
     assert "zoo expert: SB3 PPO (LunarLander-v3.zip), return 258.43" in capsys.readouterr().out
+
+
+def test_a_lunar_lander_tree_replayed_in_gymnasium_scores_what_gailjax_measured():
+    """The exported tree, stepped by plain gymnasium from the reset seeds of gailjax's
+    evaluation stream, lands every episode with the return gailjax's rollout measured (the same
+    physics, the same starts: equal to float32 rounding of the sums, not just statistically)."""
+    pytest.importorskip("Box2D", reason="LunarLander needs the box2d extra")
+    env = gj.make("LunarLander-v3")
+    expert_traj = rollout.rollout(env, gj.zoo_expert("LunarLander-v3"), jax.random.key(5), 2)
+    data = rollout.to_dataset(expert_traj)
+    tree = trees.fit(data.states, data.actions, max_depth=2, ccp_alpha=0.0)
+    key, n = protocol.evaluation_key(0), 4
+    ours = rollout.rollout(env, trees.as_policy(tree), key, n)
+    policy = gj.to_gymnasium_policy(tree)
+    replay = gymnasium.make("LunarLander-v3")
+    returns, lengths = [], []
+    for seed in host.reset_seeds(key, n):
+        obs, _ = replay.reset(seed=int(seed))
+        total, steps, done = 0.0, 0, False
+        while not done:
+            obs, reward, terminated, truncated, _ = replay.step(policy(obs))
+            total, steps, done = total + reward, steps + 1, terminated or truncated
+        returns.append(total)
+        lengths.append(steps)
+    np.testing.assert_array_equal(np.asarray(ours.mask).sum(axis=1), lengths)
+    np.testing.assert_allclose(np.asarray(ours.returns), returns, rtol=1e-5, atol=1e-3)
+    assert len(set(np.round(returns, 3))) == n  # four different episodes, not one repeated
