@@ -99,7 +99,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     )
     p.add_argument(
         "--walks",
-        default="3x4,3x6,5x6,8x2",
+        default="3x4,3x6,5x6,6x8,7x4,8x2",
         help="DEPTHxFEATURES trees on which the forms of the walk (selection, gathers, path) are "
         "timed on 2**20 device-resident states, each with its compile time; '' skips them",
     )
@@ -299,20 +299,20 @@ def main(argv=None) -> int:
                 "The forms of the walk on 2**20 device-resident states (same leaves in every row)",
                 ["tree"]
                 + [f"{WALK_NAMES[f]} ms" for f in WALKS.FORMS]
-                + ["fastest", "chosen", "same leaves"],
+                + ["fastest", "compile s (select / gather / path)", "chosen", "same leaves"],
                 [
                     [f"depth {w['depth']} x {w['n_features']} features"]
                     + [f"{1e3 * w[f'{f}_median_seconds']:.1f}" for f in WALKS.FORMS]
                     + [
                         min(WALKS.FORMS, key=lambda f, w=w: w[f"{f}_median_seconds"]),
+                        " / ".join(f"{w[f'{f}_compile_seconds']:.2f}" for f in WALKS.FORMS),
                         w["chosen"],
                         str(w["identical"]),
                     ]
                     for w in shapes
                 ],
-                note="chosen: the form predict takes on this machine, timed on 65,536 rows at "
-                "its first tree of the shape; above SELECT_WALK_LIMIT (splits x features) it "
-                "always gathers.",
+                note="chosen: the form predict takes (gailjax.trees.walks' rule: the path form "
+                f"up to depth {WALKS.PATH_DEPTH_LIMIT}, the gathers deeper).",
             )
         )
     record.save(args.out, SCRIPT_NAME, payload, tables, argv)
@@ -358,7 +358,7 @@ def compare_walks(spec: str, repeats: int, seed: int) -> list[dict]:
                 seconds[form].append(time.perf_counter() - start)
         for form in WALKS.FORMS:
             row[f"{form}_median_seconds"] = statistics.median(seconds[form])
-        row["chosen"] = WALKS.form(depth, n_features)  # what predict takes on this machine
+        row["chosen"] = WALKS.form(depth, n_features)  # what predict takes
         row["identical"] = all(np.array_equal(outputs[0], o) for o in outputs[1:])
         rows.append(row)
         first = first or (tree, states)

@@ -3,12 +3,6 @@ import os
 # Tests run on the CPU, single host device; keep XLA from grabbing every core per test process.
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
-# One walk form for every test and the processes they start (tests/test_trees_predict.py checks
-# every form against sklearn and the per-machine measurement itself, unsetting this): the
-# numbers a test asserts do not depend on which form a loaded machine timed fastest, and no
-# test process spends its first second of each tree shape timing the forms.
-os.environ.setdefault("GAILJAX_TREE_WALK", "select")
-
 # One persistent compilation cache for the whole test session (gailjax.cache), fresh each run:
 # the subprocesses the tests start (CLI, sweeps, notebook kernels) reuse what earlier ones
 # compiled, as a user's later commands do.

@@ -20,7 +20,7 @@ def _expert_data(name, n_episodes=5):
 
 def _trees_for(obs_dim, rng):
     """Trees with a variety of shapes: real controller data, random labels, several depths
-    (depth 8 on 4 or 6 features walks by gathers, the others by the form measured fastest)."""
+    (depth 8 on 4 or 6 features walks by gathers, the others by the path form)."""
     out = []
     for depth in (1, 2, 3, 5, 8):
         X = rng.normal(size=(3000, obs_dim)).astype(np.float32)

@@ -73,10 +73,41 @@ def test_the_device_path_at_odd_and_even_counts():
     np.testing.assert_array_equal(trees.predict_batch(arrays, X[:3]), tree.predict(X[:3]))  # eager
 
 
+def test_the_walk_follows_the_rule_unless_told_otherwise(monkeypatch):
+    # the default: the path form up to PATH_DEPTH_LIMIT whatever the columns, the gathers deeper
+    # and for a tree of no split; a forced form where the shape allows it, the gathers elsewhere
+    walks = importlib.import_module("gailjax.trees.walks")
+    monkeypatch.delenv("GAILJAX_TREE_WALK", raising=False)
+    limit = walks.PATH_DEPTH_LIMIT
+    assert [walks.form(d, 4) for d in (0, 1, 3, limit, limit + 1, 10)] == [
+        "gather", "path", "path", "path", "gather", "gather"
+    ]
+    assert walks.form(3, 36) == "path" and walks.form(limit, 8) == "path"
+    monkeypatch.setenv("GAILJAX_TREE_WALK", "rule")
+    assert walks.form(limit + 1, 2) == "gather" and walks.form(2, 2) == "path"
+    monkeypatch.setenv("GAILJAX_TREE_WALK", "select")
+    assert walks.form(3, 4) == "select" and walks.form(3, 36) == "gather"  # 7 x 36 > 192
+    monkeypatch.setenv("GAILJAX_TREE_WALK", "path")
+    assert walks.form(limit, 8) == "path" and walks.form(limit + 1, 2) == "gather"
+    monkeypatch.setenv("GAILJAX_TREE_WALK", "gather")
+    assert walks.form(3, 4) == "gather"
+    # the compiled walk takes the rule's form: a depth-3 tree's program has no gather (forced
+    # gathers do)
+    tree = trees.compile_tree(_trees_for(4, np.random.default_rng(2))[4])
+    states = jnp.zeros((64, 4), jnp.float32)
+
+    def program():
+        return jax.jit(jax.vmap(trees.leaf_index, in_axes=(None, 0))).lower(tree, states).as_text()
+
+    assert tree.max_depth == 3 and "gather" in program()
+    monkeypatch.delenv("GAILJAX_TREE_WALK")
+    assert "gather" not in program()
+
+
 def test_the_walk_is_chosen_by_measurement_and_kept_beside_the_cache(monkeypatch, tmp_path):
     walks = importlib.import_module("gailjax.trees.walks")
     cache = importlib.import_module("gailjax.cache")
-    monkeypatch.delenv("GAILJAX_TREE_WALK", raising=False)
+    monkeypatch.setenv("GAILJAX_TREE_WALK", "measure")
     monkeypatch.setitem(cache._state, "dir", tmp_path)
     monkeypatch.setattr(walks, "_chosen", {})
     calls = []
@@ -93,11 +124,13 @@ def test_the_walk_is_chosen_by_measurement_and_kept_beside_the_cache(monkeypatch
     leaves = jax.jit(jax.vmap(trees.leaf_index, in_axes=(None, 0)))(tree, states)
     np.testing.assert_array_equal(np.asarray(leaves), trees.leaf_indices(tree, states))
     key = (tree.max_depth, 4)
-    assert calls == [key] and walks.choices()[key] in walks.FORMS
+    assert calls == [key] and walks.choices()[key] in walks.allowed(*key)
     stored = json.loads((tmp_path / "walks.json").read_text())[walks.machine_key()]
     entry = stored[f"{key[0]}x{key[1]}"]
     assert entry["form"] == walks.choices()[key]
-    assert entry["form"] == min(walks.FORMS, key=lambda f: entry[f"{f}_seconds"])
+    timed_forms = walks.allowed(*key)
+    assert set(timed_forms) == {"select", "gather", "path"}  # a small tree: every form timed
+    assert entry["form"] == min(timed_forms, key=lambda f: entry[f"{f}_seconds"])
     # a new process (forgotten choices) reads the file instead of measuring again
     walks.forget()
     assert walks.form(*key) == entry["form"] and calls == [key]
@@ -105,7 +138,7 @@ def test_the_walk_is_chosen_by_measurement_and_kept_beside_the_cache(monkeypatch
     monkeypatch.setenv("GAILJAX_TREE_WALK", "select")
     assert walks.form(*key) == "select" and walks.form(8, 6) == "gather"
     monkeypatch.setenv("GAILJAX_TREE_WALK", "fast")
-    with pytest.raises(ValueError, match="GAILJAX_TREE_WALK='fast': expected select, gather"):
+    with pytest.raises(ValueError, match="GAILJAX_TREE_WALK='fast': expected select, gather, path, r"):
         walks.form(*key)
 
 

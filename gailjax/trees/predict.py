@@ -33,7 +33,8 @@ def leaf_index(tree: TreeArrays, obs: jax.Array) -> jax.Array:
     ``node = 2 node + 1 + (x[f] > t)`` for ``d`` steps; jittable, vmap it for batches.
 
     It takes one of three forms (:func:`walk_form`), the one :func:`gailjax.trees.walks.form`
-    measured fastest on this machine for the tree's shape class; all compare the same float32
+    gives for the tree's depth and columns (the path form up to depth 6, the gathers deeper,
+    unless ``GAILJAX_TREE_WALK`` says otherwise); all compare the same float32
     ``x > t``, so all reach the same leaf for every state, NaN and +-inf included."""
     return _walk(tree, obs)[1]
 

@@ -1,4 +1,4 @@
-"""Which form of THE walk a compiled tree takes, chosen by measuring them on this machine.
+"""Which form of THE walk a compiled tree takes: a rule that holds on both CPUs measured.
 
 The walk (:func:`gailjax.trees.predict.leaf_index`) has three forms that reach the same leaf
 for every state: the *gather* form reads ``obs[feature[node]]`` and ``threshold[node]`` at each
@@ -7,25 +7,27 @@ columns; the *path* form picks, at each level, the reached split's feature index
 with ``where`` on the go-right bits so far, then one column. The select and path forms look the
 leaf's action up with ``where`` on the leaf's bits too
 (:func:`gailjax.trees.predict.leaf_action_form`), so under ``vmap`` they are element-wise and
-XLA fuses each into one loop. Which is fastest depends on the CPU and the shape (on a 2-core AMD
-EPYC with AVX2 the gathers won at every shape while the select form read the leaf's action by a
-gather; since it selects that too, select and path win at depth 3 by about 4x, and path beats
-select by 2x and more from depth 5; on a machine of an earlier session the selection won for
-small trees), so none is hard-coded:
+XLA fuses each into one loop.
 
-- a tree whose (splits x columns) exceed :data:`SELECT_WALK_LIMIT` always gathers (the select
-  form's program grows with that product, and so does its compile time);
-- otherwise the first tree of a shape class (depth, columns) in a process times the forms on
-  :data:`PROBE_ROWS` random states (a fraction of a second each, compilation included) and keeps
-  the fastest; the choice is remembered for the process and, when the compilation cache is on
-  (:mod:`gailjax.cache`, as the CLI has it), in ``walks.json`` beside it, keyed by the CPU,
-  the JAX version (the cache's folder is already one per JAX version) and the forms'
-  :data:`VERSION`;
-- ``GAILJAX_TREE_WALK=select``, ``=gather`` or ``=path`` forces a form (for benchmarks and
-  tests), and ``=measure`` is the default.
+Measured on two CPUs, a 2-core AMD EPYC with AVX2 and no AVX-512 and a 2-core AMD EPYC (Zen 5)
+with AVX-512 (``python benchmarks/tree_predict.py --repeats 25``, benchmarks/README), the path
+form is the fastest at every shape up to depth 8, 1.3-7x faster than the gathers on 2**20
+states and within noise of them on a few hundred, while its compile time grows about twice per
+level (depth 6: 0.3 s, as the gathers; depth 8: 1 s against 0.3 s; depth 10: 6-8 s, and then
+slower than the gathers to run). Hence THE RULE, the default: the path form up to
+:data:`PATH_DEPTH_LIMIT`, the gathers deeper (and for a tree of no split). A rule rather than a
+measurement at first use also keeps the form, and with it the float rounding of a continuous
+environment's rollout that XLA fuses with the walk, the same in every process and on every
+machine, whatever the machine was doing when it would have measured.
 
-The measurement runs in a thread of its own, so it executes even when the walk is being traced
-inside another ``jit`` (JAX's trace state is per thread).
+``GAILJAX_TREE_WALK`` overrides it: ``=select``, ``=gather`` or ``=path`` forces a form where the
+form is allowed (the select form up to :data:`SELECT_WALK_LIMIT` (splits x columns), the path
+form up to :data:`PATH_DEPTH_LIMIT`; the gathers elsewhere), and ``=measure`` times the allowed
+forms on :data:`PROBE_ROWS` random states at the first tree of each shape class (depth,
+columns) in a process and keeps the fastest, remembered in ``walks.json`` beside the
+compilation cache (:mod:`gailjax.cache`) when it is on, keyed by the CPU, the JAX version and
+the forms' :data:`VERSION`. The measurement runs in a thread of its own, so it executes even
+when the walk is being traced inside another ``jit`` (JAX's trace state is per thread).
 """
 
 from __future__ import annotations
@@ -41,40 +43,67 @@ import numpy as np
 
 ENV = "GAILJAX_TREE_WALK"
 FORMS = ("select", "gather", "path")
-# (splits x columns) above which only the gather form is considered
+# (splits x columns) above which the select form is not used (its program grows with that)
 SELECT_WALK_LIMIT = 192
+# depth above which the path form is not used (its compile time about doubles per level)
+PATH_DEPTH_LIMIT = 6
 PROBE_ROWS = 1 << 16
 PROBE_REPEATS = 5
 FILE = "walks.json"
 # the forms' generation: part of a stored choice's key, so a choice measured on forms since
 # changed is measured again (2: the select form looks its leaf's action up by selection too,
-# and the path form)
-VERSION = 2
+# and the path form; 3: the forms measured are the ones the shape allows, the path form
+# beyond SELECT_WALK_LIMIT included)
+VERSION = 3
 
 _chosen: dict[tuple[int, int], str] = {}
 _lock = threading.Lock()
 
 
-def forced() -> str | None:
-    """The form ``GAILJAX_TREE_WALK`` forces, or None (measure); an unknown value is an error."""
-    value = os.environ.get(ENV, "measure").strip().lower()
-    if value in ("", "measure"):
-        return None
-    if value not in FORMS:
+def mode() -> str:
+    """What ``GAILJAX_TREE_WALK`` asks for: ``"rule"`` (the default), ``"measure"`` or a form;
+    an unknown value is an error."""
+    value = os.environ.get(ENV, "rule").strip().lower()
+    if value in ("", "rule"):
+        return "rule"
+    if value not in (*FORMS, "measure"):
         from gailjax.errors import GailjaxError
 
-        raise GailjaxError(f"{ENV}={value!r}: expected {', '.join(FORMS)} or measure")
+        raise GailjaxError(f"{ENV}={value!r}: expected {', '.join(FORMS)}, rule or measure")
     return value
 
 
+def forced() -> str | None:
+    """The form ``GAILJAX_TREE_WALK`` forces, or None (the rule or a measurement)."""
+    value = mode()
+    return value if value in FORMS else None
+
+
+def allowed(depth: int, n_columns: int) -> tuple[str, ...]:
+    """The forms a depth-``depth`` tree on ``n_columns`` columns may take (the gathers always)."""
+    if depth == 0:
+        return ("gather",)
+    out = ["gather"]
+    if depth <= PATH_DEPTH_LIMIT:
+        out.append("path")
+    if (2**depth - 1) * n_columns <= SELECT_WALK_LIMIT:
+        out.append("select")
+    return tuple(f for f in FORMS if f in out)
+
+
+def rule(depth: int, n_columns: int) -> str:
+    """The rule's form: the path up to :data:`PATH_DEPTH_LIMIT`, the gathers deeper."""
+    return "path" if "path" in allowed(depth, n_columns) else "gather"
+
+
 def form(depth: int, n_columns: int) -> str:
-    """The walk a depth-``depth`` tree on ``n_columns`` columns takes on this machine."""
-    n_splits = 2**depth - 1
-    if depth == 0 or n_splits * n_columns > SELECT_WALK_LIMIT:
-        return "gather"
-    choice = forced()
-    if choice is not None:
-        return choice
+    """The walk a depth-``depth`` tree on ``n_columns`` columns takes."""
+    forms = allowed(depth, n_columns)
+    asked = mode()
+    if asked in FORMS:
+        return asked if asked in forms else "gather"
+    if asked == "rule" or len(forms) == 1:
+        return rule(depth, n_columns)
     key = (depth, n_columns)
     with _lock:
         if key not in _chosen:
@@ -150,7 +179,7 @@ def time_forms(depth: int, n_columns: int, rows: int = PROBE_ROWS, repeats: int 
     tree = probe_tree(depth, n_columns)
     states = jnp.asarray(np.random.default_rng(1).normal(size=(rows, n_columns)), jnp.float32)
     fns, leaves = {}, []
-    for name in FORMS:
+    for name in allowed(depth, n_columns):
         # as predict uses it: the walk, then the leaf's action, both in the form
         fns[name] = jax.jit(
             jax.vmap(
@@ -158,7 +187,7 @@ def time_forms(depth: int, n_columns: int, rows: int = PROBE_ROWS, repeats: int 
             )
         )
         leaves.append(np.asarray(jax.block_until_ready(fns[name](tree, states))))  # compiles
-    seconds = dict.fromkeys(FORMS, float("inf"))
+    seconds = dict.fromkeys(fns, float("inf"))
     for _ in range(repeats):  # the forms in turn, so a busy moment of the machine hits all
         for name, fn in fns.items():
             start = time.perf_counter()
@@ -182,8 +211,8 @@ def _measured(key) -> str:
     if "error" in out or not out.get("same"):
         return "gather"  # the form that works on every tree size
     seconds = out["seconds"]
-    choice = min(FORMS, key=lambda f: (seconds[f], f != "gather"))
-    _store(key, choice, {f"{f}_seconds": seconds[f] for f in FORMS})
+    choice = min(seconds, key=lambda f: (seconds[f], f != "gather"))
+    _store(key, choice, {f"{f}_seconds": seconds[f] for f in seconds})
     return choice
 
 
