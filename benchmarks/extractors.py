@@ -32,6 +32,7 @@ import seeds
 from gailjax import envs, protocol
 from gailjax.algorithms import GAILConfig, aggrevate, behavioural_cloning, dagger, gail, viper
 from gailjax.experts import zoo
+from gailjax.settings import SPLITS
 from gailjax.sweep.tables import mean_ci95
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "extractors.json"
@@ -39,6 +40,11 @@ PUBLISHED_VIPER = {  # the sibling study's VIPER row (depth <= 3): return, fidel
     "CartPole-v1": (500.0, 0.628),
     "MountainCar-v0": (-111.2, 0.971),
     "Acrobot-v1": (-84.3, 0.821),
+}
+SPLIT_TITLES = {  # the summary table's title says which splits
+    "axis": "",
+    "oblique": ", oblique trees",
+    "oblique-node": ", oblique trees (each split's own discriminants, all features)",
 }
 CONTINUOUS_ALGORITHMS = ("bc", "dagger", "viper", "gail")  # AggreVaTe refuses them
 PRUNING: dict = {}  # --ccp-alpha: the pruning of every fit (default: each config's own)
@@ -97,8 +103,9 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--split",
         default="axis",
-        choices=("axis", "oblique"),
-        help="every tree's splits (oblique: weighted sums of two features)",
+        choices=SPLITS,
+        help="every tree's splits (oblique: weighted sums of two features; oblique-node: of "
+        "all features, each split's own discriminants)",
     )
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
     args = parser.parse_args(argv)
@@ -240,7 +247,7 @@ def summary_table(rows: list[dict], episodes: int, split: str = "axis") -> dict:
 
     n = sorted({r["return"]["n_seeds"] for r in rows}) or [0]
     return record.table(
-        f"Every extractor on the same zoo expert{', oblique trees' if split != 'axis' else ''}: "
+        f"Every extractor on the same zoo expert{SPLIT_TITLES[split]}: "
         f"median over {'/'.join(map(str, n))} seeds "
         f"(mean ± 95% t-interval across seeds); each seed's return is over {episodes} "
         "evaluation episodes of its own evaluation stream",

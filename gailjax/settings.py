@@ -27,7 +27,7 @@ PROTOCOL_VERSION = 2
 PAPER_CCP_ALPHA = 0.013  # the paper's cost-complexity pruning of every fit
 # ccp_alpha="auto": each fit's pruning chosen on selection episodes (gailjax.pruning)
 AUTO_PRUNING = "auto"
-SPLITS = ("axis", "oblique")  # "oblique": see "oblique splits" at the end of gailjax.trees
+SPLITS = ("axis", "oblique", "oblique-node")  # see "oblique splits" in gailjax.trees.fit
 PAIRINGS = ("state", "next_state")  # what a stored action is paired with (gailjax.rollout)
 COST_FORMULAS = ("viper", "paper_text", "paper_code")  # the action costs (gailjax.costs)
 # what `gailjax export --format` writes, and the file it writes by default (gailjax.export)

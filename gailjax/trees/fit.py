@@ -116,7 +116,26 @@ def fit_unmerged(
     if isinstance(ccp_alpha, str) or not np.isfinite(ccp_alpha) or ccp_alpha < 0:
         raise GailjaxError(f"ccp_alpha: expected a finite value >= 0, got {ccp_alpha!r}")
     split = check_split(split)
-    if split == "oblique":
+    if split == "oblique-node":
+        if max_depth > NODE_MAX_DEPTH:
+            raise GailjaxError(
+                f"max_depth: split='oblique-node' computes directions at every split, for trees "
+                f"of depth <= {NODE_MAX_DEPTH} (rules stay readable); got {max_depth}"
+            )
+        oblique_class = ObliqueTreeRegressor if kind == "regressor" else ObliqueTreeClassifier
+        oblique = oblique_class(
+            max_depth=max_depth, ccp_alpha=float(ccp_alpha), random_state=random_state
+        )
+        projection = node_directions(
+            states,
+            actions,
+            sample_weight,
+            max_depth=max_depth,
+            kind=kind,
+            random_state=random_state,
+        )
+        tree = oblique.fit(states, actions, sample_weight=sample_weight, projection=projection)
+    elif split == "oblique":
         k = max_features_per_split
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= k <= 3:
             raise GailjaxError(
@@ -138,7 +157,7 @@ def fit_unmerged(
 
 def check_split(split) -> str:
     if split not in SPLITS:
-        raise GailjaxError(f"split: expected 'axis' or 'oblique', got {split!r}")
+        raise GailjaxError(f"split: expected one of {SPLITS}, got {split!r}")
     return split
 
 
@@ -334,3 +353,129 @@ def round_significant(x: float, digits: int) -> float:
     if x == 0 or not np.isfinite(x):
         return 0.0
     return float(f"{x:.{digits}g}")
+
+
+# --- per-node directions: each split's own discriminants, on every feature ----------------------
+#
+# ``split="oblique-node"``: the directions weigh every feature, and are computed where the splits
+# are, not once on the whole data set. Block 0 holds the linear discriminants of the actions on
+# all the states (the root's); then, ``NODE_PASSES`` times, the tree is fitted on the directions
+# so far and each of its other splits' states (heap positions 1 .. 2**depth - 2) give their own
+# discriminants, a block each, which the next fit may split on (a greedy, top-down refinement:
+# a child's directions follow its parent's split). A block has ``n_features`` rows: a
+# classifier's leading ``min(n_classes - 1, n_features)`` discriminants (the generalised
+# eigenvectors of the between- and within-action scatter, standardised on the node's states),
+# a regressor's one least-squares direction; unused rows (a leaf, one action, fewer
+# discriminants) weigh nothing, a constant feature no split can use. So the number of
+# directions depends only on the state width, the depth and the kind, and refits keep their
+# shapes. The weights are rounded as every oblique weight is (``OBLIQUE_DIGITS``); the
+# intermediate fits are unpruned, so the directions do not depend on ``ccp_alpha`` and every
+# alpha of one pruning path prunes the same tree.
+
+NODE_PASSES = 2  # refits that add the splits' own directions (2: they settle on LunarLander)
+NODE_MAX_DEPTH = 5  # 2**depth - 2 splits a pass, each a block of directions
+
+
+def node_directions(
+    states,
+    actions,
+    sample_weight=None,
+    *,
+    max_depth: int,
+    kind: str = "classifier",
+    random_state: int = 0,
+):
+    """The directions of ``split="oblique-node"``: the identity, then blocks of
+    discriminants on all features, the root's and, over ``NODE_PASSES`` refits, each other
+    split's, computed on the states that reach it (see "per-node directions" above).
+
+    Returns ``(feature [n_directions, n_features] int32, weight [n_directions, n_features]
+    float32)`` with ``n_directions = n_features + block * (1 + NODE_PASSES * (2**max_depth -
+    2))``, ``block`` being ``n_features`` (classifier) or 1 (regressor).
+    """
+    x32 = np.asarray(states, np.float32)
+    x = x32.astype(np.float64)
+    y = np.asarray(actions)
+    n, d = x.shape
+    w = np.ones(n) if sample_weight is None else np.asarray(sample_weight, np.float64)
+    size = d if kind == "classifier" else 1
+    blocks = [_node_block(x, y, w, kind, size)]
+    estimator = ObliqueTreeRegressor if kind == "regressor" else ObliqueTreeClassifier
+    for _ in range(NODE_PASSES):
+        tree = estimator(max_depth=max_depth, random_state=random_state)
+        tree.fit(x32, y, sample_weight=sample_weight, projection=_node_projection(d, blocks))
+        reached, splits = _heap_membership(tree, x32, max_depth)
+        for heap in range(1, 2**max_depth - 1):
+            at = reached[:, heap]
+            blocks.append(
+                _node_block(x[at], y[at], w[at], kind, size)
+                if heap in splits
+                else np.zeros((size, d))
+            )
+    return _node_projection(d, blocks)
+
+
+def _node_projection(d: int, blocks) -> tuple[np.ndarray, np.ndarray]:
+    """The identity rows (as :func:`oblique_directions` lays them out, ``d`` slots wide), then
+    every block's rows, each weighing all ``d`` features in order."""
+    rows = np.concatenate(blocks) if blocks else np.zeros((0, d))
+    feature = np.concatenate(
+        [np.repeat(np.arange(d)[:, None], d, axis=1), np.tile(np.arange(d), (len(rows), 1))]
+    )
+    weight = np.concatenate([np.tile(np.eye(d)[0], (d, 1)), rows])  # x[i] = 1 x[i] + 0 ...
+    return feature.astype(np.int32), weight.astype(np.float32)
+
+
+def _heap_membership(tree, x32: np.ndarray, max_depth: int) -> tuple[np.ndarray, set]:
+    """``([n, 2**(max_depth + 1) - 1] bool, splits)``: whether each state reaches each heap
+    position (a node's position in the complete heap, root 0, children ``2h+1`` and ``2h+2``;
+    none below a leaf), and the positions that split."""
+    t = tree.tree_
+    heap_of = np.full(t.node_count, -1)
+    stack = [(0, 0)]
+    while stack:
+        node, heap = stack.pop()
+        heap_of[node] = heap
+        if t.children_left[node] != -1:
+            stack.append((t.children_left[node], 2 * heap + 1))
+            stack.append((t.children_right[node], 2 * heap + 2))
+    path = tree.decision_path(x32).tocoo()
+    reached = np.zeros((x32.shape[0], 2 ** (max_depth + 1) - 1), bool)
+    reached[path.row, heap_of[path.col]] = True
+    return reached, {int(heap_of[i]) for i in np.flatnonzero(t.children_left != -1)}
+
+
+def _node_block(x: np.ndarray, y: np.ndarray, w: np.ndarray, kind: str, size: int) -> np.ndarray:
+    """``[size, d]`` rounded directions of one node's states (zero rows where there is
+    nothing to discriminate): see "per-node directions" above."""
+    from scipy.linalg import eigh
+
+    n, d = x.shape
+    block = np.zeros((size, d))
+    if n == 0 or w.sum() <= 0:
+        return block
+    w = w / w.sum()
+    mean = w @ x
+    std = np.sqrt(w @ (x - mean) ** 2)
+    std = np.where(std > 0, std, 1.0)
+    xs = (x - mean) / std
+    if kind == "regressor":
+        if np.ptp(np.asarray(y, np.float64).reshape(n, -1), axis=0).max() > 0:
+            block[0] = _rounded_direction(_least_squares_direction(xs, y, w, d), std)
+        return block
+    within = 1e-6 * np.eye(d)
+    between = np.zeros((d, d))
+    for c in np.unique(y):
+        in_c = y == c
+        wc = w[in_c].sum()
+        if wc <= 0:
+            continue
+        mu = (w[in_c] @ xs[in_c]) / wc
+        dev = xs[in_c] - mu
+        within += (dev * w[in_c, None]).T @ dev
+        between += wc * np.outer(mu, mu)  # xs is centred: the overall mean is 0
+    values, vectors = eigh(between, within)  # ascending
+    for row, j in enumerate(np.argsort(-values, kind="stable")[: min(size, len(np.unique(y)) - 1)]):
+        if values[j] > 1e-12:
+            block[row] = _rounded_direction(vectors[:, j], std)
+    return block
