@@ -40,9 +40,10 @@ def _boundary_states(tree, rng, n_per_split=4000):
         t = float(arrays.threshold[heap])
         slots = np.flatnonzero(weight[d])
         x = (rng.normal(size=(n_per_split, 4)) * [1, 1, 0.1, 1]).astype(np.float32)
-        if len(slots) == 2:
-            (a, b), (wa, wb) = feature[d, slots], weight[d, slots].astype(np.float64)
-            x[:, b] = ((t - wa * x[:, a].astype(np.float64)) / wb).astype(np.float32)
+        if len(slots) >= 2:  # the last feature solved for, the others drawn
+            fs, ws = feature[d, slots], weight[d, slots].astype(np.float64)
+            rest = x[:, fs[:-1]].astype(np.float64) @ ws[:-1]
+            x[:, fs[-1]] = ((t - rest) / ws[-1]).astype(np.float32)
         else:
             x[:, feature[d, slots[0]]] = np.float32(t)
         steps = rng.integers(-3, 4, size=n_per_split)
@@ -79,6 +80,102 @@ def test_compiled_oblique_tree_is_exactly_sklearn_on_the_projected_features(data
     np.testing.assert_array_equal(trees.predict(arrays, states), expected)
     # both sides of the boundary occur, so the comparison decides something
     assert len(set(expected.tolist())) == 2
+
+
+@pytest.mark.parametrize("depth", [1, 2, 3])
+def test_compiled_node_oblique_tree_is_exactly_sklearn_and_prints_its_weights(data, depth):
+    tree = trees.fit(
+        data.states, data.actions, max_depth=depth, ccp_alpha=0.0, split="oblique-node"
+    )
+    assert isinstance(tree, trees.ObliqueTreeClassifier)
+    arrays = trees.compile_tree(tree)
+    feature, weight = np.asarray(arrays.proj_feature), np.asarray(arrays.proj_weight)
+    # the identity, then blocks of 4 (one per split position and pass) weighing every feature
+    assert feature.shape == weight.shape == (4 + 4 * (1 + 2 * (2**depth - 2)), 4)
+    np.testing.assert_array_equal(feature[4:], np.tile(np.arange(4), (len(feature) - 4, 1)))
+    used = np.asarray(arrays.feature)[np.asarray(arrays.is_split)]
+    assert np.any((weight[used] != 0).sum(axis=1) == 4)  # a split on all four features
+    rng = np.random.default_rng(depth)
+    states = np.concatenate(
+        [
+            (rng.normal(size=(20000, 4)) * [1, 1, 0.1, 1]).astype(np.float32),
+            _boundary_states(tree, rng),
+        ]
+    )
+    reference = tree.tree_.predict(trees.project_states(tree, states))  # sklearn's own walk
+    expected = tree.classes_[np.argmax(reference, axis=1)]
+    np.testing.assert_array_equal(tree.predict(states), expected)
+    np.testing.assert_array_equal(trees.predict(arrays, states), expected)
+    assert len(set(expected.tolist())) == 2
+    # each split's text carries the very float32 weights the walk computes with
+    names = trees.split_feature_names(arrays, NAMES)
+    for direction in used:
+        printed = {}  # "0.34 cart position - 0.062 pole angle + ...": name -> signed weight
+        for term in re.split(r" (?=[+-] )", names[direction]):
+            sign, magnitude = (term[0], term[2:]) if term[:2] in ("+ ", "- ") else ("+", term)
+            w, name = magnitude.split(" ", 1)
+            printed[name] = float(w) * (-1 if sign == "-" else 1)
+        row = zip(feature[direction], weight[direction], strict=True)
+        computed = {NAMES[int(f)]: w for f, w in row if w != 0}
+        assert printed.keys() == computed.keys(), names[direction]
+        assert all(np.float32(printed[n]) == w for n, w in computed.items()), names[direction]
+    again = trees.tree_from_json(json.loads(json.dumps(trees.tree_to_json(tree))))
+    np.testing.assert_array_equal(again.predict(states), expected)
+
+
+def test_node_oblique_splits_find_each_childs_own_direction():
+    # left of x0 = 0 the action turns on x1 + x2, right of it on x1 - x2: no one set of
+    # directions for the whole data set holds both, each child's own discriminant does
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(2000, 3)).astype(np.float32)
+    a = np.where(x[:, 0] <= 0, (x[:, 1] + x[:, 2] > 0).astype(int), 2 + (x[:, 1] - x[:, 2] > 0))
+    accuracy = {
+        (split, k): float(
+            np.mean(
+                trees.fit(
+                    x, a, max_depth=2, ccp_alpha=0.0, split=split, max_features_per_split=k
+                ).predict(x)
+                == a
+            )
+        )
+        for split, k in (("axis", 2), ("oblique", 2), ("oblique", 3), ("oblique-node", 2))
+    }
+    assert accuracy[("oblique-node", 2)] > 0.985, accuracy
+    assert max(v for key, v in accuracy.items() if key[0] != "oblique-node") < 0.9, accuracy
+    # the children split on their own blocks (the root's block is rows 3 to 5), ~ x1 + x2 and
+    # x2 - x1 (the weights scaled to unit length)
+    tree = trees.fit(x, a, max_depth=2, ccp_alpha=0.0, split="oblique-node")
+    arrays = trees.compile_tree(tree)
+    assert np.all(np.asarray(arrays.feature)[1:] >= 6) and np.all(arrays.is_split)
+    rules = trees.rules(tree, ["a", "b", "c"])
+    assert re.search(r"if 0\.\d+ a \+ 0\.7\d* b \+ 0\.6\d* c <= ", rules), rules
+    assert re.search(r"if -0\.\d+ a - 0\.6\d* b \+ 0\.7\d* c <= ", rules), rules
+    # refits on other data keep the shapes (one compiled walk for every round)
+    small = trees.fit(x[:40], a[:40], max_depth=2, split="oblique-node")
+    big = trees.fit(x, a, max_depth=2, split="oblique-node")
+    assert small.projection_weight_.shape == big.projection_weight_.shape == (3 + 3 * 5, 3)
+
+
+def test_node_oblique_regression_trees_and_bad_requests():
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=(3000, 3)).astype(np.float32)
+    torque = np.where(0.8 * x[:, 0] + 0.6 * x[:, 2] > 0.1, 2.0, -2.0)[:, None]
+    tree = trees.fit(x, torque, max_depth=2, ccp_alpha=0, kind="regressor", split="oblique-node")
+    assert isinstance(tree, trees.ObliqueTreeRegressor)
+    assert tree.projection_weight_.shape == (3 + 1 * 5, 3)  # one least-squares row a block
+    assert np.mean((tree.predict(x) - torque[:, 0]) ** 2) < 0.1
+    arrays = trees.compile_tree(tree)
+    states = np.concatenate([x, rng.normal(size=(3000, 3)).astype(np.float32) * 0.2])
+    expected = tree.predict(states).astype(np.float32)
+    np.testing.assert_array_equal(np.asarray(trees.predict(arrays, states)).reshape(-1), expected)
+    with pytest.raises(GailjaxError, match="oblique-node"):
+        trees.fit(x, torque, max_depth=6, kind="regressor", split="oblique-node")
+    with pytest.raises(GailjaxError, match="oblique-node"):  # the message lists the choices
+        trees.fit(x, torque, max_depth=2, kind="regressor", split="node")
+    # every extractor's config takes it (the CLI's --split reads the same choices)
+    assert gj.DAggerConfig(split="oblique-node").split == "oblique-node"
+    with pytest.raises(GailjaxError, match="oblique-node"):
+        gj.DAggerConfig(split="node")
 
 
 def test_a_split_prints_its_weighted_sum_with_the_weights_it_computes_with(data):

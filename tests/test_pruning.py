@@ -88,6 +88,8 @@ def test_every_fit_is_merged():
         ("classifier", "oblique", True),
         ("regressor", "axis", True),
         ("regressor", "oblique", False),
+        ("classifier", "oblique-node", True),  # its directions come from unpruned refits
+        ("regressor", "oblique-node", False),
     ],
 )
 def test_pruning_a_fitted_tree_is_the_refit_with_that_alpha(kind, split, weighted):
