@@ -197,7 +197,9 @@ class SplitConfig:
 
     split: str = setting(
         "axis",
-        "'oblique': each split may test a weighted sum of two features (see gailjax.trees)",
+        "'oblique': each split may test a weighted sum of two features; 'oblique-node': of "
+        "every feature, the linear discriminants of the actions on that split's own states "
+        "(depth <= 5; see gailjax.trees.fit)",
         choices=SPLITS,
     )
 
