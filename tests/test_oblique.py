@@ -90,8 +90,8 @@ def test_compiled_node_oblique_tree_is_exactly_sklearn_and_prints_its_weights(da
     assert isinstance(tree, trees.ObliqueTreeClassifier)
     arrays = trees.compile_tree(tree)
     feature, weight = np.asarray(arrays.proj_feature), np.asarray(arrays.proj_weight)
-    # the identity, then blocks of 4 (one per split position and pass) weighing every feature
-    assert feature.shape == weight.shape == (4 + 4 * (1 + 2 * (2**depth - 2)), 4)
+    # the identity, then blocks of 8 (one per split position and pass) weighing every feature
+    assert feature.shape == weight.shape == (4 + 8 * (1 + 2 * (2**depth - 2)), 4)
     np.testing.assert_array_equal(feature[4:], np.tile(np.arange(4), (len(feature) - 4, 1)))
     used = np.asarray(arrays.feature)[np.asarray(arrays.is_split)]
     assert np.any((weight[used] != 0).sum(axis=1) == 4)  # a split on all four features
@@ -142,18 +142,18 @@ def test_node_oblique_splits_find_each_childs_own_direction():
     }
     assert accuracy[("oblique-node", 2)] > 0.985, accuracy
     assert max(v for key, v in accuracy.items() if key[0] != "oblique-node") < 0.9, accuracy
-    # the children split on their own blocks (the root's block is rows 3 to 5), ~ x1 + x2 and
+    # the children split on their own blocks (the root's block is rows 3 to 8), ~ x1 + x2 and
     # x2 - x1 (the weights scaled to unit length)
     tree = trees.fit(x, a, max_depth=2, ccp_alpha=0.0, split="oblique-node")
     arrays = trees.compile_tree(tree)
-    assert np.all(np.asarray(arrays.feature)[1:] >= 6) and np.all(arrays.is_split)
+    assert np.all(np.asarray(arrays.feature)[1:] >= 9) and np.all(arrays.is_split)
     rules = trees.rules(tree, ["a", "b", "c"])
     assert re.search(r"if 0\.\d+ a \+ 0\.7\d* b \+ 0\.6\d* c <= ", rules), rules
     assert re.search(r"if -0\.\d+ a - 0\.6\d* b \+ 0\.7\d* c <= ", rules), rules
     # refits on other data keep the shapes (one compiled walk for every round)
     small = trees.fit(x[:40], a[:40], max_depth=2, split="oblique-node")
     big = trees.fit(x, a, max_depth=2, split="oblique-node")
-    assert small.projection_weight_.shape == big.projection_weight_.shape == (3 + 3 * 5, 3)
+    assert small.projection_weight_.shape == big.projection_weight_.shape == (3 + 6 * 5, 3)
 
 
 def test_node_oblique_regression_trees_and_bad_requests():

@@ -362,15 +362,17 @@ def round_significant(x: float, digits: int) -> float:
 # all the states (the root's); then, ``NODE_PASSES`` times, the tree is fitted on the directions
 # so far and each of its other splits' states (heap positions 1 .. 2**depth - 2) give their own
 # discriminants, a block each, which the next fit may split on (a greedy, top-down refinement:
-# a child's directions follow its parent's split). A block has ``n_features`` rows: a
-# classifier's leading ``min(n_classes - 1, n_features)`` discriminants (the generalised
-# eigenvectors of the between- and within-action scatter, standardised on the node's states),
-# a regressor's one least-squares direction; unused rows (a leaf, one action, fewer
-# discriminants) weigh nothing, a constant feature no split can use. So the number of
-# directions depends only on the state width, the depth and the kind, and refits keep their
-# shapes. The weights are rounded as every oblique weight is (``OBLIQUE_DIGITS``); the
-# intermediate fits are unpruned, so the directions do not depend on ``ccp_alpha`` and every
-# alpha of one pruning path prunes the same tree.
+# a child's directions follow its parent's split). A classifier's block has ``2 n_features``
+# rows: the leading ``min(n_classes - 1, n_features)`` discriminants of the node's actions (the
+# generalised eigenvectors of the between- and within-action scatter, standardised on the
+# node's states), then each action's against the others, then each pair of actions' on their
+# own states (distinct rows, in that order, as many as fit); a regressor's block is its one
+# least-squares direction. Unused rows (a leaf, one action, fewer discriminants) weigh
+# nothing, a constant feature no split can use. So the number of directions depends only on
+# the state width, the depth and the kind, and refits keep their shapes. The weights are
+# rounded as every oblique weight is (``OBLIQUE_DIGITS``); the intermediate fits are unpruned,
+# so the directions do not depend on ``ccp_alpha`` and every alpha of one pruning path prunes
+# the same tree.
 
 NODE_PASSES = 2  # refits that add the splits' own directions (2: they settle on LunarLander)
 NODE_MAX_DEPTH = 5  # 2**depth - 2 splits a pass, each a block of directions
@@ -391,14 +393,14 @@ def node_directions(
 
     Returns ``(feature [n_directions, n_features] int32, weight [n_directions, n_features]
     float32)`` with ``n_directions = n_features + block * (1 + NODE_PASSES * (2**max_depth -
-    2))``, ``block`` being ``n_features`` (classifier) or 1 (regressor).
+    2))``, ``block`` being ``2 n_features`` (classifier) or 1 (regressor).
     """
     x32 = np.asarray(states, np.float32)
     x = x32.astype(np.float64)
     y = np.asarray(actions)
     n, d = x.shape
     w = np.ones(n) if sample_weight is None else np.asarray(sample_weight, np.float64)
-    size = d if kind == "classifier" else 1
+    size = 2 * d if kind == "classifier" else 1
     blocks = [_node_block(x, y, w, kind, size)]
     estimator = ObliqueTreeRegressor if kind == "regressor" else ObliqueTreeClassifier
     for _ in range(NODE_PASSES):
@@ -448,7 +450,7 @@ def _heap_membership(tree, x32: np.ndarray, max_depth: int) -> tuple[np.ndarray,
 def _node_block(x: np.ndarray, y: np.ndarray, w: np.ndarray, kind: str, size: int) -> np.ndarray:
     """``[size, d]`` rounded directions of one node's states (zero rows where there is
     nothing to discriminate): see "per-node directions" above."""
-    from scipy.linalg import eigh
+    from itertools import combinations
 
     n, d = x.shape
     block = np.zeros((size, d))
@@ -463,6 +465,33 @@ def _node_block(x: np.ndarray, y: np.ndarray, w: np.ndarray, kind: str, size: in
         if np.ptp(np.asarray(y, np.float64).reshape(n, -1), axis=0).max() > 0:
             block[0] = _rounded_direction(_least_squares_direction(xs, y, w, d), std)
         return block
+    classes = np.unique(y)
+    rows = list(_discriminants(xs, y, w, min(len(classes) - 1, d)))
+    for c in classes:  # each action against the others
+        rows += _discriminants(xs, y == c, w, 1)
+    for a, b in combinations(classes, 2):  # each pair of actions, on their states
+        pair = (y == a) | (y == b)
+        rows += _discriminants(xs[pair], y[pair], w[pair], 1)
+    kept: list = []
+    for row in (_rounded_direction(v, std) for v in rows):
+        if row not in kept and len(kept) < size:
+            kept.append(row)
+    if kept:
+        block[: len(kept)] = kept
+    return block
+
+
+def _discriminants(xs: np.ndarray, y: np.ndarray, w: np.ndarray, n: int) -> list[np.ndarray]:
+    """The ``n`` leading linear discriminants of ``y`` on the standardised states ``xs``
+    (generalised eigenvectors of the between- and within-action scatter, ridge ``1e-6``), those
+    with a positive eigenvalue."""
+    from scipy.linalg import eigh
+
+    d = xs.shape[1]
+    if n <= 0 or w.sum() <= 0:
+        return []
+    w = w / w.sum()
+    centre = w @ xs
     within = 1e-6 * np.eye(d)
     between = np.zeros((d, d))
     for c in np.unique(y):
@@ -473,9 +502,7 @@ def _node_block(x: np.ndarray, y: np.ndarray, w: np.ndarray, kind: str, size: in
         mu = (w[in_c] @ xs[in_c]) / wc
         dev = xs[in_c] - mu
         within += (dev * w[in_c, None]).T @ dev
-        between += wc * np.outer(mu, mu)  # xs is centred: the overall mean is 0
+        between += wc * np.outer(mu - centre, mu - centre)
     values, vectors = eigh(between, within)  # ascending
-    for row, j in enumerate(np.argsort(-values, kind="stable")[: min(size, len(np.unique(y)) - 1)]):
-        if values[j] > 1e-12:
-            block[row] = _rounded_direction(vectors[:, j], std)
-    return block
+    order = np.argsort(-values, kind="stable")[:n]
+    return [vectors[:, j] for j in order if values[j] > 1e-12]
