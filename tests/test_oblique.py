@@ -156,6 +156,22 @@ def test_node_oblique_splits_find_each_childs_own_direction():
     assert small.projection_weight_.shape == big.projection_weight_.shape == (3 + 6 * 5, 3)
 
 
+def test_node_directions_give_a_feature_constant_where_they_were_computed_no_weight():
+    # x2 is a contact, 1 exactly where the action is 2: the discriminant of actions 0 and 1
+    # (on their states, where x2 is 0) has round-off there, which a rule would print
+    rng = np.random.default_rng(2)
+    x = rng.normal(size=(900, 3)).astype(np.float32)
+    a = np.repeat([0, 1, 2], 300)
+    x[:, 0] += a
+    x[:, 2] = a == 2
+    feature, weight = trees.node_directions(x, a, max_depth=1)
+    assert feature.shape == weight.shape == (3 + 6, 3)
+    magnitude = np.abs(weight[3:])
+    assert np.all((magnitude == 0) | (magnitude >= 1e-5 * magnitude.max(axis=1, keepdims=True)))
+    assert [0.0, 0.0, 1.0] in weight.tolist()  # x2 alone: action 2 against the others
+    assert any(r[2] == 0 and r[0] != 0 != r[1] for r in weight[3:].tolist())  # 0 against 1
+
+
 def test_node_oblique_regression_trees_and_bad_requests():
     rng = np.random.default_rng(1)
     x = rng.normal(size=(3000, 3)).astype(np.float32)

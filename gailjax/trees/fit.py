@@ -473,12 +473,19 @@ def _node_block(x: np.ndarray, y: np.ndarray, w: np.ndarray, kind: str, size: in
         pair = (y == a) | (y == b)
         rows += _discriminants(xs[pair], y[pair], w[pair], 1)
     kept: list = []
-    for row in (_rounded_direction(v, std) for v in rows):
+    for row in (_rounded_direction(_without_noise(v), std) for v in rows):
         if row not in kept and len(kept) < size:
             kept.append(row)
     if kept:
         block[: len(kept)] = kept
     return block
+
+
+def _without_noise(v: np.ndarray) -> np.ndarray:
+    """A standardised direction with the weights below ``1e-4`` of its largest set to 0: a
+    feature constant on the states it was computed on gets round-off (``8.7e-12 left leg
+    contact``) or the ridge's trace, not a weight that could move a split."""
+    return np.where(np.abs(v) < 1e-4 * np.abs(v).max(), 0.0, v)
 
 
 def _discriminants(xs: np.ndarray, y: np.ndarray, w: np.ndarray, n: int) -> list[np.ndarray]:
