@@ -171,17 +171,20 @@ def test_cli_sweep_grid_file_resume_and_tables(tmp_path, capsys):
         "[gail]\nepochs = 2\ndisc_steps = 10\n"
     )
     out = tmp_path / "sweep"
-    assert cli.main(["sweep", "--grid", str(grid), "--out", str(out)]) == 0
+    # in this process (--workers 1): worker processes are tested in test_sweep_runner.py, and
+    # each would import and compile afresh
+    argv = ["sweep", "--grid", str(grid), "--out", str(out), "--workers", "1"]
+    assert cli.main(argv) == 0
     captured = capsys.readouterr()
     assert "ran 3 runs" in captured.err and "## paper_MountainCar-v0" in captured.out
     assert "| dagger |" in captured.out  # the comparison table has the DAgger row
-    assert cli.main(["sweep", "--grid", str(grid), "--out", str(out)]) == 0  # resume: nothing left
+    assert cli.main(argv) == 0  # resume: nothing left
     assert "ran 0 runs" in capsys.readouterr().err
     assert len(Store(out).rows()) == 3
     # the same grid with other settings is refused before any work, as every row records what
     # made it besides its key (issue 34)
     grid.write_text(grid.read_text().replace("n_eval_episodes = 5", "n_eval_episodes = 6"))
-    assert cli.main(["sweep", "--grid", str(grid), "--out", str(out)]) == 2
+    assert cli.main(argv) == 2
     assert "n_eval_episodes: 5 in the rows, 6 in this grid" in capsys.readouterr().err
     from gailjax.sweep.tasks import sweep_settings
 
