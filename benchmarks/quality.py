@@ -81,7 +81,7 @@ TARGETS = [
         "LunarLander-v3",
         "depth <= 2, oblique",
         200.0,
-        lambda r: r["depth"] <= 2 and r["split"] == "oblique",
+        lambda r: r["depth"] <= 2 and r["split"] != "axis",
     ),
     (
         "LunarLander-v3",
@@ -397,7 +397,10 @@ def main(argv=None) -> int:
     depth_of = {}  # --targets: each environment's own depths
     if args.targets:
         depth_of = TARGET_DEPTHS
-        args.envs = ",".join(TARGET_DEPTHS)
+        if args.envs == parser.get_default("envs"):  # else: those of the targets' envs named
+            args.envs = ",".join(TARGET_DEPTHS)
+        elif unknown := [n for n in args.envs.split(",") if n not in TARGET_DEPTHS]:
+            parser.error(f"--targets: no target depth for {', '.join(unknown)}")
         if args.algorithms == parser.get_default("algorithms"):
             args.algorithms = "bc,dagger"
     groups = {"all": list(envs.ENV_NAMES), "continuous": list(envs.CONTINUOUS_ENV_NAMES)}
@@ -424,7 +427,7 @@ def main(argv=None) -> int:
                 generations=args.generations,
                 episodes=args.refine_episodes,
                 leaves=args.leaves,
-                weights=split == "oblique" and not args.no_weights,
+                weights=split == "oblique" and not args.no_weights,  # two-feature directions
                 n_eval_episodes=args.episodes,
                 test_set=test_set,
             )
