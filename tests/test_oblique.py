@@ -57,17 +57,9 @@ def _boundary_states(tree, rng, n_per_split=4000):
     return np.concatenate(out)
 
 
-@pytest.mark.parametrize("depth", [1, 2, 3])
-def test_compiled_oblique_tree_is_exactly_sklearn_on_the_projected_features(data, depth):
-    tree = trees.fit(data.states, data.actions, max_depth=depth, ccp_alpha=0.0, split="oblique")
-    assert isinstance(tree, trees.ObliqueTreeClassifier) and trees.is_oblique(tree)
-    arrays = trees.compile_tree(tree)
-    assert arrays.n_features == 4 and trees.is_oblique(arrays)
-    # at most two features per direction; the first four are the features themselves
-    assert np.all((np.asarray(arrays.proj_weight) != 0).sum(axis=1) <= 2)
-    np.testing.assert_array_equal(np.asarray(arrays.proj_weight)[:4, 0], np.ones(4))
-    assert np.any((np.asarray(arrays.proj_weight) != 0).sum(axis=1) == 2)
-    rng = np.random.default_rng(depth)
+def _exactly_sklearn(tree, arrays, rng):
+    """States around every split's boundary (and random ones), with the actions of sklearn's
+    own walk on the projected features; the estimator and the compiled tree agree with them."""
     states = np.concatenate(
         [
             (rng.normal(size=(20000, 4)) * [1, 1, 0.1, 1]).astype(np.float32),
@@ -78,6 +70,20 @@ def test_compiled_oblique_tree_is_exactly_sklearn_on_the_projected_features(data
     expected = tree.classes_[np.argmax(reference, axis=1)]
     np.testing.assert_array_equal(tree.predict(states), expected)
     np.testing.assert_array_equal(trees.predict(arrays, states), expected)
+    return states, expected
+
+
+@pytest.mark.parametrize("depth", [1, 2, 3])
+def test_compiled_oblique_tree_is_exactly_sklearn_on_the_projected_features(data, depth):
+    tree = trees.fit(data.states, data.actions, max_depth=depth, ccp_alpha=0.0, split="oblique")
+    assert isinstance(tree, trees.ObliqueTreeClassifier) and trees.is_oblique(tree)
+    arrays = trees.compile_tree(tree)
+    assert arrays.n_features == 4 and trees.is_oblique(arrays)
+    # at most two features per direction; the first four are the features themselves
+    assert np.all((np.asarray(arrays.proj_weight) != 0).sum(axis=1) <= 2)
+    np.testing.assert_array_equal(np.asarray(arrays.proj_weight)[:4, 0], np.ones(4))
+    assert np.any((np.asarray(arrays.proj_weight) != 0).sum(axis=1) == 2)
+    _, expected = _exactly_sklearn(tree, arrays, np.random.default_rng(depth))
     # both sides of the boundary occur, so the comparison decides something
     assert len(set(expected.tolist())) == 2
 
@@ -95,17 +101,7 @@ def test_compiled_node_oblique_tree_is_exactly_sklearn_and_prints_its_weights(da
     np.testing.assert_array_equal(feature[4:], np.tile(np.arange(4), (len(feature) - 4, 1)))
     used = np.asarray(arrays.feature)[np.asarray(arrays.is_split)]
     assert np.any((weight[used] != 0).sum(axis=1) == 4)  # a split on all four features
-    rng = np.random.default_rng(depth)
-    states = np.concatenate(
-        [
-            (rng.normal(size=(20000, 4)) * [1, 1, 0.1, 1]).astype(np.float32),
-            _boundary_states(tree, rng),
-        ]
-    )
-    reference = tree.tree_.predict(trees.project_states(tree, states))  # sklearn's own walk
-    expected = tree.classes_[np.argmax(reference, axis=1)]
-    np.testing.assert_array_equal(tree.predict(states), expected)
-    np.testing.assert_array_equal(trees.predict(arrays, states), expected)
+    states, expected = _exactly_sklearn(tree, arrays, np.random.default_rng(depth))
     assert len(set(expected.tolist())) == 2
     # each split's text carries the very float32 weights the walk computes with
     names = trees.split_feature_names(arrays, NAMES)

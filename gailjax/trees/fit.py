@@ -291,10 +291,7 @@ def oblique_directions(
     n, d = x.shape
     w = np.ones(n) if sample_weight is None else np.asarray(sample_weight, np.float64)
     w = w / w.sum()
-    mean = w @ x
-    std = np.sqrt(w @ (x - mean) ** 2)
-    std = np.where(std > 0, std, 1.0)
-    xs = (x - mean) / std
+    xs, std = _standardised(x, w)
     features = [[i] + [i] * (k - 1) for i in range(d)]
     weights = [[1.0] + [0.0] * (k - 1) for _ in range(d)]
     for combo in combinations(range(d), k) if k >= 2 else ():
@@ -304,18 +301,7 @@ def oblique_directions(
             features.append(list(combo))
             weights.append(_rounded_direction(direction, std[list(combo)]))
             continue
-        within = 1e-6 * np.eye(k)
-        between = np.zeros((k, k))
-        centre = w @ sub
-        for c in np.unique(y):
-            in_c = y == c
-            wc = w[in_c].sum()
-            if wc <= 0:
-                continue
-            mu = (w[in_c] @ sub[in_c]) / wc
-            dev = sub[in_c] - mu
-            within += (dev * w[in_c, None]).T @ dev
-            between += wc * np.outer(mu - centre, mu - centre)
+        within, between = _scatter(sub, y, w)
         values, vectors = np.linalg.eig(np.linalg.solve(within, between))
         if np.max(np.abs(values)) <= 1e-12:  # one class only: no discriminant; the diagonal
             direction = np.ones(k)
@@ -324,6 +310,35 @@ def oblique_directions(
         features.append(list(combo))
         weights.append(_rounded_direction(direction, std[list(combo)]))
     return np.asarray(features, np.int32), np.asarray(weights, np.float32)
+
+
+def _standardised(x: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(xs, std)``: the states centred and scaled by their ``w``-weighted mean and standard
+    deviation (``w`` sums to 1; a constant feature keeps a scale of 1)."""
+    mean = w @ x
+    std = np.sqrt(w @ (x - mean) ** 2)
+    std = np.where(std > 0, std, 1.0)
+    return (x - mean) / std, std
+
+
+def _scatter(xs: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(within, between)``: the ``w``-weighted within- and between-action scatter of ``xs``
+    (``w`` sums to 1; the within scatter carries a ridge of ``1e-6``), whose generalised
+    eigenvectors are the linear discriminants of the actions ``y``."""
+    k = xs.shape[1]
+    within = 1e-6 * np.eye(k)
+    between = np.zeros((k, k))
+    centre = w @ xs
+    for c in np.unique(y):
+        in_c = y == c
+        wc = w[in_c].sum()
+        if wc <= 0:
+            continue
+        mu = (w[in_c] @ xs[in_c]) / wc
+        dev = xs[in_c] - mu
+        within += (dev * w[in_c, None]).T @ dev
+        between += wc * np.outer(mu - centre, mu - centre)
+    return within, between
 
 
 def _least_squares_direction(sub: np.ndarray, y: np.ndarray, w: np.ndarray, k: int) -> np.ndarray:
@@ -457,10 +472,7 @@ def _node_block(x: np.ndarray, y: np.ndarray, w: np.ndarray, kind: str, size: in
     if n == 0 or w.sum() <= 0:
         return block
     w = w / w.sum()
-    mean = w @ x
-    std = np.sqrt(w @ (x - mean) ** 2)
-    std = np.where(std > 0, std, 1.0)
-    xs = (x - mean) / std
+    xs, std = _standardised(x, w)
     if kind == "regressor":
         if np.ptp(np.asarray(y, np.float64).reshape(n, -1), axis=0).max() > 0:
             block[0] = _rounded_direction(_least_squares_direction(xs, y, w, d), std)
@@ -494,22 +506,9 @@ def _discriminants(xs: np.ndarray, y: np.ndarray, w: np.ndarray, n: int) -> list
     with a positive eigenvalue."""
     from scipy.linalg import eigh
 
-    d = xs.shape[1]
     if n <= 0 or w.sum() <= 0:
         return []
-    w = w / w.sum()
-    centre = w @ xs
-    within = 1e-6 * np.eye(d)
-    between = np.zeros((d, d))
-    for c in np.unique(y):
-        in_c = y == c
-        wc = w[in_c].sum()
-        if wc <= 0:
-            continue
-        mu = (w[in_c] @ xs[in_c]) / wc
-        dev = xs[in_c] - mu
-        within += (dev * w[in_c, None]).T @ dev
-        between += wc * np.outer(mu - centre, mu - centre)
+    within, between = _scatter(xs, y, w / w.sum())
     values, vectors = eigh(between, within)  # ascending
     order = np.argsort(-values, kind="stable")[:n]
     return [vectors[:, j] for j in order if values[j] > 1e-12]

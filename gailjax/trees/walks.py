@@ -11,14 +11,14 @@ XLA fuses each into one loop.
 
 Measured on two CPUs, a 2-core AMD EPYC with AVX2 and no AVX-512 and a 2-core AMD EPYC (Zen 5)
 with AVX-512 (``python benchmarks/tree_predict.py --repeats 25``, benchmarks/README), the path
-form is the fastest at every shape up to depth 8, 1.3-7x faster than the gathers on 2**20
-states and within noise of them on a few hundred, while its compile time grows about twice per
-level (depth 6: 0.3 s, as the gathers; depth 8: 1 s against 0.3 s; depth 10: 6-8 s, and then
-slower than the gathers to run). Hence THE RULE, the default: the path form up to
-:data:`PATH_DEPTH_LIMIT`, the gathers deeper (and for a tree of no split). A rule rather than a
-measurement at first use also keeps the form, and with it the float rounding of a continuous
-environment's rollout that XLA fuses with the walk, the same in every process and on every
-machine, whatever the machine was doing when it would have measured.
+form is the fastest at every shape timed, up to depth 8: 2-5.5x faster than the gathers on
+2**20 states. Its compile time is the gathers' up to depth 6 (0.33 s against 0.25 s at depth 6
+on 8 columns) and grows about twice per level beyond (1.1 s against 0.3 s at depth 8). Hence
+THE RULE, the default: the path form up to :data:`PATH_DEPTH_LIMIT`, the gathers deeper (and
+for a tree of no split). A rule rather than a measurement at first use also keeps the form,
+and with it the float rounding of a continuous environment's rollout that XLA fuses with the
+walk, the same in every process on a machine, whatever the machine was doing when it would
+have measured.
 
 ``GAILJAX_TREE_WALK`` overrides it: ``=select``, ``=gather`` or ``=path`` forces a form where the
 form is allowed (the select form up to :data:`SELECT_WALK_LIMIT` (splits x columns), the path
@@ -61,8 +61,8 @@ _lock = threading.Lock()
 
 
 def mode() -> str:
-    """What ``GAILJAX_TREE_WALK`` asks for: ``"rule"`` (the default), ``"measure"`` or a form;
-    an unknown value is an error."""
+    """What ``GAILJAX_TREE_WALK`` asks for: ``"rule"`` (the default), ``"measure"`` or a form
+    to force; an unknown value is an error."""
     value = os.environ.get(ENV, "rule").strip().lower()
     if value in ("", "rule"):
         return "rule"
@@ -71,12 +71,6 @@ def mode() -> str:
 
         raise GailjaxError(f"{ENV}={value!r}: expected {', '.join(FORMS)}, rule or measure")
     return value
-
-
-def forced() -> str | None:
-    """The form ``GAILJAX_TREE_WALK`` forces, or None (the rule or a measurement)."""
-    value = mode()
-    return value if value in FORMS else None
 
 
 def allowed(depth: int, n_columns: int) -> tuple[str, ...]:
